@@ -1,0 +1,28 @@
+"""dbnslam: the EKF-SLAM of Wang (2004, sec. 2.2) beside a GTSAM smoother of the same DBN.
+
+>>> import dbnslam as ds
+>>> data = ds.datasets.load("dissertation")
+"""
+
+from __future__ import annotations
+
+from importlib.metadata import PackageNotFoundError, version
+
+from . import datasets, models, spatial
+from .errors import DatasetError, DbnslamError, ModelError, SpatialError
+
+try:
+    __version__ = version("dbnslam")
+except PackageNotFoundError:  # running from a source tree that is not installed
+    __version__ = "0+unknown"
+
+__all__ = [
+    "DatasetError",
+    "DbnslamError",
+    "ModelError",
+    "SpatialError",
+    "__version__",
+    "datasets",
+    "models",
+    "spatial",
+]

@@ -1,0 +1,246 @@
+"""The g2o 2-D format with landmarks, read into and written from a :class:`Dataset`.
+
+Tags (``I`` entries are the upper triangle of a matrix, row by row)::
+
+    VERTEX_SE2  id x y theta              initial pose guess (pose 0's: the prior mean)
+    VERTEX_XY   id x y                    initial guess of a landmark (ignored)
+    EDGE_SE2    i j dx dy dtheta I*6      odometry i -> j in the frame of i
+    EDGE_SE2_XY i l x y I*3               sighting of landmark l from pose i, in the frame of i
+    LANDMARK2   i l x y I*3               the same sighting, landmark ids in their own number space
+    FIX         id                        anchors the first pose (prior covariance 0)
+
+Standard g2o stores the *information* matrix.  The two landmark files shipped with gtsam
+(``victoriaPark_reduced_1k.g2o`` and ``cityTrees_reduced_1k.g2o``) store its square root
+instead: their ``EDGE_SE2 ... 100 0 0 500 0 500`` are the odometry lines of
+``victoria_park.txt`` whose covariance is ``diag(1e-4, 4e-6, 4e-6)`` (100 = 1e-4 ** -0.5), and
+``LANDMARK2 ... 1.581139 0 1.581139`` are its sightings with covariance 0.4 I.  Pass
+``information="sqrt-information"`` for them: the entries are then the upper-triangular ``U`` of
+``Lambda = U^T U``.
+
+The dataset is the DBN of Wang (2004) fig. 2.5: a chain of odometry and sightings.  An
+``EDGE_SE2`` that does not extend the chain (a pose-to-pose loop closure) is not part of that
+DBN and is rejected with its line.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import DatasetError
+from ..spatial import compound_point
+from .schema import Dataset
+from .textio import (
+    LineParser,
+    atomic_write_text,
+    check_covariances,
+    format_floats,
+    matrix_to_upper_triangle,
+    records,
+    upper_triangle_to_matrix,
+)
+
+__all__ = ["INFORMATION_KINDS", "read_g2o", "write_g2o"]
+
+INFORMATION_KINDS = ("information", "sqrt-information")
+
+_I3 = {f"I{n}": "float" for n in ("xx", "xy", "xt", "yy", "yt", "tt")}
+_I2 = {f"I{n}": "float" for n in ("xx", "xy", "yy")}
+_LAYOUTS = {
+    "VERTEX_SE2": {"id": "int", "x": "float", "y": "float", "theta": "float"},
+    "VERTEX_XY": {"id": "int", "x": "float", "y": "float"},
+    "EDGE_SE2": {"i": "int", "j": "int", "dx": "float", "dy": "float", "dtheta": "float", **_I3},
+    "EDGE_SE2_XY": {"i": "int", "l": "int", "x": "float", "y": "float", **_I2},
+    "LANDMARK2": {"i": "int", "l": "int", "x": "float", "y": "float", **_I2},
+    "FIX": {"id": "int"},
+}
+
+
+def _covariance(p: LineParser, entries, dim: int, information: str) -> np.ndarray:
+    if information == "information":
+        info = upper_triangle_to_matrix(entries, dim)
+    else:
+        U = np.zeros((dim, dim))
+        U[np.triu_indices(dim)] = entries
+        info = U.T @ U
+    w = np.linalg.eigvalsh(info)
+    if w[0] <= 1e-12 * max(w[-1], 1e-300):
+        raise p.error(f"{information} matrix is not positive definite")
+    return np.linalg.inv(info)
+
+
+def read_g2o(
+    path: str | os.PathLike,
+    information: str = "information",
+    name: str | None = None,
+    prior_cov=None,
+    metadata: dict | None = None,
+) -> Dataset:
+    """Read a 2-D g2o file with landmarks into a relative-position :class:`Dataset`.
+
+    ``information`` says what the matrix entries are (see the module docstring).  The prior
+    mean is pose 0's ``VERTEX_SE2`` (or zero) and the prior covariance zero unless given.
+    Raises :class:`~dbnslam.errors.DatasetError` naming the file and line of the first
+    malformed line.
+    """
+    if information not in INFORMATION_KINDS:
+        raise DatasetError(f"information must be one of {INFORMATION_KINDS}, got {information!r}")
+    path = Path(path)
+    vertices: dict[int, list[float]] = {}
+    landmark_vertices: set[int] = set()
+    edges, sightings, fixes = [], [], []
+    for lineno, fields in records(path):
+        tag = fields[0]
+        if tag not in _LAYOUTS:
+            raise DatasetError(
+                f"{path}:{lineno}: unknown tag {tag!r}, expected one of {', '.join(_LAYOUTS)}"
+            )
+        p = LineParser(path, lineno, fields, _LAYOUTS[tag])
+        vals = p.values()
+        if tag in ("VERTEX_SE2", "VERTEX_XY"):
+            if vals[0] in vertices or vals[0] in landmark_vertices:
+                raise p.error(f"vertex id {vals[0]} is defined twice (duplicate id)")
+            if tag == "VERTEX_SE2":
+                vertices[vals[0]] = vals[1:]
+            else:
+                landmark_vertices.add(vals[0])
+        elif tag == "EDGE_SE2":
+            edges.append((p, vals[0], vals[1], vals[2:5], _covariance(p, vals[5:], 3, information)))
+        elif tag == "FIX":
+            fixes.append((p, vals[0]))
+        else:
+            sightings.append(
+                (p, tag, vals[0], vals[1], vals[2:4], _covariance(p, vals[4:], 2, information))
+            )
+
+    poses: list[int] = []
+    step_of: dict[int, int] = {}
+    for p, i, j, _, _ in edges:
+        if not poses:
+            poses.append(i)
+            step_of[i] = 0
+        if i != poses[-1]:
+            raise p.error(
+                f"edge {i} -> {j} does not extend the odometry chain at pose {poses[-1]} "
+                "(loop closures between poses are not part of this DBN)"
+            )
+        if j in step_of or j in landmark_vertices:
+            raise p.error(f"pose id {j} is used already (duplicate id)")
+        if vertices and j not in vertices:
+            raise p.error(f"pose {j} has no VERTEX_SE2")
+        step_of[j] = len(poses)
+        poses.append(j)
+    if not poses:
+        if not vertices:
+            raise DatasetError(f"{path}: no poses (no EDGE_SE2 or VERTEX_SE2 lines)")
+        poses = [min(vertices)]
+        step_of = {poses[0]: 0}
+    for p, fixed in fixes:
+        if fixed != poses[0]:
+            raise p.error(f"only the first pose ({poses[0]}) can be fixed, not {fixed}")
+
+    m_step, m_val, m_cov, m_lm = [], [], [], []
+    seen: set[tuple[int, int]] = set()
+    for p, tag, i, lm, z, cov in sightings:
+        if i not in step_of:
+            raise p.error(f"sighting from pose {i}, which does not exist")
+        if tag == "EDGE_SE2_XY" and lm in step_of:
+            raise p.error(f"landmark id {lm} is a pose id (duplicate id)")
+        if (i, lm) in seen:
+            raise p.error(f"landmark {lm} is sighted twice from pose {i} (duplicate)")
+        seen.add((i, lm))
+        m_step.append(step_of[i])
+        m_val.append(z)
+        m_cov.append(cov)
+        m_lm.append(lm)
+    q = np.array([e[4] for e in edges]).reshape(-1, 3, 3)
+    r = np.array(m_cov).reshape(-1, 2, 2)
+    check_covariances(path, q, [e[0].lineno for e in edges], "EDGE_SE2")
+    order = np.argsort(np.array(m_step, dtype=int), kind="stable")
+    prior_mean = vertices.get(poses[0], [0.0, 0.0, 0.0])
+    return Dataset(
+        name=name or path.stem,
+        sensor="relative-position",
+        prior_mean=prior_mean,
+        prior_cov=np.zeros((3, 3)) if prior_cov is None else prior_cov,
+        odometry=np.array([e[3] for e in edges]).reshape(-1, 3),
+        odometry_cov=q,
+        measurement_step=np.array(m_step, dtype=int)[order],
+        measurement_value=np.array(m_val).reshape(-1, 2)[order],
+        measurement_cov=r[order],
+        measurement_landmark=np.array(m_lm, dtype=int)[order],
+        pose_ids=np.array(poses),
+        metadata={
+            "source": str(path),
+            "format": "g2o",
+            "information": information,
+            **(metadata or {}),
+        },
+    )
+
+
+def _entries(cov: np.ndarray, information: str, where: str) -> np.ndarray:
+    try:
+        info = np.linalg.inv(cov)
+        if information == "sqrt-information":
+            return matrix_to_upper_triangle(np.linalg.cholesky(info).T)
+    except np.linalg.LinAlgError:
+        raise DatasetError(f"{where}: covariance is singular; g2o stores its inverse") from None
+    return matrix_to_upper_triangle(0.5 * (info + info.T))
+
+
+def write_g2o(
+    data: Dataset,
+    path: str | os.PathLike,
+    information: str = "information",
+    landmark_tag: str = "EDGE_SE2_XY",
+) -> Path:
+    """Write ``data`` as g2o (atomically): vertices from dead reckoning, then the edges.
+
+    ``landmark_tag`` is ``"EDGE_SE2_XY"`` (landmark ids share the vertex number space, so they
+    must not collide with pose ids) or ``"LANDMARK2"`` (a separate number space).
+    """
+    if information not in INFORMATION_KINDS:
+        raise DatasetError(f"information must be one of {INFORMATION_KINDS}, got {information!r}")
+    if landmark_tag not in ("EDGE_SE2_XY", "LANDMARK2"):
+        raise DatasetError(f"landmark_tag must be EDGE_SE2_XY or LANDMARK2, got {landmark_tag!r}")
+    if data.sensor != "relative-position":
+        raise DatasetError(f"{path}: g2o landmark edges hold relative positions, not {data.sensor}")
+    if not data.known_association:
+        raise DatasetError(f"{path}: g2o needs a landmark id for every sighting")
+    clash = sorted(set(data.landmark_ids.tolist()) & set(data.pose_ids.tolist()))
+    if landmark_tag == "EDGE_SE2_XY" and clash:
+        raise DatasetError(
+            f"{path}: landmark ids {clash[:5]} are also pose ids; use "
+            "landmark_tag='LANDMARK2' or relabel the landmarks"
+        )
+    poses = data.dead_reckoning()
+    lines = [
+        f"VERTEX_SE2 {pid} {format_floats(x)}" for pid, x in zip(data.pose_ids, poses, strict=True)
+    ]
+    if landmark_tag == "EDGE_SE2_XY":
+        first = {}
+        for i in range(data.num_measurements):
+            first.setdefault(int(data.measurement_landmark[i]), i)
+        for lm, i in first.items():
+            xy = compound_point(poses[data.measurement_step[i]], data.measurement_value[i])
+            lines.append(f"VERTEX_XY {lm} {format_floats(xy)}")
+    if np.all(data.prior_cov == 0.0):
+        lines.append(f"FIX {data.pose_ids[0]}")
+    ids = data.pose_ids
+    for k in range(1, data.num_poses):
+        e = _entries(data.odometry_cov[k - 1], information, f"{path}: odometry step {k}")
+        lines.append(
+            f"EDGE_SE2 {ids[k - 1]} {ids[k]} {format_floats(data.odometry[k - 1])} "
+            f"{format_floats(e)}"
+        )
+    for i in range(data.num_measurements):
+        e = _entries(data.measurement_cov[i], information, f"{path}: measurement {i}")
+        lm = data.measurement_landmark[i]
+        lines.append(
+            f"{landmark_tag} {ids[data.measurement_step[i]]} {lm} "
+            f"{format_floats(data.measurement_value[i])} {format_floats(e)}"
+        )
+    return atomic_write_text(path, "\n".join(lines) + "\n")

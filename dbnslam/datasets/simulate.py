@@ -1,0 +1,261 @@
+"""Simulated worlds, deterministic from the seed, drawn from the DBN's own densities.
+
+Every world is a fixed geometry (landmarks and commanded odometry); the seed drives only the
+noise.  Truth follows the motion model of :mod:`dbnslam.models` exactly:
+``x_0 ~ N(mu_0, Sigma_0)``, ``x_k = x_{k-1} (+) (u_k + v_k)``, and each visible landmark gives
+``z = h(x_k, m) + w``.  With ``noise=False`` all draws are zero (``x_0 = mu_0``, truth equals
+dead reckoning, measurements equal predictions) while the covariances keep their nominal values:
+the input of the estimators' exactness tests.
+
+Worlds (``simulate(world, ...)``; keyword options below, defaults in brackets):
+
+``"loop"``
+    A closed loop among landmarks on two rings. ``landmarks`` [24], ``radius`` [10 m],
+    ``steps`` per lap [100], ``laps`` [1].
+``"dissertation"``
+    Duration three with two landmarks ``m1``, ``m2`` (ids 1 and 2), both seen from every pose:
+    the example of Wang (2004) figs. 2.5-2.13.
+``"esde"``
+    15 landmarks, 400 steps, relative-position sensor with range 0.5-5 m, forward speed 0.25 m
+    and turn rate 0.075 rad per step (a circle of radius 3.33 m), as in published EKF-SLAM
+    consistency benchmarks.
+``"grid"``
+    ``landmarks`` [1000] on a square grid of ``spacing`` [4 m], covered by a lawnmower path with
+    ``step_length`` [1 m]; scales to several thousand landmarks for complexity benchmarks.
+
+Common options: ``sensor`` (``"relative-position"`` or ``"range-bearing"``), ``min_range``,
+``max_range`` (m), ``fov`` (full field of view, rad, centred on the forward axis),
+``measurement_sigma`` (per component of the sensor: [forward, left] m, or [bearing rad,
+range m]), ``odometry_sigma`` ([dx m, dy m, dtheta rad] per step), ``prior_sigma``
+([x m, y m, theta rad]), ``noise`` (bool), ``known_association`` (bool), ``track_path``
+(bool, default True: each odometry command is the relative motion from the true pose to the
+next planned pose, so the truth stays near the planned path; the noise ``v_k`` is still drawn
+afresh, independent of everything before, as the motion model says; False drives the planned
+commands open loop).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .. import models, spatial
+from ..errors import DatasetError
+from .schema import UNKNOWN, Dataset, GroundTruth
+
+__all__ = ["WORLDS", "simulate"]
+
+
+@dataclass(frozen=True)
+class _World:
+    description: str
+    x0: np.ndarray
+    controls: np.ndarray  # (K, 3) commanded odometry
+    landmark_ids: np.ndarray
+    landmarks: np.ndarray  # (L, 2)
+    defaults: dict = field(default_factory=dict)
+
+
+_COMMON = {
+    "sensor": "relative-position",
+    "min_range": 0.0,
+    "max_range": 8.0,
+    "fov": 2 * math.pi,
+    "measurement_sigma": None,  # sensor-dependent, see _default_sigma
+    "odometry_sigma": (0.05, 0.02, 0.01),
+    "prior_sigma": (0.01, 0.01, 0.005),
+    "track_path": True,
+}
+
+
+def _default_sigma(sensor: str) -> tuple[float, float]:
+    return (0.1, 0.1) if sensor == "relative-position" else (math.radians(1.0), 0.1)
+
+
+def _circle_controls(steps: int, step_length: float, turn: float) -> np.ndarray:
+    return np.tile([step_length, 0.0, turn], (steps, 1))
+
+
+def _loop(landmarks: int = 24, radius: float = 10.0, steps: int = 100, laps: int = 1) -> _World:
+    if landmarks < 1 or radius <= 0 or steps < 3 or laps < 1:
+        raise DatasetError("loop: needs landmarks >= 1, radius > 0, steps >= 3, laps >= 1")
+    turn = 2 * math.pi / steps
+    length = 2 * radius * math.sin(turn / 2)  # chord of the regular polygon on the circle
+    angles = 2 * math.pi * np.arange(landmarks) / landmarks
+    rings = np.where(np.arange(landmarks) % 2 == 0, radius - 3.0, radius + 3.0)
+    lms = np.column_stack([rings * np.cos(angles), rings * np.sin(angles)])
+    return _World(
+        f"closed loop of radius {radius:g} m among {landmarks} landmarks, {laps} lap(s)",
+        np.array([0.0, -radius, turn / 2]),
+        _circle_controls(steps * laps, length, turn),
+        np.arange(landmarks),
+        lms,
+    )
+
+
+def _dissertation() -> _World:
+    return _World(
+        "duration three, two landmarks (Wang 2004, figs. 2.5-2.13)",
+        np.zeros(3),
+        np.array([[1.0, 0.0, 0.1], [1.0, 0.0, 0.1]]),
+        np.array([1, 2]),
+        np.array([[3.0, 1.0], [3.0, -1.0]]),
+        {
+            "odometry_sigma": (0.1, 0.05, 0.02),
+            "prior_sigma": (0.1, 0.1, 0.05),
+            "measurement_sigma": None,
+            "max_range": 10.0,
+            "track_path": False,
+        },
+    )
+
+
+def _esde() -> _World:
+    speed, turn, steps = 0.25, 0.075, 400
+    radius = speed / (2 * math.sin(turn / 2))
+    n = 15
+    angles = 2 * math.pi * np.arange(n) / n
+    rings = np.where(np.arange(n) % 2 == 0, radius - 1.2, radius + 1.2)
+    lms = np.column_stack([rings * np.cos(angles), rings * np.sin(angles)])
+    return _World(
+        "circle of radius 3.33 m among 15 landmarks, 400 steps (EKF consistency benchmark)",
+        np.array([0.0, -radius, turn / 2]),
+        _circle_controls(steps, speed, turn),
+        np.arange(n),
+        lms,
+        {
+            "min_range": 0.5,
+            "max_range": 5.0,
+            "odometry_sigma": (0.0125, 0.005, 0.0075),
+            "measurement_sigma": (0.05, 0.05),
+            "prior_sigma": (0.0, 0.0, 0.0),
+        },
+    )
+
+
+def _grid(landmarks: int = 1000, spacing: float = 4.0, step_length: float = 1.0) -> _World:
+    if landmarks < 1 or spacing <= 0 or step_length <= 0:
+        raise DatasetError("grid: needs landmarks >= 1, spacing > 0, step_length > 0")
+    side = math.ceil(math.sqrt(landmarks))
+    rows = math.ceil(landmarks / side)
+    ij = np.array([(i % side, i // side) for i in range(landmarks)], dtype=float)
+    lms = ij * spacing
+    run = max(1, round(side * spacing / step_length))  # straight steps along one row
+    climb = max(1, round(spacing / step_length))
+    straight, turn_left, turn_right = [step_length, 0, 0], [0, 0, math.pi / 2], [0, 0, -math.pi / 2]
+    controls = []
+    for r in range(rows):
+        controls += [straight] * run
+        if r < rows - 1:
+            turn = turn_left if r % 2 == 0 else turn_right
+            controls += [turn] + [straight] * climb + [turn]
+    return _World(
+        f"{landmarks} landmarks on a {spacing:g} m grid, lawnmower path",
+        np.array([-spacing / 2, spacing / 2, 0.0]),
+        np.array(controls, dtype=float),
+        np.arange(landmarks),
+        lms,
+        {"max_range": 1.25 * spacing, "odometry_sigma": (0.02, 0.01, 0.005)},
+    )
+
+
+WORLDS = {"loop": _loop, "dissertation": _dissertation, "esde": _esde, "grid": _grid}
+_WORLD_OPTIONS = {
+    "loop": ("landmarks", "radius", "steps", "laps"),
+    "dissertation": (),
+    "esde": (),
+    "grid": ("landmarks", "spacing", "step_length"),
+}
+
+
+def simulate(
+    world: str = "loop",
+    seed: int | None = 0,
+    noise: bool = True,
+    known_association: bool = True,
+    **options,
+) -> Dataset:
+    """Simulate a world (see the module docstring for worlds and options).
+
+    Returns a :class:`Dataset` with ground truth (poses, landmarks and the true landmark of
+    every measurement).  The same ``seed`` gives the same dataset.
+    """
+    if world not in WORLDS:
+        raise DatasetError(f"unknown world {world!r}; choose from {sorted(WORLDS)}")
+    allowed = set(_WORLD_OPTIONS[world]) | set(_COMMON)
+    if unknown := sorted(set(options) - allowed):
+        raise DatasetError(
+            f"simulate({world!r}): unknown options {unknown}; accepted: {sorted(allowed)}"
+        )
+    geometry = WORLDS[world](**{k: v for k, v in options.items() if k in _WORLD_OPTIONS[world]})
+    cfg = {**_COMMON, **geometry.defaults, **{k: v for k, v in options.items() if k in _COMMON}}
+    sensor = models.sensor_model(cfg["sensor"])
+    sigma = cfg["measurement_sigma"] or _default_sigma(sensor.kind)
+    R = np.diag(np.square(np.asarray(sigma, dtype=float)))
+    Q = np.diag(np.square(np.asarray(cfg["odometry_sigma"], dtype=float)))
+    P0 = np.diag(np.square(np.asarray(cfg["prior_sigma"], dtype=float)))
+    if R.shape != (2, 2) or Q.shape != (3, 3) or P0.shape != (3, 3):
+        raise DatasetError("measurement_sigma needs 2 entries, odometry_sigma and prior_sigma 3")
+    rng = np.random.default_rng(seed)
+
+    K = len(geometry.controls)
+    planned = np.empty((K + 1, 3))
+    planned[0] = geometry.x0  # the path the world's commands trace without noise
+    for k in range(1, K + 1):
+        planned[k] = models.motion_mean(planned[k - 1], geometry.controls[k - 1])
+    truth = np.empty((K + 1, 3))
+    odometry = geometry.controls.copy()
+    truth[0] = models.sample_prior(geometry.x0, P0, rng) if noise else geometry.x0
+    for k in range(1, K + 1):
+        if not noise:
+            truth[k] = planned[k]
+            continue
+        if cfg["track_path"]:  # the command that would reach the next planned pose
+            odometry[k - 1] = spatial.tail_to_tail(truth[k - 1], planned[k])
+        truth[k] = models.sample_motion(truth[k - 1], odometry[k - 1], Q, rng)
+
+    m_step, m_val, m_lm = [], [], []
+    local = models.RelativePositionSensor()
+    for k in range(K + 1):
+        q = local.predict(truth[k], geometry.landmarks)  # every landmark in the robot frame
+        rng_k = np.hypot(q[:, 0], q[:, 1])
+        bearing = np.arctan2(q[:, 1], q[:, 0])
+        visible = (
+            (rng_k >= cfg["min_range"])
+            & (rng_k <= cfg["max_range"])
+            & (np.abs(bearing) <= cfg["fov"] / 2 + 1e-12)
+        )
+        seen = geometry.landmarks[visible]
+        z = sensor.sample(truth[k], seen, R, rng) if noise else sensor.predict(truth[k], seen)
+        m_step.append(np.full(len(seen), k))
+        m_val.append(z)
+        m_lm.append(geometry.landmark_ids[visible])
+    m_step, m_val = np.concatenate(m_step), np.concatenate(m_val)
+    true_ids = np.concatenate(m_lm).astype(int)
+    M = len(m_step)
+    params = {k: (list(v) if isinstance(v, tuple) else v) for k, v in cfg.items()}
+    params["measurement_sigma"] = list(sigma)
+    return Dataset(
+        name=world,
+        sensor=sensor.kind,
+        prior_mean=geometry.x0,
+        prior_cov=P0,
+        odometry=odometry,
+        odometry_cov=np.broadcast_to(Q, (K, 3, 3)),
+        measurement_step=m_step,
+        measurement_value=m_val,
+        measurement_cov=np.broadcast_to(R, (M, 2, 2)),
+        measurement_landmark=true_ids if known_association else np.full(M, UNKNOWN),
+        truth=GroundTruth(truth, geometry.landmark_ids, geometry.landmarks, true_ids),
+        metadata={
+            "source": "simulated",
+            "world": world,
+            "description": geometry.description,
+            "seed": seed,
+            "noise": noise,
+            "options": dict(options),
+            "parameters": params,
+        },
+    )

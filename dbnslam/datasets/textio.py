@@ -1,0 +1,110 @@
+"""Reading and writing line-oriented dataset files: errors name the file and line.
+
+Readers collect a whole file before building a :class:`~dbnslam.datasets.schema.Dataset`, so
+nothing is half-loaded; writers go through a temporary file and :func:`os.replace`, so an
+interrupted write never leaves a half-written file behind.
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from collections.abc import Iterator
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import DatasetError
+from .schema import _first_bad_covariance
+
+__all__ = ["LineParser", "atomic_write_text", "check_covariances", "format_floats", "records"]
+
+
+def records(path: Path) -> Iterator[tuple[int, list[str]]]:
+    """``(line number, fields)`` of every non-blank, non-comment (``#``) line of ``path``."""
+    try:
+        text = Path(path).read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise DatasetError(f"{path}: no such file") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise DatasetError(f"{path}: cannot be read ({exc})") from None
+    for lineno, line in enumerate(text.splitlines(), start=1):
+        fields = line.split()
+        if fields and not fields[0].startswith("#"):
+            yield lineno, fields
+
+
+class LineParser:
+    """Field conversion for one line, with ``file:line:`` errors."""
+
+    def __init__(self, path: Path, lineno: int, fields: list[str], layout: dict[str, str]):
+        self.lineno = lineno
+        self.where = f"{path}:{lineno}"
+        self.tag = fields[0]
+        self.fields = fields[1:]
+        if len(self.fields) != len(layout):
+            names = " ".join(layout)
+            raise DatasetError(
+                f"{self.where}: {self.tag} expects {len(layout)} fields ({names}), "
+                f"got {len(self.fields)}"
+            )
+        self.layout = list(layout.items())
+
+    def error(self, what: str) -> DatasetError:
+        return DatasetError(f"{self.where}: {self.tag}: {what}")
+
+    def values(self) -> list:
+        """Fields in layout order: ``"int"`` ones as ids, ``"float"`` ones as finite floats."""
+        out = []
+        for text, (name, kind) in zip(self.fields, self.layout, strict=True):
+            try:
+                value = int(text) if kind == "int" else float(text)
+            except ValueError:
+                expected = "an integer id" if kind == "int" else "a number"
+                raise self.error(f"field {name} is {text!r}, expected {expected}") from None
+            if kind == "float" and not np.isfinite(value):
+                raise self.error(f"field {name} is {text}, expected a finite number")
+            if kind == "int" and value < 0:
+                raise self.error(f"field {name} is {value}, expected a non-negative id")
+            out.append(value)
+        return out
+
+
+def upper_triangle_to_matrix(entries, dim: int) -> np.ndarray:
+    """Symmetric ``(dim, dim)`` matrix from its upper triangle listed row by row."""
+    M = np.zeros((dim, dim))
+    M[np.triu_indices(dim)] = entries
+    return M + np.triu(M, 1).T
+
+
+def matrix_to_upper_triangle(M: np.ndarray) -> np.ndarray:
+    """Row-by-row upper triangle of a square matrix."""
+    return M[np.triu_indices(M.shape[0])]
+
+
+def check_covariances(path: Path, stack: np.ndarray, linenos: list[int], tag: str) -> None:
+    """Raise naming the line of the first matrix in ``stack`` that is not symmetric PSD."""
+    if (bad := _first_bad_covariance(stack)) is not None:
+        i, why = bad
+        raise DatasetError(f"{path}:{linenos[i]}: {tag}: covariance {why}")
+
+
+def format_floats(values) -> str:
+    """Shortest text that reads back to the same doubles."""
+    return " ".join(repr(float(v)) for v in values)
+
+
+def atomic_write_text(path: str | os.PathLike, text: str) -> Path:
+    """Write ``text`` to ``path`` through a temporary file in the same folder."""
+    path = Path(path)
+    if not path.parent.is_dir():
+        raise DatasetError(f"{path}: folder {path.parent} does not exist")
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8") as fh:
+            fh.write(text)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    return path

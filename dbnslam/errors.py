@@ -1,0 +1,23 @@
+"""The toolkit's exceptions: one root, one subclass per part of the toolkit.
+
+Library code raises these; only :mod:`dbnslam.cli` turns them into a one-line
+message and exit code 1.
+"""
+
+from __future__ import annotations
+
+
+class DbnslamError(Exception):
+    """Root of every error the toolkit raises on purpose."""
+
+
+class SpatialError(DbnslamError, ValueError):
+    """Bad input to a spatial relationship or a propagation (shape, non-finite value)."""
+
+
+class ModelError(DbnslamError, ValueError):
+    """Bad input to one of the DBN's conditional densities."""
+
+
+class DatasetError(DbnslamError, ValueError):
+    """A dataset that is malformed; the message names the file and line when there is one."""

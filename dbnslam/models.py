@@ -1,0 +1,247 @@
+"""The DBN's conditional densities, one definition shared by the EKF and the smoother.
+
+Wang (2004) sec. 2.2 writes the SLAM DBN with three kinds of density:
+
+* the prior ``p(x0) = N(mu0, Sigma0)``;
+* the motion model (2.20) ``x_k = f(x_{k-1}, u_k) + v_k``, here in the form the toolkit uses
+  everywhere: the noise enters the odometry in the previous robot frame,
+  ``x_k = x_{k-1} (+) (u_k + v_k)`` with ``v_k ~ N(0, Q_k)`` and ``u_k = [dx, dy, dtheta]``;
+* the perception model (2.17) ``z = h(x_k, m) + w``, ``w ~ N(0, R)``, for one landmark ``m``.
+  Two sensors are provided: :class:`RelativePositionSensor` (the dissertation's: the landmark
+  in the robot frame, the tail-to-tail relationship, ``z = [forward, left]`` in metres) and
+  :class:`RangeBearingSensor` (``z = [bearing, range]`` in radians and metres, the component
+  order of ``gtsam.BearingRange2D``).
+
+Each model gives its mean function, its Jacobians, the inverse used to initialize a landmark
+(eq. 2.18) and sampling for simulation.  The GTSAM noise conversions of DESIGN.md are plain
+numpy functions here (:func:`odometry_cov_to_tangent`, :func:`prior_cov_to_tangent`), so the
+graph side only calls them.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from . import spatial
+from .errors import ModelError
+
+__all__ = [
+    "SENSOR_KINDS",
+    "RangeBearingSensor",
+    "RelativePositionSensor",
+    "Sensor",
+    "motion_jacobians",
+    "motion_mean",
+    "odometry_cov_to_tangent",
+    "prior_cov_to_tangent",
+    "sample_gaussian",
+    "sample_motion",
+    "sample_prior",
+    "sensor_model",
+]
+
+SENSOR_KINDS = ("relative-position", "range-bearing")
+
+
+def sample_gaussian(cov, rng: np.random.Generator, size: int | None = None) -> np.ndarray:
+    """Zero-mean samples with covariance ``cov`` (``(d, d)``, PSD; a zero matrix gives zeros)."""
+    cov = np.asarray(cov, dtype=float)
+    w, V = np.linalg.eigh(0.5 * (cov + cov.T))
+    root = V * np.sqrt(np.clip(w, 0.0, None))
+    shape = (cov.shape[0],) if size is None else (size, cov.shape[0])
+    return rng.standard_normal(shape) @ root.T
+
+
+# ------------------------------------------------------------------------------ prior
+
+
+def sample_prior(mean, cov, rng: np.random.Generator) -> np.ndarray:
+    """One draw of ``x0 ~ N(mean, cov)``, heading wrapped."""
+    x0 = np.asarray(mean, dtype=float) + sample_gaussian(cov, rng)
+    x0[2] = spatial.wrap_angle(x0[2])
+    return x0
+
+
+# ----------------------------------------------------------------------------- motion
+
+
+def motion_mean(x_prev, u) -> np.ndarray:
+    """Mean of ``p(x_k | x_{k-1}, u_k)``: ``x_{k-1} (+) u_k`` (eq. 2.21)."""
+    return spatial.compound(x_prev, u)
+
+
+def motion_jacobians(x_prev, u) -> tuple[np.ndarray, np.ndarray]:
+    """``(F, G)``: derivatives of the motion mean w.r.t. ``x_{k-1}`` (``grad1(+)``) and the
+    odometry noise ``v_k`` (``grad2(+)``); the predicted covariance is ``F P F^T + G Q G^T``
+    (eq. 2.22)."""
+    return spatial.compound_jacobians(x_prev, u)
+
+
+def sample_motion(x_prev, u, Q, rng: np.random.Generator) -> np.ndarray:
+    """One draw of ``x_k = x_{k-1} (+) (u_k + v_k)``, ``v_k ~ N(0, Q)``."""
+    return spatial.compound(x_prev, np.asarray(u, dtype=float) + sample_gaussian(Q, rng))
+
+
+# -------------------------------------------------------------------- noise conversions
+
+
+def odometry_cov_to_tangent(u, Q) -> np.ndarray:
+    """Odometry covariance for ``gtsam.BetweenFactorPose2``.
+
+    ``J Q J^T`` with ``J = blkdiag(R(dtheta)^T, 1)``.
+
+    The model puts the noise on ``u = [dx, dy, dtheta]`` in the previous robot frame; the
+    factor puts it in the tangent space of the relative pose, ``Log(u^-1 (u + v))``, whose
+    first-order value is ``J v``.  ``u`` is ``(3,)`` or ``(..., 3)``, ``Q`` ``(..., 3, 3)``.
+    """
+    u = np.asarray(u, dtype=float)
+    J = np.swapaxes(spatial.global_from_tangent_jacobian(u[..., 2]), -1, -2)
+    return J @ np.asarray(Q, dtype=float) @ np.swapaxes(J, -1, -2)
+
+
+def prior_cov_to_tangent(x0, cov) -> np.ndarray:
+    """Prior covariance for ``gtsam.PriorFactorPose2``.
+
+    ``J Sigma0 J^T`` with ``J = blkdiag(R(theta0)^T, 1)``.
+
+    The prior is a global perturbation of ``x0``; GTSAM's error ``Log(mu0^-1 x0)`` is its
+    rotation into the body frame of ``mu0``.
+    """
+    x0 = np.asarray(x0, dtype=float)
+    J = np.swapaxes(spatial.global_from_tangent_jacobian(x0[..., 2]), -1, -2)
+    return J @ np.asarray(cov, dtype=float) @ np.swapaxes(J, -1, -2)
+
+
+# ---------------------------------------------------------------------------- sensors
+
+
+class Sensor:
+    """Perception model ``z = h(x, m) + w`` for one landmark (eq. 2.17); 2-D measurements.
+
+    Subclasses set ``kind``, ``components`` (names and units) and ``angle_components``.
+    Arrays broadcast over leading dimensions like :mod:`dbnslam.spatial`.
+    """
+
+    kind: str = ""
+    components: tuple[str, str] = ("", "")
+    angle_components: tuple[int, ...] = ()
+    dim = 2
+
+    def predict(self, x, m) -> np.ndarray:  # pragma: no cover - abstract
+        """Predicted measurement ``h(x, m)``."""
+        raise NotImplementedError
+
+    def jacobians(self, x, m) -> tuple[np.ndarray, np.ndarray]:  # pragma: no cover
+        """``(H_x, H_m)``: derivatives of ``h`` w.r.t. pose (``(..., 2, 3)``) and landmark."""
+        raise NotImplementedError
+
+    def inverse(self, x, z) -> np.ndarray:  # pragma: no cover
+        """Landmark position ``g(x, z)`` that measurement ``z`` from pose ``x`` implies (2.18)."""
+        raise NotImplementedError
+
+    def inverse_jacobians(self, x, z) -> tuple[np.ndarray, np.ndarray]:  # pragma: no cover
+        """``(G_x, G_z)``: derivatives of the inverse w.r.t. pose and measurement (eq. 2.19)."""
+        raise NotImplementedError
+
+    def residual(self, z, z_hat) -> np.ndarray:
+        """Innovation ``measured - predicted`` (DESIGN.md: not the printed sign of 2.23)."""
+        r = np.asarray(z, dtype=float) - np.asarray(z_hat, dtype=float)
+        for i in self.angle_components:
+            r[..., i] = spatial.wrap_angle(r[..., i])
+        return r
+
+    def sample(self, x, m, R, rng: np.random.Generator) -> np.ndarray:
+        """Noisy measurements ``h(x, m) + w``, ``w ~ N(0, R)`` (angles wrapped).
+
+        ``m`` is ``(2,)`` for one measurement or ``(n, 2)`` for ``n`` independent ones.
+        """
+        z = self.predict(x, m)
+        z = z + sample_gaussian(R, rng, size=None if z.ndim == 1 else z.shape[0])
+        for i in self.angle_components:
+            z[..., i] = spatial.wrap_angle(z[..., i])
+        return z
+
+    def __repr__(self) -> str:
+        return f"{type(self).__name__}()"
+
+
+class RelativePositionSensor(Sensor):
+    """The dissertation's sensor: the landmark in the robot frame, ``z = [forward, left]`` (m).
+
+    ``h`` is the tail-to-tail relationship of the robot and the landmark, eq. (2.25), i.e.
+    ``gtsam.Pose2.transformTo``; its inverse is ``x (+) z`` (eq. 2.18).
+    """
+
+    kind = "relative-position"
+    components = ("forward [m]", "left [m]")
+    angle_components = ()
+
+    def predict(self, x, m):
+        return spatial.relative_point(x, m)
+
+    def jacobians(self, x, m):
+        return spatial.relative_point_jacobians(x, m)
+
+    def inverse(self, x, z):
+        return spatial.compound_point(x, z)
+
+    def inverse_jacobians(self, x, z):
+        return spatial.compound_point_jacobians(x, z)
+
+
+class RangeBearingSensor(Sensor):
+    """Range-bearing sensor, ``z = [bearing, range]`` (rad, m), as ``gtsam.BearingRange2D``.
+
+    The bearing is measured from the robot's forward axis, counter-clockwise positive.
+    """
+
+    kind = "range-bearing"
+    components = ("bearing [rad]", "range [m]")
+    angle_components = (0,)
+
+    def predict(self, x, m):
+        q = spatial.relative_point(x, m)
+        return np.stack([np.arctan2(q[..., 1], q[..., 0]), np.hypot(q[..., 0], q[..., 1])], -1)
+
+    def jacobians(self, x, m):
+        q = spatial.relative_point(x, m)
+        Q_x, Q_m = spatial.relative_point_jacobians(x, m)
+        r2 = q[..., 0] ** 2 + q[..., 1] ** 2
+        if np.any(r2 == 0.0):
+            raise ModelError("range-bearing Jacobian is undefined for a landmark at the robot")
+        r = np.sqrt(r2)
+        D = np.zeros(q.shape[:-1] + (2, 2))  # d[bearing, range] / d q
+        D[..., 0, 0], D[..., 0, 1] = -q[..., 1] / r2, q[..., 0] / r2
+        D[..., 1, 0], D[..., 1, 1] = q[..., 0] / r, q[..., 1] / r
+        return D @ Q_x, D @ Q_m
+
+    @staticmethod
+    def _local(z):
+        z = np.asarray(z, dtype=float)
+        b, r = z[..., 0], z[..., 1]
+        return np.stack([r * np.cos(b), r * np.sin(b)], -1)
+
+    def inverse(self, x, z):
+        return spatial.compound_point(x, self._local(z))
+
+    def inverse_jacobians(self, x, z):
+        z = np.asarray(z, dtype=float)
+        b, r = z[..., 0], z[..., 1]
+        P_x, P_q = spatial.compound_point_jacobians(x, self._local(z))
+        L = np.zeros(z.shape[:-1] + (2, 2))  # d q / d[bearing, range]
+        L[..., 0, 0], L[..., 0, 1] = -r * np.sin(b), np.cos(b)
+        L[..., 1, 0], L[..., 1, 1] = r * np.cos(b), np.sin(b)
+        return P_x, P_q @ L
+
+
+_SENSORS = {"relative-position": RelativePositionSensor(), "range-bearing": RangeBearingSensor()}
+
+
+def sensor_model(kind: str) -> Sensor:
+    """The perception model for a sensor kind (``"relative-position"`` or ``"range-bearing"``)."""
+    try:
+        return _SENSORS[kind]
+    except KeyError:
+        raise ModelError(
+            f"unknown sensor kind {kind!r}; choose from {list(SENSOR_KINDS)}"
+        ) from None

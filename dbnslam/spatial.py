@@ -1,0 +1,442 @@
+"""Spatial relationships of Smith, Self & Cheeseman (1990), as used in Wang (2004) sec. 2.1-2.2.
+
+Poses are ``[x, y, theta]`` (metres, radians, theta wrapped to (-pi, pi]); points are
+``[x, y]``.  Every function accepts a single vector or a stack of them with leading batch
+dimensions (``(..., 3)`` for poses, ``(..., 2)`` for points) and broadcasts.
+
+Operations and the Jacobians named after what they differentiate:
+
+=========================  ==============================  ==================================
+relationship               function                        Jacobians
+=========================  ==============================  ==================================
+compounding  a (+) b       :func:`compound`                :func:`compound_jacobians` ->
+                                                           (J_a = grad1(+), J_b = grad2(+))
+inverse      (-) a         :func:`inverse`                 :func:`inverse_jacobian` = grad(-)
+tail-to-tail (+)((-)a, b)  :func:`tail_to_tail` (2.8)      :func:`tail_to_tail_jacobians`
+pose (+) point             :func:`compound_point`          :func:`compound_point_jacobians`
+point in the robot frame   :func:`relative_point`          :func:`relative_point_jacobians`
+=========================  ==============================  ==================================
+
+Propagation of a joint Gaussian over the inputs through a relationship, with the
+cross-covariance between output and inputs (the off-diagonal blocks of eq. 2.10), by first
+order (:func:`propagate_first_order`), by the scaled unscented transform of Julier
+(:func:`propagate_unscented`) and by Monte Carlo sampling (:func:`propagate_monte_carlo`).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from .errors import SpatialError
+
+__all__ = [
+    "COMPOUND",
+    "COMPOUND_POINT",
+    "INVERSE",
+    "RELATIONSHIPS",
+    "RELATIVE_POINT",
+    "TAIL_TO_TAIL",
+    "Propagated",
+    "Relationship",
+    "compound",
+    "compound_jacobians",
+    "compound_point",
+    "compound_point_jacobians",
+    "global_from_tangent_jacobian",
+    "inverse",
+    "inverse_jacobian",
+    "propagate",
+    "propagate_first_order",
+    "propagate_monte_carlo",
+    "propagate_unscented",
+    "relative_point",
+    "relative_point_jacobians",
+    "rotation",
+    "tail_to_tail",
+    "tail_to_tail_jacobians",
+    "wrap_angle",
+]
+
+
+def wrap_angle(theta):
+    """Wrap angles (radians) to the half-open interval (-pi, pi]."""
+    theta = np.asarray(theta, dtype=float)
+    return theta - 2.0 * np.pi * np.ceil((theta - np.pi) / (2.0 * np.pi))
+
+
+def _as(vec, dim: int, what: str) -> np.ndarray:
+    arr = np.asarray(vec, dtype=float)
+    if arr.ndim == 0 or arr.shape[-1] != dim:
+        raise SpatialError(f"{what} must have shape (..., {dim}), got {arr.shape}")
+    return arr
+
+
+def rotation(theta) -> np.ndarray:
+    """Rotation matrices ``R(theta)``, shape ``(..., 2, 2)``, rotating robot into world frame."""
+    c, s = np.cos(theta), np.sin(theta)
+    return np.stack([np.stack([c, -s], -1), np.stack([s, c], -1)], -2)
+
+
+def global_from_tangent_jacobian(theta) -> np.ndarray:
+    """``J = blkdiag(R(theta), 1)``, shape ``(..., 3, 3)``.
+
+    Maps a right (body-frame) perturbation ``xi = [vx, vy, omega]`` of a pose
+    ``x * Exp(xi)`` (GTSAM's Pose2 tangent space) to first order onto the global
+    perturbation ``[dx, dy, dtheta]``.  Its transpose maps a global perturbation into
+    the tangent space (DESIGN.md, conventions).
+    """
+    theta = np.asarray(theta, dtype=float)
+    J = np.zeros(theta.shape + (3, 3))
+    J[..., :2, :2] = rotation(theta)
+    J[..., 2, 2] = 1.0
+    return J
+
+
+# --------------------------------------------------------------------------- operations
+
+
+def compound(a, b) -> np.ndarray:
+    """Compounding ``a (+) b``: pose ``b`` given in the frame of ``a``, expressed in ``a``'s parent.
+
+    Same as ``gtsam.Pose2.compose``.  Shapes ``(..., 3)``; result ``(..., 3)``.
+    """
+    a, b = _as(a, 3, "pose a"), _as(b, 3, "pose b")
+    c, s = np.cos(a[..., 2]), np.sin(a[..., 2])
+    return np.stack(
+        [
+            a[..., 0] + c * b[..., 0] - s * b[..., 1],
+            a[..., 1] + s * b[..., 0] + c * b[..., 1],
+            wrap_angle(a[..., 2] + b[..., 2]),
+        ],
+        -1,
+    )
+
+
+def inverse(a) -> np.ndarray:
+    """Inverse ``(-) a``: the parent frame seen from ``a`` (``gtsam.Pose2.inverse``)."""
+    a = _as(a, 3, "pose a")
+    c, s = np.cos(a[..., 2]), np.sin(a[..., 2])
+    return np.stack(
+        [
+            -c * a[..., 0] - s * a[..., 1],
+            s * a[..., 0] - c * a[..., 1],
+            wrap_angle(-a[..., 2]),
+        ],
+        -1,
+    )
+
+
+def tail_to_tail(a, b) -> np.ndarray:
+    """Tail-to-tail ``(+)((-)a, b)``, eq. (2.8): pose ``b`` in the frame of ``a`` (``between``)."""
+    return compound(inverse(a), b)
+
+
+def compound_point(x, p) -> np.ndarray:
+    """``x (+) p``: point ``p`` given in the frame of pose ``x``, in world coordinates.
+
+    Same as ``gtsam.Pose2.transformFrom``.  ``x`` is ``(..., 3)``, ``p`` is ``(..., 2)``.
+    """
+    x, p = _as(x, 3, "pose x"), _as(p, 2, "point p")
+    c, s = np.cos(x[..., 2]), np.sin(x[..., 2])
+    return np.stack(
+        [x[..., 0] + c * p[..., 0] - s * p[..., 1], x[..., 1] + s * p[..., 0] + c * p[..., 1]], -1
+    )
+
+
+def relative_point(x, m) -> np.ndarray:
+    """Tail-to-tail of a point: world point ``m`` in the frame of pose ``x`` (eq. 2.25).
+
+    This is the dissertation's perception model ``h`` for one landmark, and the same as
+    ``gtsam.Pose2.transformTo``.  ``x`` is ``(..., 3)``, ``m`` is ``(..., 2)``.
+    """
+    x, m = _as(x, 3, "pose x"), _as(m, 2, "point m")
+    c, s = np.cos(x[..., 2]), np.sin(x[..., 2])
+    dx, dy = m[..., 0] - x[..., 0], m[..., 1] - x[..., 1]
+    return np.stack([c * dx + s * dy, -s * dx + c * dy], -1)
+
+
+# ---------------------------------------------------------------------------- Jacobians
+
+
+def compound_jacobians(a, b) -> tuple[np.ndarray, np.ndarray]:
+    """``(grad1(+), grad2(+))`` of ``a (+) b``: derivatives with respect to ``a`` and to ``b``.
+
+    Each has shape ``(..., 3, 3)``.
+    """
+    a, b = _as(a, 3, "pose a"), _as(b, 3, "pose b")
+    c, s = np.cos(a[..., 2]), np.sin(a[..., 2])
+    shape = np.broadcast_shapes(a.shape, b.shape)[:-1]
+    J_a = np.zeros(shape + (3, 3))
+    J_a[..., 0, 0] = J_a[..., 1, 1] = J_a[..., 2, 2] = 1.0
+    J_a[..., 0, 2] = -s * b[..., 0] - c * b[..., 1]
+    J_a[..., 1, 2] = c * b[..., 0] - s * b[..., 1]
+    J_b = np.zeros(shape + (3, 3))
+    J_b[..., :2, :2] = rotation(a[..., 2])
+    J_b[..., 2, 2] = 1.0
+    return J_a, J_b
+
+
+def inverse_jacobian(a) -> np.ndarray:
+    """``grad(-)``: derivative of ``(-) a`` with respect to ``a``, shape ``(..., 3, 3)``."""
+    a = _as(a, 3, "pose a")
+    c, s = np.cos(a[..., 2]), np.sin(a[..., 2])
+    J = np.zeros(a.shape[:-1] + (3, 3))
+    J[..., 0, 0], J[..., 0, 1], J[..., 0, 2] = -c, -s, s * a[..., 0] - c * a[..., 1]
+    J[..., 1, 0], J[..., 1, 1], J[..., 1, 2] = s, -c, c * a[..., 0] + s * a[..., 1]
+    J[..., 2, 2] = -1.0
+    return J
+
+
+def tail_to_tail_jacobians(a, b) -> tuple[np.ndarray, np.ndarray]:
+    """Derivatives of ``(+)((-)a, b)`` with respect to ``a`` and ``b`` (the chain of eq. 2.10).
+
+    ``J_a = grad1(+)((-)a, b) @ grad(-)(a)`` and ``J_b = grad2(+)((-)a, b)``.
+    """
+    inv_a = inverse(a)
+    J1, J2 = compound_jacobians(inv_a, b)
+    return J1 @ inverse_jacobian(a), J2
+
+
+def compound_point_jacobians(x, p) -> tuple[np.ndarray, np.ndarray]:
+    """Derivatives of ``x (+) p`` w.r.t. the pose ``(..., 2, 3)`` and the point ``(..., 2, 2)``."""
+    x, p = _as(x, 3, "pose x"), _as(p, 2, "point p")
+    c, s = np.cos(x[..., 2]), np.sin(x[..., 2])
+    shape = np.broadcast_shapes(x.shape[:-1], p.shape[:-1])
+    J_x = np.zeros(shape + (2, 3))
+    J_x[..., 0, 0] = J_x[..., 1, 1] = 1.0
+    J_x[..., 0, 2] = -s * p[..., 0] - c * p[..., 1]
+    J_x[..., 1, 2] = c * p[..., 0] - s * p[..., 1]
+    J_p = np.broadcast_to(rotation(x[..., 2]), shape + (2, 2)).copy()
+    return J_x, J_p
+
+
+def relative_point_jacobians(x, m) -> tuple[np.ndarray, np.ndarray]:
+    """Derivatives of ``m`` in the frame of ``x``: w.r.t. the pose ``(..., 2, 3)``, ``m`` ``(..., 2, 2)``.
+
+    These are the blocks of the dissertation's ``grad h`` in (2.24) for one landmark.
+    """
+    z = relative_point(x, m)
+    x = _as(x, 3, "pose x")
+    c, s = np.cos(x[..., 2]), np.sin(x[..., 2])
+    shape = z.shape[:-1]
+    J_x = np.zeros(shape + (2, 3))
+    J_x[..., 0, 0], J_x[..., 0, 1], J_x[..., 0, 2] = -c, -s, z[..., 1]
+    J_x[..., 1, 0], J_x[..., 1, 1], J_x[..., 1, 2] = s, -c, -z[..., 0]
+    J_m = np.broadcast_to(np.swapaxes(rotation(x[..., 2]), -1, -2), shape + (2, 2)).copy()
+    return J_x, J_m
+
+
+# ------------------------------------------------------------------------ relationships
+
+
+@dataclass(frozen=True)
+class Relationship:
+    """A spatial relationship as a function of its stacked inputs, for propagation.
+
+    ``function(*inputs)`` and ``jacobians(*inputs)`` take one array per input;
+    ``input_dims`` gives their sizes; ``output_angles`` and ``input_angles`` index the
+    components that are angles (averaged on the circle, residuals wrapped).
+    """
+
+    name: str
+    function: Callable[..., np.ndarray]
+    jacobians: Callable[..., tuple[np.ndarray, ...]]
+    input_dims: tuple[int, ...]
+    output_dim: int
+    output_angles: tuple[int, ...]
+    input_angles: tuple[int, ...]
+
+    @property
+    def input_dim(self) -> int:
+        return sum(self.input_dims)
+
+    def split(self, stacked: np.ndarray) -> list[np.ndarray]:
+        """Cut a stacked input ``(..., input_dim)`` into the per-argument arrays."""
+        return np.split(stacked, np.cumsum(self.input_dims)[:-1], axis=-1)
+
+    def __call__(self, stacked) -> np.ndarray:
+        return self.function(*self.split(np.asarray(stacked, dtype=float)))
+
+    def jacobian(self, stacked) -> np.ndarray:
+        """Jacobian with respect to the stacked input, shape ``(..., output_dim, input_dim)``."""
+        return np.concatenate(self.jacobians(*self.split(np.asarray(stacked, dtype=float))), -1)
+
+
+COMPOUND = Relationship("compound", compound, compound_jacobians, (3, 3), 3, (2,), (2, 5))
+INVERSE = Relationship("inverse", inverse, lambda a: (inverse_jacobian(a),), (3,), 3, (2,), (2,))
+TAIL_TO_TAIL = Relationship(
+    "tail_to_tail", tail_to_tail, tail_to_tail_jacobians, (3, 3), 3, (2,), (2, 5)
+)
+COMPOUND_POINT = Relationship(
+    "compound_point", compound_point, compound_point_jacobians, (3, 2), 2, (), (2,)
+)
+RELATIVE_POINT = Relationship(
+    "relative_point", relative_point, relative_point_jacobians, (3, 2), 2, (), (2,)
+)
+RELATIONSHIPS = {
+    r.name: r for r in (COMPOUND, INVERSE, TAIL_TO_TAIL, COMPOUND_POINT, RELATIVE_POINT)
+}
+
+
+# -------------------------------------------------------------------------- propagation
+
+
+@dataclass(frozen=True)
+class Propagated:
+    """A Gaussian pushed through a relationship.
+
+    ``mean`` ``(d_out,)`` and ``cov`` ``(d_out, d_out)`` of the output; ``cross``
+    ``(d_out, d_in)`` is the covariance between the output and the stacked inputs, the
+    off-diagonal blocks of (2.10) and (2.19).
+    """
+
+    mean: np.ndarray
+    cov: np.ndarray
+    cross: np.ndarray
+    method: str
+
+
+def _resolve(relationship: Relationship | str) -> Relationship:
+    if isinstance(relationship, Relationship):
+        return relationship
+    try:
+        return RELATIONSHIPS[relationship]
+    except KeyError:
+        raise SpatialError(
+            f"unknown relationship {relationship!r}; choose from {sorted(RELATIONSHIPS)}"
+        ) from None
+
+
+def _check_gaussian(rel: Relationship, mean, cov) -> tuple[np.ndarray, np.ndarray]:
+    mean = np.asarray(mean, dtype=float)
+    cov = np.asarray(cov, dtype=float)
+    n = rel.input_dim
+    if mean.shape != (n,) or cov.shape != (n, n):
+        raise SpatialError(
+            f"{rel.name}: joint input mean must be ({n},) and covariance ({n}, {n}), "
+            f"got {mean.shape} and {cov.shape}"
+        )
+    if not (np.all(np.isfinite(mean)) and np.all(np.isfinite(cov))):
+        raise SpatialError(f"{rel.name}: input mean or covariance is not finite")
+    return mean, cov
+
+
+def _wrap_components(diff: np.ndarray, angles: tuple[int, ...]) -> np.ndarray:
+    if angles:
+        diff = diff.copy()
+        diff[..., list(angles)] = wrap_angle(diff[..., list(angles)])
+    return diff
+
+
+def _weighted_mean(points: np.ndarray, weights: np.ndarray, angles: tuple[int, ...]) -> np.ndarray:
+    mean = weights @ points
+    for i in angles:  # angles are averaged on the circle
+        mean[i] = np.arctan2(weights @ np.sin(points[:, i]), weights @ np.cos(points[:, i]))
+    return mean
+
+
+def propagate_first_order(relationship: Relationship | str, mean, cov) -> Propagated:
+    """First-order (linearized) propagation, eqs. (2.9)-(2.10): ``J Sigma J^T`` and ``J Sigma``.
+
+    ``mean`` ``(d_in,)`` and ``cov`` ``(d_in, d_in)`` are the joint Gaussian over the stacked
+    inputs (cross-covariances between the inputs included).
+    """
+    rel = _resolve(relationship)
+    mean, cov = _check_gaussian(rel, mean, cov)
+    J = rel.jacobian(mean)
+    cross = J @ cov
+    out_cov = cross @ J.T
+    return Propagated(rel(mean), 0.5 * (out_cov + out_cov.T), cross, "first-order")
+
+
+def propagate_unscented(
+    relationship: Relationship | str,
+    mean,
+    cov,
+    alpha: float = 1.0,
+    beta: float = 2.0,
+    kappa: float = 0.0,
+) -> Propagated:
+    """Scaled unscented transform (Julier 2002; Wan & van der Merwe 2000).
+
+    With ``n = d_in`` and ``lambda = alpha**2 (n + kappa) - n`` the ``2n + 1`` sigma points are
+    the mean and ``mean +- columns of chol((n + lambda) Sigma)``; mean weights
+    ``W0 = lambda / (n + lambda)``, ``Wi = 1 / (2 (n + lambda))``; the covariance weight of the
+    centre point adds ``1 - alpha**2 + beta``.
+
+    Defaults ``alpha = 1``, ``beta = 2`` (optimal for Gaussian inputs), ``kappa = 0`` put the
+    sigma points at ``+- sqrt(n)`` standard deviations, where they feel the curvature of the
+    trigonometric terms; a tiny ``alpha`` (such as 1e-3) shrinks the transform towards a
+    second-order expansion at the mean.  Angle outputs are averaged on the circle.
+    """
+    rel = _resolve(relationship)
+    mean, cov = _check_gaussian(rel, mean, cov)
+    n = rel.input_dim
+    lam = alpha**2 * (n + kappa) - n
+    if n + lam <= 0:
+        raise SpatialError(f"unscented transform needs alpha**2 (n + kappa) > 0, got {n + lam}")
+    # A symmetric square root tolerates a singular (PSD) covariance, unlike Cholesky.
+    w, V = np.linalg.eigh((n + lam) * cov)
+    root = V * np.sqrt(np.clip(w, 0.0, None))
+    sigma = np.vstack([mean, mean + root.T, mean - root.T])
+    wm = np.full(2 * n + 1, 1.0 / (2.0 * (n + lam)))
+    wm[0] = lam / (n + lam)
+    wc = wm.copy()
+    wc[0] += 1.0 - alpha**2 + beta
+    ys = rel(sigma)
+    y_mean = _weighted_mean(ys, wm, rel.output_angles)
+    dy = _wrap_components(ys - y_mean, rel.output_angles)
+    dx = sigma - mean
+    out_cov = (wc[:, None] * dy).T @ dy
+    cross = (wc[:, None] * dy).T @ dx
+    return Propagated(y_mean, 0.5 * (out_cov + out_cov.T), cross, "unscented")
+
+
+def propagate_monte_carlo(
+    relationship: Relationship | str,
+    mean,
+    cov,
+    samples: int = 100_000,
+    rng: np.random.Generator | int | None = None,
+) -> Propagated:
+    """Reference propagation by sampling ``samples`` inputs from ``N(mean, cov)``.
+
+    Output angles are averaged on the circle and their residuals wrapped.
+    """
+    rel = _resolve(relationship)
+    mean, cov = _check_gaussian(rel, mean, cov)
+    rng = np.random.default_rng(rng)
+    xs = rng.multivariate_normal(mean, cov, size=samples, method="eigh")
+    ys = rel(xs)
+    w = np.full(samples, 1.0 / samples)
+    y_mean = _weighted_mean(ys, w, rel.output_angles)
+    dy = _wrap_components(ys - y_mean, rel.output_angles)
+    dx = xs - xs.mean(axis=0)
+    out_cov = dy.T @ dy / (samples - 1)
+    cross = dy.T @ dx / (samples - 1)
+    return Propagated(y_mean, 0.5 * (out_cov + out_cov.T), cross, "monte-carlo")
+
+
+_METHODS = {
+    "first-order": propagate_first_order,
+    "unscented": propagate_unscented,
+    "monte-carlo": propagate_monte_carlo,
+}
+
+
+def propagate(relationship: Relationship | str, mean, cov, method: str = "first-order", **options):
+    """Propagate a joint Gaussian through a relationship by ``method``.
+
+    ``method`` is ``"first-order"``, ``"unscented"`` or ``"monte-carlo"``; ``options`` go to
+    the chosen function.
+    """
+    try:
+        fn = _METHODS[method]
+    except KeyError:
+        raise SpatialError(
+            f"unknown propagation method {method!r}; choose from {list(_METHODS)}"
+        ) from None
+    return fn(relationship, mean, cov, **options)
