@@ -214,7 +214,7 @@ def compound_point_jacobians(x, p) -> tuple[np.ndarray, np.ndarray]:
 
 
 def relative_point_jacobians(x, m) -> tuple[np.ndarray, np.ndarray]:
-    """Derivatives of ``m`` in the frame of ``x``: w.r.t. the pose ``(..., 2, 3)``, ``m`` ``(..., 2, 2)``.
+    """Derivatives of ``m`` seen from ``x``, w.r.t. pose ``(..., 2, 3)`` and ``m`` ``(..., 2, 2)``.
 
     These are the blocks of the dissertation's ``grad h`` in (2.24) for one landmark.
     """
