@@ -357,24 +357,27 @@ def propagate_unscented(
     mean,
     cov,
     alpha: float = 1.0,
-    beta: float = 2.0,
-    kappa: float = 0.0,
+    beta: float = 0.0,
+    kappa: float | None = None,
 ) -> Propagated:
     """Scaled unscented transform (Julier 2002; Wan & van der Merwe 2000).
 
     With ``n = d_in`` and ``lambda = alpha**2 (n + kappa) - n`` the ``2n + 1`` sigma points are
-    the mean and ``mean +- columns of chol((n + lambda) Sigma)``; mean weights
+    the mean and ``mean +- columns of sqrt((n + lambda) Sigma)``; mean weights
     ``W0 = lambda / (n + lambda)``, ``Wi = 1 / (2 (n + lambda))``; the covariance weight of the
     centre point adds ``1 - alpha**2 + beta``.
 
-    Defaults ``alpha = 1``, ``beta = 2`` (optimal for Gaussian inputs), ``kappa = 0`` put the
-    sigma points at ``+- sqrt(n)`` standard deviations, where they feel the curvature of the
-    trigonometric terms; a tiny ``alpha`` (such as 1e-3) shrinks the transform towards a
-    second-order expansion at the mean.  Angle outputs are averaged on the circle.
+    Defaults: ``alpha = 1``, ``beta = 0`` and ``kappa = 3 - n`` (``kappa=None``), Julier's choice
+    for Gaussian inputs: ``n + kappa = 3`` puts the sigma points at ``+- sqrt(3)`` standard
+    deviations, which matches the Gaussian's fourth moment along every axis.  (The often quoted
+    ``beta = 2`` adds twice the outer product of the centre point's offset from the mean; when
+    a large heading variance shifts the mean, that inflates the covariance.)  Angle outputs are
+    averaged on the circle.
     """
     rel = _resolve(relationship)
     mean, cov = _check_gaussian(rel, mean, cov)
     n = rel.input_dim
+    kappa = 3.0 - n if kappa is None else kappa
     lam = alpha**2 * (n + kappa) - n
     if n + lam <= 0:
         raise SpatialError(f"unscented transform needs alpha**2 (n + kappa) > 0, got {n + lam}")
