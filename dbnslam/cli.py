@@ -34,8 +34,16 @@ def cmd_datasets(args: argparse.Namespace) -> int:
     return 0
 
 
+class _Parser(argparse.ArgumentParser):
+    """Argument errors as one line and exit code 1, like every other error of the command."""
+
+    def error(self, message: str):
+        print(f"{self.prog}: error: {message}", file=sys.stderr)
+        sys.exit(1)
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = _Parser(
         prog="dbnslam",
         description="EKF-SLAM (Wang 2004, sec. 2.2) beside a GTSAM smoother of the same DBN.",
     )

@@ -90,8 +90,9 @@ def check_covariances(path: Path, stack: np.ndarray, linenos: list[int], tag: st
 
 
 def format_floats(values) -> str:
-    """Shortest text that reads back to the same doubles."""
-    return " ".join(repr(float(v)) for v in values)
+    """Shortest text that reads back to the same doubles (``0`` rather than ``0.0``)."""
+    texts = (repr(float(v)) for v in values)
+    return " ".join(t[:-2] if t.endswith(".0") else t for t in texts)
 
 
 def atomic_write_text(path: str | os.PathLike, text: str) -> Path:

@@ -1,0 +1,55 @@
+"""The command line: the datasets table, the version, one-line errors with exit code 1."""
+
+from __future__ import annotations
+
+import shutil
+import subprocess
+import sys
+
+import pytest
+
+import dbnslam
+from dbnslam import cli, datasets
+
+
+def test_datasets_lists_every_dataset_with_victoria_park_counts(capsys):
+    assert cli.main(["datasets"]) == 0
+    out = capsys.readouterr().out
+    for name in datasets.available():
+        assert name in out
+    vp = next(line for line in out.splitlines() if line.startswith("victoria-park "))
+    assert vp.split()[1:4] == ["6969", "151", "3640"]
+
+
+def test_version(capsys):
+    with pytest.raises(SystemExit) as info:
+        cli.main(["--version"])
+    assert info.value.code == 0
+    assert capsys.readouterr().out.strip() == f"dbnslam {dbnslam.__version__}"
+
+
+def test_library_errors_become_one_line_and_exit_code_1(monkeypatch, capsys):
+    def broken(name):
+        raise datasets.DatasetError("x.txt:3: ODOMETRY: field dx is 'a', expected a number")
+
+    monkeypatch.setattr(datasets, "load", broken)
+    assert cli.main(["datasets"]) == 1
+    err = capsys.readouterr().err
+    assert err == "dbnslam: error: x.txt:3: ODOMETRY: field dx is 'a', expected a number\n"
+
+
+def test_bad_arguments_exit_non_zero(capsys):
+    with pytest.raises(SystemExit) as info:
+        cli.main(["frobnicate"])
+    assert info.value.code == 1
+    err = capsys.readouterr().err
+    assert err.startswith("dbnslam: error: argument COMMAND: invalid choice: 'frobnicate'")
+    assert err.count("\n") == 1
+    assert cli.main([]) == 1  # no command: help and a failing exit code
+
+
+def test_installed_console_script_runs():
+    exe = shutil.which("dbnslam")
+    cmd = [exe, "--version"] if exe else [sys.executable, "-m", "dbnslam", "--version"]
+    out = subprocess.run(cmd, capture_output=True, text=True, check=True)
+    assert out.stdout.startswith("dbnslam ")
