@@ -8,8 +8,8 @@ from __future__ import annotations
 
 from importlib.metadata import PackageNotFoundError, version
 
-from . import datasets, models, spatial
-from .errors import DatasetError, DbnslamError, ModelError, SpatialError
+from . import datasets, ekf, models, spatial
+from .errors import DatasetError, DbnslamError, EKFError, GraphError, ModelError, SpatialError
 
 try:
     __version__ = version("dbnslam")
@@ -19,10 +19,13 @@ except PackageNotFoundError:  # running from a source tree that is not installed
 __all__ = [
     "DatasetError",
     "DbnslamError",
+    "EKFError",
+    "GraphError",
     "ModelError",
     "SpatialError",
     "__version__",
     "datasets",
+    "ekf",
     "models",
     "spatial",
 ]

@@ -21,3 +21,11 @@ class ModelError(DbnslamError, ValueError):
 
 class DatasetError(DbnslamError, ValueError):
     """A dataset that is malformed; the message names the file and line when there is one."""
+
+
+class EKFError(DbnslamError, RuntimeError):
+    """The EKF cannot go on: the message names the step and, where there is one, the landmark."""
+
+
+class GraphError(DbnslamError, RuntimeError):
+    """The factor graph cannot be built or solved: the message names the variable."""

@@ -76,8 +76,11 @@ def _as(vec, dim: int, what: str) -> np.ndarray:
 
 def rotation(theta) -> np.ndarray:
     """Rotation matrices ``R(theta)``, shape ``(..., 2, 2)``, rotating robot into world frame."""
+    theta = np.asarray(theta, dtype=float)
     c, s = np.cos(theta), np.sin(theta)
-    return np.stack([np.stack([c, -s], -1), np.stack([s, c], -1)], -2)
+    R = np.empty(theta.shape + (2, 2))
+    R[..., 0, 0], R[..., 0, 1], R[..., 1, 0], R[..., 1, 1] = c, -s, s, c
+    return R
 
 
 def global_from_tangent_jacobian(theta) -> np.ndarray:
@@ -105,28 +108,22 @@ def compound(a, b) -> np.ndarray:
     """
     a, b = _as(a, 3, "pose a"), _as(b, 3, "pose b")
     c, s = np.cos(a[..., 2]), np.sin(a[..., 2])
-    return np.stack(
-        [
-            a[..., 0] + c * b[..., 0] - s * b[..., 1],
-            a[..., 1] + s * b[..., 0] + c * b[..., 1],
-            wrap_angle(a[..., 2] + b[..., 2]),
-        ],
-        -1,
-    )
+    out = np.empty(np.broadcast_shapes(a.shape, b.shape))
+    out[..., 0] = a[..., 0] + c * b[..., 0] - s * b[..., 1]
+    out[..., 1] = a[..., 1] + s * b[..., 0] + c * b[..., 1]
+    out[..., 2] = wrap_angle(a[..., 2] + b[..., 2])
+    return out
 
 
 def inverse(a) -> np.ndarray:
     """Inverse ``(-) a``: the parent frame seen from ``a`` (``gtsam.Pose2.inverse``)."""
     a = _as(a, 3, "pose a")
     c, s = np.cos(a[..., 2]), np.sin(a[..., 2])
-    return np.stack(
-        [
-            -c * a[..., 0] - s * a[..., 1],
-            s * a[..., 0] - c * a[..., 1],
-            wrap_angle(-a[..., 2]),
-        ],
-        -1,
-    )
+    out = np.empty(a.shape)
+    out[..., 0] = -c * a[..., 0] - s * a[..., 1]
+    out[..., 1] = s * a[..., 0] - c * a[..., 1]
+    out[..., 2] = wrap_angle(-a[..., 2])
+    return out
 
 
 def tail_to_tail(a, b) -> np.ndarray:
@@ -141,9 +138,10 @@ def compound_point(x, p) -> np.ndarray:
     """
     x, p = _as(x, 3, "pose x"), _as(p, 2, "point p")
     c, s = np.cos(x[..., 2]), np.sin(x[..., 2])
-    return np.stack(
-        [x[..., 0] + c * p[..., 0] - s * p[..., 1], x[..., 1] + s * p[..., 0] + c * p[..., 1]], -1
-    )
+    out = np.empty(np.broadcast_shapes(x.shape[:-1], p.shape[:-1]) + (2,))
+    out[..., 0] = x[..., 0] + c * p[..., 0] - s * p[..., 1]
+    out[..., 1] = x[..., 1] + s * p[..., 0] + c * p[..., 1]
+    return out
 
 
 def relative_point(x, m) -> np.ndarray:
@@ -155,7 +153,10 @@ def relative_point(x, m) -> np.ndarray:
     x, m = _as(x, 3, "pose x"), _as(m, 2, "point m")
     c, s = np.cos(x[..., 2]), np.sin(x[..., 2])
     dx, dy = m[..., 0] - x[..., 0], m[..., 1] - x[..., 1]
-    return np.stack([c * dx + s * dy, -s * dx + c * dy], -1)
+    out = np.empty(np.broadcast_shapes(x.shape[:-1], m.shape[:-1]) + (2,))
+    out[..., 0] = c * dx + s * dy
+    out[..., 1] = -s * dx + c * dy
+    return out
 
 
 # ---------------------------------------------------------------------------- Jacobians

@@ -21,7 +21,11 @@ def vp():
 
 def test_victoria_park_sizes_and_ids(vp):
     assert (vp.num_poses, vp.num_steps, vp.num_measurements, vp.num_landmarks) == (
-        6969, 6968, 3640, 151)
+        6969,
+        6968,
+        3640,
+        151,
+    )
     assert vp.sensor == "relative-position" and vp.truth is None and vp.known_association
     # the file's ids are kept: pose 4 is followed by pose 6 because 5 is a landmark
     assert list(vp.pose_ids[:6]) == [0, 1, 2, 3, 4, 6]
@@ -59,8 +63,15 @@ def test_city_trees_landmark_ids_have_their_own_number_space():
 
 def test_available_names_and_aliases():
     names = datasets.available()
-    for n in ("dissertation", "loop", "esde", "grid", "victoria-park", "victoria-park-1k",
-              "city-trees-1k"):
+    for n in (
+        "dissertation",
+        "loop",
+        "esde",
+        "grid",
+        "victoria-park",
+        "victoria-park-1k",
+        "city-trees-1k",
+    ):
         assert n in names
     assert datasets.load("sim-loop").num_poses == datasets.load("loop").num_poses
     with pytest.raises(DatasetError, match="unknown dataset 'nope'; available: dissertation"):
@@ -73,8 +84,16 @@ def test_available_names_and_aliases():
 
 
 def _same(a, b):
-    for f in ("odometry", "odometry_cov", "measurement_step", "measurement_value",
-              "measurement_cov", "measurement_landmark", "pose_ids", "prior_mean"):
+    for f in (
+        "odometry",
+        "odometry_cov",
+        "measurement_step",
+        "measurement_value",
+        "measurement_cov",
+        "measurement_landmark",
+        "pose_ids",
+        "prior_mean",
+    ):
         assert np.allclose(getattr(a, f), getattr(b, f), rtol=1e-12, atol=1e-15), f
 
 
@@ -126,27 +145,54 @@ def _corrupt(src: Path, tmp_path: Path, lineno: int, new_line: str) -> Path:
 
 
 VP_CASES = [  # (line, replacement, expected message); line 1 is ODOMETRY 0 1, line 5 LANDMARK 4 5
-    (1, "ODOMETRY 0 1 0.000985144 -3.63222e-10 -1.54136e-06 0.0001 0 0 4e-06 0",
-     "ODOMETRY expects 11 fields"),
-    (1, "ODOMETRY 0 1 abc -3.63222e-10 -1.54136e-06 0.0001 0 0 4e-06 0 4e-06",
-     "field dx is 'abc', expected a number"),
-    (1, "ODOMETRY 0 1 nan -3.63222e-10 -1.54136e-06 0.0001 0 0 4e-06 0 4e-06",
-     "field dx is nan, expected a finite number"),
+    (
+        1,
+        "ODOMETRY 0 1 0.000985144 -3.63222e-10 -1.54136e-06 0.0001 0 0 4e-06 0",
+        "ODOMETRY expects 11 fields",
+    ),
+    (
+        1,
+        "ODOMETRY 0 1 abc -3.63222e-10 -1.54136e-06 0.0001 0 0 4e-06 0 4e-06",
+        "field dx is 'abc', expected a number",
+    ),
+    (
+        1,
+        "ODOMETRY 0 1 nan -3.63222e-10 -1.54136e-06 0.0001 0 0 4e-06 0 4e-06",
+        "field dx is nan, expected a finite number",
+    ),
     (5, "LANDMARK 4 5 11.5387 -3.2007 inf 0 0.4", "field cxx is inf, expected a finite number"),
-    (5, "LANDMARK 4 5 11.5387 -3.2007 -0.4 0 0.4",
-     "LANDMARK: covariance is not positive semi-definite"),
-    (1, "ODOMETRY 0 1 0.000985144 -3.63222e-10 -1.54136e-06 0.0001 1 0 4e-06 0 4e-06",
-     "ODOMETRY: covariance is not positive semi-definite"),
+    (
+        5,
+        "LANDMARK 4 5 11.5387 -3.2007 -0.4 0 0.4",
+        "LANDMARK: covariance is not positive semi-definite",
+    ),
+    (
+        1,
+        "ODOMETRY 0 1 0.000985144 -3.63222e-10 -1.54136e-06 0.0001 1 0 4e-06 0 4e-06",
+        "ODOMETRY: covariance is not positive semi-definite",
+    ),
     (5, "LANDMARK 99999 5 11.5387 -3.2007 0.4 0 0.4", "sighting from pose 99999, which does not"),
-    (6, "ODOMETRY 4 5 0.08819 -4.08686e-06 -0.000112047 0.0001 0 0 4e-06 0 4e-06",
-     "pose id 5 is used already"),
-    (2, "ODOMETRY 1 0 0.00492658 -1.35875e-08 -6.57618e-06 0.0001 0 0 4e-06 0 4e-06",
-     "pose id 0 is used already"),
+    (
+        6,
+        "ODOMETRY 4 5 0.08819 -4.08686e-06 -0.000112047 0.0001 0 0 4e-06 0 4e-06",
+        "pose id 5 is used already",
+    ),
+    (
+        2,
+        "ODOMETRY 1 0 0.00492658 -1.35875e-08 -6.57618e-06 0.0001 0 0 4e-06 0 4e-06",
+        "pose id 0 is used already",
+    ),
     (5, "LANDMARK 4 3 11.5387 -3.2007 0.4 0 0.4", "landmark id 3 is a pose id"),
-    (3, "ODOMETRI 2 3 0.0265992 -4.82655e-07 -4.12159e-05 0.0001 0 0 4e-06 0 4e-06",
-     "unknown tag 'ODOMETRI'"),
-    (7, "ODOMETRY 3 7 0.136021 -7.5832e-06 -0.000118978 0.0001 0 0 4e-06 0 4e-06",
-     "starts at pose 3, but the last pose is 6"),
+    (
+        3,
+        "ODOMETRI 2 3 0.0265992 -4.82655e-07 -4.12159e-05 0.0001 0 0 4e-06 0 4e-06",
+        "unknown tag 'ODOMETRI'",
+    ),
+    (
+        7,
+        "ODOMETRY 3 7 0.136021 -7.5832e-06 -0.000118978 0.0001 0 0 4e-06 0 4e-06",
+        "starts at pose 3, but the last pose is 6",
+    ),
     (5, "LANDMARK 4 -5 11.5387 -3.2007 0.4 0 0.4", "expected a non-negative id"),
 ]
 
@@ -171,17 +217,32 @@ def test_sighting_twice_from_one_pose(tmp_path):
 
 
 G2O_CASES = [  # line 1 is EDGE_SE2 0 1 ...; line 5 is EDGE_SE2 4 6
-    (1, "EDGE_SE2 0 1 0.000985144 -3.63222e-10 -1.54136e-06 100 0 0 500 0",
-     "EDGE_SE2 expects 11 fields"),
+    (
+        1,
+        "EDGE_SE2 0 1 0.000985144 -3.63222e-10 -1.54136e-06 100 0 0 500 0",
+        "EDGE_SE2 expects 11 fields",
+    ),
     (1, "EDGE_SE2 0 1 0.000985144 x -1.54136e-06 100 0 0 500 0 500", "field dy is 'x'"),
-    (1, "EDGE_SE2 0 1 0.000985144 -3.63222e-10 -1.54136e-06 100 0 0 500 0 -inf",
-     "field Itt is -inf, expected a finite number"),
-    (1, "EDGE_SE2 0 1 0.000985144 -3.63222e-10 -1.54136e-06 0 0 0 500 0 500",
-     "sqrt-information matrix is not positive definite"),
-    (5, "EDGE_SE2 2 6 0.08819 -4.08686e-06 -0.000112047 100 0 0 500 0 500",
-     "does not extend the odometry chain at pose 4 (loop closures"),
-    (5, "EDGE_SE2 4 3 0.08819 -4.08686e-06 -0.000112047 100 0 0 500 0 500",
-     "pose id 3 is used already"),
+    (
+        1,
+        "EDGE_SE2 0 1 0.000985144 -3.63222e-10 -1.54136e-06 100 0 0 500 0 -inf",
+        "field Itt is -inf, expected a finite number",
+    ),
+    (
+        1,
+        "EDGE_SE2 0 1 0.000985144 -3.63222e-10 -1.54136e-06 0 0 0 500 0 500",
+        "sqrt-information matrix is not positive definite",
+    ),
+    (
+        5,
+        "EDGE_SE2 2 6 0.08819 -4.08686e-06 -0.000112047 100 0 0 500 0 500",
+        "does not extend the odometry chain at pose 4 (loop closures",
+    ),
+    (
+        5,
+        "EDGE_SE2 4 3 0.08819 -4.08686e-06 -0.000112047 100 0 0 500 0 500",
+        "pose id 3 is used already",
+    ),
     (5, "VERTEX_SE3 4 6 0 0 0", "unknown tag 'VERTEX_SE3'"),
 ]
 

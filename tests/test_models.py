@@ -134,10 +134,12 @@ def test_odometry_conversion_by_monte_carlo_through_gtsam():
     rng = np.random.default_rng(3)
     u = np.array([0.8, 0.1, 2.0])  # a large turn, so R(dtheta) matters
     Q = np.diag([1e-4, 4e-4, 1e-4])
-    xi = np.array([
-        gtsam.Pose2.Logmap(_pose(u).between(_pose(u + v)))
-        for v in models.sample_gaussian(Q, rng, size=20_000)
-    ])
+    xi = np.array(
+        [
+            gtsam.Pose2.Logmap(_pose(u).between(_pose(u + v)))
+            for v in models.sample_gaussian(Q, rng, size=20_000)
+        ]
+    )
     expected = models.odometry_cov_to_tangent(u, Q)
     assert np.allclose(np.cov(xi.T), expected, atol=2e-5)
     assert not np.allclose(expected, Q, atol=2e-5)  # the conversion is not the identity here

@@ -89,8 +89,9 @@ def test_loop_closes_and_grid_scales():
 
 
 def test_field_of_view_and_range_limits():
-    data = datasets.simulate("loop", noise=False, sensor="range-bearing", fov=math.pi / 2,
-                             max_range=6.0)
+    data = datasets.simulate(
+        "loop", noise=False, sensor="range-bearing", fov=math.pi / 2, max_range=6.0
+    )
     bearing, rng = data.measurement_value.T
     assert np.all(np.abs(bearing) <= math.pi / 4 + 1e-12) and np.all(rng <= 6.0)
 

@@ -143,8 +143,12 @@ def test_point_jacobians_against_central_differences(x, m):
 @given(pose, pose)
 def test_named_jacobians_differentiate_what_they_say(a, b):
     J_a, J_b = spatial.compound_jacobians(a, b)  # grad1(+) and grad2(+)
-    assert np.allclose(J_a, central_difference(lambda v: spatial.compound(v, b), a, (2,)), atol=1e-5)
-    assert np.allclose(J_b, central_difference(lambda v: spatial.compound(a, v), b, (2,)), atol=1e-5)
+    assert np.allclose(
+        J_a, central_difference(lambda v: spatial.compound(v, b), a, (2,)), atol=1e-5
+    )
+    assert np.allclose(
+        J_b, central_difference(lambda v: spatial.compound(a, v), b, (2,)), atol=1e-5
+    )
     # the chained tail-to-tail Jacobian of eq. 2.10: grad1(+)((-)a, b) grad(-)(a)
     J1, _ = spatial.compound_jacobians(spatial.inverse(a), b)
     assert np.allclose(spatial.tail_to_tail_jacobians(a, b)[0], J1 @ spatial.inverse_jacobian(a))
@@ -167,7 +171,9 @@ def test_first_order_is_eq_2_10_with_its_cross_covariances():
     Saa = np.diag([0.04, 0.09, 0.01])
     Sbb = np.diag([0.01, 0.02, 0.005])
     Sab = np.array([[0.01, 0.0, 0.0], [0.0, 0.005, 0.0], [0.0, 0.0, 0.001]])
-    out = spatial.propagate_first_order("tail_to_tail", np.concatenate([a, b]), _joint(Saa, Sbb, Sab))
+    out = spatial.propagate_first_order(
+        "tail_to_tail", np.concatenate([a, b]), _joint(Saa, Sbb, Sab)
+    )
     # (2.10) written out: grad(+) [[grad(-) Saa grad(-)^T, grad(-) Sab], [., Sbb]] grad(+)^T
     Ji = spatial.inverse_jacobian(a)
     J1, J2 = spatial.compound_jacobians(spatial.inverse(a), b)
@@ -204,8 +210,10 @@ def test_unscented_beats_first_order_under_large_heading_variance():
     mc = spatial.propagate_monte_carlo("compound_point", mean, cov, samples=400_000, rng=11)
     # the Monte Carlo reference is itself right: E[x] = 5 cos(0.3) exp(-0.32) by hand
     assert mc.mean[0] == pytest.approx(5 * math.cos(0.3) * math.exp(-0.32), abs=0.02)
-    err = {k: (np.linalg.norm(p.mean - mc.mean), np.linalg.norm(p.cov - mc.cov))
-           for k, p in (("first-order", fo), ("unscented", ut))}
+    err = {
+        k: (np.linalg.norm(p.mean - mc.mean), np.linalg.norm(p.cov - mc.cov))
+        for k, p in (("first-order", fo), ("unscented", ut))
+    }
     assert err["unscented"][0] < 0.5 * err["first-order"][0]
     assert err["unscented"][1] < 0.5 * err["first-order"][1]
 

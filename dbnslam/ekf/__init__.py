@@ -1,0 +1,52 @@
+"""The EKF-SLAM of Wang (2004) sec. 2.2, stage by stage.
+
+>>> import dbnslam as ds
+>>> result = ds.ekf.run(ds.datasets.load("dissertation"))
+>>> result.final.cov.shape
+(7, 7)
+
+Stages (each changes the state in place and returns what it computed): :func:`initialize`
+(eqs. 2.16-2.19), :func:`predict` (2.20-2.22), :func:`associate` and :func:`update`
+(2.23-2.29).  :func:`run` applies them over a dataset.
+"""
+
+from ..errors import EKFError
+from .association import (
+    ASSOCIATION_METHODS,
+    AssociationRecord,
+    associate,
+    individual_compatibility,
+)
+from .result import EKFResult
+from .run import run
+from .stages import (
+    COVARIANCE_FORMS,
+    PROPAGATIONS,
+    Initialization,
+    Prediction,
+    Update,
+    initialize,
+    predict,
+    update,
+)
+from .state import ROBOT, EKFState
+
+__all__ = [
+    "ASSOCIATION_METHODS",
+    "COVARIANCE_FORMS",
+    "PROPAGATIONS",
+    "ROBOT",
+    "AssociationRecord",
+    "EKFError",
+    "EKFResult",
+    "EKFState",
+    "Initialization",
+    "Prediction",
+    "Update",
+    "associate",
+    "individual_compatibility",
+    "initialize",
+    "predict",
+    "run",
+    "update",
+]

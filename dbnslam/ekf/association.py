@@ -1,0 +1,250 @@
+"""Data association, the third stage (Wang 2004, sec. 2.2, fig. 2.10-2.11).
+
+Measurement ``z_i`` and landmark ``m_j`` are *individually compatible* when the squared
+Mahalanobis distance of their innovation, ``d2 = nu^T S^-1 nu`` with
+``S = H_x P_rr H_x^T + H_x P_rm H_m^T + H_m P_mr H_x^T + H_m P_mm H_m^T + R``, lies below the
+chi-square quantile of 2 degrees of freedom at ``gate`` confidence.  Methods:
+
+``"known"``
+    the dataset's landmark ids; an id not in the state starts a landmark.
+``"nn"``
+    nearest neighbour: each measurement takes its individually compatible landmark of smallest
+    ``d2``, greedily in order of ``d2`` so that no landmark is taken twice.
+``"jcbb"``
+    joint compatibility branch and bound (Neira & Tardos 2001): the largest set of pairings
+    that are *jointly* compatible (joint ``d2`` below the chi-square quantile of ``2 x pairs``
+    degrees of freedom), ties broken by the smaller joint ``d2``.
+
+A measurement left unpaired starts a new landmark when its smallest ``d2`` to every landmark
+exceeds the quantile at ``new_landmark`` confidence; between the two thresholds it is ambiguous
+and rejected (not used).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy import linalg, stats
+
+from .. import models
+from ..errors import EKFError
+from .stages import measurement_jacobian
+from .state import ROBOT, EKFState
+
+__all__ = [
+    "ASSOCIATION_METHODS",
+    "AssociationRecord",
+    "associate",
+    "individual_compatibility",
+    "pair_compatibility",
+]
+
+ASSOCIATION_METHODS = ("known", "nn", "jcbb")
+
+
+@dataclass(frozen=True)
+class AssociationRecord:
+    """The decision for one measurement: ``decision`` is ``"known"``, ``"matched"`` (paired by
+    gating), ``"new"`` (starts landmark ``landmark``) or ``"rejected"``; ``d2`` is the squared
+    Mahalanobis distance to the chosen (or nearest) landmark, NaN when there is none."""
+
+    step: int
+    measurement: int
+    landmark: int | None
+    d2: float
+    decision: str
+
+
+def _predicted_blocks(state: EKFState, sensor: models.Sensor, columns: np.ndarray):
+    """Predicted measurements ``(c, 2)`` and ``grad h P grad h^T`` ``(c, 2, 2)`` of the
+    landmarks in state columns ``columns`` (indices into the landmark order)."""
+    x, P = state.mean, state.cov
+    x_r = x[ROBOT]
+    rows = 3 + 2 * columns[:, None] + np.arange(2)  # (c, 2)
+    m = x[rows]
+    z_hat = sensor.predict(x_r, m)
+    H_x, H_m = sensor.jacobians(x_r, m)
+    P_rm = P[ROBOT][:, rows].transpose(1, 0, 2)  # (c, 3, 2)
+    P_mm = P[rows[:, :, None], rows[:, None, :]]  # (c, 2, 2) diagonal blocks
+    H_mT = np.swapaxes(H_m, 1, 2)
+    cross = H_x @ P_rm @ H_mT
+    S0 = H_x @ P[ROBOT, ROBOT] @ np.swapaxes(H_x, 1, 2) + cross + np.swapaxes(cross, 1, 2)
+    return z_hat, S0 + H_m @ P_mm @ H_mT
+
+
+def _mahalanobis2(nu: np.ndarray, S: np.ndarray) -> np.ndarray:
+    """``nu^T S^-1 nu`` for stacks of 2-vectors and 2 x 2 matrices (inf where S is singular)."""
+    a, b, d = S[..., 0, 0], S[..., 0, 1], S[..., 1, 1]
+    det = a * d - b * b
+    with np.errstate(divide="ignore", invalid="ignore"):
+        d2 = (d * nu[..., 0] ** 2 - 2 * b * nu[..., 0] * nu[..., 1] + a * nu[..., 1] ** 2) / det
+    return np.where(det > 0, d2, np.inf)
+
+
+def individual_compatibility(state: EKFState, sensor: models.Sensor, z, R) -> np.ndarray:
+    """``(p, L)`` squared Mahalanobis distances of every measurement to every landmark.
+
+    ``z`` is ``(p, 2)``, ``R`` ``(p, 2, 2)``; columns follow the state's landmark order.
+    ``O(p L)``: only the robot block, the robot-landmark blocks and the landmark diagonal blocks
+    of ``P`` are read.
+    """
+    z = np.asarray(z, dtype=float).reshape(-1, 2)
+    if state.num_landmarks == 0:
+        return np.empty((len(z), 0))
+    z_hat, S0 = _predicted_blocks(state, sensor, np.arange(state.num_landmarks))
+    S = S0[None] + np.asarray(R, dtype=float).reshape(-1, 1, 2, 2)  # (p, L, 2, 2)
+    nu = sensor.residual(z[:, None, :], z_hat[None, :, :])  # (p, L, 2)
+    return _mahalanobis2(nu, S)
+
+
+def pair_compatibility(state: EKFState, sensor: models.Sensor, z, R, landmarks) -> np.ndarray:
+    """``(p,)`` squared Mahalanobis distance of measurement ``i`` to landmark ``landmarks[i]``."""
+    z = np.asarray(z, dtype=float).reshape(-1, 2)
+    cols = np.array([state.landmark_ids.index(j) for j in landmarks], dtype=int)
+    if cols.size == 0:
+        return np.empty(0)
+    z_hat, S0 = _predicted_blocks(state, sensor, cols)
+    return _mahalanobis2(sensor.residual(z, z_hat), S0 + np.asarray(R, dtype=float))
+
+
+def _joint_d2(state, sensor, z, R, pairs) -> float:
+    """Joint squared Mahalanobis distance of the pairings ``[(measurement, landmark id)]``."""
+    i = [p[0] for p in pairs]
+    z_hat, cols, H = measurement_jacobian(state, sensor, [p[1] for p in pairs])
+    nu = sensor.residual(z[i], z_hat).ravel()
+    P = state.cov
+    S = H @ P[np.ix_(cols, cols)] @ H.T + linalg.block_diag(*R[i])
+    try:
+        c = linalg.cho_factor(S, lower=True)
+    except linalg.LinAlgError:
+        return np.inf
+    return float(nu @ linalg.cho_solve(c, nu))
+
+
+def _jcbb(state, sensor, z, R, d2, gate: float, confidence: float) -> dict[int, int]:
+    """Largest jointly compatible set of pairings, as ``{measurement: landmark column}``."""
+    p = len(z)
+    ids = state.landmark_ids
+    candidates = [
+        list(np.flatnonzero(d2[i] < gate)[np.argsort(d2[i][d2[i] < gate])]) for i in range(p)
+    ]
+    bound = [stats.chi2.ppf(confidence, 2 * k) if k else 0.0 for k in range(p + 1)]
+    best: dict = {"pairs": [], "d2": np.inf}
+
+    def search(i: int, pairs: list, used: set, joint: float) -> None:
+        if i == p:
+            if len(pairs) > len(best["pairs"]) or (
+                len(pairs) == len(best["pairs"]) and joint < best["d2"]
+            ):
+                best["pairs"], best["d2"] = list(pairs), joint
+            return
+        for j in candidates[i]:
+            if j in used:
+                continue
+            trial = [(a, ids[b]) for a, b in pairs] + [(i, ids[j])]
+            jd2 = _joint_d2(state, sensor, z, R, trial)
+            if jd2 < bound[len(trial)]:
+                search(i + 1, [*pairs, (i, j)], used | {j}, jd2)
+        # the null branch: skip measurement i, if that can still beat the best
+        if len(pairs) + (p - i - 1) >= len(best["pairs"]) and (
+            len(pairs) + (p - i - 1) > len(best["pairs"]) or joint < best["d2"]
+        ):
+            search(i + 1, pairs, used, joint)
+
+    search(0, [], set(), 0.0)
+    return dict(best["pairs"])
+
+
+def _nearest_neighbour(d2, gate: float) -> dict[int, int]:
+    pairs: dict[int, int] = {}
+    taken: set[int] = set()
+    for flat in np.argsort(d2, axis=None):
+        i, j = np.unravel_index(flat, d2.shape)
+        if d2[i, j] >= gate:
+            break
+        if i not in pairs and j not in taken:
+            pairs[int(i)] = int(j)
+            taken.add(int(j))
+    return pairs
+
+
+def associate(
+    state: EKFState,
+    sensor: models.Sensor,
+    z,
+    R,
+    landmarks=None,
+    method: str = "known",
+    gate: float = 0.99,
+    new_landmark: float = 0.9999,
+    step: int = 0,
+    first_measurement: int = 0,
+    next_id: int = 0,
+) -> list[AssociationRecord]:
+    """Associate ``p`` measurements ``z`` ``(p, 2)`` with covariances ``R`` ``(p, 2, 2)``.
+
+    ``landmarks`` are the ids for ``method="known"``; ``gate`` and ``new_landmark`` are
+    chi-square confidences (see the module docstring); new landmarks get ids ``next_id``,
+    ``next_id + 1``, ...  ``step`` and ``first_measurement`` only label the records.
+    """
+    if method not in ASSOCIATION_METHODS:
+        raise EKFError(f"unknown association {method!r}; choose from {ASSOCIATION_METHODS}")
+    if not 0 < gate < new_landmark < 1:
+        raise EKFError(f"need 0 < gate < new_landmark < 1, got {gate} and {new_landmark}")
+    z = np.asarray(z, dtype=float).reshape(-1, 2)
+    R = np.asarray(R, dtype=float).reshape(-1, 2, 2)
+    p = len(z)
+    records = []
+    if method == "known":
+        if landmarks is None or any(lm is None or lm < 0 for lm in landmarks):
+            raise EKFError(
+                f"step {step}: association 'known' needs a landmark id for every "
+                "measurement; use 'jcbb' or 'nn'"
+            )
+        old = [i for i, lm in enumerate(landmarks) if lm in state]
+        d2 = dict(
+            zip(
+                old,
+                pair_compatibility(state, sensor, z[old], R[old], [landmarks[i] for i in old]),
+                strict=True,
+            )
+        )
+        for i, lm in enumerate(landmarks):
+            decision = "known" if i in d2 else "new"
+            records.append(
+                AssociationRecord(
+                    step, first_measurement + i, int(lm), float(d2.get(i, np.nan)), decision
+                )
+            )
+        return records
+    d2 = individual_compatibility(state, sensor, z, R)
+    g = stats.chi2.ppf(gate, 2)
+    new_threshold = stats.chi2.ppf(new_landmark, 2)
+    pairs = _nearest_neighbour(d2, g) if method == "nn" else _jcbb(state, sensor, z, R, d2, g, gate)
+    for i in range(p):
+        if i in pairs:
+            j = pairs[i]
+            records.append(
+                AssociationRecord(
+                    step, first_measurement + i, state.landmark_ids[j], float(d2[i, j]), "matched"
+                )
+            )
+            continue
+        nearest = float(d2[i].min()) if d2.shape[1] else np.inf
+        if nearest > new_threshold:
+            records.append(
+                AssociationRecord(
+                    step,
+                    first_measurement + i,
+                    next_id,
+                    nearest if np.isfinite(nearest) else np.nan,
+                    "new",
+                )
+            )
+            next_id += 1
+        else:
+            records.append(
+                AssociationRecord(step, first_measurement + i, None, nearest, "rejected")
+            )
+    return records

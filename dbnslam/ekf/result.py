@@ -1,0 +1,128 @@
+"""What an EKF run returns: arrays in global coordinates and tidy DataFrames."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import pandas as pd
+
+from ..gaussian import JointGaussian
+from .association import AssociationRecord
+
+__all__ = ["EKFResult"]
+
+STAGES = ("predict", "associate", "update", "initialize")
+
+
+@dataclass(frozen=True, eq=False)
+class EKFResult:
+    """Per-step and final estimates of :func:`dbnslam.ekf.run`.
+
+    Attributes
+    ----------
+    pose_mean, pose_cov
+        ``(K + 1, 3)`` and ``(K + 1, 3, 3)``: the filtered pose after step ``k``, global frame.
+    nis, nis_dof
+        ``(K + 1,)`` normalized innovation squared of the step's updates and its degrees of
+        freedom (NaN and 0 where nothing was updated).
+    association
+        One :class:`~dbnslam.ekf.association.AssociationRecord` per measurement.
+    final
+        The joint Gaussian over the last pose and every landmark (:class:`JointGaussian`).
+    joints
+        ``{step: JointGaussian}`` kept with ``joint_every`` / ``joint_steps`` (and the last).
+    stage_seconds
+        ``(K + 1, 4)`` wall time of predict, associate, update, initialize per step.
+    seconds
+        Wall time of the whole run.
+    """
+
+    dataset: str
+    sensor: str
+    pose_ids: np.ndarray
+    pose_mean: np.ndarray
+    pose_cov: np.ndarray
+    nis: np.ndarray
+    nis_dof: np.ndarray
+    association: tuple[AssociationRecord, ...]
+    final: JointGaussian
+    joints: dict[int, JointGaussian]
+    stage_seconds: np.ndarray
+    seconds: float
+    options: dict = field(default_factory=dict)
+
+    @property
+    def landmark_ids(self) -> np.ndarray:
+        """Landmarks of the final state, in order of first sighting."""
+        return self.final.landmark_ids
+
+    @property
+    def landmark_mean(self) -> np.ndarray:
+        """``(L, 2)`` final landmark positions."""
+        return self.final.mean[3:].reshape(-1, 2)
+
+    @property
+    def landmark_cov(self) -> np.ndarray:
+        """``(L, 2, 2)`` final landmark covariances (the diagonal blocks)."""
+        L = len(self.landmark_ids)
+        idx = 3 + 2 * np.arange(L)[:, None] + np.arange(2)
+        return self.final.cov[idx[:, :, None], idx[:, None, :]]
+
+    def association_frame(self) -> pd.DataFrame:
+        """One row per measurement: step, measurement index, landmark, d2, decision."""
+        frame = pd.DataFrame(
+            [r.__dict__ for r in self.association],
+            columns=["step", "measurement", "landmark", "d2", "decision"],
+        )
+        frame["landmark"] = frame["landmark"].astype("Int64")
+        return frame
+
+    def to_frame(self) -> pd.DataFrame:
+        """One row per step: pose mean, standard deviations, correlations, NIS, stage times."""
+        P = self.pose_cov
+        sd = np.sqrt(np.clip(np.diagonal(P, axis1=1, axis2=2), 0.0, None))
+        with np.errstate(invalid="ignore", divide="ignore"):
+            rho = lambda i, j: P[:, i, j] / (sd[:, i] * sd[:, j])  # noqa: E731
+            frame = pd.DataFrame(
+                {
+                    "estimator": "ekf",
+                    "step": np.arange(len(P)),
+                    "pose_id": self.pose_ids,
+                    "x": self.pose_mean[:, 0],
+                    "y": self.pose_mean[:, 1],
+                    "theta": self.pose_mean[:, 2],
+                    "sd_x": sd[:, 0],
+                    "sd_y": sd[:, 1],
+                    "sd_theta": sd[:, 2],
+                    "rho_xy": rho(0, 1),
+                    "rho_xtheta": rho(0, 2),
+                    "rho_ytheta": rho(1, 2),
+                    "nis": self.nis,
+                    "nis_dof": self.nis_dof,
+                }
+            )
+        for i, stage in enumerate(STAGES):
+            frame[f"{stage}_s"] = self.stage_seconds[:, i]
+        return frame
+
+    def landmarks_frame(self) -> pd.DataFrame:
+        """One row per landmark of the final state: mean and covariance entries."""
+        m, C = self.landmark_mean, self.landmark_cov
+        return pd.DataFrame(
+            {
+                "estimator": "ekf",
+                "landmark": self.landmark_ids,
+                "x": m[:, 0],
+                "y": m[:, 1],
+                "cov_xx": C[:, 0, 0],
+                "cov_xy": C[:, 0, 1],
+                "cov_yy": C[:, 1, 1],
+            }
+        )
+
+    def __repr__(self) -> str:
+        return (
+            f"EKFResult({self.dataset!r}, steps={len(self.pose_mean) - 1}, "
+            f"landmarks={len(self.landmark_ids)}, seconds={self.seconds:.3f})"
+        )

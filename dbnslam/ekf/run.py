@@ -1,0 +1,240 @@
+"""Running the EKF over a dataset: the four stages per step, results in global coordinates."""
+
+from __future__ import annotations
+
+import sys
+import time
+from collections.abc import Iterable
+
+import numpy as np
+from tqdm.auto import tqdm
+
+from .. import models
+from ..datasets import UNKNOWN, Dataset
+from ..errors import EKFError
+from ..gaussian import JointGaussian
+from .association import ASSOCIATION_METHODS, AssociationRecord, associate
+from .result import EKFResult
+from .stages import COVARIANCE_FORMS, PROPAGATIONS, initialize, predict, update
+from .state import ROBOT, EKFState
+
+__all__ = ["run"]
+
+
+def _joint_steps(K: int, joint_every: int | None, joint_steps: Iterable[int] | None) -> set[int]:
+    steps = {K}
+    if joint_every is not None:
+        if joint_every < 1:
+            raise EKFError(f"joint_every must be a positive number of steps, got {joint_every}")
+        steps |= set(range(0, K + 1, joint_every))
+    if joint_steps is not None:
+        bad = [s for s in joint_steps if not 0 <= s <= K]
+        if bad:
+            raise EKFError(f"joint_steps {bad[:5]} outside 0..{K}")
+        steps |= set(joint_steps)
+    return steps
+
+
+def _snapshot(state: EKFState, step: int) -> JointGaussian:
+    return JointGaussian(
+        step, state.mean.copy(), state.cov.copy(), np.array(state.landmark_ids, dtype=int)
+    )
+
+
+def run(
+    data: Dataset,
+    *,
+    propagation: str = "first-order",
+    association: str | None = None,
+    gate: float = 0.99,
+    new_landmark: float = 0.9999,
+    batch: bool = True,
+    covariance_form: str = "joseph",
+    joint_every: int | None = None,
+    joint_steps: Iterable[int] | None = None,
+    progress: bool | None = None,
+) -> EKFResult:
+    """Run the dissertation's EKF-SLAM over ``data``.
+
+    Per step ``k``: predict with ``u_k`` (k >= 1), associate the measurements taken at ``x_k``,
+    update with the associated ones (in one batch, or one at a time with ``batch=False``), then
+    initialize the new landmarks.
+
+    Parameters
+    ----------
+    propagation
+        ``"first-order"`` (the dissertation) or ``"unscented"`` for prediction and landmark
+        initialization.
+    association
+        ``"known"`` (default when every measurement has an id), ``"nn"`` or ``"jcbb"`` (the
+        default otherwise); ``gate`` and ``new_landmark`` are its chi-square confidences.
+    covariance_form
+        ``"joseph"`` (default) or ``"cholesky"``, see :func:`~dbnslam.ekf.stages.update`.
+    joint_every, joint_steps
+        Also keep the full joint Gaussian every ``joint_every`` steps and at ``joint_steps``
+        (the final step is always kept).
+    progress
+        Progress bar on stderr; default: only when stderr is a terminal.
+
+    Raises
+    ------
+    EKFError
+        naming the step and landmark when an innovation covariance is not positive definite,
+        the state is no longer finite, or the dataset is inconsistent with the options.
+    """
+    if association is None:
+        association = "known" if data.known_association else "jcbb"
+    for name, value, choices in (
+        ("propagation", propagation, PROPAGATIONS),
+        ("association", association, ASSOCIATION_METHODS),
+        ("covariance_form", covariance_form, COVARIANCE_FORMS),
+    ):
+        if value not in choices:
+            raise EKFError(f"unknown {name} {value!r}; choose from {choices}")
+    sensor = models.sensor_model(data.sensor)
+    K = data.num_steps
+    keep = _joint_steps(K, joint_every, joint_steps)
+    capacity = max(data.num_landmarks or 0, 16)
+    state = EKFState(data.prior_mean, data.prior_cov, capacity=capacity)
+    pose_mean, pose_cov = np.empty((K + 1, 3)), np.empty((K + 1, 3, 3))
+    nis, dof = np.full(K + 1, np.nan), np.zeros(K + 1, dtype=int)
+    timing = np.zeros((K + 1, 4))  # predict, associate, update, initialize
+    log: list[AssociationRecord] = []
+    joints: dict[int, JointGaussian] = {}
+    known_ids = data.measurement_landmark[data.measurement_landmark != UNKNOWN]
+    next_id = int(known_ids.max()) + 1 if association != "known" and len(known_ids) else 0
+    show = sys.stderr.isatty() if progress is None else progress
+    bar = tqdm(
+        total=K + 1,
+        desc=f"EKF {data.name}",
+        unit="step",
+        file=sys.stderr,
+        disable=not show,
+        mininterval=0.5,
+        leave=False,
+    )
+    started = time.perf_counter()
+    try:
+        for k in range(K + 1):
+            try:
+                next_id = _step(
+                    data,
+                    k,
+                    state,
+                    sensor,
+                    propagation,
+                    association,
+                    gate,
+                    new_landmark,
+                    batch,
+                    covariance_form,
+                    nis,
+                    dof,
+                    timing,
+                    log,
+                    next_id,
+                )
+            except EKFError as exc:
+                raise EKFError(f"step {k} (pose id {data.pose_ids[k]}): {exc}") from None
+            pose_mean[k], pose_cov[k] = state.mean[ROBOT], state.cov[ROBOT, ROBOT]
+            if k in keep:
+                joints[k] = _snapshot(state, k)
+            bar.update()
+    finally:
+        bar.close()
+    elapsed = time.perf_counter() - started
+    return EKFResult(
+        dataset=data.name,
+        sensor=data.sensor,
+        pose_ids=data.pose_ids.copy(),
+        pose_mean=pose_mean,
+        pose_cov=pose_cov,
+        nis=nis,
+        nis_dof=dof,
+        association=tuple(log),
+        final=joints[K],
+        joints=joints,
+        stage_seconds=timing,
+        seconds=elapsed,
+        options={
+            "propagation": propagation,
+            "association": association,
+            "gate": gate,
+            "new_landmark": new_landmark,
+            "batch": batch,
+            "covariance_form": covariance_form,
+        },
+    )
+
+
+def _step(
+    data,
+    k,
+    state,
+    sensor,
+    propagation,
+    association,
+    gate,
+    new_landmark,
+    batch,
+    form,
+    nis,
+    dof,
+    timing,
+    log,
+    next_id,
+) -> int:
+    t0 = time.perf_counter()
+    if k:
+        predict(state, data.odometry[k - 1], data.odometry_cov[k - 1], propagation)
+    t1 = time.perf_counter()
+    timing[k, 0] = t1 - t0
+    rows = data.measurement_slice(k)
+    if rows.stop > rows.start:
+        z, R = data.measurement_value[rows], data.measurement_cov[rows]
+        ids = [None if j == UNKNOWN else int(j) for j in data.measurement_landmark[rows]]
+        records = associate(
+            state,
+            sensor,
+            z,
+            R,
+            ids,
+            association,
+            gate,
+            new_landmark,
+            step=k,
+            first_measurement=rows.start,
+            next_id=next_id,
+        )
+        t2 = time.perf_counter()
+        used = [i for i, r in enumerate(records) if r.decision in ("known", "matched")]
+        if used:
+            groups = [used] if batch else [[i] for i in used]
+            total, n = 0.0, 0
+            for g in groups:
+                out = update(state, sensor, z[g], R[g], [records[i].landmark for i in g], form)
+                total, n = total + out.nis, n + out.dof
+            nis[k], dof[k] = total, n
+        t3 = time.perf_counter()
+        new = [i for i, r in enumerate(records) if r.decision == "new"]
+        seen = set()
+        for i in new:
+            lm = records[i].landmark
+            if lm in seen:
+                raise EKFError(f"landmark {lm} is first seen twice in one step (inconsistent ids)")
+            seen.add(lm)
+            initialize(state, sensor, z[i], R[i], lm, propagation)
+        if association != "known":
+            next_id += len(new)
+        timing[k, 1:] = t2 - t1, t3 - t2, time.perf_counter() - t3
+        log.extend(records)
+    x, P = state.mean, state.cov
+    if not (np.all(np.isfinite(x)) and np.all(np.isfinite(P[ROBOT]))):
+        bad = np.flatnonzero(~np.isfinite(x))
+        where = (
+            "robot"
+            if bad.size == 0 or bad[0] < 3
+            else f"landmark {state.landmark_ids[(bad[0] - 3) // 2]}"
+        )
+        raise EKFError(f"the state is not finite ({where})")
+    return next_id

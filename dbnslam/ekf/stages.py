@@ -1,0 +1,259 @@
+"""The EKF-SLAM stages of Wang (2004) sec. 2.2: initialize, predict, update.
+
+Each stage changes the :class:`~dbnslam.ekf.state.EKFState` in place (that is the filter) and
+returns what it computed, with the dissertation's symbols.  Data association, the third
+stage, is in :mod:`dbnslam.ekf.association`.
+
+Costs, with ``n`` the state size: :func:`predict` touches only the robot rows and columns,
+``O(n)``; :func:`initialize` adds two rows and columns, ``O(n)``; :func:`update` works on the
+non-zero columns of ``grad h`` (robot and observed landmarks) and ends in one rank-``2p``
+covariance update, ``O(n^2 p)`` for ``p`` measurements; no ``n x n x n`` product anywhere.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy import linalg
+
+from .. import models, spatial
+from ..errors import EKFError, ModelError
+from .state import ROBOT, EKFState
+
+__all__ = [
+    "COVARIANCE_FORMS",
+    "PROPAGATIONS",
+    "Initialization",
+    "Prediction",
+    "Update",
+    "initialize",
+    "predict",
+    "update",
+]
+
+PROPAGATIONS = ("first-order", "unscented")
+COVARIANCE_FORMS = ("joseph", "cholesky")
+
+
+def _check_propagation(propagation: str) -> None:
+    if propagation not in PROPAGATIONS:
+        raise EKFError(f"unknown propagation {propagation!r}; choose from {PROPAGATIONS}")
+
+
+def _regression(cross_r: np.ndarray, P_rr: np.ndarray) -> np.ndarray:
+    """Statistical linearization ``Cov(y, x_r) P_rr^+`` (the unscented stand-in for a Jacobian)."""
+    return cross_r @ np.linalg.pinv(P_rr, hermitian=True)
+
+
+# -------------------------------------------------------------------------- prediction
+
+
+@dataclass(frozen=True)
+class Prediction:
+    """What :func:`predict` computed: ``F = grad1(+)`` and ``G = grad2(+)`` (2.22) at the old
+    pose (for the unscented option ``F`` is the statistical linearization and ``G`` is None),
+    and the predicted pose mean and covariance."""
+
+    F: np.ndarray
+    G: np.ndarray | None
+    pose_mean: np.ndarray
+    pose_cov: np.ndarray
+
+
+def predict(state: EKFState, u, Q, propagation: str = "first-order") -> Prediction:
+    """Prediction stage, eqs. (2.20)-(2.22): move the robot by odometry ``u`` with noise ``Q``.
+
+    Only the robot's rows and columns change: ``x_r <- x_r (+) u`` (2.21),
+    ``P_rr <- F P_rr F^T + G Q G^T`` and ``P_rm <- F P_rm`` (2.22).  ``O(n)``.
+    """
+    _check_propagation(propagation)
+    x, P = state.mean, state.cov
+    x_r = x[ROBOT].copy()
+    if propagation == "first-order":
+        F, G = models.motion_jacobians(x_r, u)  # grad1(+), grad2(+) at (x_{k-1}, u_k)
+        x[ROBOT] = models.motion_mean(x_r, u)  # (2.21)
+        P_rr = F @ P[ROBOT, ROBOT] @ F.T + G @ Q @ G.T  # (2.22), top-left block
+    else:
+        joint = linalg.block_diag(P[ROBOT, ROBOT], Q)
+        out = spatial.propagate_unscented(spatial.COMPOUND, np.concatenate([x_r, u]), joint)
+        F, G = _regression(out.cross[:, :3], P[ROBOT, ROBOT]), None
+        x[ROBOT], P_rr = out.mean, out.cov
+    P[ROBOT, 3:] = F @ P[ROBOT, 3:]  # (2.22): Sigma_{x1 m} = grad1(+) Sigma_{x0 m}
+    P[3:, ROBOT] = P[ROBOT, 3:].T
+    P[ROBOT, ROBOT] = 0.5 * (P_rr + P_rr.T)
+    return Prediction(F, G, x[ROBOT].copy(), P[ROBOT, ROBOT].copy())
+
+
+# ---------------------------------------------------------------------- initialization
+
+
+@dataclass(frozen=True)
+class Initialization:
+    """What :func:`initialize` computed for one new landmark: its id, first state row, mean
+    ``(+)(x_r, z)`` (2.18), and the Jacobians ``G_x = grad1(+)``, ``G_z = grad2(+)`` of (2.19)
+    (statistical linearizations for the unscented option)."""
+
+    landmark: int
+    start: int
+    mean: np.ndarray
+    G_x: np.ndarray
+    G_z: np.ndarray | None
+
+
+def _inverse_relationship(sensor: models.Sensor) -> spatial.Relationship:
+    return spatial.Relationship(
+        f"{sensor.kind} inverse", sensor.inverse, sensor.inverse_jacobians, (3, 2), 2, (), (2,)
+    )
+
+
+def initialize(
+    state: EKFState,
+    sensor: models.Sensor,
+    z,
+    R,
+    landmark: int,
+    propagation: str = "first-order",
+) -> Initialization:
+    """Initialization stage, eqs. (2.16)-(2.19): add landmark ``landmark`` seen as ``z`` (cov ``R``).
+
+    The new mean is ``g(x_r, z)`` (for the dissertation's sensor ``(+)(x_r, z)``, 2.18).  Its
+    covariance rows are ``G_x P_{r,:}`` against the robot and *every* landmark already in the
+    state, and ``G_x P_rr G_x^T + G_z R G_z^T`` on the diagonal (2.19).
+
+    Note on (2.19): the excerpt prints 0 for ``Sigma_{m1 m2}`` between two landmarks added in
+    the same step.  That holds only when ``Sigma_xx = 0``; the correct block is
+    ``G_x1 Sigma_xx G_x2^T``.  Adding same-step landmarks one after the other with the
+    general rows above gives exactly that block.
+    """
+    _check_propagation(propagation)
+    if landmark in state:
+        raise EKFError(f"landmark {landmark} is in the state already")
+    x, P = state.mean, state.cov
+    x_r, P_rr = x[ROBOT].copy(), P[ROBOT, ROBOT]
+    z, R = np.asarray(z, dtype=float), np.asarray(R, dtype=float)
+    try:
+        if propagation == "first-order":
+            m = sensor.inverse(x_r, z)  # (2.18)
+            G_x, G_z = sensor.inverse_jacobians(x_r, z)
+            P_mm = G_x @ P_rr @ G_x.T + G_z @ R @ G_z.T  # (2.19), diagonal block
+        else:
+            joint = linalg.block_diag(P_rr, R)
+            out = spatial.propagate_unscented(
+                _inverse_relationship(sensor), np.concatenate([x_r, z]), joint
+            )
+            m, P_mm = out.mean, out.cov
+            G_x, G_z = _regression(out.cross[:, :3], P_rr), None
+    except ModelError as exc:
+        raise EKFError(f"landmark {landmark}: {exc}") from None
+    cross = G_x @ P[ROBOT, :]  # (2.19), off-diagonal: against the robot and every landmark
+    start = state.append_landmark(landmark)
+    x, P = state.mean, state.cov  # the buffer may have grown
+    n = start
+    x[start : start + 2] = m
+    P[start : start + 2, :n] = cross
+    P[:n, start : start + 2] = cross.T
+    P[start : start + 2, start : start + 2] = 0.5 * (P_mm + P_mm.T)
+    return Initialization(landmark, start, np.array(m), G_x, G_z)
+
+
+# ------------------------------------------------------------------------------ update
+
+
+@dataclass(frozen=True)
+class Update:
+    """What :func:`update` computed (eqs. 2.23-2.29) for ``p`` measurements.
+
+    ``innovation`` ``(2p,)`` measured minus predicted, ``S`` ``(2p, 2p)`` innovation covariance,
+    ``K`` ``(n, 2p)`` gain, ``nis`` the normalized innovation squared ``nu^T S^-1 nu`` with
+    ``dof = 2p`` degrees of freedom, ``predicted`` ``(p, 2)`` the predicted measurements and
+    ``columns`` the state rows where ``grad h`` is non-zero.
+    """
+
+    innovation: np.ndarray
+    S: np.ndarray
+    K: np.ndarray
+    nis: float
+    dof: int
+    predicted: np.ndarray
+    columns: np.ndarray
+
+
+def measurement_jacobian(state: EKFState, sensor: models.Sensor, landmarks) -> tuple:
+    """Predicted measurements ``(p, 2)``, the non-zero columns of ``grad h`` and ``grad h``
+    restricted to them ``(2p, c)``, for the landmarks ``landmarks`` (ids, ``p`` of them)."""
+    x = state.mean
+    starts = np.array([state.landmark_start(j) for j in landmarks], dtype=int)
+    uniq, where = np.unique(starts, return_inverse=True)
+    m = x[starts[:, None] + np.arange(2)]
+    x_r = x[ROBOT]
+    z_hat = sensor.predict(x_r, m)
+    H_x, H_m = sensor.jacobians(x_r, m)
+    p = len(starts)
+    H = np.zeros((2 * p, 3 + 2 * len(uniq)))
+    for i in range(p):
+        rows = slice(2 * i, 2 * i + 2)
+        H[rows, :3] = H_x[i]
+        H[rows, 3 + 2 * where[i] : 5 + 2 * where[i]] = H_m[i]
+    columns = np.concatenate([np.arange(3), (uniq[:, None] + np.arange(2)).ravel()])
+    return z_hat, columns, H
+
+
+def update(
+    state: EKFState,
+    sensor: models.Sensor,
+    z,
+    R,
+    landmarks,
+    form: str = "joseph",
+) -> Update:
+    """Update stage, eqs. (2.23)-(2.29), with ``p`` measurements of landmarks in the state.
+
+    ``z`` is ``(p, 2)``, ``R`` ``(p, 2, 2)``, ``landmarks`` ``(p,)`` ids.  The innovation is
+    ``nu = z - h(x)``, *measured minus predicted* (the excerpt's (2.23) prints the reverse,
+    which would move the mean the wrong way), ``S = grad h P grad h^T + R`` (2.24),
+    ``K = P grad h^T S^-1`` (2.29), ``x <- x + K nu`` (2.27).
+
+    The covariance (2.28) is updated in ``form``:
+
+    ``"joseph"`` (default)
+        ``(I - K grad h) P (I - K grad h)^T + K R K^T``, evaluated on the non-zero columns of
+        ``grad h`` as ``P - K W^T - W K^T + K S K^T`` with ``W = P grad h^T``: first-order
+        insensitive to round-off in ``K``, and added as an exactly symmetric increment.
+    ``"cholesky"``
+        ``P - V V^T`` with ``V = W L^-T``, ``S = L L^T``: exactly symmetric, one rank-``2p``
+        product.
+    """
+    if form not in COVARIANCE_FORMS:
+        raise EKFError(f"unknown covariance form {form!r}; choose from {COVARIANCE_FORMS}")
+    z = np.asarray(z, dtype=float).reshape(-1, 2)
+    R = np.asarray(R, dtype=float).reshape(-1, 2, 2)
+    try:
+        z_hat, cols, H = measurement_jacobian(state, sensor, landmarks)
+    except ModelError as exc:
+        raise EKFError(f"landmarks {list(landmarks)}: {exc}") from None
+    x, P = state.mean, state.cov
+    nu = sensor.residual(z, z_hat).ravel()  # (2.23), measured - predicted
+    W = P[:, cols] @ H.T  # P grad h^T, (n, 2p), from the non-zero columns only
+    S = H @ W[cols]  # (2.24): grad h P grad h^T + R
+    for i, R_i in enumerate(R):
+        S[2 * i : 2 * i + 2, 2 * i : 2 * i + 2] += R_i
+    S = 0.5 * (S + S.T)
+    try:
+        L = linalg.cholesky(S, lower=True, check_finite=False)
+    except linalg.LinAlgError:
+        raise EKFError(
+            f"innovation covariance of landmarks {list(landmarks)} is not positive "
+            f"definite (eigenvalues {np.linalg.eigvalsh(S).round(12).tolist()})"
+        ) from None
+    V = linalg.solve_triangular(L, W.T, lower=True, check_finite=False).T  # W L^-T
+    K = linalg.solve_triangular(L, V.T, lower=True, trans="T", check_finite=False).T  # (2.29)
+    y = linalg.solve_triangular(L, nu, lower=True, check_finite=False)
+    x += K @ nu  # (2.27)
+    x[2] = spatial.wrap_angle(x[2])
+    if form == "cholesky":
+        P -= V @ V.T  # (2.28) as P - W S^-1 W^T; V @ V.T is computed symmetric
+    else:
+        A = K @ (0.5 * (S @ K.T) - W.T)  # A + A^T = K S K^T - K W^T - W K^T
+        P += A + A.T
+    return Update(nu, S, K, float(y @ y), len(nu), z_hat, cols)

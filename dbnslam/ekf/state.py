@@ -1,0 +1,106 @@
+"""The EKF-SLAM state of eq. (2.16): robot pose, then landmarks in order of first sighting.
+
+``x = [x_r (3), m_1 (2), m_2 (2), ...]`` and its full covariance ``P``.  Storage is a buffer that
+doubles when full, so adding a landmark copies the matrix only ``O(log n)`` times over a run;
+``mean`` and ``cov`` are views of its leading ``n x n`` block.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = ["ROBOT", "EKFState"]
+
+#: The robot's rows and columns in the state.
+ROBOT = slice(0, 3)
+
+
+class EKFState:
+    """Mean and covariance of ``[x_r, m_1, ..., m_L]`` with an index from landmark id to slice.
+
+    Parameters
+    ----------
+    pose_mean, pose_cov
+        Initial robot pose ``(3,)`` and covariance ``(3, 3)``, global frame.
+    capacity
+        Initial number of landmarks the buffer holds before it grows.
+    """
+
+    def __init__(self, pose_mean, pose_cov, capacity: int = 16):
+        self._size = 3
+        dim = 3 + 2 * max(capacity, 1)
+        self._x = np.zeros(dim)
+        self._P = np.zeros((dim, dim))
+        self._x[:3] = pose_mean
+        self._P[:3, :3] = pose_cov
+        self.landmark_ids: list[int] = []
+        self._slot: dict[int, int] = {}
+
+    # ------------------------------------------------------------------ views
+
+    @property
+    def size(self) -> int:
+        """``n = 3 + 2 L``."""
+        return self._size
+
+    @property
+    def mean(self) -> np.ndarray:
+        """``(n,)`` view of the state mean."""
+        return self._x[: self._size]
+
+    @property
+    def cov(self) -> np.ndarray:
+        """``(n, n)`` view of the state covariance."""
+        return self._P[: self._size, : self._size]
+
+    @property
+    def num_landmarks(self) -> int:
+        return len(self.landmark_ids)
+
+    def __contains__(self, landmark_id: int) -> bool:
+        return landmark_id in self._slot
+
+    def landmark_slice(self, landmark_id: int) -> slice:
+        """Rows of landmark ``landmark_id`` in the state."""
+        start = self._slot[landmark_id]
+        return slice(start, start + 2)
+
+    def landmark_start(self, landmark_id: int) -> int:
+        return self._slot[landmark_id]
+
+    def landmark_starts(self) -> np.ndarray:
+        """``(L,)`` first row of every landmark, in state order."""
+        return 3 + 2 * np.arange(self.num_landmarks)
+
+    # --------------------------------------------------------------- growth
+
+    def append_landmark(self, landmark_id: int) -> int:
+        """Reserve two zeroed rows and columns for a new landmark; return its first row."""
+        if landmark_id in self._slot:
+            raise KeyError(f"landmark {landmark_id} is in the state already")
+        n = self._size
+        if n + 2 > len(self._x):
+            dim = 3 + 2 * 2 * ((len(self._x) - 3) // 2)  # double the landmark capacity
+            x, P = np.zeros(dim), np.zeros((dim, dim))
+            x[:n], P[:n, :n] = self._x[:n], self._P[:n, :n]
+            self._x, self._P = x, P
+        self._x[n : n + 2] = 0.0
+        self._P[n : n + 2, : n + 2] = 0.0
+        self._P[: n + 2, n : n + 2] = 0.0
+        self._size = n + 2
+        self._slot[landmark_id] = n
+        self.landmark_ids.append(landmark_id)
+        return n
+
+    def copy(self) -> EKFState:
+        """An independent state with the same landmarks, mean and covariance."""
+        out = EKFState(self.mean[:3], self.cov[:3, :3], capacity=max(self.num_landmarks, 1))
+        for lm in self.landmark_ids:
+            out.append_landmark(lm)
+        out.mean[:] = self.mean
+        out.cov[:] = self.cov
+        return out
+
+    def landmark_means(self) -> np.ndarray:
+        """``(L, 2)`` landmark positions in state order."""
+        return self.mean[3:].reshape(-1, 2)

@@ -1,0 +1,55 @@
+"""A joint Gaussian over ``[x_r, m_1, ..., m_L]`` in global coordinates, shared by both estimators.
+
+The EKF's state at a step and the smoother's joint marginal over the last pose and the
+landmarks have the same layout, so :mod:`dbnslam.compare` can put them side by side.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+__all__ = ["JointGaussian"]
+
+
+@dataclass(frozen=True, eq=False)
+class JointGaussian:
+    """``mean`` ``(3 + 2L,)`` and ``cov`` ``(3 + 2L, 3 + 2L)`` over the pose at ``step`` and the
+    landmarks ``landmark_ids`` (in that order), global frame (DESIGN.md)."""
+
+    step: int
+    mean: np.ndarray
+    cov: np.ndarray
+    landmark_ids: np.ndarray
+
+    def __post_init__(self) -> None:
+        n = 3 + 2 * len(self.landmark_ids)
+        if self.mean.shape != (n,) or self.cov.shape != (n, n):
+            raise ValueError(
+                f"joint over {len(self.landmark_ids)} landmarks needs shapes ({n},) "
+                f"and ({n}, {n}), got {self.mean.shape} and {self.cov.shape}"
+            )
+
+    @property
+    def pose_mean(self) -> np.ndarray:
+        return self.mean[:3]
+
+    @property
+    def pose_cov(self) -> np.ndarray:
+        return self.cov[:3, :3]
+
+    def index(self, landmark_id: int) -> slice:
+        """Rows of one landmark."""
+        hit = np.flatnonzero(self.landmark_ids == landmark_id)
+        if hit.size == 0:
+            raise KeyError(f"landmark {landmark_id} is not in this joint")
+        return slice(3 + 2 * int(hit[0]), 5 + 2 * int(hit[0]))
+
+    def reordered(self, landmark_ids) -> JointGaussian:
+        """The same Gaussian with the landmarks in the order ``landmark_ids`` (or a subset)."""
+        ids = np.asarray(landmark_ids, dtype=int)
+        rows = np.concatenate(
+            [np.arange(3)] + [np.arange(self.index(j).start, self.index(j).stop) for j in ids]
+        )
+        return JointGaussian(self.step, self.mean[rows], self.cov[np.ix_(rows, rows)], ids)
