@@ -30,7 +30,7 @@ def pose_close(a, b, atol=1e-9):
 
 
 def central_difference(f, x, angles_out=(), step=1e-6):
-    """Jacobian of ``f`` at ``x`` by central differences, angle outputs differenced on the circle."""
+    """Jacobian of ``f`` at ``x`` by central differences (angle outputs wrapped)."""
     x = np.asarray(x, dtype=float)
     cols = []
     for i in range(x.size):

@@ -115,7 +115,7 @@ def initialize(
     landmark: int,
     propagation: str = "first-order",
 ) -> Initialization:
-    """Initialization stage, eqs. (2.16)-(2.19): add landmark ``landmark`` seen as ``z`` (cov ``R``).
+    """Initialization stage, eqs. (2.16)-(2.19): add landmark ``landmark`` seen as ``z`` (``R``).
 
     The new mean is ``g(x_r, z)`` (for the dissertation's sensor ``(+)(x_r, z)``, 2.18).  Its
     covariance rows are ``G_x P_{r,:}`` against the robot and *every* landmark already in the
