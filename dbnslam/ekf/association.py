@@ -28,7 +28,7 @@ import numpy as np
 from scipy import linalg, stats
 
 from .. import models
-from ..errors import EKFError
+from ..errors import EKFError, ModelError
 from .stages import measurement_jacobian
 from .state import ROBOT, EKFState
 
@@ -64,7 +64,12 @@ def _predicted_blocks(state: EKFState, sensor: models.Sensor, columns: np.ndarra
     rows = 3 + 2 * columns[:, None] + np.arange(2)  # (c, 2)
     m = x[rows]
     z_hat = sensor.predict(x_r, m)
-    H_x, H_m = sensor.jacobians(x_r, m)
+    try:
+        H_x, H_m = sensor.jacobians(x_r, m)
+    except ModelError as exc:
+        at_robot = np.flatnonzero(np.all(m == x_r[:2], axis=1))
+        names = [state.landmark_ids[columns[i]] for i in at_robot]
+        raise EKFError(f"landmarks {names}: {exc}") from None
     P_rm = P[ROBOT][:, rows].transpose(1, 0, 2)  # (c, 3, 2)
     P_mm = P[rows[:, :, None], rows[:, None, :]]  # (c, 2, 2) diagonal blocks
     H_mT = np.swapaxes(H_m, 1, 2)
