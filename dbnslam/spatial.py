@@ -25,6 +25,7 @@ order (:func:`propagate_first_order`), by the scaled unscented transform of Juli
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -107,6 +108,11 @@ def compound(a, b) -> np.ndarray:
     Same as ``gtsam.Pose2.compose``.  Shapes ``(..., 3)``; result ``(..., 3)``.
     """
     a, b = _as(a, 3, "pose a"), _as(b, 3, "pose b")
+    if a.ndim == b.ndim == 1:  # one pose each: scalar arithmetic, the filter's hot path
+        c, s = math.cos(a[2]), math.sin(a[2])
+        return np.array(
+            [a[0] + c * b[0] - s * b[1], a[1] + s * b[0] + c * b[1], float(wrap_angle(a[2] + b[2]))]
+        )
     c, s = np.cos(a[..., 2]), np.sin(a[..., 2])
     out = np.empty(np.broadcast_shapes(a.shape, b.shape))
     out[..., 0] = a[..., 0] + c * b[..., 0] - s * b[..., 1]
@@ -168,6 +174,12 @@ def compound_jacobians(a, b) -> tuple[np.ndarray, np.ndarray]:
     Each has shape ``(..., 3, 3)``.
     """
     a, b = _as(a, 3, "pose a"), _as(b, 3, "pose b")
+    if a.ndim == b.ndim == 1:
+        c, s = math.cos(a[2]), math.sin(a[2])
+        J_a = np.array(
+            [[1.0, 0.0, -s * b[0] - c * b[1]], [0.0, 1.0, c * b[0] - s * b[1]], [0.0, 0.0, 1.0]]
+        )
+        return J_a, np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
     c, s = np.cos(a[..., 2]), np.sin(a[..., 2])
     shape = np.broadcast_shapes(a.shape, b.shape)[:-1]
     J_a = np.zeros(shape + (3, 3))

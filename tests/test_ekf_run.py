@@ -97,14 +97,21 @@ def _association_accuracy(result, data) -> float:
 
 
 def test_jcbb_recovers_the_true_association_on_a_well_separated_world(capsys):
-    data = datasets.simulate("loop", seed=5, known_association=False,
-                             measurement_sigma=(0.05, 0.05), odometry_sigma=(0.02, 0.01, 0.005))
+    data = datasets.simulate(
+        "loop",
+        seed=5,
+        known_association=False,
+        measurement_sigma=(0.05, 0.05),
+        odometry_sigma=(0.02, 0.01, 0.005),
+    )
     # landmarks metres apart, measurement noise 5 cm: a wide gate loses only its 0.1 % tail
     jcbb = ekf.run(data, association="jcbb", gate=0.999)
     nn = ekf.run(data, association="nn", gate=0.999)
     acc_jcbb, acc_nn = _association_accuracy(jcbb, data), _association_accuracy(nn, data)
     with capsys.disabled():
-        print(f"\nassociation accuracy on 'loop': JCBB {acc_jcbb:.4f}, nearest neighbour {acc_nn:.4f}")
+        print(
+            f"\nassociation accuracy on 'loop': JCBB {acc_jcbb:.4f}, nearest neighbour {acc_nn:.4f}"
+        )
     assert acc_jcbb >= 0.99
     assert len(jcbb.landmark_ids) == 24
 
@@ -114,9 +121,14 @@ def test_monte_carlo_pose_nees_inside_the_chi_square_band(capsys):
     runs, steps = 50, 50
     nees = np.zeros((runs, steps + 1))
     for r in range(runs):
-        data = datasets.simulate("loop", seed=100 + r, steps=steps * 2, laps=1,
-                                 odometry_sigma=(0.01, 0.005, 0.002),
-                                 measurement_sigma=(0.05, 0.05)).prefix(steps)
+        data = datasets.simulate(
+            "loop",
+            seed=100 + r,
+            steps=steps * 2,
+            laps=1,
+            odometry_sigma=(0.01, 0.005, 0.002),
+            measurement_sigma=(0.05, 0.05),
+        ).prefix(steps)
         result = ekf.run(data)
         e = data.truth.poses - result.pose_mean
         e[:, 2] = spatial.wrap_angle(e[:, 2])
@@ -125,8 +137,10 @@ def test_monte_carlo_pose_nees_inside_the_chi_square_band(capsys):
     lo, hi = stats.chi2.ppf([0.025, 0.975], 3 * runs) / runs
     inside = float(np.mean((mean > lo) & (mean < hi)))
     with capsys.disabled():
-        print(f"\nEKF pose NEES over {runs} runs: {inside:.0%} of {steps} steps inside "
-              f"the 95% band [{lo:.2f}, {hi:.2f}]")
+        print(
+            f"\nEKF pose NEES over {runs} runs: {inside:.0%} of {steps} steps inside "
+            f"the 95% band [{lo:.2f}, {hi:.2f}]"
+        )
     assert inside >= 0.85
 
 
@@ -140,10 +154,18 @@ def test_known_association_needs_ids():
 
 
 def test_singular_innovation_names_step_and_landmark():
-    data = datasets.simulate("dissertation", noise=False, prior_sigma=(0, 0, 0),
-                             odometry_sigma=(0, 0, 0), measurement_sigma=(0, 0))
-    with pytest.raises(EKFError, match=r"step 1 \(pose id 1\): innovation covariance of "
-                                       r"landmarks \[1, 2\] is not positive definite"):
+    data = datasets.simulate(
+        "dissertation",
+        noise=False,
+        prior_sigma=(0, 0, 0),
+        odometry_sigma=(0, 0, 0),
+        measurement_sigma=(0, 0),
+    )
+    with pytest.raises(
+        EKFError,
+        match=r"step 1 \(pose id 1\): innovation covariance of "
+        r"landmarks \[1, 2\] is not positive definite",
+    ):
         ekf.run(data)
 
 

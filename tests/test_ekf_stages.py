@@ -81,6 +81,7 @@ def test_update_eq_2_23_to_2_29_against_the_dense_formulas(form):
     ekf.predict(state, [1.0, 0.0, 0.1], np.diag([0.01, 0.0025, 0.0004]))
     x, P = state.mean.copy(), state.cov.copy()
     z = np.array([[0.95, 1.05], [1.1, -0.9]])
+
     # the dense textbook update, with grad h by central differences (not the toolkit's Jacobian)
     def h(v):
         return np.concatenate([SENSOR.predict(v[:3], v[3:5]), SENSOR.predict(v[:3], v[5:7])])
@@ -155,3 +156,27 @@ def test_singular_innovation_covariance_names_the_landmark():
     ekf.initialize(state, SENSOR, [2.0, 1.0], np.zeros((2, 2)), landmark=7)
     with pytest.raises(EKFError, match=r"innovation covariance of landmarks \[7\] is not positive"):
         ekf.update(state, SENSOR, [[2.0, 1.0]], [np.zeros((2, 2))], [7])
+
+
+def test_individual_d2_from_the_update_equals_the_direct_gating_distance():
+    state = _initialized()
+    ekf.predict(state, [1.0, 0.0, 0.1], np.diag([0.01, 0.0025, 0.0004]))
+    z = np.array([[0.95, 1.05], [1.1, -0.9]])
+    direct = ekf.association.pair_compatibility(state, SENSOR, z, [R, R], [1, 2])
+    everything = ekf.individual_compatibility(state, SENSOR, z, [R, R])
+    out = ekf.update(state.copy(), SENSOR, z, [R, R], [1, 2])
+    assert np.allclose(ekf.stages.individual_d2(out), direct)
+    assert np.allclose(np.diag(everything), direct)
+
+
+@pytest.mark.parametrize("capacity", [2, 50])
+def test_in_place_outer_update_with_a_padded_buffer(capacity):
+    state = ekf.EKFState(np.zeros(3), P0, capacity=capacity)
+    for j in range(2):
+        ekf.initialize(state, SENSOR, [2.0 + j, 1.0], R, landmark=j)
+    before = state.cov.copy()
+    V = np.random.default_rng(0).normal(size=(state.size, 2)) * 0.01
+    state.subtract_outer(V)
+    assert np.allclose(state.cov, before - V @ V.T, atol=1e-15)
+    assert np.array_equal(state.cov, state.cov.T)
+    assert np.all(state._P[state.size :, :] == 0.0) and np.all(state._P[:, state.size :] == 0.0)

@@ -186,12 +186,15 @@ def associate(
     step: int = 0,
     first_measurement: int = 0,
     next_id: int = 0,
+    distances: bool = True,
 ) -> list[AssociationRecord]:
     """Associate ``p`` measurements ``z`` ``(p, 2)`` with covariances ``R`` ``(p, 2, 2)``.
 
     ``landmarks`` are the ids for ``method="known"``; ``gate`` and ``new_landmark`` are
     chi-square confidences (see the module docstring); new landmarks get ids ``next_id``,
-    ``next_id + 1``, ...  ``step`` and ``first_measurement`` only label the records.
+    ``next_id + 1``, ...  ``step`` and ``first_measurement`` only label the records.  With
+    ``method="known"`` and ``distances=False`` the records carry ``d2 = NaN`` (the runner fills
+    them in from the update's innovation covariance, which holds the same blocks).
     """
     if method not in ASSOCIATION_METHODS:
         raise EKFError(f"unknown association {method!r}; choose from {ASSOCIATION_METHODS}")
@@ -208,13 +211,12 @@ def associate(
                 "measurement; use 'jcbb' or 'nn'"
             )
         old = [i for i, lm in enumerate(landmarks) if lm in state]
-        d2 = dict(
-            zip(
-                old,
-                pair_compatibility(state, sensor, z[old], R[old], [landmarks[i] for i in old]),
-                strict=True,
-            )
+        found = (
+            pair_compatibility(state, sensor, z[old], R[old], [landmarks[i] for i in old])
+            if distances
+            else np.full(len(old), np.nan)
         )
+        d2 = dict(zip(old, found, strict=True))
         for i, lm in enumerate(landmarks):
             decision = "known" if i in d2 else "new"
             records.append(

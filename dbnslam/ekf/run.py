@@ -5,6 +5,7 @@ from __future__ import annotations
 import sys
 import time
 from collections.abc import Iterable
+from dataclasses import replace
 
 import numpy as np
 from tqdm.auto import tqdm
@@ -15,7 +16,7 @@ from ..errors import EKFError
 from ..gaussian import JointGaussian
 from .association import ASSOCIATION_METHODS, AssociationRecord, associate
 from .result import EKFResult
-from .stages import COVARIANCE_FORMS, PROPAGATIONS, initialize, predict, update
+from .stages import COVARIANCE_FORMS, PROPAGATIONS, individual_d2, initialize, predict, update
 from .state import ROBOT, EKFState
 
 __all__ = ["run"]
@@ -49,7 +50,7 @@ def run(
     gate: float = 0.99,
     new_landmark: float = 0.9999,
     batch: bool = True,
-    covariance_form: str = "joseph",
+    covariance_form: str = "cholesky",
     joint_every: int | None = None,
     joint_steps: Iterable[int] | None = None,
     progress: bool | None = None,
@@ -69,7 +70,8 @@ def run(
         ``"known"`` (default when every measurement has an id), ``"nn"`` or ``"jcbb"`` (the
         default otherwise); ``gate`` and ``new_landmark`` are its chi-square confidences.
     covariance_form
-        ``"joseph"`` (default) or ``"cholesky"``, see :func:`~dbnslam.ekf.stages.update`.
+        ``"cholesky"`` (default, the Joseph form in its Cholesky factor) or ``"joseph"`` (the
+        literal Joseph product), see :func:`~dbnslam.ekf.stages.update`.
     joint_every, joint_steps
         Also keep the full joint Gaussian every ``joint_every`` steps and at ``joint_steps``
         (the final step is always kept).
@@ -205,6 +207,7 @@ def _step(
             step=k,
             first_measurement=rows.start,
             next_id=next_id,
+            distances=association != "known",
         )
         t2 = time.perf_counter()
         used = [i for i, r in enumerate(records) if r.decision in ("known", "matched")]
@@ -214,6 +217,9 @@ def _step(
             for g in groups:
                 out = update(state, sensor, z[g], R[g], [records[i].landmark for i in g], form)
                 total, n = total + out.nis, n + out.dof
+                if association == "known":  # individual compatibility, from the update's S
+                    for i, d2 in zip(g, individual_d2(out), strict=True):
+                        records[i] = replace(records[i], d2=float(d2))
             nis[k], dof[k] = total, n
         t3 = time.perf_counter()
         new = [i for i, r in enumerate(records) if r.decision == "new"]

@@ -29,11 +29,12 @@ __all__ = [
     "Update",
     "initialize",
     "predict",
+    "individual_d2",
     "update",
 ]
 
 PROPAGATIONS = ("first-order", "unscented")
-COVARIANCE_FORMS = ("joseph", "cholesky")
+COVARIANCE_FORMS = ("cholesky", "joseph")
 
 
 def _check_propagation(propagation: str) -> None:
@@ -184,7 +185,9 @@ def measurement_jacobian(state: EKFState, sensor: models.Sensor, landmarks) -> t
     restricted to them ``(2p, c)``, for the landmarks ``landmarks`` (ids, ``p`` of them)."""
     x = state.mean
     starts = np.array([state.landmark_start(j) for j in landmarks], dtype=int)
-    uniq, where = np.unique(starts, return_inverse=True)
+    first: dict[int, int] = {}  # unique landmark rows in order of appearance
+    where = np.array([first.setdefault(s, len(first)) for s in starts.tolist()])
+    uniq = np.array(list(first), dtype=int)
     m = x[starts[:, None] + np.arange(2)]
     x_r = x[ROBOT]
     z_hat = sensor.predict(x_r, m)
@@ -205,7 +208,7 @@ def update(
     z,
     R,
     landmarks,
-    form: str = "joseph",
+    form: str = "cholesky",
 ) -> Update:
     """Update stage, eqs. (2.23)-(2.29), with ``p`` measurements of landmarks in the state.
 
@@ -216,13 +219,16 @@ def update(
 
     The covariance (2.28) is updated in ``form``:
 
-    ``"joseph"`` (default)
-        ``(I - K grad h) P (I - K grad h)^T + K R K^T``, evaluated on the non-zero columns of
-        ``grad h`` as ``P - K W^T - W K^T + K S K^T`` with ``W = P grad h^T``: first-order
-        insensitive to round-off in ``K``, and added as an exactly symmetric increment.
-    ``"cholesky"``
-        ``P - V V^T`` with ``V = W L^-T``, ``S = L L^T``: exactly symmetric, one rank-``2p``
-        product.
+    ``"cholesky"`` (default)
+        ``P - V V^T`` with ``W = P grad h^T``, ``S = L L^T`` and ``V = W L^-T``: the Joseph
+        form with the optimal gain written in its Cholesky factor (with ``K = V L^-1`` and
+        ``W = V L^T`` every term of ``P - K W^T - W K^T + K S K^T`` is ``V V^T``).  It subtracts
+        a positive semi-definite rank-``2p`` term, stays exactly symmetric, and is applied in
+        place in one BLAS pass (:meth:`EKFState.subtract_outer`).
+    ``"joseph"``
+        ``(I - K grad h) P (I - K grad h)^T + K R K^T`` evaluated literally on the non-zero
+        columns of ``grad h`` as ``P - K W^T - W K^T + K S K^T`` (first-order insensitive to
+        errors in ``K``), added as an exactly symmetric increment; a slower reference.
     """
     if form not in COVARIANCE_FORMS:
         raise EKFError(f"unknown covariance form {form!r}; choose from {COVARIANCE_FORMS}")
@@ -240,20 +246,30 @@ def update(
         S[2 * i : 2 * i + 2, 2 * i : 2 * i + 2] += R_i
     S = 0.5 * (S + S.T)
     try:
-        L = linalg.cholesky(S, lower=True, check_finite=False)
-    except linalg.LinAlgError:
+        L = np.linalg.cholesky(S)  # S = L L^T
+    except np.linalg.LinAlgError:
         raise EKFError(
             f"innovation covariance of landmarks {list(landmarks)} is not positive "
             f"definite (eigenvalues {np.linalg.eigvalsh(S).round(12).tolist()})"
         ) from None
-    V = linalg.solve_triangular(L, W.T, lower=True, check_finite=False).T  # W L^-T
-    K = linalg.solve_triangular(L, V.T, lower=True, trans="T", check_finite=False).T  # (2.29)
-    y = linalg.solve_triangular(L, nu, lower=True, check_finite=False)
+    L_inv = np.linalg.inv(L)  # 2p x 2p, small
+    V = W @ L_inv.T  # W L^-T
+    K = V @ L_inv  # (2.29): W S^-1 = P grad h^T S^-1
+    y = L_inv @ nu
     x += K @ nu  # (2.27)
     x[2] = spatial.wrap_angle(x[2])
     if form == "cholesky":
-        P -= V @ V.T  # (2.28) as P - W S^-1 W^T; V @ V.T is computed symmetric
+        state.subtract_outer(V)  # (2.28) as P - W S^-1 W^T = P - V V^T
     else:
         A = K @ (0.5 * (S @ K.T) - W.T)  # A + A^T = K S K^T - K W^T - W K^T
         P += A + A.T
     return Update(nu, S, K, float(y @ y), len(nu), z_hat, cols)
+
+
+def individual_d2(out: Update) -> np.ndarray:
+    """``(p,)`` squared Mahalanobis distance of each measurement alone, from an update's
+    innovation and the ``2 x 2`` diagonal blocks of its ``S`` (individual compatibility)."""
+    p = len(out.innovation) // 2
+    nu = out.innovation.reshape(p, 2)
+    blocks = out.S.reshape(p, 2, p, 2)[np.arange(p), :, np.arange(p), :]
+    return np.einsum("pi,pij,pj->p", nu, np.linalg.inv(blocks), nu)

@@ -8,6 +8,7 @@ doubles when full, so adding a landmark copies the matrix only ``O(log n)`` time
 from __future__ import annotations
 
 import numpy as np
+from scipy.linalg.blas import dgemm
 
 __all__ = ["ROBOT", "EKFState"]
 
@@ -91,6 +92,23 @@ class EKFState:
         self._slot[landmark_id] = n
         self.landmark_ids.append(landmark_id)
         return n
+
+    def subtract_outer(self, V: np.ndarray) -> None:
+        """``P <- P - V V^T`` in place for ``V`` ``(n, k)``: one BLAS pass, exactly symmetric.
+
+        The first ``n`` rows of the row-major buffer are, read column-major, a contiguous
+        ``(capacity, n)`` matrix whose leading ``n x n`` block is ``P^T = P``; ``dgemm`` updates
+        it in place with ``V_padded V^T``, the padding rows being zero.  Entry ``(i, j)`` and
+        ``(j, i)`` sum the same products in the same order, so symmetry is kept exactly.
+        """
+        n = self._size
+        V = np.asarray(V, dtype=float)
+        padded = np.zeros((self._P.shape[0], V.shape[1]))
+        padded[:n] = V
+        target = self._P[:n, :].T
+        out = dgemm(-1.0, padded, V, beta=1.0, c=target, trans_b=True, overwrite_c=True)
+        if not np.shares_memory(out, self._P):  # pragma: no cover - BLAS wrapper copied
+            self._P[:n, :] = out.T
 
     def copy(self) -> EKFState:
         """An independent state with the same landmarks, mean and covariance."""

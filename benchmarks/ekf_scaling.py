@@ -1,0 +1,109 @@
+"""How one EKF update and one prediction scale with the number of landmarks.
+
+For 50, 200, 1000 and 3000 landmarks of the grid world, builds a fully correlated EKF state (every
+landmark initialized from an uncertain pose, so no covariance block is zero) and measures, in the
+same run:
+
+* the median time of one single-landmark :func:`dbnslam.ekf.update`;
+* the median time of a bare numpy rank-2 update ``P -= U @ V.T`` of an ``n x n`` matrix, the
+  memory-bound floor any O(n^2) update has to pay;
+* for reference, the same rank-2 update done in place by BLAS ``dgemm`` (no temporary), the
+  true memory-bound floor;
+* the median time of one :func:`dbnslam.ekf.predict`, which should grow linearly in ``n``.
+
+Prints the ratio update / floor (goal: at most 3 at 1000 landmarks and above).  Run with
+``python benchmarks/ekf_scaling.py [--sizes 50 200 1000 3000]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import time
+
+import numpy as np
+from scipy.linalg.blas import dgemm
+
+from dbnslam import datasets, ekf, models
+
+
+def build_state(landmarks: int) -> tuple[ekf.EKFState, np.ndarray]:
+    """A state holding every landmark of the grid world, seen from an uncertain pose."""
+    world = datasets.simulate("grid", landmarks=landmarks, noise=False)
+    sensor = models.RelativePositionSensor()
+    x0 = world.truth.poses[0]
+    state = ekf.EKFState(x0, np.diag([0.04, 0.04, 0.01]), capacity=landmarks)
+    R = 0.01 * np.eye(2)
+    for j, m in zip(world.truth.landmark_ids, world.truth.landmarks, strict=True):
+        ekf.initialize(state, sensor, sensor.predict(x0, m), R, int(j))
+        ekf.predict(state, [0.0, 0.0, 0.0], np.diag([1e-4, 1e-4, 1e-5]))  # decorrelate a bit
+    return state, world.truth.landmarks
+
+
+def median_seconds(fn, repeats: int) -> float:
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t0)
+    return statistics.median(times)
+
+
+def measure(landmarks: int, form: str, rng: np.random.Generator) -> dict[str, float]:
+    """Median seconds of one update, the two rank-2 floors and one prediction at this size."""
+    sensor = models.RelativePositionSensor()
+    R = [0.01 * np.eye(2)]
+    state, positions = build_state(landmarks)
+    n = state.size
+    repeats = 31 if n < 3000 else 9
+    j = landmarks // 2
+    z = [sensor.predict(state.mean[:3], positions[j])]
+    A, B = np.array(state.cov), np.array(state.cov)
+    U, V = rng.normal(size=(n, 2)), rng.normal(size=(n, 2)) * 1e-12
+
+    def one_update():
+        ekf.update(state, sensor, z, R, [j], form=form)
+
+    def rank2():
+        A.__isub__(U @ V.T)
+
+    def rank2_in_place():
+        dgemm(-1.0, U, V, beta=1.0, c=B.T, trans_b=True, overwrite_c=True)
+
+    def one_predict():
+        ekf.predict(state, [0.0, 0.0, 0.0], np.zeros((3, 3)))
+
+    one_update(), rank2(), rank2_in_place()  # warm up
+    return {
+        "n": n,
+        "update": median_seconds(one_update, repeats),
+        "floor": median_seconds(rank2, repeats),
+        "blas": median_seconds(rank2_in_place, repeats),
+        "predict": median_seconds(one_predict, 201),
+    }
+
+
+def main(argv=None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--sizes", type=int, nargs="+", default=[50, 200, 1000, 3000])
+    parser.add_argument("--form", choices=ekf.COVARIANCE_FORMS, default="cholesky")
+    args = parser.parse_args(argv)
+    rng = np.random.default_rng(0)
+    print(f"covariance form: {args.form}; times are medians, all measured in this run")
+    print(
+        f"{'landmarks':>9} {'n':>6} {'update ms':>10} {'numpy rank-2 ms':>16} {'ratio':>6} "
+        f"{'blas rank-2 ms':>15} {'ratio':>6} {'predict us':>11} {'predict ns/n':>13}"
+    )
+    for L in args.sizes:
+        t = measure(L, args.form, rng)
+        print(
+            f"{L:9d} {t['n']:6d} {1e3 * t['update']:10.3f} {1e3 * t['floor']:16.3f} "
+            f"{t['update'] / t['floor']:6.2f} {1e3 * t['blas']:15.3f} "
+            f"{t['update'] / t['blas']:6.2f} {1e6 * t['predict']:11.1f} "
+            f"{1e9 * t['predict'] / t['n']:13.1f}"
+        )
+    print("goal: update / numpy rank-2 <= 3 at 1000 landmarks and above")
+
+
+if __name__ == "__main__":
+    main()
