@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from importlib.metadata import PackageNotFoundError, version
 
-from . import datasets, ekf, models, spatial
+from . import datasets, ekf, graph, models, spatial
 from .errors import DatasetError, DbnslamError, EKFError, GraphError, ModelError, SpatialError
 
 try:
@@ -26,6 +26,7 @@ __all__ = [
     "__version__",
     "datasets",
     "ekf",
+    "graph",
     "models",
     "spatial",
 ]

@@ -1,0 +1,33 @@
+"""The same DBN for GTSAM: factor graph, batch and incremental smoothers, global marginals.
+
+>>> import dbnslam as ds
+>>> result = ds.graph.smooth(ds.datasets.load("dissertation"), method="batch")
+>>> result.final.cov.shape
+(7, 7)
+"""
+
+from ..errors import GraphError
+from .build import build, check_determined, key_name, measurement_landmarks, step_factors
+from .factors import L, X, noise_model, relative_position_factor, sighting_factor
+from .frames import global_to_tangent, tangent_to_global
+from .result import SmootherResult
+from .smooth import METHODS, smooth
+
+__all__ = [
+    "METHODS",
+    "GraphError",
+    "L",
+    "SmootherResult",
+    "X",
+    "build",
+    "check_determined",
+    "global_to_tangent",
+    "key_name",
+    "measurement_landmarks",
+    "noise_model",
+    "relative_position_factor",
+    "sighting_factor",
+    "smooth",
+    "step_factors",
+    "tangent_to_global",
+]

@@ -1,0 +1,103 @@
+"""GTSAM factors for the DBN's densities of :mod:`dbnslam.models`, with the same noise.
+
+* prior ``p(x0)``: ``PriorFactorPose2`` with ``Sigma0`` rotated into the tangent space
+  (:func:`dbnslam.models.prior_cov_to_tangent`);
+* motion ``p(x_k | x_{k-1}, u_k)``: ``BetweenFactorPose2`` with ``Q`` rotated into the tangent
+  space of the relative pose (:func:`dbnslam.models.odometry_cov_to_tangent`);
+* perception, relative position (eq. 2.17): a ``CustomFactor`` whose error is exactly
+  ``x.transformTo(m) - z`` with the measurement's own covariance (the Python wrapper has no
+  native factor for it); range-bearing: ``BearingRangeFactor2D`` (``z = [bearing, range]``).
+
+Keys are ``X(k)`` for the pose of step ``k`` and ``L(j)`` for landmark id ``j``.
+"""
+
+from __future__ import annotations
+
+import math
+
+import gtsam
+import numpy as np
+from gtsam.symbol_shorthand import L, X
+
+from .. import models
+from ..errors import GraphError
+
+__all__ = [
+    "L",
+    "X",
+    "between_factor",
+    "noise_model",
+    "prior_factor",
+    "relative_position_factor",
+    "sighting_factor",
+]
+
+
+def noise_model(cov, where: str) -> gtsam.noiseModel.Base:
+    """A Gaussian noise model of covariance ``cov``; singular diagonal ones become constraints."""
+    cov = np.asarray(cov, dtype=float)
+    w = np.linalg.eigvalsh(cov)
+    if w[0] > 1e-12 * max(w[-1], 1e-300):
+        return gtsam.noiseModel.Gaussian.Covariance(cov)
+    if np.count_nonzero(cov - np.diag(np.diag(cov))) == 0:
+        sigmas = np.sqrt(np.clip(np.diag(cov), 0, None))
+        # GTSAM's default penalty weight for the constrained rows (as in C++ MixedSigmas(sigmas))
+        return gtsam.noiseModel.Constrained.MixedSigmas(np.full(len(sigmas), 1000.0), sigmas)
+    raise GraphError(f"{where}: covariance is singular and not diagonal; GTSAM cannot model it")
+
+
+def prior_factor(data_prior_mean, data_prior_cov) -> gtsam.PriorFactorPose2:
+    """``p(x0)`` on ``X(0)``, covariance converted to the tangent space (DESIGN.md)."""
+    cov = models.prior_cov_to_tangent(data_prior_mean, data_prior_cov)
+    return gtsam.PriorFactorPose2(
+        X(0), gtsam.Pose2(*data_prior_mean), noise_model(cov, "X(0) prior")
+    )
+
+
+def between_factor(k: int, u, Q) -> gtsam.BetweenFactorPose2:
+    """Odometry ``u_k`` from ``X(k-1)`` to ``X(k)``, ``Q`` converted to the tangent space."""
+    cov = models.odometry_cov_to_tangent(u, Q)
+    return gtsam.BetweenFactorPose2(
+        X(k - 1), X(k), gtsam.Pose2(*u), noise_model(cov, f"odometry X({k})")
+    )
+
+
+def _relative_position_error(zx: float, zy: float):
+    """Error ``x.transformTo(m) - z`` and its Jacobians w.r.t. the tangent spaces of x and m."""
+
+    def error(factor: gtsam.CustomFactor, values: gtsam.Values, H) -> np.ndarray:
+        kx, km = factor.keys()
+        pose = values.atPose2(kx)
+        m = values.atPoint2(km)
+        th = pose.theta()
+        c, s = math.cos(th), math.sin(th)
+        dx, dy = m[0] - pose.x(), m[1] - pose.y()
+        qx, qy = c * dx + s * dy, -s * dx + c * dy
+        if H is not None:
+            # x * Exp([vx, vy, w]): dq/dv = -I, dq/dw = (qy, -qx); dq/dm = R(theta)^T
+            H[0] = np.array([[-1.0, 0.0, qy], [0.0, -1.0, -qx]])
+            H[1] = np.array([[c, s], [-s, c]])
+        return np.array([qx - zx, qy - zy])
+
+    return error
+
+
+def relative_position_factor(k: int, landmark: int, z, R) -> gtsam.CustomFactor:
+    """The dissertation's perception factor: ``X(k).transformTo(L(j)) - z``, noise ``R``."""
+    return gtsam.CustomFactor(
+        noise_model(R, f"sighting of L({landmark}) from X({k})"),
+        [X(k), L(landmark)],
+        _relative_position_error(float(z[0]), float(z[1])),
+    )
+
+
+def sighting_factor(sensor: str, k: int, landmark: int, z, R) -> gtsam.NonlinearFactor:
+    """The perception factor of ``sensor`` for one sighting of ``landmark`` from pose ``k``."""
+    if sensor == "relative-position":
+        return relative_position_factor(k, landmark, z, R)
+    if sensor == "range-bearing":
+        noise = noise_model(R, f"sighting of L({landmark}) from X({k})")
+        return gtsam.BearingRangeFactor2D(
+            X(k), L(landmark), gtsam.Rot2(float(z[0])), float(z[1]), noise
+        )
+    raise GraphError(f"unknown sensor {sensor!r}")

@@ -1,0 +1,117 @@
+"""What a smoother run returns: estimates and marginals in global coordinates, DataFrames."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from ..gaussian import JointGaussian
+
+__all__ = ["SmootherResult"]
+
+
+@dataclass(frozen=True, eq=False)
+class SmootherResult:
+    """Estimates of :func:`dbnslam.graph.smooth`; every covariance in global coordinates.
+
+    Attributes
+    ----------
+    method
+        ``"batch"``, ``"isam2"`` or ``"fixed-lag"``.
+    pose_mean, pose_cov
+        ``(K + 1, 3)``, ``(K + 1, 3, 3)``: the smoothed estimate of every pose and its marginal
+        (fixed-lag: each pose as it left the window; NaN covariance once marginalized).
+    landmark_ids, landmark_mean, landmark_cov
+        ``(L,)`` ids, ``(L, 2)`` positions and ``(L, 2, 2)`` marginals.
+    final
+        Joint Gaussian over the last pose and every landmark.
+    filter_mean, filter_cov
+        ``(K + 1, 3)``, ``(K + 1, 3, 3)``: for ``isam2`` and ``fixed-lag``, the estimate and
+        marginal of ``x_k`` right after step ``k`` (the filtering distribution the EKF claims
+        to track); ``None`` for ``batch``.
+    joints
+        ``{step: JointGaussian}`` over ``x_k`` and the landmarks seen so far (``isam2`` with
+        ``joint_every`` / ``joint_steps``), and the final step.
+    iterations, error
+        Levenberg-Marquardt iterations and final error ``0.5 sum ||r||^2`` (batch), or the
+        final graph error (incremental).
+    seconds, marginal_seconds
+        Wall time of the whole run and of recovering the marginals.
+    gtsam
+        The GTSAM objects: ``graph``, ``values`` (the estimate), and ``marginals`` or
+        ``isam2`` / ``smoother``, for users who want to go further.
+    """
+
+    dataset: str
+    method: str
+    pose_ids: np.ndarray
+    pose_mean: np.ndarray
+    pose_cov: np.ndarray
+    landmark_ids: np.ndarray
+    landmark_mean: np.ndarray
+    landmark_cov: np.ndarray
+    final: JointGaussian
+    filter_mean: np.ndarray | None = None
+    filter_cov: np.ndarray | None = None
+    joints: dict[int, JointGaussian] = field(default_factory=dict)
+    iterations: int | None = None
+    error: float | None = None
+    seconds: float = 0.0
+    marginal_seconds: float = 0.0
+    gtsam: dict[str, Any] = field(default_factory=dict)
+
+    def to_frame(self, filtered: bool = False) -> pd.DataFrame:
+        """One row per step: pose mean, standard deviations, correlations (smoothed by default,
+        the filtering distribution with ``filtered=True``)."""
+        if filtered and self.filter_mean is None:
+            raise ValueError(f"a {self.method} run has no per-step filtering distribution")
+        mean, P = (
+            (self.filter_mean, self.filter_cov) if filtered else (self.pose_mean, self.pose_cov)
+        )
+        sd = np.sqrt(np.clip(np.diagonal(P, axis1=1, axis2=2), 0.0, None))
+        with np.errstate(invalid="ignore", divide="ignore"):
+
+            def rho(i, j):
+                return P[:, i, j] / (sd[:, i] * sd[:, j])
+
+            return pd.DataFrame(
+                {
+                    "estimator": self.method,
+                    "step": np.arange(len(mean)),
+                    "pose_id": self.pose_ids,
+                    "x": mean[:, 0],
+                    "y": mean[:, 1],
+                    "theta": mean[:, 2],
+                    "sd_x": sd[:, 0],
+                    "sd_y": sd[:, 1],
+                    "sd_theta": sd[:, 2],
+                    "rho_xy": rho(0, 1),
+                    "rho_xtheta": rho(0, 2),
+                    "rho_ytheta": rho(1, 2),
+                }
+            )
+
+    def landmarks_frame(self) -> pd.DataFrame:
+        """One row per landmark: mean and marginal covariance entries."""
+        m, C = self.landmark_mean, self.landmark_cov
+        return pd.DataFrame(
+            {
+                "estimator": self.method,
+                "landmark": self.landmark_ids,
+                "x": m[:, 0],
+                "y": m[:, 1],
+                "cov_xx": C[:, 0, 0],
+                "cov_xy": C[:, 0, 1],
+                "cov_yy": C[:, 1, 1],
+            }
+        )
+
+    def __repr__(self) -> str:
+        return (
+            f"SmootherResult({self.dataset!r}, method={self.method!r}, "
+            f"steps={len(self.pose_mean) - 1}, landmarks={len(self.landmark_ids)}, "
+            f"seconds={self.seconds:.3f})"
+        )

@@ -1,0 +1,215 @@
+"""The GTSAM side: frames, factors, graph structure, solvers, errors."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+
+import gtsam
+import numpy as np
+import pytest
+from helpers import central_difference
+from scipy import stats
+
+from dbnslam import datasets, graph, models, spatial
+from dbnslam.errors import GraphError
+from dbnslam.graph import L, X
+
+# ------------------------------------------------------------------------------ frames
+
+
+def test_tangent_to_global_at_a_quarter_turn_by_hand():
+    # body-frame forward variance 0.04, left variance 0.01, heading pi/2: the world sees
+    # the forward uncertainty along y and the left uncertainty along -x
+    cov_t = np.diag([0.04, 0.01, 0.002])
+    assert np.allclose(graph.tangent_to_global(cov_t, [math.pi / 2]), np.diag([0.01, 0.04, 0.002]))
+    joint_t = np.zeros((5, 5))
+    joint_t[:3, :3], joint_t[3:, 3:] = cov_t, np.diag([0.5, 0.7])
+    joint_t[0, 3] = joint_t[3, 0] = 0.003  # forward error correlated with the point's x
+    joint = graph.tangent_to_global(joint_t, [math.pi / 2, None])
+    assert joint[1, 3] == pytest.approx(0.003) and joint[0, 3] == pytest.approx(0.0)
+    assert np.allclose(joint[3:, 3:], np.diag([0.5, 0.7]))  # Point2 blocks unchanged
+    assert np.allclose(graph.global_to_tangent(joint, [math.pi / 2, None]), joint_t)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_tangent_to_global_against_monte_carlo_of_retract(seed):
+    rng = np.random.default_rng(seed)
+    x = gtsam.Pose2(*rng.uniform(-5, 5, 2), rng.uniform(-math.pi, math.pi))
+    A = rng.normal(size=(3, 3)) * 0.01
+    cov_t = A @ A.T + np.diag([1e-4, 2e-4, 5e-5])
+    xs = models.sample_gaussian(cov_t, rng, size=40_000)
+    samples = np.array([[p.x(), p.y(), p.theta()] for p in (x.retract(xi) for xi in xs)])
+    d = samples - [x.x(), x.y(), x.theta()]
+    d[:, 2] = spatial.wrap_angle(d[:, 2])
+    expected = graph.tangent_to_global(cov_t, [x.theta()])
+    assert np.allclose(np.cov(d.T), expected, atol=4e-6, rtol=0.03)
+
+
+def test_frame_conversion_checks_shapes():
+    with pytest.raises(GraphError, match="does not match the variables"):
+        graph.tangent_to_global(np.eye(4), [0.0, None])
+
+
+# ----------------------------------------------------------------------------- factors
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_relative_position_factor_is_transform_to_with_its_jacobians(seed):
+    rng = np.random.default_rng(seed)
+    pose = gtsam.Pose2(*rng.normal(size=2) * 3, rng.uniform(-math.pi, math.pi))
+    m, z = rng.normal(size=2) * 5, rng.normal(size=2)
+    f = graph.relative_position_factor(0, 1, z, np.diag([0.04, 0.09]))
+    v = gtsam.Values()
+    v.insert(X(0), pose)
+    v.insert(L(1), m)
+    assert np.allclose(f.unwhitenedError(v), pose.transformTo(m) - z)
+    lin = f.linearize(v)  # whitened Jacobians: undo the whitening with the sqrt information
+    A, b = lin.jacobian()
+    W = np.diag([1 / 0.2, 1 / 0.3])
+    H_x = np.linalg.solve(W, A[:, :3])
+    H_m = np.linalg.solve(W, A[:, 3:])
+
+    def err_pose(xi):
+        return pose.retract(xi).transformTo(m) - z
+
+    assert np.allclose(H_x, central_difference(err_pose, np.zeros(3)), atol=1e-6)
+    assert np.allclose(H_m, central_difference(lambda q: pose.transformTo(q) - z, m), atol=1e-6)
+
+
+def test_graph_structure_counts_factors_by_kind():
+    for sensor, kind in (
+        ("relative-position", gtsam.CustomFactor),
+        ("range-bearing", gtsam.BearingRangeFactor2D),
+    ):
+        data = datasets.simulate("loop", sensor=sensor)
+        g, v = graph.build(data)
+        kinds = [type(g.at(i)) for i in range(g.size())]
+        assert kinds.count(gtsam.PriorFactorPose2) == 1
+        assert kinds.count(gtsam.BetweenFactorPose2) == data.num_steps
+        assert kinds.count(kind) == data.num_measurements
+        assert v.size() == data.num_poses + data.num_landmarks
+    vp = datasets.load("victoria-park")
+    g, v = graph.build(vp, steps=500)
+    assert g.size() == 1 + 500 + int(np.sum(vp.measurement_step <= 500))
+
+
+def test_replayed_association_drops_unused_measurements():
+    data = datasets.simulate("loop", known_association=False)
+    with pytest.raises(GraphError, match="pass association="):
+        graph.build(data)
+    ids = np.array(data.truth.association)
+    ids[::7] = -1  # as if the EKF had rejected every seventh sighting
+    g, _ = graph.build(data, association=ids)
+    assert g.size() == 1 + data.num_steps + int(np.sum(ids >= 0))
+
+
+# ------------------------------------------------------------------------- exactness
+
+
+def _rel(a, b):
+    return np.linalg.norm(a - b) / np.linalg.norm(a)
+
+
+@pytest.mark.parametrize("sensor", models.SENSOR_KINDS)
+def test_exactness_ekf_equals_the_smoothers_on_noise_free_data(sensor):
+    # Started at the truth on noise-free data, every linearization point coincides: the EKF's
+    # joint over (last pose, landmarks) is the smoother's marginal, and the EKF's pose
+    # covariance at every step is iSAM2's filtering marginal (DESIGN.md).
+    from dbnslam import ekf  # the test, not the graph package, sees both estimators
+
+    data = datasets.simulate("loop", sensor=sensor, noise=False, prior_sigma=(0.05, 0.03, 0.02))
+    assert np.all(np.diag(data.prior_cov) > 0)
+    filt = ekf.run(data, joint_every=25)
+    batch = graph.smooth(data, "batch")
+    assert _rel(filt.final.cov, batch.final.reordered(filt.landmark_ids).cov) <= 1e-8
+    inc = graph.smooth(data, "isam2", joint_every=25)
+    for k in range(data.num_poses):
+        assert _rel(filt.pose_cov[k], inc.filter_cov[k]) <= 1e-8, f"step {k}"
+    for k, joint in filt.joints.items():
+        assert _rel(joint.cov, inc.joints[k].reordered(joint.landmark_ids).cov) <= 1e-8
+    lag = graph.smooth(data, "fixed-lag", lag=10)
+    assert max(_rel(filt.pose_cov[k], lag.filter_cov[k]) for k in range(data.num_poses)) <= 1e-8
+
+
+def test_zero_prior_covariance_is_a_hard_anchor():
+    data = datasets.load("victoria-park").prefix(300)
+    result = graph.smooth(data, "batch")
+    assert np.allclose(result.pose_cov[0], 0.0, atol=1e-12)
+    assert np.all(np.linalg.eigvalsh(result.final.cov) > -1e-9)
+
+
+# ------------------------------------------------------------------------------ solvers
+
+
+def test_batch_errors_are_consistent_with_its_marginals():
+    # average NEES of the final pose and landmarks over seeds inside the chi-square band
+    nees = []
+    for seed in range(30):
+        data = datasets.simulate("loop", seed=seed, odometry_sigma=(0.02, 0.01, 0.005))
+        result = graph.smooth(data, "batch", pose_marginals=False)
+        truth = np.concatenate(
+            [data.truth.poses[-1]] + [data.truth.landmark(j) for j in result.landmark_ids]
+        )
+        e = truth - result.final.mean
+        e[2] = spatial.wrap_angle(e[2])
+        nees.append(e @ np.linalg.solve(result.final.cov, e))
+    dof = len(e)
+    lo, hi = stats.chi2.ppf([0.005, 0.995], dof * len(nees)) / len(nees)
+    assert lo < np.mean(nees) < hi
+    assert result.iterations >= 1 and result.error > 0
+
+
+def test_isam2_and_batch_agree_on_noisy_data_and_report_gtsam_objects():
+    data = datasets.simulate("loop", seed=3)
+    batch = graph.smooth(data, "batch")
+    inc = graph.smooth(data, "isam2")
+    assert np.allclose(batch.final.mean, inc.final.mean, atol=5e-3)
+    assert {"graph", "values", "marginals"} <= set(batch.gtsam)
+    assert isinstance(inc.gtsam["isam2"], gtsam.ISAM2)
+    assert len(inc.to_frame(filtered=True)) == data.num_poses
+    assert len(batch.landmarks_frame()) == 24
+    with pytest.raises(ValueError, match="no per-step filtering"):
+        batch.to_frame(filtered=True)
+
+
+def test_fixed_lag_keeps_every_landmark():
+    data = datasets.simulate("loop", seed=1)
+    result = graph.smooth(data, "fixed-lag", lag=5)
+    assert len(result.landmark_ids) == 24
+    assert np.isnan(result.pose_cov[0]).all() and np.isfinite(result.pose_cov[-1]).all()
+    assert np.all(np.isfinite(result.pose_mean))  # each pose recorded as it left the window
+
+
+# ------------------------------------------------------------------------------- errors
+
+
+def test_a_variable_no_factor_constrains_is_named():
+    data = datasets.load("dissertation")
+    g, v = graph.build(data)
+    v.insert(L(99), np.zeros(2))
+    with pytest.raises(GraphError, match=r"variable L\(99\) is constrained by no factor"):
+        graph.check_determined(g, v)
+
+
+def test_an_unresolvable_landmark_is_named():
+    # landmarks seen once, by range alone (an uninformative bearing): a 2-D point cannot be
+    # resolved from one range, GTSAM's elimination fails near it, and the error names it
+    data = datasets.simulate("dissertation", sensor="range-bearing", noise=False)
+    R = np.array(data.measurement_cov[:2])
+    R[:, 0, 0] = 1e12  # bearing variance, rad^2
+    bad = replace(
+        data,
+        measurement_step=data.measurement_step[:2],
+        measurement_value=data.measurement_value[:2],
+        measurement_cov=R,
+        measurement_landmark=data.measurement_landmark[:2],
+        truth=None,
+    )
+    with pytest.raises(GraphError, match=r"under-determined near L\(1\)"):
+        graph.smooth(bad, "batch")
+
+
+def test_bad_method_is_named():
+    with pytest.raises(GraphError, match="unknown method 'ukf'"):
+        graph.smooth(datasets.load("dissertation"), "ukf")
