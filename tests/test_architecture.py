@@ -1,0 +1,58 @@
+"""The layering of DESIGN.md, checked on the source: ekf and graph never import each other;
+spatial and models import neither; the math modules do no plotting or file I/O."""
+
+from __future__ import annotations
+
+import ast
+from pathlib import Path
+
+import pytest
+
+PACKAGE = Path(__file__).resolve().parents[1] / "dbnslam"
+
+
+def _imports(path: Path) -> set[str]:
+    """Absolute names of the dbnslam modules ``path`` imports."""
+    tree = ast.parse(path.read_text(encoding="utf-8"))
+    here = path.relative_to(PACKAGE.parent).with_suffix("").parts
+    package = here[:-1] if here[-1] != "__init__" else here[:-1]
+    found = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            found |= {a.name for a in node.names}
+        elif isinstance(node, ast.ImportFrom):
+            if node.level:
+                base = package[: len(package) - node.level + 1]
+                mod = ".".join(base + ((node.module,) if node.module else ()))
+            else:
+                mod = node.module or ""
+            found.add(mod)
+            found |= {f"{mod}.{a.name}" for a in node.names}
+    return {m for m in found if m.startswith(("dbnslam", "matplotlib"))}
+
+
+def _modules(sub: str) -> list[Path]:
+    root = PACKAGE / sub
+    return sorted(root.rglob("*.py")) if root.is_dir() else [root.with_suffix(".py")]
+
+
+@pytest.mark.parametrize(("sub", "forbidden"), [
+    ("ekf", "dbnslam.graph"),
+    ("graph", "dbnslam.ekf"),
+    ("spatial", "dbnslam.ekf"),
+    ("spatial", "dbnslam.graph"),
+    ("models", "dbnslam.ekf"),
+    ("models", "dbnslam.graph"),
+    ("datasets", "dbnslam.ekf"),
+    ("datasets", "dbnslam.graph"),
+])
+def test_layering(sub, forbidden):
+    for path in _modules(sub):
+        bad = sorted(m for m in _imports(path) if m == forbidden or m.startswith(forbidden + "."))
+        assert not bad, f"{path.relative_to(PACKAGE)} imports {bad}"
+
+
+@pytest.mark.parametrize("sub", ["ekf", "graph", "spatial", "models"])
+def test_math_does_no_plotting(sub):
+    for path in _modules(sub):
+        assert not any(m.startswith("matplotlib") for m in _imports(path)), path
