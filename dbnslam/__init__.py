@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from importlib.metadata import PackageNotFoundError, version
 
-from . import datasets, ekf, graph, models, spatial
+from . import compare, datasets, ekf, graph, models, spatial
 from .errors import DatasetError, DbnslamError, EKFError, GraphError, ModelError, SpatialError
 
 try:
@@ -24,6 +24,7 @@ __all__ = [
     "ModelError",
     "SpatialError",
     "__version__",
+    "compare",
     "datasets",
     "ekf",
     "graph",

@@ -14,6 +14,8 @@ import pandas as pd
 from . import __version__, datasets
 from .errors import DbnslamError
 
+DEFAULT_DATASET = "loop"
+
 
 def _datasets_table() -> pd.DataFrame:
     rows = []
@@ -42,6 +44,42 @@ class _Parser(argparse.ArgumentParser):
         sys.exit(1)
 
 
+def cmd_compare(args: argparse.Namespace) -> int:
+    """Run the estimators on a dataset, print the summary, write the report folder."""
+    import matplotlib
+
+    matplotlib.use("Agg")  # files only; never a window
+    from . import compare
+
+    world = args.dataset.removeprefix("sim-")
+    simulated = world in datasets.WORLDS
+    if args.runs and not simulated:
+        raise compare.CompareError(f"--runs needs a simulated world, not {args.dataset!r}")
+    if args.runs < 0:
+        raise compare.CompareError(f"--runs must be >= 0, got {args.runs}")
+    data = datasets.load(args.dataset, **({"seed": args.seed} if simulated else {}))
+    progress = False if args.no_progress else None
+    cmp = compare.compare(data, args.estimators, progress=progress)
+    mc = None
+    if args.runs:
+        filters = [e for e in args.estimators if e in ("ekf", "isam2", "fixed-lag")]
+        mc = compare.monte_carlo(world, runs=args.runs, seed=args.seed, estimators=filters)
+    out = compare.write_report(cmp, args.out, monte_carlo=mc)
+    with pd.option_context(
+        "display.width", 200, "display.max_columns", 30, "display.float_format", "{:.4g}".format
+    ):
+        print(f"{data!r}; reference: {cmp.reference}")
+        print(cmp.summary.T.to_string())
+    if mc is not None:
+        share = ", ".join(f"{k} {v:.0%}" for k, v in mc.outside().items())
+        print(
+            f"Monte Carlo, {mc.runs} runs: steps with average NEES outside "
+            f"[{mc.band[0]:.2f}, {mc.band[1]:.2f}]: {share}"
+        )
+    print(f"report written to {out}/report.md")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(
         prog="dbnslam",
@@ -51,6 +89,30 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     p = sub.add_parser("datasets", help="list the named datasets with their sizes")
     p.set_defaults(func=cmd_datasets)
+    p = sub.add_parser("compare", help="EKF beside the smoothers on one dataset; writes a report")
+    p.add_argument(
+        "--dataset",
+        default=DEFAULT_DATASET,
+        help=f"a name from 'dbnslam datasets' or a .g2o/.txt path (default {DEFAULT_DATASET})",
+    )
+    p.add_argument(
+        "--estimators",
+        nargs="+",
+        default=["ekf", "isam2", "batch"],
+        choices=["ekf", "isam2", "batch", "fixed-lag"],
+        metavar="NAME",
+        help="any of ekf isam2 batch fixed-lag (default: ekf isam2 batch)",
+    )
+    p.add_argument("--out", default="dbnslam-report", help="report folder (default: %(default)s)")
+    p.add_argument("--seed", type=int, default=0, help="seed of simulated datasets (default 0)")
+    p.add_argument(
+        "--runs",
+        type=int,
+        default=0,
+        help="also run this many Monte Carlo runs (simulated worlds only)",
+    )
+    p.add_argument("--no-progress", action="store_true", help="no progress bars")
+    p.set_defaults(func=cmd_compare)
     return parser
 
 

@@ -36,16 +36,19 @@ def _modules(sub: str) -> list[Path]:
     return sorted(root.rglob("*.py")) if root.is_dir() else [root.with_suffix(".py")]
 
 
-@pytest.mark.parametrize(("sub", "forbidden"), [
-    ("ekf", "dbnslam.graph"),
-    ("graph", "dbnslam.ekf"),
-    ("spatial", "dbnslam.ekf"),
-    ("spatial", "dbnslam.graph"),
-    ("models", "dbnslam.ekf"),
-    ("models", "dbnslam.graph"),
-    ("datasets", "dbnslam.ekf"),
-    ("datasets", "dbnslam.graph"),
-])
+@pytest.mark.parametrize(
+    ("sub", "forbidden"),
+    [
+        ("ekf", "dbnslam.graph"),
+        ("graph", "dbnslam.ekf"),
+        ("spatial", "dbnslam.ekf"),
+        ("spatial", "dbnslam.graph"),
+        ("models", "dbnslam.ekf"),
+        ("models", "dbnslam.graph"),
+        ("datasets", "dbnslam.ekf"),
+        ("datasets", "dbnslam.graph"),
+    ],
+)
 def test_layering(sub, forbidden):
     for path in _modules(sub):
         bad = sorted(m for m in _imports(path) if m == forbidden or m.startswith(forbidden + "."))

@@ -1,0 +1,24 @@
+"""Both estimators side by side: tidy tables, metrics, Monte Carlo, figures, the report.
+
+>>> import dbnslam as ds
+>>> cmp = ds.compare.compare(ds.datasets.load("dissertation"))
+>>> list(cmp.summary.index)
+['ekf', 'isam2', 'batch']
+"""
+
+from . import metrics
+from .core import ESTIMATORS, CompareError, Comparison, compare
+from .montecarlo import MonteCarloResult, monte_carlo, run_seeds
+from .report import write_report
+
+__all__ = [
+    "ESTIMATORS",
+    "CompareError",
+    "Comparison",
+    "MonteCarloResult",
+    "compare",
+    "metrics",
+    "monte_carlo",
+    "run_seeds",
+    "write_report",
+]

@@ -1,0 +1,142 @@
+"""Consistency and accuracy metrics, and distances between Gaussians.
+
+Poses are ``[x, y, theta]``; errors wrap the heading.  Chi-square bounds use
+:mod:`scipy.stats`; Gaussian distances are the closed forms (Kullback-Leibler, Bhattacharyya,
+Hellinger) computed with Cholesky factors.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy import linalg, stats
+
+from ..spatial import compound, inverse, wrap_angle
+
+__all__ = [
+    "align_se2",
+    "ate",
+    "bhattacharyya",
+    "chi2_band",
+    "covariance_ratio_eigenvalues",
+    "gaussian_kl",
+    "hellinger",
+    "mahalanobis2",
+    "nees",
+    "pose_error",
+    "rpe",
+]
+
+
+def pose_error(truth, estimate) -> np.ndarray:
+    """``truth - estimate`` with the heading wrapped, shape ``(..., 3)``."""
+    e = np.asarray(truth, dtype=float) - np.asarray(estimate, dtype=float)
+    e[..., 2] = wrap_angle(e[..., 2])
+    return e
+
+
+def mahalanobis2(error, cov) -> np.ndarray:
+    """``e^T P^-1 e`` for stacks ``(..., d)`` and ``(..., d, d)`` (pseudo-inverse if singular)."""
+    error = np.asarray(error, dtype=float)
+    cov = np.asarray(cov, dtype=float)
+    return np.einsum("...i,...ij,...j->...", error, np.linalg.pinv(cov, hermitian=True), error)
+
+
+def nees(truth, estimate, cov, angles=(2,)) -> np.ndarray:
+    """Normalized estimation error squared ``e^T P^-1 e``, ``e = truth - estimate`` (angles
+    wrapped); for poses ``(..., 3)`` by default, pass ``angles=()`` for points."""
+    e = np.asarray(truth, dtype=float) - np.asarray(estimate, dtype=float)
+    for i in angles:
+        e[..., i] = wrap_angle(e[..., i])
+    return mahalanobis2(e, cov)
+
+
+def chi2_band(dof: int, runs: int = 1, confidence: float = 0.95) -> tuple[float, float]:
+    """Two-sided band for the *average* of ``runs`` independent chi-square(``dof``) values.
+
+    ``runs * mean ~ chi2(runs * dof)``: the band is ``chi2.ppf([a/2, 1 - a/2], runs dof) / runs``.
+    For the average over the steps of *one* run the band treats the steps as independent, which
+    they are not; the Monte Carlo band (many runs, one step) is the rigorous one.
+    """
+    a = 1.0 - confidence
+    lo, hi = stats.chi2.ppf([a / 2, 1 - a / 2], runs * dof) / runs
+    return float(lo), float(hi)
+
+
+def align_se2(truth_xy, estimate_xy) -> tuple[np.ndarray, np.ndarray]:
+    """Least-squares rigid motion ``(R, t)``, ``R @ estimate + t ~ truth`` (Umeyama, no scale)."""
+    P, Q = np.asarray(estimate_xy, float), np.asarray(truth_xy, float)
+    mp, mq = P.mean(0), Q.mean(0)
+    U, _, Vt = np.linalg.svd((Q - mq).T @ (P - mp))
+    D = np.diag([1.0, np.sign(np.linalg.det(U @ Vt))])
+    R = U @ D @ Vt
+    return R, mq - R @ mp
+
+
+def ate(truth, estimate, align: bool = False) -> dict[str, float]:
+    """Absolute trajectory error of the positions: RMSE and maximum (m), optionally after the
+    best rigid alignment (for frames that are not anchored)."""
+    t, e = np.asarray(truth, float), np.asarray(estimate, float)
+    exy = e[:, :2]
+    if align:
+        R, s = align_se2(t[:, :2], exy)
+        exy = exy @ R.T + s
+    d = np.linalg.norm(t[:, :2] - exy, axis=1)
+    return {"rmse": float(np.sqrt(np.mean(d**2))), "max": float(d.max())}
+
+
+def rpe(truth, estimate, delta: int = 1) -> dict[str, float]:
+    """Relative pose error over ``delta`` steps: RMSE of translation (m) and rotation (rad)."""
+    t, e = np.asarray(truth, float), np.asarray(estimate, float)
+    rel_t = compound(inverse(t[:-delta]), t[delta:])
+    rel_e = compound(inverse(e[:-delta]), e[delta:])
+    d = compound(inverse(rel_e), rel_t)
+    return {
+        "translation_rmse": float(np.sqrt(np.mean(np.sum(d[:, :2] ** 2, 1)))),
+        "rotation_rmse": float(np.sqrt(np.mean(wrap_angle(d[:, 2]) ** 2))),
+    }
+
+
+def _chol(S):
+    return linalg.cholesky(S, lower=True)
+
+
+def _logdet(L) -> float:
+    return 2.0 * float(np.sum(np.log(np.diag(L))))
+
+
+def gaussian_kl(mean0, cov0, mean1, cov1, angles=()) -> float:
+    """``KL(N0 || N1) = 1/2 [tr(S1^-1 S0) + d^T S1^-1 d - k + ln det S1 - ln det S0]``,
+    ``d = mean1 - mean0`` (components in ``angles`` wrapped)."""
+    d = np.asarray(mean1, float) - np.asarray(mean0, float)
+    for i in angles:
+        d[i] = wrap_angle(d[i])
+    L0, L1 = _chol(cov0), _chol(cov1)
+    A = linalg.solve_triangular(L1, L0, lower=True)
+    y = linalg.solve_triangular(L1, d, lower=True)
+    return 0.5 * float(np.sum(A**2) + y @ y - len(d) + _logdet(L1) - _logdet(L0))
+
+
+def bhattacharyya(mean0, cov0, mean1, cov1, angles=()) -> float:
+    """``1/8 d^T S^-1 d + 1/2 ln(det S / sqrt(det S0 det S1))``, ``S = (S0 + S1) / 2``."""
+    d = np.asarray(mean1, float) - np.asarray(mean0, float)
+    for i in angles:
+        d[i] = wrap_angle(d[i])
+    S = 0.5 * (np.asarray(cov0, float) + np.asarray(cov1, float))
+    L = _chol(S)
+    y = linalg.solve_triangular(L, d, lower=True)
+    return float(
+        y @ y / 8 + 0.5 * (_logdet(L) - 0.5 * (_logdet(_chol(cov0)) + _logdet(_chol(cov1))))
+    )
+
+
+def hellinger(mean0, cov0, mean1, cov1, angles=()) -> float:
+    """Hellinger distance ``sqrt(1 - exp(-D_B))`` (in [0, 1])."""
+    return float(np.sqrt(max(0.0, 1.0 - np.exp(-bhattacharyya(mean0, cov0, mean1, cov1, angles)))))
+
+
+def covariance_ratio_eigenvalues(cov_reference, cov_test) -> np.ndarray:
+    """Eigenvalues of ``S_reference^-1 S_test`` (ascending): below 1 the tested estimator
+    claims more certainty than the reference along that direction."""
+    return linalg.eigh(
+        np.asarray(cov_test, float), np.asarray(cov_reference, float), eigvals_only=True
+    )

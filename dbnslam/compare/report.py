@@ -1,0 +1,113 @@
+"""The report folder: CSV tables, PNG figures and ``report.md``, written atomically.
+
+Everything goes into a fresh temporary folder beside the target; only when all of it is written
+does it replace the target (the previous report is moved aside and removed), so an interrupted
+run never leaves a half-written report over an earlier good one.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import tempfile
+from pathlib import Path
+
+import matplotlib.pyplot as plt
+
+from ..errors import DbnslamError
+from .core import Comparison
+
+__all__ = ["write_report"]
+
+_GUIDE = {
+    "trajectories": "Trajectories and landmarks with 95 % ellipses: the EKF (red) is drawn over "
+    "the smoothers. Where the EKF's ellipses are smaller than the smoother's, it claims more "
+    "certainty than the same DBN supports.",
+    "nees": "Pose NEES per step of one run against the 95 % chi-square band of 3 degrees of "
+    "freedom: far above the band, an estimator is over-confident.",
+    "covariances": "Final joint covariance over (pose, landmarks) and its correlations, EKF "
+    "beside the smoother, same landmark order: after the first updates every block is non-zero.",
+    "information": "Left: the EKF's normalized information matrix (entries above 1e-3); right: "
+    "the smoother's information over every pose and landmark, exactly sparse.",
+    "monte_carlo": "Average pose NEES over the Monte Carlo runs with the band for that many runs.",
+}
+
+
+def _markdown(cmp: Comparison, names: list[str], mc) -> str:
+    lines = [
+        f"# dbnslam report: {cmp.data.name}",
+        "",
+        f"{cmp.data.summary()['poses']} poses, {cmp.data.num_measurements} measurements, "
+        f"sensor {cmp.data.sensor}. Reference for errors: **{cmp.reference}**.",
+        "",
+        "## Summary",
+        "",
+        cmp.summary.to_markdown()
+        if _has_tabulate()
+        else "```\n" + cmp.summary.to_string() + "\n```",
+        "",
+    ]
+    if mc is not None:
+        out = mc.outside()
+        lines += [
+            "## Monte Carlo",
+            "",
+            f"{mc.runs} runs of `{mc.world}`, band "
+            f"[{mc.band[0]:.2f}, {mc.band[1]:.2f}] ({mc.confidence:.0%}). Share of steps "
+            "outside: " + ", ".join(f"{k} {v:.0%}" for k, v in out.items()) + ".",
+            "",
+        ]
+    lines += ["## How to read the figures", ""]
+    for name in names:
+        lines += [f"### {name}", "", f"![{name}]({name}.png)", "", _GUIDE.get(name, ""), ""]
+    lines += ["Tables: `summary.csv`, `per_step.csv`, `landmarks.csv`.", ""]
+    return "\n".join(lines)
+
+
+def _has_tabulate() -> bool:
+    try:
+        import tabulate  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
+def write_report(cmp: Comparison, out: str | os.PathLike, monte_carlo=None) -> Path:
+    """Write the report of ``cmp`` (and a Monte Carlo result) to the folder ``out``."""
+    out = Path(out)
+    parent = out.resolve().parent
+    if not parent.is_dir():
+        raise DbnslamError(f"{out}: folder {parent} does not exist")
+    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=parent))
+    try:
+        cmp.summary.to_csv(tmp / "summary.csv")
+        cmp.per_step.to_csv(tmp / "per_step.csv", index=False)
+        cmp.landmarks.to_csv(tmp / "landmarks.csv", index=False)
+        figs = cmp.figures()
+        if monte_carlo is not None:
+            from .figures import plot_nees_on_axes
+
+            fig, ax = plt.subplots(figsize=(8, 4), layout="constrained")
+            avg = {n: v.mean(axis=0) for n, v in monte_carlo.nees.items()}
+            steps = range(len(next(iter(avg.values()))))
+            plot_nees_on_axes(
+                ax, steps, avg, runs=monte_carlo.runs, confidence=monte_carlo.confidence
+            )
+            ax.set_title(f"{monte_carlo.world}: average pose NEES over {monte_carlo.runs} runs")
+            figs["monte_carlo"] = fig
+            monte_carlo.average.to_csv(tmp / "monte_carlo.csv", index=False)
+        for name, fig in figs.items():
+            fig.savefig(tmp / f"{name}.png", dpi=110)
+            plt.close(fig)
+        (tmp / "report.md").write_text(_markdown(cmp, list(figs), monte_carlo), encoding="utf-8")
+        old = None
+        if out.exists():
+            old = Path(tempfile.mkdtemp(prefix=f".{out.name}.old.", dir=parent))
+            os.replace(out, old / out.name)
+        os.replace(tmp, out)
+        if old is not None:
+            shutil.rmtree(old, ignore_errors=True)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    return out

@@ -1,0 +1,173 @@
+"""compare(): tables, the EKF-against-smoother columns, figures, the report, Monte Carlo, CLI."""
+
+from __future__ import annotations
+
+from concurrent.futures import ThreadPoolExecutor
+
+import matplotlib
+import numpy as np
+import pytest
+
+matplotlib.use("Agg")
+
+from dbnslam import cli, compare, datasets  # noqa: E402
+from dbnslam.compare import figures  # noqa: E402
+
+
+@pytest.fixture(scope="module")
+def loop_cmp():
+    return compare.compare(datasets.load("loop"))
+
+
+def test_tables_have_a_row_per_estimator_step_and_landmark(loop_cmp):
+    data = loop_cmp.data
+    assert list(loop_cmp.summary.index) == ["ekf", "isam2", "batch"]
+    assert len(loop_cmp.per_step) == 3 * data.num_poses
+    assert len(loop_cmp.landmarks) == 3 * 24
+    ps = loop_cmp.per_step
+    assert set(ps.loc[ps.estimator == "isam2", "distribution"]) == {"filtering"}
+    assert set(ps.loc[ps.estimator == "batch", "distribution"]) == {"smoothed"}
+    s = loop_cmp.summary
+    assert s.loc["ekf", "reference"] == "truth"
+    lo, hi = s.loc["ekf", ["pose_nees_lo", "pose_nees_hi"]]
+    assert lo < 3 < hi
+    # the EKF's per-step NEES is recomputed independently here from its own arrays
+    r = loop_cmp.results["ekf"]
+    e = data.truth.poses - r.pose_mean
+    e[:, 2] = (e[:, 2] + np.pi) % (2 * np.pi) - np.pi
+    mine = np.einsum("ki,kij,kj->k", e, np.linalg.pinv(r.pose_cov), e)
+    assert np.allclose(ps.loc[ps.estimator == "ekf", "nees"], mine)
+
+
+def test_noise_free_ekf_and_smoother_are_the_same_gaussian():
+    # theory (the exactness test): identical joints, so KL 0, Mahalanobis 0, ratios 1
+    data = datasets.simulate("loop", noise=False)
+    s = compare.compare(data).summary.loc["ekf"]
+    assert s["kl_ekf_smoother"] == pytest.approx(0.0, abs=1e-8)
+    assert s["mahalanobis_max"] == pytest.approx(0.0, abs=1e-6)
+    assert s["cov_ratio_min"] == pytest.approx(1.0, abs=1e-7)
+    assert s["cov_ratio_max"] == pytest.approx(1.0, abs=1e-7)
+
+
+def test_without_truth_the_batch_smoother_is_the_reference():
+    cmp = compare.compare(datasets.load("victoria-park").prefix(400))
+    assert set(cmp.summary["reference"]) == {"batch smoother"}
+    assert cmp.summary.loc["batch", "ate_rmse"] == pytest.approx(0.0, abs=1e-12)
+    assert "pose_nees" not in cmp.summary
+
+
+def test_unknown_association_replays_the_ekf_log():
+    data = datasets.simulate("loop", known_association=False, measurement_sigma=(0.05, 0.05))
+    cmp = compare.compare(data, ("isam2", "batch"), ekf_options={"gate": 0.999})
+    assert list(cmp.summary.index) == ["isam2", "batch"]
+    assert cmp.summary.loc["batch", "landmark_rmse"] < 0.5
+
+
+def test_bad_estimator_is_named():
+    with pytest.raises(compare.CompareError, match=r"unknown estimators \['ukf'\]"):
+        compare.compare(datasets.load("dissertation"), ("ekf", "ukf"))
+
+
+def test_plot_functions_draw_into_the_given_axes(loop_cmp):
+    fig, axes = matplotlib.pyplot.subplots(1, 3)
+    assert figures.plot_trajectories_on_axes(axes[0], loop_cmp) is axes[0]
+    assert len(axes[0].lines) >= 4 and len(axes[0].patches) >= 3 * 24
+    ps = loop_cmp.per_step
+    assert (
+        figures.plot_nees_on_axes(
+            axes[1], np.arange(101), {"ekf": ps.loc[ps.estimator == "ekf", "nees"]}
+        )
+        is axes[1]
+    )
+    assert figures.plot_covariance_on_axes(axes[2], np.eye(3), "I") is axes[2]
+    matplotlib.pyplot.close(fig)
+    figs = loop_cmp.figures()
+    assert set(figs) == {"trajectories", "nees", "covariances", "information"}
+    for f in figs.values():
+        matplotlib.pyplot.close(f)
+
+
+def test_report_is_written_atomically(loop_cmp, tmp_path, monkeypatch):
+    out = tmp_path / "report"
+    compare.write_report(loop_cmp, out)
+    names = {p.name for p in out.iterdir()}
+    assert {
+        "summary.csv",
+        "per_step.csv",
+        "landmarks.csv",
+        "report.md",
+        "trajectories.png",
+    } <= names
+    assert "![trajectories](trajectories.png)" in (out / "report.md").read_text()
+    good = (out / "summary.csv").read_text()
+
+    def broken(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(matplotlib.figure.Figure, "savefig", broken)
+    with pytest.raises(KeyboardInterrupt):
+        compare.write_report(loop_cmp, out)
+    assert (out / "summary.csv").read_text() == good  # the earlier report is intact
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["report"]  # no temporary left
+
+
+# ------------------------------------------------------------------------- Monte Carlo
+
+MC = {"world": "loop", "runs": 4, "seed": 7, "steps": 40, "laps": 1}
+
+
+def test_monte_carlo_same_seed_same_numbers_whatever_the_executor():
+    serial = compare.monte_carlo(**MC, executor="serial")
+    with ThreadPoolExecutor(2) as pool:
+        threads = compare.monte_carlo(**MC, executor=pool)
+    processes = compare.monte_carlo(**MC)
+    for other in (threads, processes):
+        for name in ("ekf", "isam2"):
+            assert np.array_equal(serial.nees[name], other.nees[name])
+    assert serial.nees["ekf"].shape == (4, 41)
+    different = compare.monte_carlo(**{**MC, "seed": 8}, executor="serial")
+    assert not np.allclose(different.nees["ekf"], serial.nees["ekf"])
+
+
+def test_monte_carlo_on_a_local_dask_cluster():
+    import distributed  # in the test extra
+
+    with (
+        distributed.LocalCluster(
+            n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None
+        ) as cluster,
+        distributed.Client(cluster) as client,
+    ):
+        on_dask = compare.monte_carlo(**MC, executor=client)
+    serial = compare.monte_carlo(**MC, executor="serial")
+    for name in ("ekf", "isam2"):
+        assert np.array_equal(serial.nees[name], on_dask.nees[name])
+
+
+def test_monte_carlo_rejects_bad_options():
+    with pytest.raises(compare.CompareError, match="runs >= 1"):
+        compare.monte_carlo("loop", runs=0)
+    with pytest.raises(compare.CompareError, match="estimators"):
+        compare.monte_carlo("loop", runs=2, estimators=("batch",))
+    with pytest.raises(datasets.DatasetError, match="unknown options"):
+        compare.monte_carlo("loop", runs=2, radus=3)
+
+
+# -------------------------------------------------------------------------------- CLI
+
+
+def test_cli_compare_prints_the_summary_and_writes_the_report(tmp_path, capsys):
+    assert cli.main(["compare", "--out", str(tmp_path / "r"), "--no-progress"]) == 0
+    out = capsys.readouterr().out
+    assert "reference: truth" in out and "kl_ekf_smoother" in out
+    assert (tmp_path / "r" / "report.md").is_file()
+
+
+def test_cli_compare_errors_are_one_line(tmp_path, capsys):
+    assert cli.main(["compare", "--dataset", "nope", "--out", str(tmp_path / "r")]) == 1
+    assert cli.main(["compare", "--dataset", "victoria-park", "--runs", "3"]) == 1
+    assert cli.main(["compare", "--out", str(tmp_path / "no" / "such" / "r")]) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 3 and all(line.startswith("dbnslam: error: ") for line in err)
+    assert "--runs needs a simulated world" in err[1]
+    assert not (tmp_path / "r").exists()
