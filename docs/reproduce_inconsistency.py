@@ -43,7 +43,8 @@ def main() -> None:
     print(f"{runs} runs, 95% band of the average NEES: [{mc.band[0]:.2f}, {mc.band[1]:.2f}]")
     for name, values in avg.items():
         print(
-            f"{name:6s} mean NEES {values[1:].mean():5.2f}, last 100 steps {values[-100:].mean():5.2f}, "
+            f"{name:6s} mean NEES {values[1:].mean():5.2f}, "
+            f"last 100 steps {values[-100:].mean():5.2f}, "
             f"steps outside the band {outside[name]:.0%}"
         )
     print(f"figure: {out}")
