@@ -42,9 +42,11 @@ def _markdown(cmp: Comparison, names: list[str], mc) -> str:
         "",
         "## Summary",
         "",
-        cmp.summary.to_markdown()
-        if _has_tabulate()
-        else "```\n" + cmp.summary.to_string() + "\n```",
+        "One column per estimator; the same numbers as `summary.csv`.",
+        "",
+        "```",
+        cmp.summary.T.to_string(float_format=lambda v: f"{v:.4g}"),
+        "```",
         "",
     ]
     if mc is not None:
@@ -62,14 +64,6 @@ def _markdown(cmp: Comparison, names: list[str], mc) -> str:
         lines += [f"### {name}", "", f"![{name}]({name}.png)", "", _GUIDE.get(name, ""), ""]
     lines += ["Tables: `summary.csv`, `per_step.csv`, `landmarks.csv`.", ""]
     return "\n".join(lines)
-
-
-def _has_tabulate() -> bool:
-    try:
-        import tabulate  # noqa: F401
-    except ImportError:
-        return False
-    return True
 
 
 def write_report(cmp: Comparison, out: str | os.PathLike, monte_carlo=None) -> Path:
