@@ -7,7 +7,9 @@ exit code 1; everything else is a bug and keeps its traceback.
 from __future__ import annotations
 
 import argparse
+import os
 import sys
+from pathlib import Path
 
 import pandas as pd
 
@@ -80,6 +82,36 @@ def cmd_compare(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_dbn(args: argparse.Namespace) -> int:
+    """Regenerate the figures of the duration-n DBN example (Wang 2004, figs. 2.5-2.13)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from .compare import structure
+    from .datasets.textio import atomic_write_text
+
+    data = datasets.simulate("dissertation", duration=args.steps, landmarks=args.landmarks)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    lines = [f"# DBN figures, duration {args.steps}, {args.landmarks} landmark(s)", ""]
+    for number, fig in structure.dbn_figures(data).items():
+        name = f"figure_{number.replace('.', '_')}.png"
+        fig.savefig(out / f".{name}.tmp.png", dpi=110)
+        os.replace(out / f".{name}.tmp.png", out / name)
+        plt.close(fig)
+        lines += [
+            f"![Figure {number}]({name})",
+            "",
+            structure.CAPTIONS[number].format(n=args.steps) + f" (figure {number}).",
+            "",
+        ]
+        print(out / name)
+    atomic_write_text(out / "README.md", "\n".join(lines))
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(
         prog="dbnslam",
@@ -113,6 +145,11 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
     p.set_defaults(func=cmd_compare)
+    p = sub.add_parser("dbn", help="regenerate the DBN figures 2.5-2.13 of the dissertation")
+    p.add_argument("--steps", type=int, default=3, help="duration: number of poses (default 3)")
+    p.add_argument("--landmarks", type=int, default=2, help="number of landmarks (default 2)")
+    p.add_argument("--out", default="dbnslam-dbn", help="folder for the PNGs (default %(default)s)")
+    p.set_defaults(func=cmd_dbn)
     return parser
 
 

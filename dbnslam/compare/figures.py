@@ -180,13 +180,27 @@ def comparison_figures(cmp) -> dict:
         fig, axes = plt.subplots(1, 2, figsize=(10, 5), layout="constrained")
         info = np.linalg.inv(e.cov)
         sd = np.sqrt(np.abs(np.diag(info)))
+        normalized = info / np.outer(sd, sd)
+        small = float(np.mean(np.abs(normalized) < 1e-3))
+        pattern = smoother_information_pattern(smoother)
+        zero = 1.0 - pattern.nnz / (pattern.shape[0] ** 2)
         plot_information_spy_on_axes(
-            axes[0], info / np.outer(sd, sd), "EKF information (normalized, |.| > 1e-3)", 1e-3
+            axes[0],
+            normalized,
+            f"EKF information over (pose, landmarks), normalized: {small:.0%} of entries < 1e-3",
+            1e-3,
         )
         plot_information_spy_on_axes(
             axes[1],
-            smoother_information_pattern(smoother),
-            f"{smoother.method}: information over all variables",
+            pattern,
+            f"{smoother.method} information over all poses and landmarks: {zero:.1%} exactly zero",
         )
         figs["information"] = fig
+        from .structure import elimination_table, plot_fill_in_on_axes
+
+        association = None if cmp.data.known_association else cmp.results["ekf"].association
+        table = elimination_table(cmp.data, association)
+        fig, ax = plt.subplots(figsize=(7, 4.5), layout="constrained")
+        plot_fill_in_on_axes(ax, table)
+        figs["fill_in"] = fig
     return figs

@@ -29,6 +29,9 @@ _GUIDE = {
     "beside the smoother, same landmark order: after the first updates every block is non-zero.",
     "information": "Left: the EKF's normalized information matrix (entries above 1e-3); right: "
     "the smoother's information over every pose and landmark, exactly sparse.",
+    "fill_in": "Non-zeros of the square-root information R after GTSAM's symbolic elimination, "
+    "for the filter's order (past poses first, landmarks last), COLAMD and METIS: the filter's "
+    "order ends in one clique with every landmark.",
     "monte_carlo": "Average pose NEES over the Monte Carlo runs with the band for that many runs.",
 }
 

@@ -14,7 +14,7 @@ Worlds (``simulate(world, ...)``; keyword options below, defaults in brackets):
     ``steps`` per lap [100], ``laps`` [1].
 ``"dissertation"``
     Duration three with two landmarks ``m1``, ``m2`` (ids 1 and 2), both seen from every pose:
-    the example of Wang (2004) figs. 2.5-2.13.
+    the example of Wang (2004) figs. 2.5-2.13 (``duration`` [3] poses and ``landmarks`` [2]).
 ``"esde"``
     15 landmarks, 400 steps, relative-position sensor with range 0.5-5 m, forward speed 0.25 m
     and turn rate 0.075 rad per step (a circle of radius 3.33 m), as in published EKF-SLAM
@@ -95,13 +95,16 @@ def _loop(landmarks: int = 24, radius: float = 10.0, steps: int = 100, laps: int
     )
 
 
-def _dissertation() -> _World:
+def _dissertation(duration: int = 3, landmarks: int = 2) -> _World:
+    if duration < 1 or landmarks < 1:
+        raise DatasetError("dissertation: needs duration >= 1 and landmarks >= 1")
+    ys = np.linspace(1.0, -1.0, landmarks) if landmarks > 1 else np.zeros(1)
     return _World(
-        "duration three, two landmarks (Wang 2004, figs. 2.5-2.13)",
+        f"duration {duration}, {landmarks} landmark(s) (Wang 2004, figs. 2.5-2.13)",
         np.zeros(3),
-        np.array([[1.0, 0.0, 0.1], [1.0, 0.0, 0.1]]),
-        np.array([1, 2]),
-        np.array([[3.0, 1.0], [3.0, -1.0]]),
+        np.tile([1.0, 0.0, 0.1], (duration - 1, 1)),
+        np.arange(1, landmarks + 1),
+        np.column_stack([np.full(landmarks, 1.0 + duration), ys * max(1, landmarks - 1)]),
         {
             "odometry_sigma": (0.1, 0.05, 0.02),
             "prior_sigma": (0.1, 0.1, 0.05),
@@ -164,7 +167,7 @@ def _grid(landmarks: int = 1000, spacing: float = 4.0, step_length: float = 1.0)
 WORLDS = {"loop": _loop, "dissertation": _dissertation, "esde": _esde, "grid": _grid}
 _WORLD_OPTIONS = {
     "loop": ("landmarks", "radius", "steps", "laps"),
-    "dissertation": (),
+    "dissertation": ("duration", "landmarks"),
     "esde": (),
     "grid": ("landmarks", "spacing", "step_length"),
 }

@@ -1,0 +1,261 @@
+"""Views of the dependency structure: DBN drawings in the dissertation's conventions, GTSAM's
+symbolic elimination by ordering, and the information matrices of both estimators.
+
+Drawing conventions (Wang 2004, fig. 2.5): hidden continuous nodes are clear circles, observed
+nodes shaded; landmarks are squares; landmark -> measurement edges, which data association
+decides, dotted blue; fill-in edges dashed red; the layout is time-ordered
+(odometry above, poses in the middle, sightings below, landmarks at the bottom).
+"""
+
+from __future__ import annotations
+
+import textwrap
+
+import gtsam
+import matplotlib.pyplot as plt
+import networkx as nx
+import numpy as np
+import pandas as pd
+
+from ..datasets import Dataset
+from ..graph import X, build
+from ..graph.dbn import Stage, dbn, ekf_stage_graphs
+
+__all__ = [
+    "draw_dbn_on_axes",
+    "plot_fill_in_on_axes",
+    "dbn_figures",
+    "elimination_table",
+    "information_sparsity",
+    "layout",
+]
+
+CAPTIONS = {
+    "2.5": "A DBN of the SLAM problem of duration {n}: motion measurements u, robot x, "
+    "perception measurements z, stationary objects m",
+    "2.7": "Initialization: moralize, condition on the observed z; robot and objects directly "
+    "dependent",
+    "2.9": "Prediction: add u1 and x1, moralize, condition on u1, eliminate x0 (fill-in dashed)",
+    "2.11": "Data association: new measurements linked to the map by association edges "
+    "(dotted blue)",
+    "2.13": "Update: condition on the measurements; robot and objects fully correlated",
+}
+
+
+def layout(g) -> dict:
+    """Time-ordered positions: u above, x in the middle, z below, landmarks at the bottom."""
+    pos = {}
+    lms = sorted(v for v, d in g.nodes(data=True) if d.get("kind") == "landmark")
+    for v, d in g.nodes(data=True):
+        kind, t = d.get("kind"), d.get("time", 0)
+        if kind == "pose":
+            pos[v] = (2.0 * t, 1.0)
+        elif kind == "odometry":
+            pos[v] = (2.0 * t - 1.0, 2.0)
+        elif kind == "measurement":
+            j = lms.index(f"m{d['landmark']}") if f"m{d['landmark']}" in lms else 0
+            pos[v] = (2.0 * t + 0.6 * (j - (len(lms) - 1) / 2), 0.0)
+        else:
+            j = lms.index(v)
+            span = max(2.0 * max(dd.get("time", 0) for _, dd in g.nodes(data=True)), 2.0)
+            pos[v] = (span * (j + 0.5) / max(len(lms), 1), -1.2)
+    return pos
+
+
+def _label(v: str) -> str:
+    """``x0`` -> ``$x_{0}$``, ``z1^2`` -> ``$z_{1}^{2}$`` (the dissertation's notation)."""
+    base, rest = v[0], v[1:]
+    if "^" in rest:
+        k, j = rest.split("^")
+        return f"${base}_{{{k}}}^{{{j}}}$"
+    return f"${base}_{{{rest}}}$"
+
+
+def draw_dbn_on_axes(ax, g, title: str = "", fill_in=(), pos=None):
+    """Draw a (directed or undirected) DBN fragment in the dissertation's conventions.
+
+    ``pos`` fixes node positions (default :func:`layout`), so that panels of one example line up.
+    """
+    pos = layout(g) if pos is None else {v: pos[v] for v in g.nodes}
+    hidden = [v for v, d in g.nodes(data=True) if not d.get("observed")]
+    observed = [v for v, d in g.nodes(data=True) if d.get("observed")]
+    lms = [v for v in hidden if g.nodes[v].get("kind") == "landmark"]
+    poses = [v for v in hidden if v not in lms]
+    common = dict(ax=ax, pos=pos, node_size=650, edgecolors="black", linewidths=1.2)
+    nx.draw_networkx_nodes(g, nodelist=poses, node_color="white", node_shape="o", **common)
+    nx.draw_networkx_nodes(g, nodelist=lms, node_color="white", node_shape="s", **common)
+    nx.draw_networkx_nodes(g, nodelist=observed, node_color="0.75", node_shape="o", **common)
+    fill = {tuple(sorted(e)) for e in fill_in}
+    plain = [e for e in g.edges() if tuple(sorted(e)) not in fill]
+    directed = g.is_directed()
+    prior = [e for e in plain if directed and g.edges[e].get("prior")]
+    arrows = [e for e in plain if directed and not g.edges[e].get("prior")]
+    undirected = plain if not directed else prior
+    assoc = [e for e in arrows if g.edges[e].get("decided_by")]  # m -> z: decided by association
+    nx.draw_networkx_edges(
+        g,
+        pos,
+        ax=ax,
+        edgelist=[e for e in arrows if e not in assoc],
+        arrows=True,
+        arrowsize=14,
+        node_size=650,
+    )
+    nx.draw_networkx_edges(
+        g,
+        pos,
+        ax=ax,
+        edgelist=assoc,
+        arrows=True,
+        arrowsize=14,
+        node_size=650,
+        style="dotted",
+        edge_color="tab:blue",
+    )
+    nx.draw_networkx_edges(nx.Graph(undirected), pos, ax=ax, edgelist=undirected, node_size=650)
+    nx.draw_networkx_edges(
+        nx.Graph(list(fill)),
+        pos,
+        ax=ax,
+        edgelist=list(fill),
+        node_size=650,
+        style="dashed",
+        edge_color="tab:red",
+        width=1.6,
+    )
+    nx.draw_networkx_labels(g, pos, ax=ax, labels={v: _label(v) for v in g.nodes}, font_size=10)
+    ax.set_title(title, fontsize="small")
+    ax.axis("off")
+    ax.margins(0.15)
+    return ax
+
+
+def _stage_figure(stage: Stage, caption: str, pos: dict):
+    fig, axes = plt.subplots(1, 2, figsize=(10, 4.4), layout="constrained")
+    draw_dbn_on_axes(
+        axes[0], stage.directed, f"{stage.name} at step {stage.step}: the model", pos=pos
+    )
+    draw_dbn_on_axes(
+        axes[1],
+        stage.result,
+        "after moralizing and eliminating (fill-in dashed)",
+        stage.fill_in,
+        pos=pos,
+    )
+    fig.suptitle(
+        textwrap.fill(f"Figure {stage.figure} (regenerated): {caption}", 100), fontsize="medium"
+    )
+    return fig
+
+
+def dbn_figures(data: Dataset) -> dict:
+    """``{figure number: Figure}`` for the duration-``n`` example: fig. 2.5 (the DBN) and the
+    stage graphs of figs. 2.7, 2.9, 2.11, 2.13 (the first occurrence of each stage)."""
+    figs = {}
+    g = dbn(data)
+    pos = layout(g)
+    fig, ax = plt.subplots(figsize=(8, 4.8), layout="constrained")
+    draw_dbn_on_axes(ax, g, "hidden: clear; observed: shaded; landmarks: squares", pos=pos)
+    fig.suptitle(
+        textwrap.fill("Figure 2.5 (regenerated): " + CAPTIONS["2.5"].format(n=data.num_poses), 80),
+        fontsize="medium",
+    )
+    figs["2.5"] = fig
+    for stage in ekf_stage_graphs(data):
+        if stage.figure in CAPTIONS and stage.figure not in figs:
+            figs[stage.figure] = _stage_figure(stage, CAPTIONS[stage.figure], pos)
+    return figs
+
+
+# ------------------------------------------------------------------ symbolic elimination
+
+
+def _symbolic_graph(data: Dataset, association=None) -> tuple[gtsam.SymbolicFactorGraph, list]:
+    g, values = build(data, association=association)
+    sfg = gtsam.SymbolicFactorGraph()
+    for i in range(g.size()):
+        sfg.push_factor(*g.at(i).keys())  # every factor here has one or two keys
+    return sfg, list(values.keys())
+
+
+def _orderings(data: Dataset, sfg, keys) -> dict:
+    poses = [X(k) for k in range(data.num_poses)]
+    lms = sorted(k for k in keys if gtsam.Symbol(k).chr() == ord("l"))
+    chrono = gtsam.Ordering()
+    for k in poses + lms:
+        chrono.push_back(k)
+    out = {
+        "chronological, landmarks last (the filter's)": chrono,
+        "COLAMD": gtsam.Ordering.ColamdSymbolicFactorGraph(sfg),
+    }
+    try:
+        out["METIS"] = gtsam.Ordering.MetisSymbolicFactorGraph(sfg)
+    except (RuntimeError, AttributeError):  # pragma: no cover - a wheel without METIS
+        pass
+    return out
+
+
+def elimination_table(data: Dataset, association=None) -> pd.DataFrame:
+    """Fill-in of GTSAM's symbolic elimination for the filter's order, COLAMD and METIS.
+
+    Per ordering: non-zeros of the square-root information ``R`` (scalar entries, poses 3 and
+    landmarks 2 dimensions), the largest clique (variables; for an elimination the largest
+    clique is ``1 + parents`` of some conditional) and the number of Bayes-tree cliques.
+    """
+    sfg, keys = _symbolic_graph(data, association)
+    dim = {k: 3 if gtsam.Symbol(k).chr() == ord("x") else 2 for k in keys}
+    rows = []
+    for name, ordering in _orderings(data, sfg, keys).items():
+        bn = sfg.eliminateSequential(ordering)
+        nnz, largest = 0, 0
+        for i in range(bn.size()):
+            c = bn.at(i)
+            ks = list(c.keys())
+            front, parents = ks[: c.nrFrontals()], ks[c.nrFrontals() :]
+            df = sum(dim[k] for k in front)
+            nnz += df * (df + 1) // 2 + df * sum(dim[k] for k in parents)
+            largest = max(largest, len(ks))
+        tree = sfg.eliminateMultifrontal(ordering)
+        rows.append(
+            {
+                "dataset": data.name,
+                "ordering": name,
+                "nnz_R": nnz,
+                "largest_clique": largest,
+                "cliques": tree.size(),
+            }
+        )
+    n = sum(dim.values())
+    frame = pd.DataFrame(rows)
+    frame["dense_R"] = n * (n + 1) // 2
+    return frame
+
+
+def information_sparsity(information: np.ndarray, threshold: float = 1e-3) -> float:
+    """Share of entries of the normalized information ``|L_ij| / sqrt(L_ii L_jj)`` below
+    ``threshold`` (the sparse extended information filter's observation)."""
+    d = np.sqrt(np.abs(np.diag(information)))
+    normalized = np.abs(information) / np.outer(d, d)
+    return float(np.mean(normalized < threshold))
+
+
+def plot_fill_in_on_axes(ax, table: pd.DataFrame):
+    """Bars of the non-zeros of ``R`` per ordering (log scale), labelled with the largest clique."""
+    names = [o.split(",")[0] for o in table["ordering"]]
+    bars = ax.bar(names, table["nnz_R"], color=["tab:red", "tab:blue", "tab:green"][: len(table)])
+    for bar, clique in zip(bars, table["largest_clique"], strict=True):
+        ax.annotate(
+            f"largest clique {clique}",
+            (bar.get_x() + bar.get_width() / 2, bar.get_height()),
+            ha="center",
+            va="bottom",
+            fontsize="small",
+        )
+    ax.axhline(table["dense_R"].iloc[0], color="0.5", ls="--", lw=0.8, label="dense R")
+    ax.set_yscale("log")
+    ax.set_ylabel("non-zeros of R")
+    ax.set_title(
+        f"{table['dataset'].iloc[0]}: fill-in of GTSAM's elimination by ordering", fontsize="small"
+    )
+    ax.legend(loc="lower left", fontsize="small")
+    return ax
