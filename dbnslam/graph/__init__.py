@@ -8,6 +8,7 @@
 
 from ..errors import GraphError
 from .build import build, check_determined, key_name, measurement_landmarks, step_factors
+from .dbn import Stage, dbn, ekf_stage_graphs, eliminate, hidden_moral_graph, moralize
 from .factors import L, X, noise_model, relative_position_factor, sighting_factor
 from .frames import global_to_tangent, tangent_to_global
 from .result import SmootherResult
@@ -18,12 +19,18 @@ __all__ = [
     "GraphError",
     "L",
     "SmootherResult",
+    "Stage",
     "X",
     "build",
     "check_determined",
+    "dbn",
+    "ekf_stage_graphs",
+    "eliminate",
     "global_to_tangent",
+    "hidden_moral_graph",
     "key_name",
     "measurement_landmarks",
+    "moralize",
     "noise_model",
     "relative_position_factor",
     "sighting_factor",
