@@ -48,11 +48,12 @@ class Comparison:
     reference: str
     seconds: dict = field(default_factory=dict)
 
-    def figures(self) -> dict:
-        """The report's figures, ``{name: matplotlib Figure}`` (see :mod:`.figures`)."""
+    def figures(self, names=None) -> dict:
+        """The report's figures, ``{name: matplotlib Figure}`` (see :mod:`.figures`); ``names``
+        picks some of ``trajectories``, ``nees``, ``covariances``, ``information``, ``fill_in``."""
         from .figures import comparison_figures
 
-        return comparison_figures(self)
+        return comparison_figures(self, names)
 
 
 def _landmark_guess(result) -> dict[int, np.ndarray]:

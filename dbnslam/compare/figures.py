@@ -19,6 +19,7 @@ __all__ = [
     "comparison_figures",
     "plot_correlation_on_axes",
     "plot_covariance_on_axes",
+    "plot_ellipse_on_axes",
     "plot_information_spy_on_axes",
     "plot_nees_on_axes",
     "plot_trajectories_on_axes",
@@ -34,15 +35,22 @@ COLORS = {
 CONFIDENCE = 0.95
 
 
-def _ellipse(ax, mean, cov, color, **kw):
-    w, V = np.linalg.eigh(np.asarray(cov)[:2, :2])
-    scale = np.sqrt(stats.chi2.ppf(CONFIDENCE, 2) * np.clip(w, 0, None))
+def plot_ellipse_on_axes(ax, mean, cov, color="black", confidence: float = CONFIDENCE, **style):
+    """The ``confidence`` region of the 2-D Gaussian ``N(mean[:2], cov[:2, :2])`` as an ellipse."""
+    w, V = np.linalg.eigh(np.asarray(cov, dtype=float)[:2, :2])
+    scale = np.sqrt(stats.chi2.ppf(confidence, 2) * np.clip(w, 0, None))
     angle = np.degrees(np.arctan2(V[1, 1], V[0, 1]))
-    ax.add_patch(
-        Ellipse(
-            mean[:2], 2 * scale[1], 2 * scale[0], angle=angle, fill=False, edgecolor=color, **kw
-        )
+    ellipse = Ellipse(
+        np.asarray(mean)[:2],
+        2 * scale[1],
+        2 * scale[0],
+        angle=angle,
+        fill=False,
+        edgecolor=color,
+        **style,
     )
+    ax.add_patch(ellipse)
+    return ax
 
 
 def plot_trajectories_on_axes(ax, cmp, estimators=None, ellipses_every: int | None = None):
@@ -73,10 +81,10 @@ def plot_trajectories_on_axes(ax, cmp, estimators=None, ellipses_every: int | No
         )
         ax.plot(r.landmark_mean[:, 0], r.landmark_mean[:, 1], "o", ms=3, color=c)
         for m, P in zip(r.landmark_mean, r.landmark_cov, strict=True):
-            _ellipse(ax, m, P, c, lw=0.8)
+            plot_ellipse_on_axes(ax, m, P, c, lw=0.8)
         for k in range(0, data.num_poses, every):
             if np.all(np.isfinite(r.pose_cov[k])):
-                _ellipse(ax, r.pose_mean[k], r.pose_cov[k], c, lw=0.6, ls=":")
+                plot_ellipse_on_axes(ax, r.pose_mean[k], r.pose_cov[k], c, lw=0.6, ls=":")
     ax.set_aspect("equal", adjustable="datalim")
     ax.set_xlabel("x [m]")
     ax.set_ylabel("y [m]")
@@ -150,14 +158,19 @@ def smoother_information_pattern(result) -> sparse.csr_matrix:
     return sparse.csr_matrix((np.ones(len(r)), (r, c)), shape=(n, n))
 
 
-def comparison_figures(cmp) -> dict:
+def comparison_figures(cmp, names=None) -> dict:
     """``{name: Figure}``: trajectories, per-step NEES (with truth), covariance and
     correlation heatmaps of the two final joints, information-matrix spy plots."""
+
+    def want(name: str) -> bool:
+        return names is None or name in names
+
     figs = {}
-    fig, ax = plt.subplots(figsize=(7, 6), layout="constrained")
-    plot_trajectories_on_axes(ax, cmp)
-    figs["trajectories"] = fig
-    if cmp.data.truth is not None:
+    if want("trajectories"):
+        fig, ax = plt.subplots(figsize=(7, 6), layout="constrained")
+        plot_trajectories_on_axes(ax, cmp)
+        figs["trajectories"] = fig
+    if cmp.data.truth is not None and want("nees"):
         fig, ax = plt.subplots(figsize=(8, 4), layout="constrained")
         ps = cmp.per_step
         nees = {n: ps.loc[ps["estimator"] == n, "nees"].to_numpy() for n in cmp.results}
@@ -167,8 +180,10 @@ def comparison_figures(cmp) -> dict:
     smoother = next(
         (cmp.results[n] for n in ("batch", "isam2", "fixed-lag") if n in cmp.results), None
     )
-    if "ekf" in cmp.results and smoother is not None:
-        e = cmp.results["ekf"].final
+    if "ekf" not in cmp.results or smoother is None:
+        return figs
+    e = cmp.results["ekf"].final
+    if want("covariances"):
         s = smoother.final.reordered(e.landmark_ids)
         fig, axes = plt.subplots(2, 2, figsize=(10, 9), layout="constrained")
         vmax = float(max(np.abs(e.cov).max(), np.abs(s.cov).max()))
@@ -177,6 +192,7 @@ def comparison_figures(cmp) -> dict:
         plot_correlation_on_axes(axes[1, 0], e.cov, "EKF correlation")
         plot_correlation_on_axes(axes[1, 1], s.cov, f"{smoother.method} correlation")
         figs["covariances"] = fig
+    if want("information"):
         fig, axes = plt.subplots(1, 2, figsize=(10, 5), layout="constrained")
         info = np.linalg.inv(e.cov)
         sd = np.sqrt(np.abs(np.diag(info)))
@@ -196,6 +212,7 @@ def comparison_figures(cmp) -> dict:
             f"{smoother.method} information over all poses and landmarks: {zero:.1%} exactly zero",
         )
         figs["information"] = fig
+    if want("fill_in"):
         from .structure import elimination_table, plot_fill_in_on_axes
 
         association = None if cmp.data.known_association else cmp.results["ekf"].association

@@ -40,6 +40,8 @@ class SmootherResult:
         final graph error (incremental).
     seconds, marginal_seconds
         Wall time of the whole run and of recovering the marginals.
+    step_seconds
+        ``(K + 1,)`` wall time of each step's update (incremental methods), else ``None``.
     gtsam
         The GTSAM objects: ``graph``, ``values`` (the estimate), and ``marginals`` or
         ``isam2`` / ``smoother``, for users who want to go further.
@@ -61,6 +63,7 @@ class SmootherResult:
     error: float | None = None
     seconds: float = 0.0
     marginal_seconds: float = 0.0
+    step_seconds: np.ndarray | None = None
     gtsam: dict[str, Any] = field(default_factory=dict)
 
     def to_frame(self, filtered: bool = False) -> pd.DataFrame:

@@ -8,7 +8,7 @@ from collections.abc import Iterable
 
 import gtsam
 import numpy as np
-from tqdm.auto import tqdm
+from tqdm import tqdm
 
 from .. import models
 from ..datasets import UNKNOWN, Dataset
@@ -258,6 +258,7 @@ def _incremental(
     anchor = isam.getLinearizationPoint()  # noqa: F841 - held for its side effect
     full_graph = gtsam.NonlinearFactorGraph()
     filt_mean, filt_cov = np.empty((K + 1, 3)), np.empty((K + 1, 3, 3))
+    step_seconds = np.zeros(K + 1)
     left_mean = np.full((K + 1, 3), np.nan)
     joints: dict[int, JointGaussian] = {}
     seen: list[int] = []
@@ -286,6 +287,7 @@ def _incremental(
                 seen.append(j)
                 m = lms0[j] if given else sensor.inverse(guess, data.measurement_value[i])
                 new_values.insert(L(j), np.asarray(m, dtype=float))
+            t_step = time.perf_counter()
             if method == "isam2":
                 solver.update(new_graph, new_values)
             else:
@@ -295,6 +297,7 @@ def _incremental(
                 if k - lag >= 0 and float(k - lag).is_integer():
                     old = int(k - lag)
                     left_mean[old] = _pose(solver.calculateEstimatePose2(X(old)))
+            step_seconds[k] = time.perf_counter() - t_step
             pose_k = _pose(solver.calculateEstimatePose2(X(k)))
             filt_mean[k] = pose_k
             filt_cov[k] = tangent_to_global(solver.marginalCovariance(X(k)), [pose_k[2]])
@@ -338,6 +341,7 @@ def _incremental(
         filter_mean=filt_mean,
         filter_cov=filt_cov,
         joints=joints,
+        step_seconds=step_seconds,
         error=full_graph.error(estimate) if method == "isam2" else None,
         marginal_seconds=time.perf_counter() - t0,
         gtsam=objects,
