@@ -7,7 +7,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import pandas as pd
 
-from ..gaussian import JointGaussian
+from ..gaussian import JointGaussian, landmark_table, pose_table
 from .association import AssociationRecord
 
 __all__ = ["EKFResult"]
@@ -80,46 +80,15 @@ class EKFResult:
 
     def to_frame(self) -> pd.DataFrame:
         """One row per step: pose mean, standard deviations, correlations, NIS, stage times."""
-        P = self.pose_cov
-        sd = np.sqrt(np.clip(np.diagonal(P, axis1=1, axis2=2), 0.0, None))
-        with np.errstate(invalid="ignore", divide="ignore"):
-            rho = lambda i, j: P[:, i, j] / (sd[:, i] * sd[:, j])  # noqa: E731
-            frame = pd.DataFrame(
-                {
-                    "estimator": "ekf",
-                    "step": np.arange(len(P)),
-                    "pose_id": self.pose_ids,
-                    "x": self.pose_mean[:, 0],
-                    "y": self.pose_mean[:, 1],
-                    "theta": self.pose_mean[:, 2],
-                    "sd_x": sd[:, 0],
-                    "sd_y": sd[:, 1],
-                    "sd_theta": sd[:, 2],
-                    "rho_xy": rho(0, 1),
-                    "rho_xtheta": rho(0, 2),
-                    "rho_ytheta": rho(1, 2),
-                    "nis": self.nis,
-                    "nis_dof": self.nis_dof,
-                }
-            )
+        frame = pose_table("ekf", self.pose_ids, self.pose_mean, self.pose_cov)
+        frame["nis"], frame["nis_dof"] = self.nis, self.nis_dof
         for i, stage in enumerate(STAGES):
             frame[f"{stage}_s"] = self.stage_seconds[:, i]
         return frame
 
     def landmarks_frame(self) -> pd.DataFrame:
         """One row per landmark of the final state: mean and covariance entries."""
-        m, C = self.landmark_mean, self.landmark_cov
-        return pd.DataFrame(
-            {
-                "estimator": "ekf",
-                "landmark": self.landmark_ids,
-                "x": m[:, 0],
-                "y": m[:, 1],
-                "cov_xx": C[:, 0, 0],
-                "cov_xy": C[:, 0, 1],
-                "cov_yy": C[:, 1, 1],
-            }
-        )
+        return landmark_table("ekf", self.landmark_ids, self.landmark_mean, self.landmark_cov)
 
     def __repr__(self) -> str:
         return (

@@ -13,7 +13,7 @@ from tqdm import tqdm
 from .. import models
 from ..datasets import UNKNOWN, Dataset
 from ..errors import EKFError
-from ..gaussian import JointGaussian
+from ..gaussian import JointGaussian, select_steps
 from .association import ASSOCIATION_METHODS, AssociationRecord, associate
 from .result import EKFResult
 from .stages import COVARIANCE_FORMS, PROPAGATIONS, individual_d2, initialize, predict, update
@@ -22,18 +22,8 @@ from .state import ROBOT, EKFState
 __all__ = ["run"]
 
 
-def _joint_steps(K: int, joint_every: int | None, joint_steps: Iterable[int] | None) -> set[int]:
-    steps = {K}
-    if joint_every is not None:
-        if joint_every < 1:
-            raise EKFError(f"joint_every must be a positive number of steps, got {joint_every}")
-        steps |= set(range(0, K + 1, joint_every))
-    if joint_steps is not None:
-        bad = [s for s in joint_steps if not 0 <= s <= K]
-        if bad:
-            raise EKFError(f"joint_steps {bad[:5]} outside 0..{K}")
-        steps |= set(joint_steps)
-    return steps
+def _joint_steps(K: int, joint_every, joint_steps) -> set[int]:
+    return select_steps(K, joint_every, joint_steps, EKFError)
 
 
 def _snapshot(state: EKFState, step: int) -> JointGaussian:

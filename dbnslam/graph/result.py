@@ -8,7 +8,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from ..gaussian import JointGaussian
+from ..gaussian import JointGaussian, landmark_table, pose_table
 
 __all__ = ["SmootherResult"]
 
@@ -71,46 +71,13 @@ class SmootherResult:
         the filtering distribution with ``filtered=True``)."""
         if filtered and self.filter_mean is None:
             raise ValueError(f"a {self.method} run has no per-step filtering distribution")
-        mean, P = (
-            (self.filter_mean, self.filter_cov) if filtered else (self.pose_mean, self.pose_cov)
-        )
-        sd = np.sqrt(np.clip(np.diagonal(P, axis1=1, axis2=2), 0.0, None))
-        with np.errstate(invalid="ignore", divide="ignore"):
-
-            def rho(i, j):
-                return P[:, i, j] / (sd[:, i] * sd[:, j])
-
-            return pd.DataFrame(
-                {
-                    "estimator": self.method,
-                    "step": np.arange(len(mean)),
-                    "pose_id": self.pose_ids,
-                    "x": mean[:, 0],
-                    "y": mean[:, 1],
-                    "theta": mean[:, 2],
-                    "sd_x": sd[:, 0],
-                    "sd_y": sd[:, 1],
-                    "sd_theta": sd[:, 2],
-                    "rho_xy": rho(0, 1),
-                    "rho_xtheta": rho(0, 2),
-                    "rho_ytheta": rho(1, 2),
-                }
-            )
+        if filtered:
+            return pose_table(self.method, self.pose_ids, self.filter_mean, self.filter_cov)
+        return pose_table(self.method, self.pose_ids, self.pose_mean, self.pose_cov)
 
     def landmarks_frame(self) -> pd.DataFrame:
         """One row per landmark: mean and marginal covariance entries."""
-        m, C = self.landmark_mean, self.landmark_cov
-        return pd.DataFrame(
-            {
-                "estimator": self.method,
-                "landmark": self.landmark_ids,
-                "x": m[:, 0],
-                "y": m[:, 1],
-                "cov_xx": C[:, 0, 0],
-                "cov_xy": C[:, 0, 1],
-                "cov_yy": C[:, 1, 1],
-            }
-        )
+        return landmark_table(self.method, self.landmark_ids, self.landmark_mean, self.landmark_cov)
 
     def __repr__(self) -> str:
         return (

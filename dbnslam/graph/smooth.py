@@ -13,7 +13,7 @@ from tqdm import tqdm
 from .. import models
 from ..datasets import UNKNOWN, Dataset
 from ..errors import GraphError
-from ..gaussian import JointGaussian
+from ..gaussian import JointGaussian, select_steps
 from ..spatial import compound
 from .build import (
     build,
@@ -60,14 +60,7 @@ def _progress(data: Dataset, label: str, progress: bool | None):
 
 
 def _joint_steps(K: int, joint_every, joint_steps) -> set[int]:
-    steps = {K}
-    if joint_every is not None:
-        if joint_every < 1:
-            raise GraphError(f"joint_every must be a positive number of steps, got {joint_every}")
-        steps |= set(range(0, K + 1, joint_every))
-    if joint_steps is not None:
-        steps |= {int(s) for s in joint_steps if 0 <= s <= K}
-    return steps
+    return select_steps(K, joint_every, joint_steps, GraphError)
 
 
 def smooth(
