@@ -63,9 +63,16 @@ __all__ = [
 
 
 def wrap_angle(theta):
-    """Wrap angles (radians) to the half-open interval (-pi, pi]."""
+    """Wrap angles (radians) to the half-open interval (-pi, pi].
+
+    Angles already in the interval are returned unchanged; for the others the quotient can
+    round (e.g. -3.1415926535897927 would land one ulp above pi), so the result is folded back.
+    """
     theta = np.asarray(theta, dtype=float)
-    return theta - 2.0 * np.pi * np.ceil((theta - np.pi) / (2.0 * np.pi))
+    out = theta - 2.0 * np.pi * np.ceil((theta - np.pi) / (2.0 * np.pi))
+    out = np.where(out > np.pi, out - 2.0 * np.pi, out)
+    out = np.where(out <= -np.pi, out + 2.0 * np.pi, out)
+    return np.where((theta > -np.pi) & (theta <= np.pi), theta, out)
 
 
 def _as(vec, dim: int, what: str) -> np.ndarray:

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 from helpers import central_difference, point, pose, pose_close
 from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from dbnslam import spatial
 from dbnslam.errors import SpatialError
@@ -57,6 +58,19 @@ def test_point_relationships_are_inverse_of_each_other(x, m):
 def test_headings_are_wrapped_to_half_open_interval(x):
     for out in (spatial.compound(x, x), spatial.inverse(x), spatial.tail_to_tail(x, -x)):
         assert -math.pi < out[2] <= math.pi
+
+
+@given(st.floats(-1e4, 1e4, allow_nan=False))
+def test_wrap_angle_lands_in_the_half_open_interval(theta):
+    out = float(spatial.wrap_angle(theta))
+    assert -math.pi < out <= math.pi
+    assert math.isclose(math.cos(out), math.cos(theta), abs_tol=1e-9)
+    assert math.isclose(math.sin(out), math.sin(theta), abs_tol=1e-9)
+
+
+def test_wrap_angle_rounding_case_found_by_hypothesis():
+    # the quotient rounds to exactly -1 here; the angle is in range and must stay as it is
+    assert float(spatial.wrap_angle(-3.1415926535897927)) == -3.1415926535897927
 
 
 def test_wrap_angle_endpoints():
