@@ -68,6 +68,12 @@ def wrap_angle(theta):
     Angles already in the interval are returned unchanged; for the others the quotient can
     round (e.g. -3.1415926535897927 would land one ulp above pi), so the result is folded back.
     """
+    if isinstance(theta, float | int | np.floating):  # one angle: the filter's hot path
+        t = float(theta)
+        if not -math.pi < t <= math.pi:
+            t -= 2.0 * math.pi * math.ceil((t - math.pi) / (2.0 * math.pi))
+            t = t - 2.0 * math.pi if t > math.pi else (t + 2.0 * math.pi if t <= -math.pi else t)
+        return np.float64(t)
     theta = np.asarray(theta, dtype=float)
     out = theta - 2.0 * np.pi * np.ceil((theta - np.pi) / (2.0 * np.pi))
     out = np.where(out > np.pi, out - 2.0 * np.pi, out)

@@ -63,6 +63,7 @@ def test_headings_are_wrapped_to_half_open_interval(x):
 @given(st.floats(-1e4, 1e4, allow_nan=False))
 def test_wrap_angle_lands_in_the_half_open_interval(theta):
     out = float(spatial.wrap_angle(theta))
+    assert out == float(spatial.wrap_angle(np.array([theta]))[0])  # scalar and array paths
     assert -math.pi < out <= math.pi
     assert math.isclose(math.cos(out), math.cos(theta), abs_tol=1e-9)
     assert math.isclose(math.sin(out), math.sin(theta), abs_tol=1e-9)
