@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from importlib.metadata import PackageNotFoundError, version
 
-from . import compare, datasets, ekf, graph, models, spatial
+from . import compare, datasets, ekf, graph, models, propagation, spatial
 from .errors import DatasetError, DbnslamError, EKFError, GraphError, ModelError, SpatialError
 
 try:
@@ -29,5 +29,6 @@ __all__ = [
     "ekf",
     "graph",
     "models",
+    "propagation",
     "spatial",
 ]

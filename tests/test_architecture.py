@@ -43,6 +43,8 @@ def _modules(sub: str) -> list[Path]:
         ("graph", "dbnslam.ekf"),
         ("spatial", "dbnslam.ekf"),
         ("spatial", "dbnslam.graph"),
+        ("propagation", "dbnslam.ekf"),
+        ("propagation", "dbnslam.graph"),
         ("models", "dbnslam.ekf"),
         ("models", "dbnslam.graph"),
         ("datasets", "dbnslam.ekf"),
@@ -55,7 +57,7 @@ def test_layering(sub, forbidden):
         assert not bad, f"{path.relative_to(PACKAGE)} imports {bad}"
 
 
-@pytest.mark.parametrize("sub", ["ekf", "graph", "spatial", "models"])
+@pytest.mark.parametrize("sub", ["ekf", "graph", "spatial", "propagation", "models"])
 def test_math_does_no_plotting(sub):
     for path in _modules(sub):
         assert not any(m.startswith("matplotlib") for m in _imports(path)), path
