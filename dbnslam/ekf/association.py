@@ -106,7 +106,7 @@ def individual_compatibility(state: EKFState, sensor: models.Sensor, z, R) -> np
 def pair_compatibility(state: EKFState, sensor: models.Sensor, z, R, landmarks) -> np.ndarray:
     """``(p,)`` squared Mahalanobis distance of measurement ``i`` to landmark ``landmarks[i]``."""
     z = np.asarray(z, dtype=float).reshape(-1, 2)
-    cols = np.array([state.landmark_ids.index(j) for j in landmarks], dtype=int)
+    cols = np.array([state.landmark_column(j) for j in landmarks], dtype=int)
     if cols.size == 0:
         return np.empty(0)
     z_hat, S0 = _predicted_blocks(state, sensor, cols)

@@ -2,18 +2,17 @@
 
 from __future__ import annotations
 
-import sys
 import time
 from collections.abc import Iterable
-from dataclasses import replace
+from dataclasses import asdict, dataclass, field, replace
 
 import numpy as np
-from tqdm import tqdm
 
 from .. import models
 from ..datasets import UNKNOWN, Dataset
 from ..errors import EKFError
 from ..gaussian import JointGaussian, select_steps
+from ..progress import progress_bar
 from .association import ASSOCIATION_METHODS, AssociationRecord, associate
 from .result import EKFResult
 from .stages import COVARIANCE_FORMS, PROPAGATIONS, individual_d2, initialize, predict, update
@@ -24,6 +23,28 @@ __all__ = ["run"]
 
 def _joint_steps(K: int, joint_every, joint_steps) -> set[int]:
     return select_steps(K, joint_every, joint_steps, EKFError)
+
+
+@dataclass(frozen=True)
+class _Settings:
+    """The options of one run, as :func:`run` documents them."""
+
+    propagation: str
+    association: str
+    gate: float
+    new_landmark: float
+    batch: bool
+    covariance_form: str
+
+
+@dataclass
+class _Record:
+    """What the run writes per step: NIS and its dof, stage times, the association log."""
+
+    nis: np.ndarray
+    dof: np.ndarray
+    timing: np.ndarray  # predict, associate, update, initialize
+    log: list[AssociationRecord] = field(default_factory=list)
 
 
 def _snapshot(state: EKFState, step: int) -> JointGaussian:
@@ -89,43 +110,17 @@ def run(
     capacity = max(data.num_landmarks or 0, 16)
     state = EKFState(data.prior_mean, data.prior_cov, capacity=capacity)
     pose_mean, pose_cov = np.empty((K + 1, 3)), np.empty((K + 1, 3, 3))
-    nis, dof = np.full(K + 1, np.nan), np.zeros(K + 1, dtype=int)
-    timing = np.zeros((K + 1, 4))  # predict, associate, update, initialize
-    log: list[AssociationRecord] = []
+    record = _Record(np.full(K + 1, np.nan), np.zeros(K + 1, dtype=int), np.zeros((K + 1, 4)))
+    settings = _Settings(propagation, association, gate, new_landmark, batch, covariance_form)
     joints: dict[int, JointGaussian] = {}
     known_ids = data.measurement_landmark[data.measurement_landmark != UNKNOWN]
     next_id = int(known_ids.max()) + 1 if association != "known" and len(known_ids) else 0
-    show = sys.stderr.isatty() if progress is None else progress
-    bar = tqdm(
-        total=K + 1,
-        desc=f"EKF {data.name}",
-        unit="step",
-        file=sys.stderr,
-        disable=not show,
-        mininterval=0.5,
-        leave=False,
-    )
+    bar = progress_bar(K + 1, f"EKF {data.name}", progress)
     started = time.perf_counter()
     try:
         for k in range(K + 1):
             try:
-                next_id = _step(
-                    data,
-                    k,
-                    state,
-                    sensor,
-                    propagation,
-                    association,
-                    gate,
-                    new_landmark,
-                    batch,
-                    covariance_form,
-                    nis,
-                    dof,
-                    timing,
-                    log,
-                    next_id,
-                )
+                next_id = _step(data, k, state, sensor, settings, record, next_id)
             except EKFError as exc:
                 raise EKFError(f"step {k} (pose id {data.pose_ids[k]}): {exc}") from None
             pose_mean[k], pose_cov[k] = state.mean[ROBOT], state.cov[ROBOT, ROBOT]
@@ -141,46 +136,23 @@ def run(
         pose_ids=data.pose_ids.copy(),
         pose_mean=pose_mean,
         pose_cov=pose_cov,
-        nis=nis,
-        nis_dof=dof,
-        association=tuple(log),
+        nis=record.nis,
+        nis_dof=record.dof,
+        association=tuple(record.log),
         final=joints[K],
         joints=joints,
-        stage_seconds=timing,
+        stage_seconds=record.timing,
         seconds=elapsed,
-        options={
-            "propagation": propagation,
-            "association": association,
-            "gate": gate,
-            "new_landmark": new_landmark,
-            "batch": batch,
-            "covariance_form": covariance_form,
-        },
+        options=asdict(settings),
     )
 
 
-def _step(
-    data,
-    k,
-    state,
-    sensor,
-    propagation,
-    association,
-    gate,
-    new_landmark,
-    batch,
-    form,
-    nis,
-    dof,
-    timing,
-    log,
-    next_id,
-) -> int:
+def _step(data, k, state, sensor, settings: _Settings, record: _Record, next_id: int) -> int:
     t0 = time.perf_counter()
     if k:
-        predict(state, data.odometry[k - 1], data.odometry_cov[k - 1], propagation)
+        predict(state, data.odometry[k - 1], data.odometry_cov[k - 1], settings.propagation)
     t1 = time.perf_counter()
-    timing[k, 0] = t1 - t0
+    record.timing[k, 0] = t1 - t0
     rows = data.measurement_slice(k)
     if rows.stop > rows.start:
         z, R = data.measurement_value[rows], data.measurement_cov[rows]
@@ -191,26 +163,27 @@ def _step(
             z,
             R,
             ids,
-            association,
-            gate,
-            new_landmark,
+            settings.association,
+            settings.gate,
+            settings.new_landmark,
             step=k,
             first_measurement=rows.start,
             next_id=next_id,
-            distances=association != "known",
+            distances=settings.association != "known",
         )
         t2 = time.perf_counter()
         used = [i for i, r in enumerate(records) if r.decision in ("known", "matched")]
         if used:
-            groups = [used] if batch else [[i] for i in used]
+            groups = [used] if settings.batch else [[i] for i in used]
             total, n = 0.0, 0
             for g in groups:
-                out = update(state, sensor, z[g], R[g], [records[i].landmark for i in g], form)
+                landmarks = [records[i].landmark for i in g]
+                out = update(state, sensor, z[g], R[g], landmarks, settings.covariance_form)
                 total, n = total + out.nis, n + out.dof
-                if association == "known":  # individual compatibility, from the update's S
+                if settings.association == "known":  # individual compatibility, from S
                     for i, d2 in zip(g, individual_d2(out), strict=True):
                         records[i] = replace(records[i], d2=float(d2))
-            nis[k], dof[k] = total, n
+            record.nis[k], record.dof[k] = total, n
         t3 = time.perf_counter()
         new = [i for i, r in enumerate(records) if r.decision == "new"]
         seen = set()
@@ -219,11 +192,11 @@ def _step(
             if lm in seen:
                 raise EKFError(f"landmark {lm} is first seen twice in one step (inconsistent ids)")
             seen.add(lm)
-            initialize(state, sensor, z[i], R[i], lm, propagation)
-        if association != "known":
+            initialize(state, sensor, z[i], R[i], lm, settings.propagation)
+        if settings.association != "known":
             next_id += len(new)
-        timing[k, 1:] = t2 - t1, t3 - t2, time.perf_counter() - t3
-        log.extend(records)
+        record.timing[k, 1:] = t2 - t1, t3 - t2, time.perf_counter() - t3
+        record.log.extend(records)
     x, P = state.mean, state.cov
     if not (np.all(np.isfinite(x)) and np.all(np.isfinite(P[ROBOT]))):
         bad = np.flatnonzero(~np.isfinite(x))

@@ -69,11 +69,9 @@ class EKFState:
     def landmark_start(self, landmark_id: int) -> int:
         return self._slot[landmark_id]
 
-    def landmark_starts(self) -> np.ndarray:
-        """``(L,)`` first row of every landmark, in state order."""
-        return 3 + 2 * np.arange(self.num_landmarks)
-
-    # --------------------------------------------------------------- growth
+    def landmark_column(self, landmark_id: int) -> int:
+        """Position of a landmark in the landmark order (0 for the first seen)."""
+        return (self._slot[landmark_id] - 3) // 2
 
     def append_landmark(self, landmark_id: int) -> int:
         """Reserve two zeroed rows and columns for a new landmark; return its first row."""
@@ -118,7 +116,3 @@ class EKFState:
         out.mean[:] = self.mean
         out.cov[:] = self.cov
         return out
-
-    def landmark_means(self) -> np.ndarray:
-        """``(L, 2)`` landmark positions in state order."""
-        return self.mean[3:].reshape(-1, 2)

@@ -19,7 +19,6 @@ from dataclasses import dataclass, field
 from itertools import combinations
 
 import networkx as nx
-import numpy as np
 
 from ..datasets import UNKNOWN, Dataset
 from ..errors import GraphError
@@ -171,17 +170,17 @@ def ekf_stage_graphs(data: Dataset, steps: int | None = None, association=None) 
     stages: list[Stage] = []
     current = nx.Graph()
 
-    def sightings(k):
-        return [
-            v for v, d in full.nodes(data=True) if d["kind"] == "measurement" and d["time"] == k
-        ]
-
-    def new_landmarks(k):
-        return [v for v, d in full.nodes(data=True) if d["kind"] == "landmark" and d["time"] == k]
+    sightings: dict[int, list[str]] = {}
+    first_seen: dict[int, set[str]] = {}
+    for v, d in full.nodes(data=True):  # group once by time, not per step
+        if d["kind"] == "measurement":
+            sightings.setdefault(d["time"], []).append(v)
+        elif d["kind"] == "landmark":
+            first_seen.setdefault(d["time"], set()).add(v)
 
     for k in range(K + 1):
-        zs = sightings(k)
-        fresh = set(new_landmarks(k))
+        zs = sightings.get(k, [])
+        fresh = first_seen.get(k, set())
         old_z = [z for z in zs if _landmark(full.nodes[z]["landmark"]) not in fresh]
         new_z = [z for z in zs if z not in old_z]
         if k == 0:
@@ -201,11 +200,3 @@ def ekf_stage_graphs(data: Dataset, steps: int | None = None, association=None) 
             stages.append(s)
             current = s.result
     return stages
-
-
-def block_pattern(n_blocks: int, edges, index: dict) -> np.ndarray:
-    """Boolean ``(n, n)`` block adjacency (diagonal included) from edges between named nodes."""
-    A = np.eye(n_blocks, dtype=bool)
-    for a, b in edges:
-        A[index[a], index[b]] = A[index[b], index[a]] = True
-    return A

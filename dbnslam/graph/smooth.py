@@ -2,18 +2,17 @@
 
 from __future__ import annotations
 
-import sys
 import time
 from collections.abc import Iterable
 
 import gtsam
 import numpy as np
-from tqdm import tqdm
 
 from .. import models
 from ..datasets import UNKNOWN, Dataset
 from ..errors import GraphError
 from ..gaussian import JointGaussian, select_steps
+from ..progress import progress_bar
 from ..spatial import compound
 from .build import (
     build,
@@ -46,19 +45,6 @@ def _joint(source, step: int, pose: np.ndarray, ids: list[int], point_of) -> Joi
     return JointGaussian(step, mean, cov, np.array(ids, dtype=int))
 
 
-def _progress(data: Dataset, label: str, progress: bool | None):
-    show = sys.stderr.isatty() if progress is None else progress
-    return tqdm(
-        total=data.num_poses,
-        desc=f"{label} {data.name}",
-        unit="step",
-        file=sys.stderr,
-        disable=not show,
-        mininterval=0.5,
-        leave=False,
-    )
-
-
 def _joint_steps(K: int, joint_every, joint_steps) -> set[int]:
     return select_steps(K, joint_every, joint_steps, GraphError)
 
@@ -87,7 +73,8 @@ def smooth(
         ``"batch"`` (Levenberg-Marquardt on the whole graph, then ``gtsam.Marginals``),
         ``"isam2"`` (one update per step; records the filtering marginal of ``x_k`` after every
         step) or ``"fixed-lag"`` (``gtsam.IncrementalFixedLagSmoother`` with a window of ``lag``
-        steps; a landmark is re-stamped whenever it is seen, so it stays while in use).
+        steps; every landmark is re-stamped at every step, so the map is never marginalized
+        away and only poses older than the window leave it).
     steps, initial, association
         As in :func:`dbnslam.graph.build`.
     joint_every, joint_steps
@@ -118,18 +105,10 @@ def smooth(
         if method == "batch":
             out = _batch(data, initial, association, pose_marginals, max_iterations)
         else:
+            solver = _make_solver(method, relinearize_threshold, relinearize_skip, lag)
+            keep = _joint_steps(data.num_steps, joint_every, joint_steps)
             out = _incremental(
-                data,
-                method,
-                initial,
-                association,
-                joint_every,
-                joint_steps,
-                pose_marginals,
-                relinearize_threshold,
-                relinearize_skip,
-                lag,
-                progress,
+                data, method, solver, initial, association, keep, pose_marginals, progress
             )
     except RuntimeError as exc:
         if "ndetermina" in str(exc):  # GTSAM's IndeterminantLinearSystemException
@@ -217,34 +196,29 @@ def _batch(data, initial, association, pose_marginals, max_iterations) -> dict:
     )
 
 
+def _make_solver(method: str, threshold: float, skip: int, lag: float):
+    """``gtsam.ISAM2``, or ``gtsam.IncrementalFixedLagSmoother`` over ``lag`` steps, with these
+    relinearization settings."""
+    params = gtsam.ISAM2Params()
+    params.setRelinearizeThreshold(threshold)
+    params.relinearizeSkip = skip
+    if method == "isam2":
+        return gtsam.ISAM2(params)
+    return gtsam.IncrementalFixedLagSmoother(lag, params)
+
+
 def _incremental(
-    data,
-    method,
-    initial,
-    association,
-    joint_every,
-    joint_steps,
-    pose_marginals,
-    threshold,
-    skip,
-    lag,
-    progress,
+    data, method, solver, initial, association, keep, pose_marginals, progress
 ) -> dict:
+    """One solver update per step; the filtering marginal of x_k after each (and the joints
+    at the steps in ``keep``), then the smoothed marginals at the end."""
     landmarks = measurement_landmarks(data, association)
     given = initial is not None
     poses0, lms0 = initial_values(data, landmarks, initial) if given else (None, None)
     sensor = models.sensor_model(data.sensor)
     K = data.num_steps
-    keep = _joint_steps(K, joint_every, joint_steps)
-    params = gtsam.ISAM2Params()
-    params.setRelinearizeThreshold(threshold)
-    params.relinearizeSkip = skip
-    if method == "isam2":
-        solver = gtsam.ISAM2(params)
-        isam = solver
-    else:
-        solver = gtsam.IncrementalFixedLagSmoother(lag, params)
-        isam = solver.getISAM2()
+    isam = solver if method == "isam2" else solver.getISAM2()
+    lag = None if method == "isam2" else solver.smootherLag()
     # Keep a Python wrapper of iSAM2's linearization point alive: pybind11 then hands that
     # same object to every CustomFactor callback instead of copying the whole Values per call
     # (which made each relinearization O(number of variables)).
@@ -254,8 +228,9 @@ def _incremental(
     step_seconds = np.zeros(K + 1)
     left_mean = np.full((K + 1, 3), np.nan)
     joints: dict[int, JointGaussian] = {}
-    seen: list[int] = []
-    bar = _progress(data, method, progress)
+    seen: list[int] = []  # landmarks in order of first sighting
+    in_map: set[int] = set()
+    bar = progress_bar(data.num_poses, f"{method} {data.name}", progress)
     try:
         for k in range(K + 1):
             new_graph, new_values, stamps = gtsam.NonlinearFactorGraph(), gtsam.Values(), {}
@@ -275,9 +250,10 @@ def _incremental(
             rows = data.measurement_slice(k)
             for i in range(rows.start, rows.stop):
                 j = int(landmarks[i])
-                if j == UNKNOWN or j in seen:
+                if j == UNKNOWN or j in in_map:
                     continue
                 seen.append(j)
+                in_map.add(j)
                 m = lms0[j] if given else sensor.inverse(guess, data.measurement_value[i])
                 new_values.insert(L(j), np.asarray(m, dtype=float))
             t_step = time.perf_counter()
