@@ -8,8 +8,17 @@ from __future__ import annotations
 
 from importlib.metadata import PackageNotFoundError, version
 
-from . import compare, datasets, ekf, graph, models, propagation, spatial
-from .errors import DatasetError, DbnslamError, EKFError, GraphError, ModelError, SpatialError
+from . import compare, datasets, ekf, estimates, graph, models, propagation, spatial
+from .errors import (
+    DatasetError,
+    DbnslamError,
+    EKFError,
+    EstimateError,
+    GraphError,
+    ModelError,
+    SpatialError,
+)
+from .estimates import Estimate, load_estimate
 
 try:
     __version__ = version("dbnslam")
@@ -20,6 +29,8 @@ __all__ = [
     "DatasetError",
     "DbnslamError",
     "EKFError",
+    "Estimate",
+    "EstimateError",
     "GraphError",
     "ModelError",
     "SpatialError",
@@ -27,7 +38,9 @@ __all__ = [
     "compare",
     "datasets",
     "ekf",
+    "estimates",
     "graph",
+    "load_estimate",
     "models",
     "propagation",
     "spatial",

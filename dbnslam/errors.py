@@ -29,3 +29,8 @@ class EKFError(DbnslamError, RuntimeError):
 
 class GraphError(DbnslamError, RuntimeError):
     """The factor graph cannot be built or solved: the message names the variable."""
+
+
+class EstimateError(DbnslamError, ValueError):
+    """An estimate that is malformed or does not fit its dataset: the message names the file
+    and the key (NPZ) or line (CSV) when it came from one."""

@@ -24,7 +24,15 @@ from ..errors import DatasetError
 from ..models import SENSOR_KINDS
 from ..spatial import compound
 
-__all__ = ["UNKNOWN", "Dataset", "GroundTruth", "Measurement", "Step", "covariance_problem"]
+__all__ = [
+    "UNKNOWN",
+    "Dataset",
+    "GroundTruth",
+    "Measurement",
+    "Step",
+    "covariance_problem",
+    "first_bad_covariance",
+]
 
 #: Landmark id stored for a measurement whose association is unknown.
 UNKNOWN = -1
@@ -42,7 +50,7 @@ def covariance_problem(cov: np.ndarray) -> str | None:
     return None
 
 
-def _first_bad_covariance(stack: np.ndarray) -> tuple[int, str] | None:
+def first_bad_covariance(stack: np.ndarray) -> tuple[int, str] | None:
     """Index and reason of the first non-PSD matrix in a ``(n, d, d)`` stack (vectorized)."""
     if stack.shape[0] == 0:
         return None
@@ -199,7 +207,7 @@ class Dataset:
             fail(f"{K} odometry steps but {len(self.odometry_cov)} odometry covariances")
         if not np.all(np.isfinite(self.odometry)):
             fail(f"odometry[{_first_false(np.isfinite(self.odometry))}] is not finite")
-        if (bad := _first_bad_covariance(self.odometry_cov)) is not None:
+        if (bad := first_bad_covariance(self.odometry_cov)) is not None:
             fail(f"odometry_cov[{bad[0]}] (step {bad[0] + 1}) {bad[1]}")
         if len(self.pose_ids) != K + 1:
             fail(f"{len(self.pose_ids)} pose ids for {K + 1} poses")
@@ -222,7 +230,7 @@ class Dataset:
                     f"measurement_value[{_first_false(np.isfinite(self.measurement_value))}] "
                     "is not finite"
                 )
-            if (bad := _first_bad_covariance(self.measurement_cov)) is not None:
+            if (bad := first_bad_covariance(self.measurement_cov)) is not None:
                 fail(f"measurement_cov[{bad[0]}] {bad[1]}")
             if self.measurement_landmark.min() < UNKNOWN:
                 fail("landmark ids must be >= 0 (or -1 for unknown association)")

@@ -15,9 +15,16 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import DatasetError
-from .schema import _first_bad_covariance
+from .schema import first_bad_covariance
 
-__all__ = ["LineParser", "atomic_write_text", "check_covariances", "format_floats", "records"]
+__all__ = [
+    "LineParser",
+    "atomic_write_bytes",
+    "atomic_write_text",
+    "check_covariances",
+    "format_floats",
+    "records",
+]
 
 
 def records(path: Path) -> Iterator[tuple[int, list[str]]]:
@@ -84,7 +91,7 @@ def matrix_to_upper_triangle(M: np.ndarray) -> np.ndarray:
 
 def check_covariances(path: Path, stack: np.ndarray, linenos: list[int], tag: str) -> None:
     """Raise naming the line of the first matrix in ``stack`` that is not symmetric PSD."""
-    if (bad := _first_bad_covariance(stack)) is not None:
+    if (bad := first_bad_covariance(stack)) is not None:
         i, why = bad
         raise DatasetError(f"{path}:{linenos[i]}: {tag}: covariance {why}")
 
@@ -95,17 +102,31 @@ def format_floats(values) -> str:
     return " ".join(t[:-2] if t.endswith(".0") else t for t in texts)
 
 
-def atomic_write_text(path: str | os.PathLike, text: str) -> Path:
-    """Write ``text`` to ``path`` through a temporary file in the same folder."""
+def _plain_file_mode() -> int:
+    """The mode a plain ``open(path, "w")`` gives a new file under the current umask."""
+    mask = os.umask(0)
+    os.umask(mask)
+    return 0o666 & ~mask
+
+
+def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> Path:
+    """Write ``data`` to ``path`` through a temporary file in the same folder, then
+    :func:`os.replace`; the file gets the mode a plain ``open()`` would give it."""
     path = Path(path)
     if not path.parent.is_dir():
         raise DatasetError(f"{path}: folder {path.parent} does not exist")
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     try:
-        with os.fdopen(fd, "w", encoding="utf-8") as fh:
-            fh.write(text)
+        with os.fdopen(fd, "wb") as fh:
+            fh.write(data)
+        os.chmod(tmp, _plain_file_mode())
         os.replace(tmp, path)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
     return path
+
+
+def atomic_write_text(path: str | os.PathLike, text: str) -> Path:
+    """Write ``text`` (UTF-8) to ``path`` atomically, as :func:`atomic_write_bytes`."""
+    return atomic_write_bytes(path, text.encode("utf-8"))

@@ -7,6 +7,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import pandas as pd
 
+from ..estimates import Estimate
 from ..gaussian import JointGaussian, landmark_table, pose_table
 from .association import AssociationRecord
 
@@ -68,6 +69,35 @@ class EKFResult:
         L = len(self.landmark_ids)
         idx = 3 + 2 * np.arange(L)[:, None] + np.arange(2)
         return self.final.cov[idx[:, :, None], idx[:, None, :]]
+
+    def estimate(self, name: str = "ekf") -> Estimate:
+        """This run as an :class:`~dbnslam.estimates.Estimate` (the filtering distribution of
+        every step, the final joint, the joints kept, NIS and the association log)."""
+        return Estimate(
+            name=name,
+            distribution="filtering",
+            pose_ids=self.pose_ids,
+            pose_mean=self.pose_mean,
+            pose_cov=self.pose_cov,
+            landmark_ids=self.landmark_ids,
+            landmark_mean=self.landmark_mean,
+            landmark_cov=self.landmark_cov,
+            final_cov=self.final.cov,
+            joints=self.joints,
+            nis=self.nis,
+            nis_dof=self.nis_dof,
+            association=self.association_array(),
+            runtime_s=self.seconds,
+            metadata={"estimator": "dbnslam.ekf.run", "dataset": self.dataset, **self.options},
+        )
+
+    def association_array(self) -> np.ndarray:
+        """``(M,)`` the landmark id each measurement was associated with (-1: rejected)."""
+        out = np.full(len(self.association), -1, dtype=np.int64)
+        for r in self.association:
+            if r.landmark is not None:
+                out[r.measurement] = r.landmark
+        return out
 
     def association_frame(self) -> pd.DataFrame:
         """One row per measurement: step, measurement index, landmark, d2, decision."""

@@ -92,12 +92,14 @@ class EKFState:
         return n
 
     def subtract_outer(self, V: np.ndarray) -> None:
-        """``P <- P - V V^T`` in place for ``V`` ``(n, k)``: one BLAS pass, exactly symmetric.
+        """``P <- P - V V^T`` in place for ``V`` ``(n, k)``: one BLAS pass, then exact symmetry.
 
         The first ``n`` rows of the row-major buffer are, read column-major, a contiguous
         ``(capacity, n)`` matrix whose leading ``n x n`` block is ``P^T = P``; ``dgemm`` updates
-        it in place with ``V_padded V^T``, the padding rows being zero.  Entry ``(i, j)`` and
-        ``(j, i)`` sum the same products in the same order, so symmetry is kept exactly.
+        it in place with ``V_padded V^T``, the padding rows being zero.  BLAS does not promise
+        that entries ``(i, j)`` and ``(j, i)`` round alike (OpenBLAS's Zen kernels differ by an
+        ulp at the tile edges), so the upper triangle is then copied onto the lower one, block
+        by block (:func:`_mirror_upper`), which keeps ``P`` exactly symmetric on every CPU.
         """
         n = self._size
         V = np.asarray(V, dtype=float)
@@ -107,6 +109,7 @@ class EKFState:
         out = dgemm(-1.0, padded, V, beta=1.0, c=target, trans_b=True, overwrite_c=True)
         if not np.shares_memory(out, self._P):  # pragma: no cover - BLAS wrapper copied
             self._P[:n, :] = out.T
+        _mirror_upper(self._P, n)
 
     def copy(self) -> EKFState:
         """An independent state with the same landmarks, mean and covariance."""
@@ -116,3 +119,19 @@ class EKFState:
         out.mean[:] = self.mean
         out.cov[:] = self.cov
         return out
+
+
+_BLOCK = 128  # rows and columns per block: two 128 x 128 tiles of doubles fit in L2 cache
+
+
+def _mirror_upper(P: np.ndarray, n: int) -> None:
+    """Copy the strict upper triangle of ``P[:n, :n]`` onto the lower one, tile by tile, so
+    that reads and writes both stay in cache."""
+    for i in range(0, n, _BLOCK):
+        rows = slice(i, min(i + _BLOCK, n))
+        diag = P[rows, rows]
+        lower = np.tril_indices(diag.shape[0], -1)
+        diag[lower] = diag.T[lower]
+        for j in range(i + _BLOCK, n, _BLOCK):
+            cols = slice(j, min(j + _BLOCK, n))
+            P[cols, rows] = P[rows, cols].T

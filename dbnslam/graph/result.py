@@ -8,6 +8,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from ..estimates import Estimate
 from ..gaussian import JointGaussian, landmark_table, pose_table
 
 __all__ = ["SmootherResult"]
@@ -74,6 +75,36 @@ class SmootherResult:
         if filtered:
             return pose_table(self.method, self.pose_ids, self.filter_mean, self.filter_cov)
         return pose_table(self.method, self.pose_ids, self.pose_mean, self.pose_cov)
+
+    def estimate(self, name: str | None = None, distribution: str | None = None) -> Estimate:
+        """This run as an :class:`~dbnslam.estimates.Estimate` named ``name`` (default the
+        method).  ``distribution``: ``"filtering"`` (the default for ``isam2`` and
+        ``fixed-lag``: ``x_k`` right after step ``k``, what a filter claims) or ``"smoothed"``
+        (the default, and the only one, for ``batch``)."""
+        if distribution is None:
+            distribution = "smoothed" if self.filter_mean is None else "filtering"
+        if distribution == "filtering" and self.filter_mean is None:
+            raise ValueError(f"a {self.method} run has no per-step filtering distribution")
+        filtering = distribution == "filtering"
+        return Estimate(
+            name=name or self.method,
+            distribution=distribution,
+            pose_ids=self.pose_ids,
+            pose_mean=self.filter_mean if filtering else self.pose_mean,
+            pose_cov=self.filter_cov if filtering else self.pose_cov,
+            landmark_ids=self.landmark_ids,
+            landmark_mean=self.landmark_mean,
+            landmark_cov=self.landmark_cov,
+            final_cov=self.final.cov,
+            joints={
+                k: j for k, j in self.joints.items() if filtering or k == len(self.pose_ids) - 1
+            },
+            runtime_s=self.seconds,
+            metadata={
+                "estimator": f"dbnslam.graph.smooth(method={self.method!r})",
+                "dataset": self.dataset,
+            },
+        )
 
     def landmarks_frame(self) -> pd.DataFrame:
         """One row per landmark: mean and marginal covariance entries."""

@@ -1,0 +1,463 @@
+"""Estimates in files: NPZ (everything) and CSV (poses, optionally landmarks).
+
+NPZ keys (arrays; shapes with ``P`` poses and ``n`` landmarks, global frame, metres/radians):
+
+=====================  ===================  ==============================================
+key                    shape                meaning
+=====================  ===================  ==============================================
+``pose_ids``           ``(P,)`` int         the dataset's pose ids, in the dataset's order
+``pose_mean``          ``(P, 3)``           ``[x, y, theta]``
+``pose_cov``           ``(P, 3, 3)``        covariance of each pose
+``landmark_ids``       ``(n,)`` int         landmark ids
+``landmark_mean``      ``(n, 2)``           ``[mx, my]`` at the end
+``landmark_cov``       ``(n, 2, 2)``        covariance of each landmark
+``final_cov``          ``(3+2n, 3+2n)``     optional: joint over (last pose, landmarks)
+``nis``, ``nis_dof``   ``(P,)``, ``(P,)``   optional: NIS of each step and its dof
+``association``        ``(M,)`` int         optional: landmark of each measurement, -1 none
+``joint_steps``        ``(J,)`` int         optional: rows with a joint; for each row ``s``
+``joint_mean_<s>``     ``(3+2m,)``          ... its mean,
+``joint_cov_<s>``      ``(3+2m, 3+2m)``     ... covariance
+``joint_landmark_ids_<s>``  ``(m,)`` int    ... and landmarks
+``metadata``           0-d string           JSON: ``name``, ``distribution``, ``runtime_s``, ...
+=====================  ===================  ==============================================
+
+CSV, for estimators that log poses: a header and one row per pose,
+``pose_id,x,y,theta,cov_xx,cov_xy,cov_xtheta,cov_yy,cov_ytheta,cov_thetatheta`` and optionally
+``nis,nis_dof`` (``nis`` may be empty where ``nis_dof`` is 0); landmarks in a second file
+``landmark,x,y,cov_xx,cov_xy,cov_yy``, by default the one beside it named
+``<stem>.landmarks.csv``.  Lines starting with ``#`` before the header may carry
+``# name: ...`` and ``# distribution: filtering|smoothed``.  Numbers are plain decimal or
+scientific (``1.5``, ``-2e-3``); ids are integers.
+
+Readers check everything before returning and name the file and the key or line of the first
+problem; writers go through a temporary file, so a file is never half-written.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import os
+import re
+import zipfile
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import DbnslamError, EstimateError
+from ..gaussian import JointGaussian
+from .estimate import _COV_NAMES, DISTRIBUTIONS, Estimate
+
+__all__ = [
+    "CSV_LANDMARK_COLUMNS",
+    "CSV_POSE_COLUMNS",
+    "NPZ_KEYS",
+    "landmarks_path",
+    "load_estimate",
+    "read_estimate_csv",
+    "read_estimate_npz",
+    "save_estimate",
+    "write_estimate_csv",
+    "write_estimate_npz",
+]
+
+_REQUIRED = ("pose_ids", "pose_mean", "pose_cov", "landmark_ids", "landmark_mean", "landmark_cov")
+_OPTIONAL = ("final_cov", "nis", "nis_dof", "association", "joint_steps", "metadata")
+NPZ_KEYS = _REQUIRED + _OPTIONAL
+_JOINT_KEY = re.compile(r"joint_(mean|cov|landmark_ids)_(\d+)")
+
+CSV_POSE_COLUMNS = ("pose_id", "x", "y", "theta", *_COV_NAMES)
+CSV_NIS_COLUMNS = ("nis", "nis_dof")
+CSV_LANDMARK_COLUMNS = ("landmark", "x", "y", "cov_xx", "cov_xy", "cov_yy")
+
+_FLOAT = re.compile(r"[+-]?(?:[0-9]+\.?[0-9]*|\.[0-9]+)(?:[eE][+-]?[0-9]+)?", re.ASCII)
+_INT = re.compile(r"[+-]?[0-9]+", re.ASCII)
+_INT64_MAX = np.iinfo(np.int64).max
+
+
+def landmarks_path(path: str | os.PathLike) -> Path:
+    """Where the landmarks of the CSV estimate ``path`` live: ``<stem>.landmarks.csv``."""
+    path = Path(path)
+    return path.with_name(f"{path.stem}.landmarks.csv")
+
+
+# ---------------------------------------------------------------------------------- NPZ
+
+
+def write_estimate_npz(estimate: Estimate, path: str | os.PathLike) -> Path:
+    """Write every field of ``estimate`` to ``path`` (compressed NPZ), atomically."""
+    from ..datasets.textio import atomic_write_bytes
+
+    arrays = {
+        "pose_ids": estimate.pose_ids,
+        "pose_mean": estimate.pose_mean,
+        "pose_cov": estimate.pose_cov,
+        "landmark_ids": estimate.landmark_ids,
+        "landmark_mean": estimate.landmark_mean,
+        "landmark_cov": estimate.landmark_cov,
+    }
+    if estimate.final_cov is not None:
+        arrays["final_cov"] = estimate.final_cov
+    if estimate.nis is not None:
+        arrays["nis"], arrays["nis_dof"] = estimate.nis, estimate.nis_dof
+    if estimate.association is not None:
+        arrays["association"] = estimate.association
+    if estimate.joints:
+        arrays["joint_steps"] = np.array(list(estimate.joints), dtype=np.int64)
+        for row, joint in estimate.joints.items():
+            arrays[f"joint_mean_{row}"] = joint.mean
+            arrays[f"joint_cov_{row}"] = joint.cov
+            arrays[f"joint_landmark_ids_{row}"] = joint.landmark_ids
+    meta = {
+        "name": estimate.name,
+        "distribution": estimate.distribution,
+        "runtime_s": None if np.isnan(estimate.runtime_s) else estimate.runtime_s,
+        "written_by": "dbnslam",
+        **{"metadata": _jsonable(estimate.metadata)},
+    }
+    arrays["metadata"] = np.array(json.dumps(meta))
+    buffer = io.BytesIO()
+    np.savez_compressed(buffer, **arrays)
+    return atomic_write_bytes(path, buffer.getvalue())
+
+
+def _jsonable(value):
+    """``value`` with numpy scalars and arrays turned into JSON types (others as text)."""
+    return json.loads(
+        json.dumps(value, default=lambda v: v.tolist() if hasattr(v, "tolist") else str(v))
+    )
+
+
+def read_estimate_npz(
+    path: str | os.PathLike, name: str | None = None, distribution: str | None = None
+) -> Estimate:
+    """Read an NPZ estimate (see the module docstring); ``name`` / ``distribution`` override
+    the file's metadata."""
+    path = Path(path)
+    try:
+        with np.load(path, allow_pickle=False) as npz:
+            arrays = {key: npz[key] for key in npz.files}
+    except FileNotFoundError:
+        raise EstimateError(f"{path}: no such file") from None
+    except (OSError, ValueError, zipfile.BadZipFile, EOFError) as exc:
+        raise EstimateError(f"{path}: not a readable NPZ file ({exc})") from None
+    joint_keys = {k for k in arrays if _JOINT_KEY.fullmatch(k)}
+    if unknown := sorted(set(arrays) - set(NPZ_KEYS) - joint_keys):
+        raise EstimateError(
+            f"{path}: unexpected key {unknown[0]!r}; the keys are {', '.join(NPZ_KEYS)} "
+            "and joint_mean_/joint_cov_/joint_landmark_ids_<row>"
+        )
+    if missing := [k for k in _REQUIRED if k not in arrays]:
+        raise EstimateError(f"{path}: missing key {missing[0]!r}")
+    meta = _npz_metadata(path, arrays.get("metadata"))
+    joints = _npz_joints(path, arrays, joint_keys)
+    name = name or meta.get("name") or path.stem
+    distribution = distribution or meta.get("distribution") or "filtering"
+    runtime = meta.get("runtime_s")
+    try:
+        return Estimate(
+            name=name,
+            distribution=distribution,
+            pose_ids=arrays["pose_ids"],
+            pose_mean=arrays["pose_mean"],
+            pose_cov=_no_nan(path, "pose_cov", arrays["pose_cov"]),
+            landmark_ids=arrays["landmark_ids"],
+            landmark_mean=arrays["landmark_mean"],
+            landmark_cov=arrays["landmark_cov"],
+            final_cov=arrays.get("final_cov"),
+            joints=joints,
+            nis=arrays.get("nis"),
+            nis_dof=arrays.get("nis_dof"),
+            association=arrays.get("association"),
+            runtime_s=float("nan") if runtime is None else runtime,
+            metadata=meta.get("metadata") or {},
+            source=str(path),
+        )
+    except EstimateError:
+        raise
+    except DbnslamError as exc:  # e.g. a JointGaussian with inconsistent shapes
+        raise EstimateError(f"{path}: {exc}") from None
+
+
+def _no_nan(path: Path, key: str, values: np.ndarray) -> np.ndarray:
+    if values.dtype.kind == "f" and np.any(np.isnan(values)):
+        i = int(np.argmax(np.any(np.isnan(values.reshape(len(values), -1)), axis=1)))
+        raise EstimateError(f"{path}: {key}[{i}] holds NaN")
+    return values
+
+
+def _npz_metadata(path: Path, raw) -> dict:
+    if raw is None:
+        return {}
+    try:
+        meta = json.loads(str(raw.item() if raw.ndim == 0 else raw))
+    except (ValueError, TypeError):
+        raise EstimateError(f"{path}: metadata is not a JSON string") from None
+    if not isinstance(meta, dict):
+        raise EstimateError(f"{path}: metadata must be a JSON object")
+    if meta.get("distribution") not in (None, *DISTRIBUTIONS):
+        raise EstimateError(
+            f"{path}: metadata distribution must be one of {DISTRIBUTIONS}, "
+            f"got {meta['distribution']!r}"
+        )
+    if meta.get("name") is not None and not isinstance(meta["name"], str):
+        raise EstimateError(f"{path}: metadata name must be a string")
+    runtime = meta.get("runtime_s")
+    if runtime is not None and (isinstance(runtime, bool) or not isinstance(runtime, int | float)):
+        raise EstimateError(f"{path}: metadata runtime_s must be a number of seconds")
+    return meta
+
+
+def _npz_joints(path: Path, arrays: dict, joint_keys: set[str]) -> dict:
+    if "joint_steps" not in arrays:
+        if joint_keys:
+            raise EstimateError(f"{path}: {sorted(joint_keys)[0]!r} without 'joint_steps'")
+        return {}
+    steps = arrays["joint_steps"]
+    if steps.ndim != 1 or (steps.size and steps.dtype.kind not in "iu"):
+        raise EstimateError(f"{path}: joint_steps must be a 1-D integer array")
+    wanted = {
+        f"joint_{part}_{s}" for s in steps.tolist() for part in ("mean", "cov", "landmark_ids")
+    }
+    if missing := sorted(wanted - joint_keys):
+        raise EstimateError(f"{path}: missing key {missing[0]!r} (listed in joint_steps)")
+    if extra := sorted(joint_keys - wanted):
+        raise EstimateError(f"{path}: key {extra[0]!r} is not listed in joint_steps")
+    joints = {}
+    for s in steps.tolist():
+        ids = arrays[f"joint_landmark_ids_{s}"]
+        if ids.ndim != 1 or (ids.size and ids.dtype.kind not in "iu"):
+            raise EstimateError(f"{path}: joint_landmark_ids_{s} must be a 1-D integer array")
+        mean, cov = arrays[f"joint_mean_{s}"], arrays[f"joint_cov_{s}"]
+        if mean.dtype.kind != "f" or cov.dtype.kind != "f":
+            raise EstimateError(f"{path}: joint_mean_{s} and joint_cov_{s} must be float arrays")
+        try:
+            joints[s] = JointGaussian(s, mean, cov, ids.astype(np.int64))
+        except ValueError as exc:
+            raise EstimateError(f"{path}: joint at row {s}: {exc}") from None
+    return joints
+
+
+# ---------------------------------------------------------------------------------- CSV
+
+
+def _format(value: float) -> str:
+    text = repr(float(value))
+    return text[:-2] if text.endswith(".0") else text
+
+
+def write_estimate_csv(
+    estimate: Estimate,
+    path: str | os.PathLike,
+    landmarks: str | os.PathLike | None = None,
+) -> list[Path]:
+    """Write the poses of ``estimate`` to ``path`` and its landmarks to ``landmarks`` (default
+    :func:`landmarks_path`; not written when there are none), atomically; returns the paths.
+
+    The CSV format carries no joint covariance: ``final_cov`` and ``joints`` are not kept."""
+    from ..datasets.textio import atomic_write_text
+
+    path = Path(path)
+    if np.any(np.isnan(estimate.pose_cov)):
+        i = int(np.argmax(np.any(np.isnan(estimate.pose_cov), axis=(1, 2))))
+        raise EstimateError(
+            f"{path}: pose covariance of pose {estimate.pose_ids[i]} was not computed; "
+            "a CSV estimate needs all of them"
+        )
+    header = list(CSV_POSE_COLUMNS) + (list(CSV_NIS_COLUMNS) if estimate.nis is not None else [])
+    out = io.StringIO()
+    out.write(f"# name: {estimate.name}\n# distribution: {estimate.distribution}\n")
+    writer = csv.writer(out, lineterminator="\n")
+    writer.writerow(header)
+    iu = np.triu_indices(3)
+    for i in range(estimate.num_poses):
+        row = [str(int(estimate.pose_ids[i]))]
+        row += [_format(v) for v in estimate.pose_mean[i]]
+        row += [_format(v) for v in estimate.pose_cov[i][iu]]
+        if estimate.nis is not None:
+            dof = int(estimate.nis_dof[i])
+            row += ["" if dof == 0 else _format(estimate.nis[i]), str(dof)]
+        writer.writerow(row)
+    written = [atomic_write_text(path, out.getvalue())]
+    if len(estimate.landmark_ids):
+        out = io.StringIO()
+        writer = csv.writer(out, lineterminator="\n")
+        writer.writerow(CSV_LANDMARK_COLUMNS)
+        for j, m, c in zip(
+            estimate.landmark_ids, estimate.landmark_mean, estimate.landmark_cov, strict=True
+        ):
+            writer.writerow([str(int(j)), *map(_format, m), *map(_format, c[np.triu_indices(2)])])
+        written.append(atomic_write_text(landmarks or landmarks_path(path), out.getvalue()))
+    return written
+
+
+class _Rows:
+    """The header and data rows of one CSV file, with ``file:line`` errors."""
+
+    def __init__(self, path: Path, required: tuple, optional: tuple = ()):
+        self.path = path
+        try:
+            text = path.read_text(encoding="utf-8-sig")
+        except FileNotFoundError:
+            raise EstimateError(f"{path}: no such file") from None
+        except UnicodeDecodeError as exc:
+            line = path.read_bytes()[: exc.start].count(b"\n") + 1
+            raise EstimateError(f"{path}:{line}: not UTF-8 text ({exc.reason})") from None
+        except OSError as exc:
+            raise EstimateError(f"{path}: cannot be read ({exc})") from None
+        self.comments: dict[str, str] = {}
+        self.rows: list[tuple[int, dict[str, str]]] = []
+        header = None
+        try:
+            lines = list(enumerate(csv.reader(io.StringIO(text, newline="")), start=1))
+        except csv.Error as exc:
+            raise EstimateError(f"{path}: not a CSV file ({exc})") from None
+        for lineno, fields in lines:
+            if not fields or all(not f.strip() for f in fields):
+                continue
+            if fields[0].lstrip().startswith("#"):
+                if header is None:
+                    key, _, value = ",".join(fields).lstrip("# ").partition(":")
+                    self.comments[key.strip()] = value.strip()
+                continue
+            fields = [f.strip() for f in fields]
+            if header is None:
+                header = fields
+                self._check_header(lineno, header, required, optional)
+                continue
+            if len(fields) != len(header):
+                raise EstimateError(
+                    f"{path}:{lineno}: {len(fields)} fields, the header has {len(header)}"
+                )
+            self.rows.append((lineno, dict(zip(header, fields, strict=True))))
+        if header is None:
+            raise EstimateError(f"{path}: no header line (expected {','.join(required)})")
+        self.header = header
+
+    def _check_header(self, lineno, header, required, optional) -> None:
+        if len(set(header)) != len(header):
+            dup = next(h for h in header if header.count(h) > 1)
+            raise EstimateError(f"{self.path}:{lineno}: column {dup!r} appears twice")
+        if missing := [c for c in required if c not in header]:
+            raise EstimateError(
+                f"{self.path}:{lineno}: missing column {missing[0]!r} (the columns are "
+                f"{','.join(required)}"
+                + (f", optionally {','.join(optional)})" if optional else ")")
+            )
+        if unknown := [c for c in header if c not in required + optional]:
+            raise EstimateError(f"{self.path}:{lineno}: unknown column {unknown[0]!r}")
+
+    def number(self, lineno: int, row: dict, column: str, empty_ok: bool = False) -> float:
+        text = row[column]
+        if empty_ok and text == "":
+            return float("nan")
+        if not _FLOAT.fullmatch(text):
+            raise EstimateError(
+                f"{self.path}:{lineno}: column {column} is {text!r}, expected a number"
+            )
+        value = float(text)
+        if not np.isfinite(value):
+            raise EstimateError(f"{self.path}:{lineno}: column {column} is {text}, out of range")
+        return value
+
+    def integer(self, lineno: int, row: dict, column: str) -> int:
+        text = row[column]
+        if not _INT.fullmatch(text):
+            raise EstimateError(
+                f"{self.path}:{lineno}: column {column} is {text!r}, expected an integer"
+            )
+        value = int(text)
+        if abs(value) > _INT64_MAX:
+            raise EstimateError(f"{self.path}:{lineno}: column {column} is {text}, out of range")
+        return value
+
+
+def _symmetric(entries, dim: int) -> np.ndarray:
+    M = np.zeros((dim, dim))
+    M[np.triu_indices(dim)] = entries
+    return M + np.triu(M, 1).T
+
+
+def read_estimate_csv(
+    path: str | os.PathLike,
+    landmarks: str | os.PathLike | None = None,
+    name: str | None = None,
+    distribution: str | None = None,
+) -> Estimate:
+    """Read a CSV estimate: poses from ``path``, landmarks from ``landmarks`` (default: the
+    :func:`landmarks_path` beside it, if it exists).  ``name`` and ``distribution`` override
+    the ``# name:`` / ``# distribution:`` comments (defaults: the file's stem, filtering)."""
+    path = Path(path)
+    poses = _Rows(path, CSV_POSE_COLUMNS, CSV_NIS_COLUMNS)
+    has_nis = "nis" in poses.header or "nis_dof" in poses.header
+    if has_nis and not {"nis", "nis_dof"} <= set(poses.header):
+        raise EstimateError(f"{path}: columns nis and nis_dof must be given together")
+    if not poses.rows:
+        raise EstimateError(f"{path}: no pose rows")
+    ids, means, covs, nis, dof, lines = [], [], [], [], [], []
+    for lineno, row in poses.rows:
+        lines.append(lineno)
+        ids.append(poses.integer(lineno, row, "pose_id"))
+        means.append([poses.number(lineno, row, c) for c in ("x", "y", "theta")])
+        covs.append(_symmetric([poses.number(lineno, row, c) for c in _COV_NAMES], 3))
+        if has_nis:
+            dof.append(poses.integer(lineno, row, "nis_dof"))
+            nis.append(poses.number(lineno, row, "nis", empty_ok=dof[-1] == 0))
+    lm_path = Path(landmarks) if landmarks is not None else landmarks_path(path)
+    lm_ids, lm_mean, lm_cov, lm_lines = [], [], [], []
+    if landmarks is not None or lm_path.exists():
+        rows = _Rows(lm_path, CSV_LANDMARK_COLUMNS)
+        for lineno, row in rows.rows:
+            lm_lines.append(lineno)
+            lm_ids.append(rows.integer(lineno, row, "landmark"))
+            lm_mean.append([rows.number(lineno, row, c) for c in ("x", "y")])
+            lm_cov.append(
+                _symmetric([rows.number(lineno, row, c) for c in ("cov_xx", "cov_xy", "cov_yy")], 2)
+            )
+    return Estimate(
+        name=name or poses.comments.get("name") or path.stem,
+        distribution=distribution or poses.comments.get("distribution") or "filtering",
+        pose_ids=np.array(ids, dtype=np.int64),
+        pose_mean=np.array(means),
+        pose_cov=np.array(covs),
+        landmark_ids=np.array(lm_ids, dtype=np.int64),
+        landmark_mean=np.array(lm_mean).reshape(-1, 2),
+        landmark_cov=np.array(lm_cov).reshape(-1, 2, 2),
+        nis=np.array(nis) if has_nis else None,
+        nis_dof=np.array(dof, dtype=np.int64) if has_nis else None,
+        source=str(path),
+        lines={"pose_ids": (str(path), lines), "landmark_ids": (str(lm_path), lm_lines)},
+    )
+
+
+# ---------------------------------------------------------------------------------- both
+
+
+def save_estimate(estimate: Estimate, path: str | os.PathLike) -> list[Path]:
+    """Write ``estimate`` as NPZ or CSV, chosen by the suffix of ``path``."""
+    suffix = Path(path).suffix.lower()
+    if suffix == ".npz":
+        return [write_estimate_npz(estimate, path)]
+    if suffix == ".csv":
+        return write_estimate_csv(estimate, path)
+    raise EstimateError(f"{path}: unknown estimate format {suffix!r}; expected .npz or .csv")
+
+
+def load_estimate(
+    path: str | os.PathLike,
+    *,
+    name: str | None = None,
+    distribution: str | None = None,
+    landmarks: str | os.PathLike | None = None,
+) -> Estimate:
+    """Read an estimate written by :meth:`Estimate.save` or by another program (``.npz`` or
+    ``.csv``; see the module docstring for both formats)."""
+    suffix = Path(path).suffix.lower()
+    if suffix == ".npz":
+        if landmarks is not None:
+            raise EstimateError(f"{path}: 'landmarks' applies to CSV estimates only")
+        return read_estimate_npz(path, name=name, distribution=distribution)
+    if suffix == ".csv":
+        return read_estimate_csv(path, landmarks=landmarks, name=name, distribution=distribution)
+    raise EstimateError(f"{path}: unknown estimate format {suffix!r}; expected .npz or .csv")
