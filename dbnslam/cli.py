@@ -14,9 +14,11 @@ from pathlib import Path
 import pandas as pd
 
 from . import __version__, datasets
+from .compare.estimators import ESTIMATORS
 from .errors import DbnslamError
 
 DEFAULT_DATASET = "loop"
+DEFAULT_ESTIMATORS = ("ekf", "isam2", "batch")
 
 
 def _datasets_table() -> pd.DataFrame:
@@ -46,26 +48,46 @@ class _Parser(argparse.ArgumentParser):
         sys.exit(1)
 
 
+def _parse_estimate(text: str) -> tuple[str, str]:
+    """``NAME=PATH`` of ``--estimate``."""
+    name, sep, path = text.partition("=")
+    if not sep or not name.strip() or not path:
+        raise argparse.ArgumentTypeError(f"expected NAME=PATH (an .npz or .csv file), got {text!r}")
+    return name.strip(), path
+
+
+def _load_data(args: argparse.Namespace):
+    world = args.dataset.removeprefix("sim-")
+    simulated = world in datasets.WORLDS
+    if args.seed < 0:
+        raise DbnslamError(f"--seed must be >= 0, got {args.seed}")
+    data = datasets.load(args.dataset, **({"seed": args.seed} if simulated else {}))
+    return data, world, simulated
+
+
 def cmd_compare(args: argparse.Namespace) -> int:
-    """Run the estimators on a dataset, print the summary, write the report folder."""
+    """Run the estimators on a dataset, add the given estimate files, print the summary,
+    write the report folder."""
     import matplotlib
 
     matplotlib.use("Agg")  # files only; never a window
     from . import compare
 
-    world = args.dataset.removeprefix("sim-")
-    simulated = world in datasets.WORLDS
-    if args.runs and not simulated:
-        raise compare.CompareError(f"--runs needs a simulated world, not {args.dataset!r}")
     if args.runs < 0:
         raise compare.CompareError(f"--runs must be >= 0, got {args.runs}")
-    data = datasets.load(args.dataset, **({"seed": args.seed} if simulated else {}))
+    data, world, simulated = _load_data(args)
+    if args.runs and not simulated:
+        raise compare.CompareError(f"--runs needs a simulated world, not {args.dataset!r}")
+    external = dict(args.estimate or [])
+    if len(external) != len(args.estimate or []):
+        raise compare.CompareError("--estimate: two estimates have the same NAME")
     progress = False if args.no_progress else None
-    cmp = compare.compare(data, args.estimators, progress=progress)
+    cmp = compare.compare(data, args.estimators, external=external, progress=progress)
     mc = None
     if args.runs:
-        filters = [e for e in args.estimators if e in ("ekf", "isam2", "fixed-lag")]
-        mc = compare.monte_carlo(world, runs=args.runs, seed=args.seed, estimators=filters)
+        if not args.estimators:
+            raise compare.CompareError("--runs needs built-in --estimators to run on each world")
+        mc = compare.monte_carlo(world, runs=args.runs, seed=args.seed, estimators=args.estimators)
     out = compare.write_report(cmp, args.out, monte_carlo=mc)
     with pd.option_context(
         "display.width", 200, "display.max_columns", 30, "display.float_format", "{:.4g}".format
@@ -79,6 +101,28 @@ def cmd_compare(args: argparse.Namespace) -> int:
             f"[{mc.band[0]:.2f}, {mc.band[1]:.2f}]: {share}"
         )
     print(f"report written to {out}/report.md")
+    return 0
+
+
+def cmd_estimate(args: argparse.Namespace) -> int:
+    """Run one built-in estimator and write its estimate (.npz or .csv)."""
+    from .compare.estimators import run_builtin
+    from .estimates import save_estimate
+
+    suffix = Path(args.out).suffix.lower()
+    if suffix not in (".npz", ".csv"):
+        raise DbnslamError(f"{args.out}: --out must end in .npz or .csv")
+    data, _, _ = _load_data(args)
+    progress = False if args.no_progress else None
+    association, initial = None, None
+    if args.estimator != "ekf" and not data.known_association or args.estimator == "batch":
+        _, initial = run_builtin("ekf", data, progress=progress)
+        association = None if data.known_association else initial.association
+    _, estimate = run_builtin(
+        args.estimator, data, progress=progress, association=association, initial_from=initial
+    )
+    for path in save_estimate(estimate, args.out):
+        print(path)
     return 0
 
 
@@ -129,11 +173,20 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument(
         "--estimators",
-        nargs="+",
-        default=["ekf", "isam2", "batch"],
-        choices=["ekf", "isam2", "batch", "fixed-lag"],
+        nargs="*",
+        default=list(DEFAULT_ESTIMATORS),
+        choices=ESTIMATORS,
         metavar="NAME",
-        help="any of ekf isam2 batch fixed-lag (default: ekf isam2 batch)",
+        help=f"built-in estimators, any of {' '.join(ESTIMATORS)} "
+        f"(default: {' '.join(DEFAULT_ESTIMATORS)}); none with --estimate only",
+    )
+    p.add_argument(
+        "--estimate",
+        action="append",
+        type=_parse_estimate,
+        metavar="NAME=PATH",
+        help="add an estimate written by another program (.npz, or .csv with poses and beside "
+        "it <stem>.landmarks.csv); repeatable",
     )
     p.add_argument("--out", default="dbnslam-report", help="report folder (default: %(default)s)")
     p.add_argument("--seed", type=int, default=0, help="seed of simulated datasets (default 0)")
@@ -145,6 +198,23 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
     p.set_defaults(func=cmd_compare)
+    p = sub.add_parser("estimate", help="run one built-in estimator; write its estimate file")
+    p.add_argument(
+        "--dataset",
+        default=DEFAULT_DATASET,
+        help=f"a name from 'dbnslam datasets' or a path (default {DEFAULT_DATASET})",
+    )
+    p.add_argument(
+        "--estimator",
+        required=True,
+        choices=ESTIMATORS,
+        metavar="NAME",
+        help=f"one of {' '.join(ESTIMATORS)}",
+    )
+    p.add_argument("--out", required=True, help="estimate file, .npz (everything) or .csv")
+    p.add_argument("--seed", type=int, default=0, help="seed of simulated datasets (default 0)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bars")
+    p.set_defaults(func=cmd_estimate)
     p = sub.add_parser("dbn", help="regenerate the DBN figures 2.5-2.13 of the dissertation")
     p.add_argument("--steps", type=int, default=3, help="duration: number of poses (default 3)")
     p.add_argument("--landmarks", type=int, default=2, help="number of landmarks (default 2)")

@@ -43,7 +43,7 @@ def test_noise_free_ekf_and_smoother_are_the_same_gaussian():
     # theory (the exactness test): identical joints, so KL 0, Mahalanobis 0, ratios 1
     data = datasets.simulate("loop", noise=False)
     s = compare.compare(data).summary.loc["ekf"]
-    assert s["kl_ekf_smoother"] == pytest.approx(0.0, abs=1e-8)
+    assert s["joint_kl"] == pytest.approx(0.0, abs=1e-8)
     assert s["mahalanobis_max"] == pytest.approx(0.0, abs=1e-6)
     assert s["cov_ratio_min"] == pytest.approx(1.0, abs=1e-7)
     assert s["cov_ratio_max"] == pytest.approx(1.0, abs=1e-7)
@@ -145,10 +145,14 @@ def test_monte_carlo_on_a_local_dask_cluster():
 
 
 def test_monte_carlo_rejects_bad_options():
-    with pytest.raises(compare.CompareError, match="runs >= 1"):
+    with pytest.raises(compare.CompareError, match="runs must be an integer >= 1"):
         compare.monte_carlo("loop", runs=0)
-    with pytest.raises(compare.CompareError, match="estimators"):
-        compare.monte_carlo("loop", runs=2, estimators=("batch",))
+    with pytest.raises(compare.CompareError, match=r"unknown estimators \['ukf'\]"):
+        compare.monte_carlo("loop", runs=2, estimators=("ukf",))
+    with pytest.raises(compare.CompareError, match="nothing to compare"):
+        compare.monte_carlo("loop", runs=2, estimators=())
+    with pytest.raises(compare.CompareError, match=r"confidence must be in \(0, 1\)"):
+        compare.monte_carlo("loop", runs=2, confidence=1.5)
     with pytest.raises(datasets.DatasetError, match="unknown options"):
         compare.monte_carlo("loop", runs=2, radus=3)
 
@@ -159,7 +163,7 @@ def test_monte_carlo_rejects_bad_options():
 def test_cli_compare_prints_the_summary_and_writes_the_report(tmp_path, capsys):
     assert cli.main(["compare", "--out", str(tmp_path / "r"), "--no-progress"]) == 0
     out = capsys.readouterr().out
-    assert "reference: truth" in out and "kl_ekf_smoother" in out
+    assert "reference: truth" in out and "joint_kl" in out
     assert (tmp_path / "r" / "report.md").is_file()
 
 

@@ -7,7 +7,8 @@
 """
 
 from . import metrics
-from .core import ESTIMATORS, CompareError, Comparison, compare
+from .core import Comparison, compare
+from .estimators import ESTIMATORS, REFERENCES, CompareError
 from .montecarlo import MonteCarloResult, monte_carlo, run_seeds
 from .report import write_report
 
@@ -16,6 +17,7 @@ __all__ = [
     "CompareError",
     "Comparison",
     "MonteCarloResult",
+    "REFERENCES",
     "compare",
     "metrics",
     "monte_carlo",

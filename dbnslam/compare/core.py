@@ -1,51 +1,80 @@
-"""Both estimators on one dataset, side by side, as tidy DataFrames.
+"""Estimates of one dataset side by side, as tidy DataFrames.
 
-``compare(data)`` runs the EKF, iSAM2 and batch smoothing of the same DBN: the smoothers replay
-the EKF's association when the dataset has no landmark ids, and batch Levenberg-Marquardt starts
-from the EKF's estimate.  The reference is the ground truth when there is one; otherwise the
-batch smoother (and the tables say which).
+``compare(data)`` runs the EKF, iSAM2 and batch smoothing of the same DBN (the smoothers replay
+the EKF's association when the dataset has no landmark ids; batch Levenberg-Marquardt starts
+from the EKF's estimate) and adds the user's own estimates (``external=``).  Every table, metric
+and figure is computed from :class:`~dbnslam.estimates.Estimate` objects only, the same way
+for every estimator.  Errors are measured against the ground truth when there is one, else
+against the batch smoother (and the tables say which); each estimate is also measured against
+the reference smoother of its kind (see :data:`~dbnslam.compare.estimators.REFERENCES`).
 """
 
 from __future__ import annotations
 
 import time
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
 import pandas as pd
+from scipy import stats
 
-from .. import ekf as ekf_
-from .. import graph
-from ..datasets import Dataset
-from ..errors import DbnslamError
+from ..datasets import UNKNOWN, Dataset
+from ..estimates import Estimate, align
 from . import metrics
+from .estimators import (
+    ESTIMATORS,
+    CompareError,
+    check_dataset,
+    check_names,
+    external_estimate,
+    reference_names,
+    run_builtin,
+)
 
 __all__ = ["ESTIMATORS", "Comparison", "CompareError", "compare"]
-
-ESTIMATORS = ("ekf", "isam2", "batch", "fixed-lag")
-
-
-class CompareError(DbnslamError, ValueError):
-    """Bad options to :func:`compare` or :func:`monte_carlo`."""
 
 
 @dataclass(frozen=True, eq=False)
 class Comparison:
-    """The estimators' results on one dataset and the tables that put them side by side.
+    """The estimates of one dataset and the tables that put them side by side.
 
-    ``per_step``: one row per estimator and step (``distribution`` says filtering or smoothed);
-    ``landmarks``: one row per estimator and landmark; ``summary``: one row per estimator.
-    ``results`` holds the :class:`~dbnslam.ekf.EKFResult` / :class:`~dbnslam.graph.SmootherResult`
-    objects; ``reference`` is ``"truth"`` or ``"batch smoother"``.
+    Attributes
+    ----------
+    data
+        The :class:`~dbnslam.datasets.Dataset`.
+    estimates
+        ``{name: Estimate}`` in table order: the built-in estimators, then the external ones.
+    per_step
+        One row per estimate and pose it covers (``distribution`` says filtering or smoothed).
+    landmarks
+        One row per estimate and landmark.
+    summary
+        One row per estimate; the columns are defined in the README ("Summary columns").
+    reference
+        What errors are measured against: ``"truth"``, ``"batch smoother"`` or ``"none"``.
+    references
+        ``{"filtering" | "smoothed" | "joint": name or None}``: the smoother each kind of
+        estimate is checked against.
+    association
+        ``(M,)`` the landmark of each measurement the smoothers used (the EKF's association
+        when the dataset has no landmark ids), or ``None`` when the dataset names them.
+    results
+        The built-in estimators' own results (:class:`~dbnslam.ekf.EKFResult`,
+        :class:`~dbnslam.graph.SmootherResult`), for their extras (stage timings, GTSAM objects).
+    seconds
+        Wall time of each estimate (external files: what they report, else NaN).
     """
 
     data: Dataset
-    results: dict
+    estimates: dict
     per_step: pd.DataFrame
     landmarks: pd.DataFrame
     summary: pd.DataFrame
     reference: str
+    references: dict = field(default_factory=dict)
+    association: np.ndarray | None = None
+    results: dict = field(default_factory=dict)
     seconds: dict = field(default_factory=dict)
 
     def figures(self, names=None) -> dict:
@@ -56,171 +85,241 @@ class Comparison:
         return comparison_figures(self, names)
 
 
-def _landmark_guess(result) -> dict[int, np.ndarray]:
-    return dict(zip(result.landmark_ids.tolist(), result.landmark_mean, strict=True))
-
-
 def compare(
     data: Dataset,
     estimators: Sequence[str] = ("ekf", "isam2", "batch"),
     *,
+    external: Mapping | None = None,
     ekf_options: dict | None = None,
     smoother_options: dict | None = None,
     progress: bool | None = None,
 ) -> Comparison:
-    """Run ``estimators`` on ``data`` and tabulate them against the reference.
+    """Run the built-in ``estimators`` on ``data``, add the ``external`` estimates, and
+    tabulate every one against the reference.
 
-    ``ekf_options`` go to :func:`dbnslam.ekf.run`, ``smoother_options`` to
-    :func:`dbnslam.graph.smooth`.  The EKF also runs (and is not reported) when the dataset
-    has no landmark ids and only smoothers were asked for: its association is replayed.
+    Parameters
+    ----------
+    estimators
+        Any of :data:`ESTIMATORS` (``"ekf"``, ``"isam2"``, ``"batch"``, ``"fixed-lag"``); may
+        be empty when ``external`` is given.
+    external
+        ``{name: spec}``, each ``spec`` an :class:`~dbnslam.estimates.Estimate`, a path to an
+        NPZ/CSV estimate file (:func:`~dbnslam.estimates.load_estimate`), or a callable that
+        takes ``data`` and returns an Estimate.  Each is checked against ``data`` (pose ids,
+        landmark ids) before anything is computed.
+    ekf_options, smoother_options
+        Keyword options of :func:`dbnslam.ekf.run` and :func:`dbnslam.graph.smooth`.  The EKF
+        also runs (and is not reported) when the dataset has no landmark ids and smoothers were
+        asked for: its association is replayed.
+    progress
+        Progress bars on stderr; default: only on a terminal.
     """
-    estimators = tuple(estimators)
-    unknown = [e for e in estimators if e not in ESTIMATORS]
-    if unknown or not estimators:
-        raise CompareError(f"unknown estimators {unknown}; choose from {ESTIMATORS}")
-    ekf_options, smoother_options = dict(ekf_options or {}), dict(smoother_options or {})
+    check_dataset(data, "compare")
+    estimators, external = check_names(estimators, external, "compare")
+    estimates: dict[str, Estimate] = {}
+    steps: dict[str, np.ndarray] = {}
+    for name, spec in external.items():  # outside estimates first: fail before a long run
+        est = external_estimate(name, spec, data)
+        steps[name] = align(est, data)
+        estimates[name] = est
+    ordered = {}
     results, seconds = {}, {}
+    smoothers = [e for e in estimators if e != "ekf"]
     filt = None
-    if "ekf" in estimators or not data.known_association:
+    if "ekf" in estimators or (smoothers and not data.known_association):
         t0 = time.perf_counter()
-        filt = ekf_.run(data, progress=progress, **ekf_options)
+        result, filt = run_builtin("ekf", data, ekf_options=ekf_options, progress=progress)
         seconds["ekf"] = time.perf_counter() - t0
         if "ekf" in estimators:
-            results["ekf"] = filt
-    association = None if data.known_association else filt.association
-    for method in ("isam2", "fixed-lag", "batch"):
-        if method not in estimators:
-            continue
-        options = dict(smoother_options)
-        if method == "batch" and filt is not None and "initial" not in options:
-            options["initial"] = (filt.pose_mean, _landmark_guess(filt))
-        if method != "batch":
-            options.setdefault("progress", progress)
+            results["ekf"], ordered["ekf"] = result, filt
+    association = None if data.known_association or filt is None else filt.association
+    for name in sorted(smoothers, key=("isam2", "fixed-lag", "batch").index):
         t0 = time.perf_counter()
-        results[method] = graph.smooth(data, method, association=association, **options)
-        seconds[method] = time.perf_counter() - t0
-    reference = "truth" if data.truth is not None else "batch smoother"
-    if reference != "truth" and "batch" not in results:
+        results[name], ordered[name] = run_builtin(
+            name,
+            data,
+            smoother_options=smoother_options,
+            progress=progress,
+            association=association,
+            initial_from=filt,
+        )
+        seconds[name] = time.perf_counter() - t0
+    for est in ordered.values():
+        steps[est.name] = align(est, data)
+    builtin = set(ordered)
+    ordered = {e: ordered[e] for e in estimators}
+    estimates = {**ordered, **estimates}
+    steps = {name: steps[name] for name in estimates}
+    for name, est in estimates.items():
+        seconds.setdefault(name, est.runtime_s)
+    refs = reference_names(estimates, builtin)
+    if data.truth is not None:
+        reference = "truth"
+    elif refs["smoothed"] is not None:
+        reference = f"{refs['smoothed']} smoother"
+    else:
         reference = "none"
-    per_step = _per_step(data, results)
-    landmarks = _landmarks(data, results, filt)
-    summary = _summary(data, results, per_step, landmarks, seconds, reference)
-    return Comparison(data, results, per_step, landmarks, summary, reference, seconds)
+    ref_poses = _reference_poses(data, estimates, refs)
+    per_step = _per_step(data, estimates, steps, ref_poses)
+    landmarks = _landmarks(data, estimates)
+    summary = _summary(data, estimates, steps, per_step, landmarks, seconds, reference, refs)
+    return Comparison(
+        data,
+        estimates,
+        per_step,
+        landmarks,
+        summary,
+        reference,
+        refs,
+        association,
+        results,
+        seconds,
+    )
 
 
 # ------------------------------------------------------------------------------ tables
 
 
-def _reference_poses(data, results) -> np.ndarray | None:
+def _reference_poses(data: Dataset, estimates, refs) -> np.ndarray | None:
+    """``(K + 1, 3)`` poses errors are measured against: the truth, else the batch smoother."""
     if data.truth is not None:
         return data.truth.poses
-    if "batch" in results:
-        return results["batch"].pose_mean
+    if refs["smoothed"] is not None:
+        return estimates[refs["smoothed"]].pose_mean
     return None
 
 
-def _per_step(data: Dataset, results: dict) -> pd.DataFrame:
-    ref = _reference_poses(data, results)
+def _per_step(data: Dataset, estimates, steps, ref_poses) -> pd.DataFrame:
     frames = []
-    for name, r in results.items():
-        if name == "ekf":
-            frame, mean, cov, dist = r.to_frame(), r.pose_mean, r.pose_cov, "filtering"
-        elif r.filter_mean is not None:
-            frame = r.to_frame(filtered=True)
-            mean, cov, dist = r.filter_mean, r.filter_cov, "filtering"
-        else:
-            frame, mean, cov, dist = r.to_frame(), r.pose_mean, r.pose_cov, "smoothed"
-        frame.insert(1, "distribution", dist)
-        if ref is not None:
-            e = metrics.pose_error(ref, mean)
-            frame["err_x"], frame["err_y"], frame["err_theta"] = e[:, 0], e[:, 1], e[:, 2]
-            frame["pos_err"] = np.hypot(e[:, 0], e[:, 1])
-            frame["nees"] = metrics.mahalanobis2(e, cov) if data.truth is not None else np.nan
+    for name, est in estimates.items():
+        frame = est.to_frame()
+        frame["step"] = steps[name]
+        if "nis" not in frame:
+            frame["nis"], frame["nis_dof"] = np.nan, 0
+        e = np.full((est.num_poses, 3), np.nan)
+        if ref_poses is not None:
+            e = metrics.pose_error(ref_poses[steps[name]], est.pose_mean)
+        frame["err_x"], frame["err_y"], frame["err_theta"] = e[:, 0], e[:, 1], e[:, 2]
+        frame["pos_err"] = np.hypot(e[:, 0], e[:, 1])
+        frame["nees"] = metrics.mahalanobis2(e, est.pose_cov) if data.truth is not None else np.nan
         frames.append(frame)
     return pd.concat(frames, ignore_index=True)
 
 
-def _landmarks(data: Dataset, results: dict, filt) -> pd.DataFrame:
+def _true_landmarks(data: Dataset, est: Estimate) -> np.ndarray:
+    """``(n, 2)`` true position of each landmark of ``est`` (NaN where there is no truth): by
+    id when the dataset names landmarks, else the true landmark of the first measurement the
+    estimate associated with it."""
+    out = np.full((len(est.landmark_ids), 2), np.nan)
+    truth = data.truth
+    if truth is None:
+        return out
+    index = {int(j): i for i, j in enumerate(truth.landmark_ids)}
+    if data.known_association:
+        ids = est.landmark_ids
+    elif est.association is not None and truth.association is not None:
+        first = {}
+        for i, j in enumerate(est.association.tolist()):
+            if j != UNKNOWN:
+                first.setdefault(j, i)
+        ids = np.array([truth.association[first[j]] for j in est.landmark_ids.tolist()], int)
+    else:
+        return out
+    for row, j in enumerate(ids.tolist()):
+        if j in index:
+            out[row] = truth.landmarks[index[j]]
+    return out
+
+
+def _landmarks(data: Dataset, estimates) -> pd.DataFrame:
     frames = []
-    for name, r in results.items():
-        frame = r.landmarks_frame()
-        frame["estimator"] = name
-        if data.truth is not None:
-            if name == "ekf" or data.known_association:
-                true = np.array([data.truth.landmark(j) for j in frame["landmark"]]).reshape(-1, 2)
-            else:  # ids created by association: match each to its first measurement's truth
-                true = _associated_truth(data, filt, frame["landmark"])
-            e = true - frame[["x", "y"]].to_numpy()
-            frame["err"] = np.hypot(e[:, 0], e[:, 1])
-            cov = np.stack(
-                [frame[["cov_xx", "cov_xy"]].to_numpy(), frame[["cov_xy", "cov_yy"]].to_numpy()],
-                axis=1,
-            )
-            frame["nees"] = metrics.nees(true, frame[["x", "y"]].to_numpy(), cov, angles=())
+    for est in estimates.values():
+        frame = est.landmarks_frame()
+        true = _true_landmarks(data, est)
+        frame["true_x"], frame["true_y"] = true[:, 0], true[:, 1]
+        e = true - est.landmark_mean
+        frame["err"] = np.hypot(e[:, 0], e[:, 1])
+        frame["nees"] = metrics.mahalanobis2(e, est.landmark_cov)
         frames.append(frame)
     return pd.concat(frames, ignore_index=True)
 
 
-def _associated_truth(data, filt, ids) -> np.ndarray:
-    """True position of landmarks whose ids the EKF's association created: the true landmark
-    of the measurement that started each one."""
-    first = {r.landmark: r.measurement for r in filt.association if r.decision == "new"}
-    assoc = data.truth.association
-    return np.array([data.truth.landmark(int(assoc[first[int(j)]])) for j in ids]).reshape(-1, 2)
+def _finite_mean(values) -> float:
+    values = np.asarray(values, dtype=float)
+    values = values[np.isfinite(values)]
+    return float(np.mean(values)) if values.size else float("nan")
 
 
-def _summary(data, results, per_step, landmarks, seconds, reference) -> pd.DataFrame:
+def _summary(data, estimates, steps, per_step, landmarks, seconds, reference, refs):
     rows = []
-    K = data.num_steps
-    for name in results:
-        steps = per_step[per_step["estimator"] == name]
+    for name, est in estimates.items():
+        ps = per_step[per_step["estimator"] == name]
         lms = landmarks[landmarks["estimator"] == name]
         row = {
             "estimator": name,
-            "distribution": steps["distribution"].iloc[0],
+            "distribution": est.distribution,
             "reference": reference,
+            "poses": est.num_poses,
             "runtime_s": seconds.get(name, np.nan),
         }
-        if reference != "none" and "pos_err" in steps:
-            row["ate_rmse"] = float(np.sqrt(np.mean(steps["pos_err"] ** 2)))
-            row["ate_max"] = float(steps["pos_err"].max())
+        if reference != "none":
+            row["ate_rmse"] = float(np.sqrt(np.mean(ps["pos_err"] ** 2)))
+            row["ate_max"] = float(ps["pos_err"].max())
         if data.truth is not None:
-            row["landmark_rmse"] = float(np.sqrt(np.mean(lms["err"] ** 2)))
-            valid = steps["nees"].to_numpy()[1:] if K else steps["nees"].to_numpy()
-            row["pose_nees"] = float(np.mean(valid))
-            row["pose_nees_lo"], row["pose_nees_hi"] = metrics.chi2_band(3, len(valid))
-            row["landmark_nees"] = float(lms["nees"].mean())
-            row["landmark_nees_lo"], row["landmark_nees_hi"] = metrics.chi2_band(2, len(lms))
+            err = lms["err"].to_numpy()
+            row["landmark_rmse"] = float(np.sqrt(np.mean(err**2))) if len(err) else np.nan
+            nees = ps["nees"].to_numpy()[ps["step"].to_numpy() >= 1]
+            if not nees.size:
+                nees = ps["nees"].to_numpy()
+            n = int(np.sum(np.isfinite(nees)))
+            row["pose_nees"] = _finite_mean(nees)
+            row["pose_nees_lo"], row["pose_nees_hi"] = metrics.chi2_band(3, max(n, 1))
+            lm_nees = lms["nees"].to_numpy()
+            row["landmark_nees"] = _finite_mean(lm_nees)
+            n = max(int(np.sum(np.isfinite(lm_nees))), 1)
+            row["landmark_nees_lo"], row["landmark_nees_hi"] = metrics.chi2_band(2, n)
+        if est.nis is not None and est.nis_dof.sum() > 0:
+            dof = int(est.nis_dof.sum())
+            row["nis_mean"] = float(np.sum(est.nis[est.nis_dof > 0]) / dof)
+            lo, hi = stats.chi2.ppf([0.025, 0.975], dof) / dof
+            row["nis_lo"], row["nis_hi"] = float(lo), float(hi)
+        row.update(_against_reference(est, steps, estimates, refs))
         rows.append(row)
-    frame = pd.DataFrame(rows)
-    if "ekf" in results:
-        frame = _ekf_against_smoother(frame, results)
-    return frame.set_index("estimator")
+    return pd.DataFrame(rows).set_index("estimator")
 
 
-def _ekf_against_smoother(frame: pd.DataFrame, results: dict) -> pd.DataFrame:
-    """Mahalanobis distance of the EKF's poses under the smoother's per-step marginals, and the
-    KL divergence / covariance-ratio eigenvalues of the two final joints."""
-    filt = results["ekf"]
-    per_step_ref = results.get("isam2") or results.get("fixed-lag")
-    final_ref_name = "batch" if "batch" in results else ("isam2" if "isam2" in results else None)
-    extra = {}
-    if per_step_ref is not None:
-        d = np.sqrt(
-            metrics.mahalanobis2(
-                metrics.pose_error(filt.pose_mean, per_step_ref.filter_mean),
-                per_step_ref.filter_cov,
-            )
+def _against_reference(est: Estimate, steps, estimates, refs) -> dict:
+    """Mahalanobis distance of the estimate's poses under the reference smoother's per-step
+    marginal of the same distribution, and the KL divergence / covariance-ratio eigenvalues of
+    its final joint against the reference smoother's."""
+    out = {}
+    ref_name = refs.get(est.distribution)
+    if ref_name is not None and ref_name != est.name:
+        ref = estimates[ref_name]
+        rows = np.full(max(steps[ref_name].max(), steps[est.name].max()) + 1, -1)
+        rows[steps[ref_name]] = np.arange(ref.num_poses)
+        mine = np.flatnonzero(rows[steps[est.name]] >= 0)
+        theirs = rows[steps[est.name][mine]]
+        d2 = metrics.mahalanobis2(
+            metrics.pose_error(est.pose_mean[mine], ref.pose_mean[theirs]), ref.pose_cov[theirs]
         )
-        extra["mahalanobis_mean"], extra["mahalanobis_max"] = float(d.mean()), float(d.max())
-    if final_ref_name is not None:
-        ref = results[final_ref_name].final
-        common = [j for j in filt.landmark_ids if j in set(ref.landmark_ids.tolist())]
-        e, s = filt.final.reordered(common), ref.reordered(common)
-        extra["reference_joint"] = final_ref_name
-        extra["kl_ekf_smoother"] = metrics.gaussian_kl(e.mean, e.cov, s.mean, s.cov, angles=(2,))
+        d = np.sqrt(d2[np.isfinite(d2)])
+        out["per_step_reference"] = ref_name
+        if d.size:
+            out["mahalanobis_mean"], out["mahalanobis_max"] = float(d.mean()), float(d.max())
+    joint_name = refs.get("joint")
+    mine, theirs = est.final, None if joint_name is None else estimates[joint_name].final
+    same_pose = (
+        joint_name is not None
+        and steps[est.name][-1] == steps[joint_name][-1]
+        and joint_name != est.name
+    )
+    if mine is not None and theirs is not None and same_pose:
+        ref_ids = set(theirs.landmark_ids.tolist())
+        common = [j for j in mine.landmark_ids.tolist() if j in ref_ids]
+        e, s = mine.reordered(common), theirs.reordered(common)
+        out["joint_reference"] = joint_name
+        out["joint_kl"] = metrics.gaussian_kl(e.mean, e.cov, s.mean, s.cov, angles=(2,))
         w = metrics.covariance_ratio_eigenvalues(s.cov, e.cov)
-        extra["cov_ratio_min"], extra["cov_ratio_max"] = float(w[0]), float(w[-1])
-    for key, value in extra.items():
-        frame.loc[frame["estimator"] == "ekf", key] = value
-    return frame
+        out["cov_ratio_min"], out["cov_ratio_max"] = float(w[0]), float(w[-1])
+    return out

@@ -6,17 +6,18 @@ figures.  Ellipses are 95 % confidence regions of the 2-D position marginals.
 
 from __future__ import annotations
 
-import gtsam
 import matplotlib.pyplot as plt
 import numpy as np
 from matplotlib import ticker
 from matplotlib.patches import Ellipse
-from scipy import sparse, stats
+from scipy import stats
 
 from . import metrics
 
 __all__ = [
+    "FIGURES",
     "comparison_figures",
+    "estimate_colors",
     "plot_correlation_on_axes",
     "plot_covariance_on_axes",
     "plot_ellipse_on_axes",
@@ -32,6 +33,7 @@ COLORS = {
     "batch": "tab:green",
     "fixed-lag": "tab:purple",
 }
+_SPARE = ("tab:orange", "tab:brown", "tab:pink", "tab:olive", "tab:cyan", "tab:gray")
 CONFIDENCE = 0.95
 
 
@@ -53,38 +55,50 @@ def plot_ellipse_on_axes(ax, mean, cov, color="black", confidence: float = CONFI
     return ax
 
 
+def estimate_colors(names) -> dict[str, str]:
+    """A colour per estimator: the built-in ones keep theirs, others get the next free one."""
+    spare = iter(c for c in _SPARE if c not in COLORS.values())
+    out = {}
+    for name in names:
+        out[name] = COLORS.get(name) or next(spare, None) or "black"
+    return out
+
+
 def plot_trajectories_on_axes(ax, cmp, estimators=None, ellipses_every: int | None = None):
-    """Trajectories and landmarks with 95 % ellipses; the EKF drawn over the smoother."""
+    """Trajectories and landmarks with 95 % ellipses: the reference smoothers wide and
+    translucent underneath, every other estimate drawn over them."""
     data = cmp.data
-    names = [
-        n
-        for n in ("batch", "isam2", "fixed-lag", "ekf")
-        if n in cmp.results and (estimators is None or n in estimators)
-    ]
+    refs = [n for n in dict.fromkeys(cmp.references.values()) if n is not None]
+    names = [n for n in refs if n in cmp.estimates]
+    names += [n for n in cmp.estimates if n not in names]
+    if estimators is not None:
+        names = [n for n in names if n in estimators]
+    colors = estimate_colors(cmp.estimates)
     if data.truth is not None:
         t = data.truth
         ax.plot(t.poses[:, 0], t.poses[:, 1], "--", color=COLORS["truth"], lw=1, label="truth")
         ax.plot(t.landmarks[:, 0], t.landmarks[:, 1], "k+", ms=7, label="true landmarks")
     every = ellipses_every or max(1, data.num_steps // 10)
     for name in names:
-        r = cmp.results[name]
-        c = COLORS[name]
+        est = cmp.estimates[name]
+        c = colors[name]
+        underneath = name in refs
         # smoothers wide and translucent underneath, so coinciding estimates stay visible
-        wide = {"batch": 3.0, "fixed-lag": 2.2, "isam2": 1.6}.get(name, 1.0)
+        width = 3.0 - 0.7 * refs.index(name) if underneath else 1.0
         ax.plot(
-            r.pose_mean[:, 0],
-            r.pose_mean[:, 1],
+            est.pose_mean[:, 0],
+            est.pose_mean[:, 1],
             color=c,
-            lw=wide,
-            alpha=0.55 if name != "ekf" else 1.0,
-            label=name,
+            lw=width,
+            alpha=0.55 if underneath else 1.0,
+            label=f"{name} ({est.distribution})",
         )
-        ax.plot(r.landmark_mean[:, 0], r.landmark_mean[:, 1], "o", ms=3, color=c)
-        for m, P in zip(r.landmark_mean, r.landmark_cov, strict=True):
+        ax.plot(est.landmark_mean[:, 0], est.landmark_mean[:, 1], "o", ms=3, color=c)
+        for m, P in zip(est.landmark_mean, est.landmark_cov, strict=True):
             plot_ellipse_on_axes(ax, m, P, c, lw=0.8)
-        for k in range(0, data.num_poses, every):
-            if np.all(np.isfinite(r.pose_cov[k])):
-                plot_ellipse_on_axes(ax, r.pose_mean[k], r.pose_cov[k], c, lw=0.6, ls=":")
+        for k in range(0, est.num_poses, every):
+            if np.all(np.isfinite(est.pose_cov[k])):
+                plot_ellipse_on_axes(ax, est.pose_mean[k], est.pose_cov[k], c, lw=0.6, ls=":")
     ax.set_aspect("equal", adjustable="datalim")
     ax.set_xlabel("x [m]")
     ax.set_ylabel("y [m]")
@@ -100,8 +114,12 @@ def plot_nees_on_axes(
     lo, hi = metrics.chi2_band(dof, runs, confidence)
     ax.axhspan(lo, hi, color="0.85", label=f"{confidence:.0%} band ({runs} run{'s' * (runs > 1)})")
     ax.axhline(dof, color="0.5", lw=0.8, ls="--")
+    colors = estimate_colors(nees_by_estimator)
     for name, values in nees_by_estimator.items():
-        ax.plot(steps, values, color=COLORS.get(name, None), lw=1, label=name)
+        if isinstance(values, tuple):  # (steps, values) of an estimate covering some steps
+            ax.plot(*values, color=colors[name], lw=1, label=name)
+        else:
+            ax.plot(steps, values, color=colors[name], lw=1, label=name)
     ax.set_yscale("log")
     ax.yaxis.set_major_formatter(ticker.ScalarFormatter())
     ax.yaxis.set_minor_formatter(ticker.FormatStrFormatter("%g"))
@@ -136,31 +154,16 @@ def plot_information_spy_on_axes(ax, matrix, title: str, threshold: float = 0.0)
     return ax
 
 
-def smoother_information_pattern(result) -> sparse.csr_matrix:
-    """Block pattern of the smoother's linearized information matrix over every variable."""
-    g = result.gtsam["graph"]
-    values = result.gtsam["values"]
-    order = list(values.keys())
-    dims = [3 if gtsam.Symbol(k).chr() == ord("x") else 2 for k in order]
-    start = dict(zip(order, np.concatenate([[0], np.cumsum(dims)[:-1]]), strict=True))
-    dim = dict(zip(order, dims, strict=True))
-    rows, cols = [], []
-    for i in range(g.size()):
-        keys = list(g.at(i).keys())
-        for a in keys:
-            for b in keys:
-                ra = np.arange(start[a], start[a] + dim[a])
-                cb = np.arange(start[b], start[b] + dim[b])
-                rows.append(np.repeat(ra, len(cb)))
-                cols.append(np.tile(cb, len(ra)))
-    n = int(sum(dims))
-    r, c = np.concatenate(rows), np.concatenate(cols)
-    return sparse.csr_matrix((np.ones(len(r)), (r, c)), shape=(n, n))
-
-
 def comparison_figures(cmp, names=None) -> dict:
     """``{name: Figure}``: trajectories, per-step NEES (with truth), covariance and
-    correlation heatmaps of the two final joints, information-matrix spy plots."""
+    correlation heatmaps of every final joint beside the reference smoother's, information
+    matrices; ``names`` picks some (an unknown name raises :class:`CompareError`)."""
+    from .estimators import CompareError
+
+    if names is not None:
+        names = [names] if isinstance(names, str) else list(names)
+        if unknown := [n for n in names if n not in FIGURES]:
+            raise CompareError(f"figures: unknown names {unknown}; choose from {FIGURES}")
 
     def want(name: str) -> bool:
         return names is None or name in names
@@ -173,51 +176,83 @@ def comparison_figures(cmp, names=None) -> dict:
     if cmp.data.truth is not None and want("nees"):
         fig, ax = plt.subplots(figsize=(8, 4), layout="constrained")
         ps = cmp.per_step
-        nees = {n: ps.loc[ps["estimator"] == n, "nees"].to_numpy() for n in cmp.results}
-        plot_nees_on_axes(ax, np.arange(cmp.data.num_poses), nees)
+        nees = {}
+        for n in cmp.estimates:
+            rows = ps[ps["estimator"] == n]
+            nees[n] = (rows["step"].to_numpy(), rows["nees"].to_numpy())
+        plot_nees_on_axes(ax, None, nees)
         ax.set_title(f"{cmp.data.name}: pose NEES per step (one run)")
         figs["nees"] = fig
-    smoother = next(
-        (cmp.results[n] for n in ("batch", "isam2", "fixed-lag") if n in cmp.results), None
-    )
-    if "ekf" not in cmp.results or smoother is None:
-        return figs
-    e = cmp.results["ekf"].final
-    if want("covariances"):
-        s = smoother.final.reordered(e.landmark_ids)
-        fig, axes = plt.subplots(2, 2, figsize=(10, 9), layout="constrained")
-        vmax = float(max(np.abs(e.cov).max(), np.abs(s.cov).max()))
-        plot_covariance_on_axes(axes[0, 0], e.cov, "EKF joint covariance (pose, landmarks)", vmax)
-        plot_covariance_on_axes(axes[0, 1], s.cov, f"{smoother.method} joint marginal", vmax)
-        plot_correlation_on_axes(axes[1, 0], e.cov, "EKF correlation")
-        plot_correlation_on_axes(axes[1, 1], s.cov, f"{smoother.method} correlation")
-        figs["covariances"] = fig
-    if want("information"):
-        fig, axes = plt.subplots(1, 2, figsize=(10, 5), layout="constrained")
-        info = np.linalg.inv(e.cov)
-        sd = np.sqrt(np.abs(np.diag(info)))
-        normalized = info / np.outer(sd, sd)
-        small = float(np.mean(np.abs(normalized) < 1e-3))
-        pattern = smoother_information_pattern(smoother)
-        zero = 1.0 - pattern.nnz / (pattern.shape[0] ** 2)
-        plot_information_spy_on_axes(
-            axes[0],
-            normalized,
-            f"EKF information over (pose, landmarks), normalized: {small:.0%} of entries < 1e-3",
-            1e-3,
-        )
-        plot_information_spy_on_axes(
-            axes[1],
-            pattern,
-            f"{smoother.method} information over all poses and landmarks: {zero:.1%} exactly zero",
-        )
-        figs["information"] = fig
-    if want("fill_in"):
+    ref_name = cmp.references.get("joint")
+    ref = None if ref_name is None else cmp.estimates[ref_name].final
+    tested = [
+        n
+        for n, e in cmp.estimates.items()
+        if n != ref_name and e.final is not None and len(e.final.landmark_ids)
+    ]
+    if want("covariances") and ref is not None and tested:
+        figs["covariances"] = _covariance_figure(cmp, ref_name, ref, tested)
+    if want("information") and tested:
+        figs["information"] = _information_figure(cmp, ref_name, tested)
+    if want("fill_in") and ref is not None:
         from .structure import elimination_table, plot_fill_in_on_axes
 
-        association = None if cmp.data.known_association else cmp.results["ekf"].association
-        table = elimination_table(cmp.data, association)
+        table = elimination_table(cmp.data, cmp.association)
         fig, ax = plt.subplots(figsize=(7, 4.5), layout="constrained")
         plot_fill_in_on_axes(ax, table)
         figs["fill_in"] = fig
     return figs
+
+
+#: The figures :func:`comparison_figures` can draw.
+FIGURES = ("trajectories", "nees", "covariances", "information", "fill_in")
+
+
+def _covariance_figure(cmp, ref_name: str, ref, tested: list[str]):
+    """Covariance (top) and correlation (bottom) of each tested final joint beside the
+    reference's, all in the tested estimate's landmark order (the reference's first)."""
+    first = cmp.estimates[tested[0]].final
+    common = [j for j in first.landmark_ids.tolist() if j in set(ref.landmark_ids.tolist())]
+    panels = [(f"{ref_name} joint marginal", ref.reordered(common).cov)]
+    for n in tested:
+        e = cmp.estimates[n].final
+        ids = [j for j in common if j in set(e.landmark_ids.tolist())]
+        panels.append((f"{n} joint covariance", e.reordered(ids).cov))
+    cols = len(panels)
+    fig, axes = plt.subplots(
+        2, cols, figsize=(4.8 * cols + 0.4, 9), layout="constrained", squeeze=False
+    )
+    vmax = float(max(np.abs(c).max() for _, c in panels))
+    for i, (title, cov) in enumerate(panels):
+        plot_covariance_on_axes(axes[0, i], cov, f"{title} (pose, landmarks)", vmax)
+        plot_correlation_on_axes(axes[1, i], cov, title.replace("covariance", "correlation"))
+    return fig
+
+
+def _information_figure(cmp, ref_name: str | None, tested: list[str]):
+    """Each tested estimate's normalized information over (pose, landmarks), and the
+    smoother's exactly sparse information over every pose and landmark."""
+    from .. import graph
+
+    cols = len(tested) + (ref_name is not None)
+    fig, axes = plt.subplots(1, cols, figsize=(5 * cols, 5), layout="constrained", squeeze=False)
+    for ax, n in zip(axes[0], tested, strict=False):
+        info = np.linalg.inv(cmp.estimates[n].final.cov)
+        sd = np.sqrt(np.abs(np.diag(info)))
+        normalized = info / np.outer(sd, sd)
+        small = float(np.mean(np.abs(normalized) < 1e-3))
+        plot_information_spy_on_axes(
+            ax,
+            normalized,
+            f"{n} information over (pose, landmarks),\nnormalized: {small:.0%} of entries < 1e-3",
+            1e-3,
+        )
+    if ref_name is not None:
+        pattern = graph.information_pattern(cmp.data, cmp.association)
+        zero = 1.0 - pattern.nnz / (pattern.shape[0] ** 2)
+        plot_information_spy_on_axes(
+            axes[0, -1],
+            pattern,
+            f"smoother information over all poses and landmarks:\n{zero:.1%} exactly zero",
+        )
+    return fig

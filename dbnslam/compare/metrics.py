@@ -35,10 +35,22 @@ def pose_error(truth, estimate) -> np.ndarray:
 
 
 def mahalanobis2(error, cov) -> np.ndarray:
-    """``e^T P^-1 e`` for stacks ``(..., d)`` and ``(..., d, d)`` (pseudo-inverse if singular)."""
+    """``e^T P^-1 e`` for stacks ``(..., d)`` and ``(..., d, d)`` (pseudo-inverse if singular);
+    NaN where ``e`` or ``P`` is not finite (a covariance that was not computed)."""
     error = np.asarray(error, dtype=float)
     cov = np.asarray(cov, dtype=float)
-    return np.einsum("...i,...ij,...j->...", error, np.linalg.pinv(cov, hermitian=True), error)
+    ok = np.all(np.isfinite(cov), axis=(-2, -1)) & np.all(np.isfinite(error), axis=-1)
+    if np.all(ok):
+        return np.einsum("...i,...ij,...j->...", error, np.linalg.pinv(cov, hermitian=True), error)
+    shape = np.broadcast_shapes(error.shape[:-1], cov.shape[:-2])
+    d = error.shape[-1]
+    error, cov = np.broadcast_to(error, shape + (d,)), np.broadcast_to(cov, shape + (d, d))
+    ok = np.broadcast_to(ok, shape)
+    out = np.full(shape, np.nan)
+    if np.any(ok):
+        e, P = error[ok], cov[ok]
+        out[ok] = np.einsum("ni,nij,nj->n", e, np.linalg.pinv(P, hermitian=True), e)
+    return out
 
 
 def nees(truth, estimate, cov, angles=(2,)) -> np.ndarray:

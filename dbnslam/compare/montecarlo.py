@@ -9,21 +9,20 @@ local processes, in one process, or on a Dask cluster (``executor=`` a
 from __future__ import annotations
 
 import os
-from collections.abc import Sequence
+import pickle
+from collections.abc import Callable, Mapping, Sequence
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 
 import numpy as np
 import pandas as pd
 
-from .. import datasets, graph
-from .. import ekf as ekf_
+from .. import datasets
+from ..estimates import align
 from . import metrics
-from .core import CompareError
+from .estimators import CompareError, check_names, external_estimate, run_builtin
 
 __all__ = ["MonteCarloResult", "monte_carlo", "run_seeds"]
-
-_FILTERS = ("ekf", "isam2", "fixed-lag")
 
 
 def run_seeds(seed: int, runs: int) -> list[int]:
@@ -31,23 +30,39 @@ def run_seeds(seed: int, runs: int) -> list[int]:
     return [int(s.generate_state(1)[0]) for s in np.random.SeedSequence(seed).spawn(runs)]
 
 
-def one_run(world: str, seed: int, estimators: tuple, options: dict) -> dict[str, np.ndarray]:
-    """Per-step pose NEES ``(K + 1,)`` of each estimator's filtering distribution in one run."""
+def one_run(
+    world: str, seed: int, estimators: tuple, options: dict, external: dict | None = None
+) -> dict[str, np.ndarray]:
+    """Per-step pose NEES ``(K + 1,)`` of each estimate in one simulated run (NaN at the steps
+    an estimate does not cover).  Built-in smoothers report their per-step filtering
+    distribution (``batch``: the smoothed one), like :func:`compare`; each of ``external``'s
+    factories is called once with the simulated :class:`~dbnslam.datasets.Dataset`."""
     data = datasets.simulate(world, seed=seed, **options)
-    out = {}
+    estimates = {}
     for name in estimators:
-        if name == "ekf":
-            r = ekf_.run(data, progress=False)
-            mean, cov = r.pose_mean, r.pose_cov
-        else:
-            r = graph.smooth(data, name, pose_marginals=False, progress=False)
-            mean, cov = r.filter_mean, r.filter_cov
-        out[name] = metrics.nees(data.truth.poses, mean, cov)
+        smoother = {} if name == "ekf" else {"pose_marginals": name == "batch"}
+        estimates[name] = run_builtin(name, data, smoother_options=smoother, progress=False)[1]
+    for name, factory in (external or {}).items():
+        estimates[name] = external_estimate(name, factory, data)
+    out = {}
+    for name, est in estimates.items():
+        nees = np.full(data.num_poses, np.nan)
+        steps = align(est, data)
+        nees[steps] = metrics.nees(data.truth.poses[steps], est.pose_mean, est.pose_cov)
+        out[name] = nees
     return out
 
 
 def _star(args):
     return one_run(*args)
+
+
+def _run_mean(values: np.ndarray) -> np.ndarray:
+    """Average over runs per step; NaN at steps no run covers (no warning)."""
+    count = np.sum(np.isfinite(values), axis=0)
+    total = np.nansum(values, axis=0)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.where(count > 0, total / count, np.nan)
 
 
 @dataclass(frozen=True, eq=False)
@@ -66,7 +81,7 @@ class MonteCarloResult:
     def average(self) -> pd.DataFrame:
         frames = []
         for name, values in self.nees.items():
-            mean = values.mean(axis=0)
+            mean = _run_mean(values)
             frames.append(
                 pd.DataFrame(
                     {
@@ -85,8 +100,11 @@ class MonteCarloResult:
         the prior can be exact, is skipped by default)."""
         out = {}
         for name, values in self.nees.items():
-            m = values.mean(axis=0)[1 if skip_first else 0 :]
-            out[name] = float(np.mean((m < self.band[0]) | (m > self.band[1])))
+            m = _run_mean(values)[1 if skip_first else 0 :]
+            m = m[np.isfinite(m)]
+            out[name] = (
+                float(np.mean((m < self.band[0]) | (m > self.band[1]))) if m.size else np.nan
+            )
         return out
 
 
@@ -97,27 +115,38 @@ def monte_carlo(
     estimators: Sequence[str] = ("ekf", "isam2"),
     executor=None,
     confidence: float = 0.95,
+    *,
+    external: Mapping[str, Callable] | None = None,
     **options,
 ) -> MonteCarloResult:
     """Average pose NEES per step over ``runs`` simulations of ``world``.
 
-    ``estimators`` are ``"ekf"``, ``"isam2"`` and ``"fixed-lag"`` (their per-step filtering
-    distributions, the one the EKF claims to track).  ``executor`` is ``None`` (local
-    processes), ``"serial"``, any ``concurrent.futures.Executor``, or a Dask
-    ``distributed.Client``.  ``options`` go to :func:`dbnslam.datasets.simulate`.
+    ``estimators`` are built-in names (:data:`~dbnslam.compare.ESTIMATORS`; the smoothers'
+    per-step filtering distributions, the one a filter claims to track; ``batch``'s smoothed
+    one).  ``external`` maps names to factories: callables that take the simulated
+    :class:`~dbnslam.datasets.Dataset` and return an :class:`~dbnslam.estimates.Estimate`,
+    called once per run, so the user's own filter gets the same band.  ``executor`` is ``None``
+    (local processes; factories must then be picklable, e.g. defined at module level),
+    ``"serial"``, any ``concurrent.futures.Executor``, or a Dask ``distributed.Client``.
+    ``options`` go to :func:`dbnslam.datasets.simulate`.
     """
-    estimators = tuple(estimators)
-    bad = [e for e in estimators if e not in _FILTERS]
-    if bad or runs < 1:
-        raise CompareError(
-            f"monte_carlo needs runs >= 1 and estimators from {_FILTERS}; got "
-            f"runs={runs}, estimators {bad}"
-        )
+    estimators, external = check_names(estimators, external, "monte_carlo")
+    if not isinstance(runs, int | np.integer) or isinstance(runs, bool) or runs < 1:
+        raise CompareError(f"monte_carlo: runs must be an integer >= 1, got {runs!r}")
+    if not (isinstance(confidence, float | int) and 0.0 < confidence < 1.0):
+        raise CompareError(f"monte_carlo: confidence must be in (0, 1), got {confidence!r}")
+    for name, factory in external.items():
+        if not callable(factory):
+            raise CompareError(
+                f"monte_carlo: external {name!r} must be a callable Dataset -> Estimate "
+                f"(called once per simulated run), not {type(factory).__name__}"
+            )
     datasets.simulate(world, noise=False, **options)  # fail fast on bad world options
-    tasks = [(world, s, estimators, options) for s in run_seeds(seed, runs)]
+    tasks = [(world, s, estimators, options, external) for s in run_seeds(seed, runs)]
     if executor == "serial":
         results = [_star(t) for t in tasks]
     elif executor is None:
+        _check_picklable(external)
         with ProcessPoolExecutor(max_workers=min(runs, os.cpu_count() or 1)) as pool:
             results = list(pool.map(_star, tasks))
     elif hasattr(executor, "gather") and hasattr(executor, "map"):  # dask.distributed.Client
@@ -129,7 +158,18 @@ def monte_carlo(
             f"executor must be None, 'serial', an Executor or a Dask Client, "
             f"not {type(executor).__name__}"
         )
-    nees = {name: np.stack([r[name] for r in results]) for name in estimators}
+    nees = {name: np.stack([r[name] for r in results]) for name in (*estimators, *external)}
     return MonteCarloResult(
         world, runs, seed, confidence, nees, metrics.chi2_band(3, runs, confidence)
     )
+
+
+def _check_picklable(external: dict) -> None:
+    for name, factory in external.items():
+        try:
+            pickle.dumps(factory)
+        except Exception as exc:  # noqa: BLE001 - any pickling failure means the same thing
+            raise CompareError(
+                f"monte_carlo: external {name!r} cannot be sent to worker processes ({exc}); "
+                "define it at module level, or pass executor='serial' or a Dask Client"
+            ) from None

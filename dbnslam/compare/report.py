@@ -20,15 +20,16 @@ from .core import Comparison
 __all__ = ["write_report"]
 
 _GUIDE = {
-    "trajectories": "Trajectories and landmarks with 95 % ellipses: the EKF (red) is drawn over "
-    "the smoothers. Where the EKF's ellipses are smaller than the smoother's, it claims more "
-    "certainty than the same DBN supports.",
+    "trajectories": "Trajectories and landmarks with 95 % ellipses: every estimate is drawn over "
+    "the reference smoothers (wide, translucent). Where an estimate's ellipses are smaller than "
+    "the smoother's, it claims more certainty than the same DBN supports.",
     "nees": "Pose NEES per step of one run against the 95 % chi-square band of 3 degrees of "
     "freedom: far above the band, an estimator is over-confident.",
-    "covariances": "Final joint covariance over (pose, landmarks) and its correlations, EKF "
-    "beside the smoother, same landmark order: after the first updates every block is non-zero.",
-    "information": "Left: the EKF's normalized information matrix (entries above 1e-3); right: "
-    "the smoother's information over every pose and landmark, exactly sparse.",
+    "covariances": "Final joint covariance over (pose, landmarks) and its correlations: the "
+    "reference smoother's joint marginal, then each estimate's, same landmark order.",
+    "information": "Each estimate's normalized information matrix over (pose, landmarks) "
+    "(entries above 1e-3); last: the smoother's information over every pose and landmark, "
+    "exactly sparse.",
     "fill_in": "Non-zeros of the square-root information R after GTSAM's symbolic elimination, "
     "for the filter's order (past poses first, landmarks last), COLAMD and METIS: the filter's "
     "order ends in one clique with every landmark.",
@@ -85,7 +86,8 @@ def write_report(cmp: Comparison, out: str | os.PathLike, monte_carlo=None) -> P
             from .figures import plot_nees_on_axes
 
             fig, ax = plt.subplots(figsize=(8, 4), layout="constrained")
-            avg = {n: v.mean(axis=0) for n, v in monte_carlo.nees.items()}
+            frame = monte_carlo.average
+            avg = {n: g["nees"].to_numpy() for n, g in frame.groupby("estimator", sort=False)}
             steps = range(len(next(iter(avg.values()))))
             plot_nees_on_axes(
                 ax, steps, avg, runs=monte_carlo.runs, confidence=monte_carlo.confidence

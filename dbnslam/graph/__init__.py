@@ -11,6 +11,7 @@ from .build import build, check_determined, key_name, measurement_landmarks, ste
 from .dbn import Stage, dbn, ekf_stage_graphs, eliminate, hidden_moral_graph, moralize
 from .factors import L, X, noise_model, relative_position_factor, sighting_factor
 from .frames import global_to_tangent, tangent_to_global
+from .information import information_pattern
 from .result import SmootherResult
 from .smooth import METHODS, smooth
 
@@ -28,6 +29,7 @@ __all__ = [
     "eliminate",
     "global_to_tangent",
     "hidden_moral_graph",
+    "information_pattern",
     "key_name",
     "measurement_landmarks",
     "moralize",

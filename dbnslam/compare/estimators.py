@@ -1,0 +1,153 @@
+"""Where a comparison's estimates come from: the built-in estimators by name, and the user's own
+(an :class:`~dbnslam.estimates.Estimate`, a file, or a callable ``Dataset -> Estimate``).
+
+Everything downstream of this module (tables, metrics, figures, the report, Monte Carlo) sees
+only :class:`~dbnslam.estimates.Estimate` objects.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from collections.abc import Callable, Mapping
+from dataclasses import replace
+
+import numpy as np
+
+from .. import ekf as ekf_
+from .. import graph
+from ..datasets import Dataset
+from ..errors import DbnslamError
+from ..estimates import Estimate, load_estimate
+
+__all__ = ["ESTIMATORS", "CompareError", "check_dataset", "external_estimate", "run_builtin"]
+
+#: The toolkit's own estimators, by name.
+ESTIMATORS = ("ekf", "isam2", "batch", "fixed-lag")
+
+#: What stands in for "the smoother" when an estimate is checked against one: for a filtering
+#: estimate, the first of these that ran (its per-step filtering marginal, the distribution a
+#: filter claims to track); for a smoothed one, the batch smoother; for the final joint, the
+#: first of these that ran.
+REFERENCES = {
+    "filtering": ("isam2", "fixed-lag"),
+    "smoothed": ("batch",),
+    "joint": ("batch", "isam2", "fixed-lag"),
+}
+
+
+class CompareError(DbnslamError, ValueError):
+    """Bad options to :func:`compare` or :func:`monte_carlo`."""
+
+
+def check_dataset(data, where: str) -> Dataset:
+    if not isinstance(data, Dataset):
+        raise CompareError(
+            f"{where}: data must be a dbnslam Dataset (from datasets.load or datasets.simulate), "
+            f"not {type(data).__name__}"
+        )
+    return data
+
+
+def run_builtin(
+    name: str,
+    data: Dataset,
+    *,
+    ekf_options: Mapping | None = None,
+    smoother_options: Mapping | None = None,
+    progress: bool | None = None,
+    association=None,
+    initial_from: Estimate | None = None,
+):
+    """Run the built-in estimator ``name`` on ``data``: ``(native result, Estimate)``.
+
+    Smoothers replay ``association`` (a per-measurement landmark array) when given; batch
+    Levenberg-Marquardt starts from ``initial_from`` (an estimate over every pose) unless
+    ``smoother_options`` says ``initial``.
+    """
+    if name == "ekf":
+        result = ekf_.run(data, progress=progress, **dict(ekf_options or {}))
+        return result, result.estimate()
+    options = dict(smoother_options or {})
+    if name == "batch":
+        if initial_from is not None and "initial" not in options:
+            guess = dict(
+                zip(initial_from.landmark_ids.tolist(), initial_from.landmark_mean, strict=True)
+            )
+            options["initial"] = (initial_from.pose_mean, guess)
+    else:
+        options.setdefault("progress", progress)
+    result = graph.smooth(data, name, association=association, **options)
+    estimate = result.estimate()
+    if association is not None:
+        estimate = replace(estimate, association=np.asarray(association))
+    return result, estimate
+
+
+def external_estimate(name: str, spec, data: Dataset) -> Estimate:
+    """The estimate ``spec`` stands for, named ``name``: an :class:`Estimate`, a path to an
+    NPZ/CSV estimate file, or a callable that takes ``data`` and returns an Estimate (timed
+    here when it does not report its own runtime)."""
+    if isinstance(spec, Estimate):
+        estimate = spec
+    elif isinstance(spec, str | os.PathLike):
+        estimate = load_estimate(spec, name=name)
+    elif callable(spec):
+        t0 = time.perf_counter()
+        estimate = spec(data)
+        seconds = time.perf_counter() - t0
+        if not isinstance(estimate, Estimate):
+            raise CompareError(
+                f"external estimator {name!r} returned {type(estimate).__name__}, "
+                "expected a dbnslam Estimate"
+            )
+        if np.isnan(estimate.runtime_s):
+            estimate = replace(estimate, runtime_s=seconds)
+    else:
+        raise CompareError(
+            f"external estimate {name!r} must be an Estimate, a path to an .npz/.csv file or a "
+            f"callable taking the Dataset, not {type(spec).__name__}"
+        )
+    return estimate if estimate.name == name else estimate.renamed(name)
+
+
+def check_names(estimators, external: Mapping | None, where: str) -> tuple[tuple, dict]:
+    """Validate the built-in names and the external ones; ``(estimators, external)``."""
+    if isinstance(estimators, str):
+        estimators = (estimators,)
+    estimators = tuple(estimators)
+    if unknown := [e for e in estimators if e not in ESTIMATORS]:
+        raise CompareError(
+            f"{where}: unknown estimators {unknown}; choose from {ESTIMATORS}, or pass your "
+            "own with external={name: estimate}"
+        )
+    if len(set(estimators)) != len(estimators):
+        raise CompareError(f"{where}: estimators {list(estimators)} name one twice")
+    if external is not None and not isinstance(external, Mapping):
+        raise CompareError(
+            f"{where}: external must be a mapping {{name: estimate}}, not {type(external).__name__}"
+        )
+    external = dict(external or {})
+    for name in external:
+        if not isinstance(name, str) or not name.strip():
+            raise CompareError(f"{where}: external estimate names must be non-empty strings")
+        if name in estimators:
+            raise CompareError(
+                f"{where}: external estimate {name!r} has the name of a built-in estimator "
+                "that also runs; give it another name"
+            )
+    if not estimators and not external:
+        raise CompareError(f"{where}: nothing to compare: no estimators and no external estimates")
+    return estimators, external
+
+
+def reference_names(estimates: Mapping[str, Estimate], builtin: set[str]) -> dict:
+    """``{"filtering" | "smoothed" | "joint": name or None}``: which of the built-in smoothers
+    that ran serves as the reference of each kind (see :data:`REFERENCES`)."""
+    out = {}
+    for kind, names in REFERENCES.items():
+        out[kind] = next((n for n in names if n in builtin and n in estimates), None)
+    return out
+
+
+Factory = Callable[[Dataset], Estimate]

@@ -1,0 +1,284 @@
+"""The Estimate type and its files: lossless round trips, and every bad file named by key/line."""
+
+from __future__ import annotations
+
+import pickle
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+import dbnslam as ds
+from dbnslam import datasets, ekf, graph
+from dbnslam.errors import EstimateError
+from dbnslam.estimates import align, landmarks_path, load_estimate
+
+
+@pytest.fixture(scope="module")
+def loop():
+    return datasets.load("loop")
+
+
+@pytest.fixture(scope="module")
+def ekf_estimate(loop):
+    return ekf.run(loop, joint_every=25).estimate()
+
+
+def _same(a: ds.Estimate, b: ds.Estimate, joint=True):
+    assert a.name == b.name and a.distribution == b.distribution
+    for key in ("pose_ids", "pose_mean", "pose_cov", "landmark_ids", "landmark_mean"):
+        assert np.array_equal(getattr(a, key), getattr(b, key)), key
+    assert np.array_equal(a.landmark_cov, b.landmark_cov)
+    assert np.array_equal(a.nis, b.nis, equal_nan=True) and np.array_equal(a.nis_dof, b.nis_dof)
+    if joint:
+        assert np.array_equal(a.final_cov, b.final_cov)
+        assert list(a.joints) == list(b.joints)
+        for k in a.joints:
+            assert np.array_equal(a.joints[k].cov, b.joints[k].cov)
+            assert np.array_equal(a.joints[k].landmark_ids, b.joints[k].landmark_ids)
+
+
+def test_builtin_results_provide_the_estimate_without_loss(loop):
+    r = ekf.run(loop, joint_every=50)
+    e = r.estimate()
+    assert np.array_equal(e.final.mean, r.final.mean) and np.array_equal(e.final.cov, r.final.cov)
+    assert np.array_equal(e.pose_cov, r.pose_cov) and set(e.joints) == set(r.joints)
+    assert e.association.shape == (loop.num_measurements,)
+    assert np.array_equal(e.association, loop.measurement_landmark)  # known ids are kept
+    s = graph.smooth(loop, "isam2", joint_every=50)
+    f, sm = s.estimate(), s.estimate(distribution="smoothed")
+    assert f.distribution == "filtering" and np.array_equal(f.pose_cov, s.filter_cov)
+    assert sm.distribution == "smoothed" and np.array_equal(sm.pose_cov, s.pose_cov)
+    assert np.array_equal(f.final.mean, s.final.mean)  # the same joint, whichever view
+    assert graph.smooth(loop, "batch").estimate().distribution == "smoothed"
+
+
+@pytest.mark.parametrize("suffix", [".npz", ".csv"])
+def test_save_and_load_round_trip_bit_for_bit(tmp_path, ekf_estimate, suffix):
+    path = tmp_path / f"mine{suffix}"
+    ekf_estimate.save(path)
+    back = load_estimate(path)
+    _same(ekf_estimate, back, joint=suffix == ".npz")
+    if suffix == ".csv":
+        assert landmarks_path(path).is_file() and back.final is None
+    else:
+        assert np.array_equal(back.association, ekf_estimate.association)
+        assert back.runtime_s == ekf_estimate.runtime_s
+
+
+def test_written_files_get_the_mode_a_plain_open_gives(tmp_path, ekf_estimate):
+    import os
+
+    old = os.umask(0o022)
+    try:
+        ekf_estimate.save(tmp_path / "a.npz")
+        ekf_estimate.save(tmp_path / "a.csv")
+    finally:
+        os.umask(old)
+    for name in ("a.npz", "a.csv", "a.landmarks.csv"):
+        assert (tmp_path / name).stat().st_mode & 0o777 == 0o644, name
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["a.csv", "a.landmarks.csv", "a.npz"]
+
+
+def test_estimates_pickle(ekf_estimate):
+    back = pickle.loads(pickle.dumps(ekf_estimate))
+    _same(ekf_estimate, back)
+
+
+def test_scaling_the_covariance_scales_nees_by_its_inverse(loop, ekf_estimate):
+    # theory: (e^T (c P)^-1 e) = (e^T P^-1 e) / c
+    half = ekf_estimate.scaled(0.5, name="half")
+    nees = ds.compare.metrics.nees(loop.truth.poses, ekf_estimate.pose_mean, ekf_estimate.pose_cov)
+    nees_half = ds.compare.metrics.nees(loop.truth.poses, half.pose_mean, half.pose_cov)
+    assert np.allclose(nees_half[1:], 2.0 * nees[1:], rtol=1e-9)
+    assert half.nis is None  # an innovation statistic cannot be rescaled honestly
+
+
+def test_align_maps_rows_to_steps_by_pose_id():
+    vp = datasets.load("victoria-park-1k")
+    est = ekf.run(vp).estimate()
+    every_other = replace(
+        est,
+        pose_ids=est.pose_ids[::2],
+        pose_mean=est.pose_mean[::2],
+        pose_cov=est.pose_cov[::2],
+        nis=None,
+        nis_dof=None,
+        final_cov=None,
+        joints={},
+    )
+    assert np.array_equal(align(every_other, vp), np.arange(0, vp.num_poses, 2))
+
+
+# ---------------------------------------------------------------------------- bad input
+
+
+def _npz(tmp_path, est, **changes):
+    """Save ``est`` as NPZ and rewrite some keys (``None`` drops one)."""
+    path = tmp_path / "bad.npz"
+    est.save(path)
+    with np.load(path) as npz:
+        arrays = {k: npz[k] for k in npz.files}
+    for key, value in changes.items():
+        if value is None:
+            arrays.pop(key)
+        else:
+            arrays[key] = value
+    np.savez(path, **arrays)
+    return path
+
+
+def _broken(a, index, value):
+    a = a.copy()
+    a[index] = value
+    return a
+
+
+@pytest.mark.parametrize(
+    ("change", "message"),
+    [
+        (lambda e: {"pose_cov": None}, r"bad.npz: missing key 'pose_cov'"),
+        (lambda e: {"landmark_mean": e.landmark_mean[:-1]}, r"landmark_mean must have shape"),
+        (lambda e: {"pose_mean": e.pose_mean[:, :2]}, r"pose_mean must have shape \(101, 3\)"),
+        (lambda e: {"pose_mean": _broken(e.pose_mean, (7, 1), np.nan)}, r"pose_mean\[7\] is not"),
+        (lambda e: {"pose_cov": _broken(e.pose_cov, (4, 0, 1), 1.0)}, r"pose_cov\[4\].*symmetric"),
+        (lambda e: {"pose_cov": _broken(e.pose_cov, 5, -np.eye(3))}, r"pose_cov\[5\].*semi-def"),
+        (lambda e: {"pose_cov": _broken(e.pose_cov, (6, 0, 0), np.nan)}, r"pose_cov\[6\].*NaN"),
+        (
+            lambda e: {"landmark_cov": _broken(e.landmark_cov, 2, [[1.0, 2.0], [2.0, 1.0]])},
+            r"landmark_cov\[2\].*semi-definite",
+        ),
+        (lambda e: {"final_cov": e.final_cov[:-1, :-1]}, r"final_cov must have shape"),
+        (lambda e: {"pose_ids": e.pose_ids.astype(float) + 0.5}, r"pose_ids must hold integers"),
+        (lambda e: {"extra": np.zeros(2)}, r"unexpected key 'extra'"),
+        (lambda e: {"nis_dof": None}, r"nis and nis_dof must be given together"),
+        (lambda e: {"metadata": np.array("{not json")}, r"metadata is not a JSON string"),
+        (lambda e: {"joint_cov_25": None}, r"missing key 'joint_cov_25'"),
+    ],
+)
+def test_bad_npz_files_name_the_file_and_key(tmp_path, ekf_estimate, change, message):
+    path = _npz(tmp_path, ekf_estimate, **change(ekf_estimate))
+    with pytest.raises(EstimateError, match=message) as info:
+        load_estimate(path)
+    assert str(info.value).startswith(str(path))
+    assert "\n" not in str(info.value)
+
+
+def test_npz_ids_that_the_dataset_does_not_have(tmp_path, loop, ekf_estimate):
+    path = _npz(tmp_path, ekf_estimate, pose_ids=_broken(ekf_estimate.pose_ids, 3, 999))
+    with pytest.raises(EstimateError, match=r"bad.npz: pose_ids\[3\] = 999 is not a pose of"):
+        align(load_estimate(path), loop)
+    no_joints = replace(ekf_estimate, joints={})
+    path = _npz(tmp_path, no_joints, landmark_ids=_broken(ekf_estimate.landmark_ids, 1, 77))
+    with pytest.raises(EstimateError, match=r"landmark_ids\[1\] = 77 is not a landmark of"):
+        align(load_estimate(path), loop)
+    swapped = ekf_estimate.pose_ids.copy()
+    swapped[[3, 4]] = swapped[[4, 3]]
+    path = _npz(tmp_path, ekf_estimate, pose_ids=swapped)
+    with pytest.raises(EstimateError, match=r"rows must be in the dataset's order"):
+        align(load_estimate(path), loop)
+
+
+def test_not_an_npz_file(tmp_path):
+    path = tmp_path / "x.npz"
+    path.write_text("hello")
+    with pytest.raises(EstimateError, match=r"x.npz: not a readable NPZ file"):
+        load_estimate(path)
+    with pytest.raises(EstimateError, match=r"no such file"):
+        load_estimate(tmp_path / "missing.npz")
+    with pytest.raises(EstimateError, match=r"unknown estimate format '.txt'"):
+        load_estimate(tmp_path / "x.txt")
+
+
+def _csv(tmp_path, est, line: int, new: str | None, landmarks: bool = False):
+    """Save ``est`` as CSV and replace (or drop, ``new=None``) one line of one of the files."""
+    path = tmp_path / "mine.csv"
+    est.save(path)
+    target = landmarks_path(path) if landmarks else path
+    lines = target.read_text().splitlines()
+    if new is None:
+        del lines[line - 1]
+    else:
+        lines[line - 1] = new
+    target.write_text("\n".join(lines) + "\n")
+    return path, target
+
+
+# poses file: line 1-2 comments, 3 the header, 4 pose 0, 5 pose 1, ...
+@pytest.mark.parametrize(
+    ("line", "new", "landmarks", "message"),
+    [
+        (
+            3,
+            "pose_id,x,y,theta,cov_xx,cov_xy,cov_xtheta,cov_yy,cov_ytheta",
+            False,
+            r"mine.csv:3: missing column 'cov_thetatheta'",
+        ),
+        (
+            3,
+            "pose_id,x,y,z,theta,cov_xx,cov_xy,cov_xtheta,cov_yy,cov_ytheta,cov_thetatheta",
+            False,
+            r"mine.csv:3: unknown column 'z'",
+        ),
+        (6, "2,1_0,0,0,1,0,0,1,0,1,,0", False, r"mine.csv:6: column x is '1_0', expected a number"),
+        (6, "2,nan,0,0,1,0,0,1,0,1,,0", False, r"mine.csv:6: column x is 'nan', expected a number"),
+        (6, "2,1e999,0,0,1,0,0,1,0,1,,0", False, r"mine.csv:6: column x is 1e999, out of range"),
+        (6, "2,1,0,0,1,0,0,1,0", False, r"mine.csv:6: 9 fields, the header has 12"),
+        (6, "2,1,0,0,1,2,0,1,0,1,,0", False, r"mine.csv:6: pose_cov is not positive semi"),
+        (6, "2,1,0,0,-1,0,0,1,0,1,,0", False, r"mine.csv:6: pose_cov is not positive semi"),
+        (6, "２,1,0,0,1,0,0,1,0,1,,0", False, r"mine.csv:6: column pose_id is '２', expected an"),
+        (6, "2,1,0,0,1,0,0,1,0,1,1,-2", False, r"mine.csv:6: nis_dof is -2, expected >= 0"),
+        (6, "1,1,0,0,1,0,0,1,0,1,,0", False, r"mine.csv:6: pose_ids = 1 appears twice"),
+        (4, "landmark,x,y,cov_xx,cov_xy,cov_yy,cov_zz", True, r"mine.landmarks.csv:1: unknown"),
+        (2, "16,1,2,1,3,1", True, r"mine.landmarks.csv:2: landmark_cov is not positive semi"),
+        (3, "17,1,2,1,0", True, r"mine.landmarks.csv:3: 5 fields, the header has 6"),
+    ],
+)
+def test_bad_csv_files_name_the_file_and_line(
+    tmp_path, ekf_estimate, line, new, landmarks, message
+):
+    if landmarks and line == 4 and new.startswith("landmark,"):
+        line = 1
+    path, _ = _csv(tmp_path, ekf_estimate, line, new, landmarks)
+    with pytest.raises(EstimateError, match=message) as info:
+        load_estimate(path)
+    assert "\n" not in str(info.value)
+
+
+def test_csv_ids_that_the_dataset_does_not_have_name_the_line(tmp_path, loop, ekf_estimate):
+    path, _ = _csv(tmp_path, ekf_estimate, 9, "999,1,0,0,1,0,0,1,0,1,,0")
+    with pytest.raises(EstimateError, match=r"mine.csv:9: pose_ids = 999 is not a pose of"):
+        align(load_estimate(path), loop)
+    j = int(ekf_estimate.landmark_ids[2])
+    path, _ = _csv(tmp_path, ekf_estimate, 4, f"{9000 + j},1,2,1,0,1", landmarks=True)
+    with pytest.raises(EstimateError, match=r"mine.landmarks.csv:4: landmark_ids = 90\d\d is"):
+        align(load_estimate(path), loop)
+
+
+def test_csv_written_by_another_program_with_a_bom_and_no_landmarks(tmp_path, loop):
+    r = ekf.run(loop)
+    iu = np.triu_indices(3)
+    rows = ["pose_id,x,y,theta,cov_xx,cov_xy,cov_xtheta,cov_yy,cov_ytheta,cov_thetatheta"]
+    for pid, m, P in zip(loop.pose_ids, r.pose_mean, r.pose_cov, strict=True):
+        rows.append(",".join([str(pid), *(f"{v:.17g}" for v in m), *(f"{v:.17g}" for v in P[iu])]))
+    path = tmp_path / "theirs.csv"
+    path.write_bytes(b"\xef\xbb\xbf" + ("\r\n".join(rows) + "\r\n").encode())
+    est = load_estimate(path)
+    assert est.name == "theirs" and est.distribution == "filtering" and est.nis is None
+    assert np.array_equal(est.pose_mean, r.pose_mean)
+    assert len(est.landmark_ids) == 0
+    bad = tmp_path / "bad.csv"
+    bad.write_bytes(path.read_bytes()[:200] + b"\xff\xfe" + path.read_bytes()[200:])
+    with pytest.raises(EstimateError, match=r"bad.csv:\d+: not UTF-8"):
+        load_estimate(bad)
+
+
+def test_in_memory_estimates_are_validated_too(ekf_estimate):
+    with pytest.raises(EstimateError, match=r"estimate 'ekf': distribution must be one of"):
+        replace(ekf_estimate, distribution="posterior")
+    with pytest.raises(EstimateError, match=r"estimate 'ekf': pose_cov must have shape"):
+        replace(ekf_estimate, pose_cov=ekf_estimate.pose_cov[:, 0])
+    with pytest.raises(EstimateError, match=r"pose_ids is empty"):
+        replace(ekf_estimate, pose_ids=[], pose_mean=np.zeros((0, 3)), pose_cov=np.zeros((0, 3, 3)))
+    with pytest.raises(EstimateError, match=r"scaled: factor must be"):
+        ekf_estimate.scaled(-1.0)
