@@ -220,7 +220,7 @@ def test_cli_compare_victoria_park_with_another_programs_csv(tmp_path, capsys):
     iu = np.triu_indices(3)
     poses = pd.DataFrame(r.pose_mean, columns=["x", "y", "theta"])
     poses.insert(0, "pose_id", data.pose_ids)
-    for name, (i, j) in zip(ds.estimates.CSV_POSE_COLUMNS[4:], zip(*iu)):
+    for name, (i, j) in zip(ds.estimates.CSV_POSE_COLUMNS[4:], zip(*iu, strict=True), strict=True):
         poses[name] = r.pose_cov[:, i, j]
     poses.to_csv(tmp_path / "theirs.csv", index=False)
     C = r.landmark_cov

@@ -241,7 +241,8 @@ G2O_CASES = [  # line 1 is EDGE_SE2 0 1 ...; line 5 is EDGE_SE2 4 6
     (
         5,
         "EDGE_SE2 4 3 0.08819 -4.08686e-06 -0.000112047 100 0 0 500 0 500",
-        "pose id 3 is used already",
+        "joins two poses that exist already: a loop closure; loop closures between poses are "
+        "not part of this DBN",
     ),
     (5, "VERTEX_SE3 4 6 0 0 0", "unknown tag 'VERTEX_SE3'"),
 ]
@@ -261,3 +262,88 @@ def test_g2o_sighting_from_a_missing_pose(tmp_path):
     path.write_text("EDGE_SE2 0 1 1 0 0 1 0 0 1 0 1\nEDGE_SE2_XY 7 9 1 1 1 0 1\n")
     with pytest.raises(DatasetError, match=rf"{path}:2: EDGE_SE2_XY: sighting from pose 7"):
         datasets.read_g2o(path)
+
+
+# ---------------------------------------------------------------------- CSV dataset format
+
+
+@pytest.mark.parametrize(
+    "data",
+    [
+        datasets.load("loop"),
+        datasets.simulate("esde", sensor="range-bearing", known_association=False, seed=4),
+        datasets.load("victoria-park-1k"),
+    ],
+    ids=["loop", "esde-range-bearing-unknown-ids", "victoria-park-1k"],
+)
+def test_csv_dataset_round_trip_bit_for_bit(tmp_path, data):
+    path = datasets.write_csv_dataset(data, tmp_path / "mine.csv")
+    back = datasets.load(path)
+    assert back.name == data.name and back.sensor == data.sensor
+    for key in (
+        "prior_mean",
+        "prior_cov",
+        "odometry",
+        "odometry_cov",
+        "measurement_step",
+        "measurement_value",
+        "measurement_cov",
+        "measurement_landmark",
+        "pose_ids",
+    ):
+        assert np.array_equal(getattr(back, key), getattr(data, key)), key
+    assert (back.truth is None) == (data.truth is None)
+    if data.truth is not None:
+        order = np.argsort(data.truth.landmark_ids)
+        assert np.array_equal(back.truth.poses, data.truth.poses)
+        assert np.array_equal(back.truth.landmark_ids, data.truth.landmark_ids[order])
+        assert np.array_equal(back.truth.landmarks, data.truth.landmarks[order])
+        if data.truth.association is not None:
+            assert np.array_equal(back.truth.association, data.truth.association)
+
+
+CSV_HEAD = "record,pose_id,landmark,v1,v2,v3,c11,c12,c13,c22,c23,c33"
+CSV_OK = [
+    CSV_HEAD,
+    "prior,0,,0,0,0,1e-4,0,0,1e-4,0,1e-6",
+    "odometry,1,,0.5,0,0.1,2.5e-3,0,0,4e-4,0,1e-4",
+    "measurement,1,7,2.0,0.5,,0.01,0,,0.01,,",
+    "measurement,0,,3.1,-1.2,,0.01,0,,0.01,,",
+]
+CSV_CASES = [  # (line to replace, new text, message)
+    (2, "prior,0,,0,0,0,1e-4,0,0,1e-4,0,-1e-6", ":2: prior: covariance is not positive semi"),
+    (3, "odometry,1,,0.5,0,1_0,2.5e-3,0,0,4e-4,0,1e-4", ":3: column v3 is '1_0', expected a nu"),
+    (3, "odometry,0,,0.5,0,0.1,2.5e-3,0,0,4e-4,0,1e-4", ":3: odometry: pose 0 exists already"),
+    (3, "odom,1,,0.5,0,0.1,2.5e-3,0,0,4e-4,0,1e-4", ":3: unknown record 'odom'"),
+    (4, "measurement,1,7,2.0,0.5,9,0.01,0,,0.01,,", ":4: measurement: column v3 must be empty"),
+    (4, "measurement,1,7,2.0,,,0.01,0,,0.01,,", ":4: measurement: column v2 is empty"),
+    (4, "measurement,5,7,2.0,0.5,,0.01,0,,0.01,,", ":4: measurement from pose 5, which no"),
+    (4, "measurement,1,-7,2.0,0.5,,0.01,0,,0.01,,", ":4: measurement: column landmark is -7"),
+    (4, "measurement,1,7,2.0,0.5,,0.01,0", ":4: 8 fields, the header has 12"),
+    (5, "prior,0,,0,0,0,1e-4,0,0,1e-4,0,1e-6", ":5: prior: a second prior (the first is on line"),
+    (1, "record,pose_id,landmark,v1,v2,v3,c11,c12,c13,c22,c23", ":1: missing column 'c33'"),
+]
+
+
+@pytest.mark.parametrize(("lineno", "line", "message"), CSV_CASES)
+def test_malformed_csv_dataset_lines_name_file_line_and_problem(tmp_path, lineno, line, message):
+    lines = list(CSV_OK)
+    lines[lineno - 1] = line
+    path = tmp_path / "mine.csv"
+    path.write_text("\n".join(lines) + "\n")
+    with pytest.raises(DatasetError) as info:
+        datasets.load(path)
+    assert str(info.value).startswith(str(path)) and message in str(info.value)
+    assert "\n" not in str(info.value)
+
+
+def test_a_minimal_csv_dataset_reads(tmp_path):
+    path = tmp_path / "mine.csv"
+    path.write_text("# sensor: relative-position\n" + "\n".join(CSV_OK) + "\n")
+    data = datasets.load(path)
+    assert data.num_poses == 2 and data.num_measurements == 2
+    assert list(data.measurement_step) == [0, 1]  # ordered by step, the file's order kept within
+    assert list(data.measurement_landmark) == [-1, 7] and data.truth is None
+    path.write_text("# sensor: sonar\n" + "\n".join(CSV_OK) + "\n")
+    with pytest.raises(DatasetError, match="'# sensor: sonar' is not one of"):
+        datasets.load(path)

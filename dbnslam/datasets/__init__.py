@@ -10,7 +10,8 @@
 Names accepted by :func:`load`: the simulated worlds (``"loop"`` - alias ``"sim-loop"`` -,
 ``"dissertation"``, ``"esde"``, ``"grid"``; seed 0) and the real data shipped inside the installed
 gtsam package (``"victoria-park"``, ``"victoria-park-1k"``, ``"city-trees-1k"``), or a path to a
-``.g2o`` or Victoria Park ``.txt`` file.
+``.g2o`` file, a Victoria Park ``.txt`` file, or a ``.csv`` file in the toolkit's own dataset
+format (:mod:`dbnslam.datasets.csvdata`).
 """
 
 from __future__ import annotations
@@ -21,6 +22,7 @@ from importlib import resources
 from pathlib import Path
 
 from ..errors import DatasetError
+from .csvdata import read_csv_dataset, write_csv_dataset
 from .g2o import INFORMATION_KINDS, read_g2o, write_g2o
 from .schema import UNKNOWN, Dataset, GroundTruth, Measurement, Step
 from .simulate import WORLDS, simulate
@@ -38,9 +40,11 @@ __all__ = [
     "describe",
     "gtsam_data_file",
     "load",
+    "read_csv_dataset",
     "read_g2o",
     "read_victoria_park",
     "simulate",
+    "write_csv_dataset",
     "write_g2o",
     "write_victoria_park",
 ]
@@ -106,7 +110,7 @@ def _canonical(name: str) -> str:
     if name not in _REGISTRY:
         raise DatasetError(
             f"unknown dataset {name!r}; available: {', '.join(available())}, "
-            "or a path to a .g2o or .txt file"
+            "or a path to a .g2o, .txt or .csv file"
         )
     return name
 
@@ -123,7 +127,8 @@ def gtsam_data_file(filename: str) -> Path:
 
 
 def load(name_or_path: str | os.PathLike, **options) -> Dataset:
-    """Load a dataset by name (see :func:`available`) or from a ``.g2o`` / ``.txt`` path.
+    """Load a dataset by name (see :func:`available`) or from a ``.g2o`` / ``.txt`` / ``.csv``
+    path.
 
     ``options`` go to :func:`simulate` for simulated worlds (``seed=`` among them) and to the
     reader for files (``read_g2o(information=...)``, ``prior_cov=``).
@@ -151,4 +156,6 @@ def _read_path(path: Path, **options) -> Dataset:
         if "information" in options:
             raise DatasetError(f"{path}: 'information' applies to g2o files only")
         return read_victoria_park(path, **options)
-    raise DatasetError(f"{path}: unknown format {path.suffix!r}; expected .g2o or .txt")
+    if path.suffix == ".csv":
+        return read_csv_dataset(path, **options)
+    raise DatasetError(f"{path}: unknown format {path.suffix!r}; expected .g2o, .txt or .csv")

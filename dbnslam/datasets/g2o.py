@@ -121,13 +121,19 @@ def read_g2o(
         if not poses:
             poses.append(i)
             step_of[i] = 0
+        if i in step_of and j in step_of:
+            raise p.error(
+                f"edge {i} -> {j} joins two poses that exist already: a loop closure; loop "
+                "closures between poses are not part of this DBN (odometry and landmark "
+                "sightings only), so the file cannot be compared here"
+            )
         if i != poses[-1]:
             raise p.error(
                 f"edge {i} -> {j} does not extend the odometry chain at pose {poses[-1]} "
                 "(loop closures between poses are not part of this DBN)"
             )
-        if j in step_of or j in landmark_vertices:
-            raise p.error(f"pose id {j} is used already (duplicate id)")
+        if j in landmark_vertices:
+            raise p.error(f"pose id {j} is used already by a landmark (duplicate id)")
         if vertices and j not in vertices:
             raise p.error(f"pose {j} has no VERTEX_SE2")
         step_of[j] = len(poses)

@@ -8,6 +8,7 @@ interrupted write never leaves a half-written file behind.
 from __future__ import annotations
 
 import os
+import re
 import tempfile
 from collections.abc import Iterator
 from pathlib import Path
@@ -21,10 +22,35 @@ __all__ = [
     "LineParser",
     "atomic_write_bytes",
     "atomic_write_text",
+    "parse_float",
+    "parse_int",
     "check_covariances",
     "format_floats",
     "records",
 ]
+
+
+#: Plain decimal or scientific notation, ASCII digits only (no ``1_0``, no full-width digits,
+#: no ``nan``/``inf``): what a number in a data file may look like.
+PLAIN_FLOAT = re.compile(r"[+-]?(?:[0-9]+\.?[0-9]*|\.[0-9]+)(?:[eE][+-]?[0-9]+)?", re.ASCII)
+PLAIN_INT = re.compile(r"[+-]?[0-9]+", re.ASCII)
+INT64_MAX = 2**63 - 1
+
+
+def parse_float(text: str) -> float | None:
+    """``text`` as a finite float if it is a plain number, else ``None``."""
+    if not PLAIN_FLOAT.fullmatch(text):
+        return None
+    value = float(text)
+    return value if np.isfinite(value) else None
+
+
+def parse_int(text: str) -> int | None:
+    """``text`` as an integer within int64 if it is a plain integer, else ``None``."""
+    if not PLAIN_INT.fullmatch(text):
+        return None
+    value = int(text)
+    return value if abs(value) <= INT64_MAX else None
 
 
 def records(path: Path) -> Iterator[tuple[int, list[str]]]:

@@ -45,6 +45,8 @@ from pathlib import Path
 
 import numpy as np
 
+from ..datasets.csvtable import CsvTable
+from ..datasets.textio import upper_triangle_to_matrix
 from ..errors import DbnslamError, EstimateError
 from ..gaussian import JointGaussian
 from .estimate import _COV_NAMES, DISTRIBUTIONS, Estimate
@@ -70,10 +72,6 @@ _JOINT_KEY = re.compile(r"joint_(mean|cov|landmark_ids)_(\d+)")
 CSV_POSE_COLUMNS = ("pose_id", "x", "y", "theta", *_COV_NAMES)
 CSV_NIS_COLUMNS = ("nis", "nis_dof")
 CSV_LANDMARK_COLUMNS = ("landmark", "x", "y", "cov_xx", "cov_xy", "cov_yy")
-
-_FLOAT = re.compile(r"[+-]?(?:[0-9]+\.?[0-9]*|\.[0-9]+)(?:[eE][+-]?[0-9]+)?", re.ASCII)
-_INT = re.compile(r"[+-]?[0-9]+", re.ASCII)
-_INT64_MAX = np.iinfo(np.int64).max
 
 
 def landmarks_path(path: str | os.PathLike) -> Path:
@@ -292,93 +290,6 @@ def write_estimate_csv(
     return written
 
 
-class _Rows:
-    """The header and data rows of one CSV file, with ``file:line`` errors."""
-
-    def __init__(self, path: Path, required: tuple, optional: tuple = ()):
-        self.path = path
-        try:
-            text = path.read_text(encoding="utf-8-sig")
-        except FileNotFoundError:
-            raise EstimateError(f"{path}: no such file") from None
-        except UnicodeDecodeError as exc:
-            line = path.read_bytes()[: exc.start].count(b"\n") + 1
-            raise EstimateError(f"{path}:{line}: not UTF-8 text ({exc.reason})") from None
-        except OSError as exc:
-            raise EstimateError(f"{path}: cannot be read ({exc})") from None
-        self.comments: dict[str, str] = {}
-        self.rows: list[tuple[int, dict[str, str]]] = []
-        header = None
-        try:
-            lines = list(enumerate(csv.reader(io.StringIO(text, newline="")), start=1))
-        except csv.Error as exc:
-            raise EstimateError(f"{path}: not a CSV file ({exc})") from None
-        for lineno, fields in lines:
-            if not fields or all(not f.strip() for f in fields):
-                continue
-            if fields[0].lstrip().startswith("#"):
-                if header is None:
-                    key, _, value = ",".join(fields).lstrip("# ").partition(":")
-                    self.comments[key.strip()] = value.strip()
-                continue
-            fields = [f.strip() for f in fields]
-            if header is None:
-                header = fields
-                self._check_header(lineno, header, required, optional)
-                continue
-            if len(fields) != len(header):
-                raise EstimateError(
-                    f"{path}:{lineno}: {len(fields)} fields, the header has {len(header)}"
-                )
-            self.rows.append((lineno, dict(zip(header, fields, strict=True))))
-        if header is None:
-            raise EstimateError(f"{path}: no header line (expected {','.join(required)})")
-        self.header = header
-
-    def _check_header(self, lineno, header, required, optional) -> None:
-        if len(set(header)) != len(header):
-            dup = next(h for h in header if header.count(h) > 1)
-            raise EstimateError(f"{self.path}:{lineno}: column {dup!r} appears twice")
-        if missing := [c for c in required if c not in header]:
-            raise EstimateError(
-                f"{self.path}:{lineno}: missing column {missing[0]!r} (the columns are "
-                f"{','.join(required)}"
-                + (f", optionally {','.join(optional)})" if optional else ")")
-            )
-        if unknown := [c for c in header if c not in required + optional]:
-            raise EstimateError(f"{self.path}:{lineno}: unknown column {unknown[0]!r}")
-
-    def number(self, lineno: int, row: dict, column: str, empty_ok: bool = False) -> float:
-        text = row[column]
-        if empty_ok and text == "":
-            return float("nan")
-        if not _FLOAT.fullmatch(text):
-            raise EstimateError(
-                f"{self.path}:{lineno}: column {column} is {text!r}, expected a number"
-            )
-        value = float(text)
-        if not np.isfinite(value):
-            raise EstimateError(f"{self.path}:{lineno}: column {column} is {text}, out of range")
-        return value
-
-    def integer(self, lineno: int, row: dict, column: str) -> int:
-        text = row[column]
-        if not _INT.fullmatch(text):
-            raise EstimateError(
-                f"{self.path}:{lineno}: column {column} is {text!r}, expected an integer"
-            )
-        value = int(text)
-        if abs(value) > _INT64_MAX:
-            raise EstimateError(f"{self.path}:{lineno}: column {column} is {text}, out of range")
-        return value
-
-
-def _symmetric(entries, dim: int) -> np.ndarray:
-    M = np.zeros((dim, dim))
-    M[np.triu_indices(dim)] = entries
-    return M + np.triu(M, 1).T
-
-
 def read_estimate_csv(
     path: str | os.PathLike,
     landmarks: str | os.PathLike | None = None,
@@ -389,7 +300,7 @@ def read_estimate_csv(
     :func:`landmarks_path` beside it, if it exists).  ``name`` and ``distribution`` override
     the ``# name:`` / ``# distribution:`` comments (defaults: the file's stem, filtering)."""
     path = Path(path)
-    poses = _Rows(path, CSV_POSE_COLUMNS, CSV_NIS_COLUMNS)
+    poses = CsvTable(path, CSV_POSE_COLUMNS, CSV_NIS_COLUMNS, EstimateError)
     has_nis = "nis" in poses.header or "nis_dof" in poses.header
     if has_nis and not {"nis", "nis_dof"} <= set(poses.header):
         raise EstimateError(f"{path}: columns nis and nis_dof must be given together")
@@ -400,20 +311,22 @@ def read_estimate_csv(
         lines.append(lineno)
         ids.append(poses.integer(lineno, row, "pose_id"))
         means.append([poses.number(lineno, row, c) for c in ("x", "y", "theta")])
-        covs.append(_symmetric([poses.number(lineno, row, c) for c in _COV_NAMES], 3))
+        covs.append(upper_triangle_to_matrix([poses.number(lineno, row, c) for c in _COV_NAMES], 3))
         if has_nis:
             dof.append(poses.integer(lineno, row, "nis_dof"))
             nis.append(poses.number(lineno, row, "nis", empty_ok=dof[-1] == 0))
     lm_path = Path(landmarks) if landmarks is not None else landmarks_path(path)
     lm_ids, lm_mean, lm_cov, lm_lines = [], [], [], []
     if landmarks is not None or lm_path.exists():
-        rows = _Rows(lm_path, CSV_LANDMARK_COLUMNS)
+        rows = CsvTable(lm_path, CSV_LANDMARK_COLUMNS, (), EstimateError)
         for lineno, row in rows.rows:
             lm_lines.append(lineno)
             lm_ids.append(rows.integer(lineno, row, "landmark"))
             lm_mean.append([rows.number(lineno, row, c) for c in ("x", "y")])
             lm_cov.append(
-                _symmetric([rows.number(lineno, row, c) for c in ("cov_xx", "cov_xy", "cov_yy")], 2)
+                upper_triangle_to_matrix(
+                    [rows.number(lineno, row, c) for c in ("cov_xx", "cov_xy", "cov_yy")], 2
+                )
             )
     return Estimate(
         name=name or poses.comments.get("name") or path.stem,
