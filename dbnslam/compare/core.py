@@ -110,7 +110,8 @@ def compare(
     ekf_options, smoother_options
         Keyword options of :func:`dbnslam.ekf.run` and :func:`dbnslam.graph.smooth`.  The EKF
         also runs (and is not reported) when the dataset has no landmark ids and smoothers were
-        asked for: its association is replayed.
+        asked for (its association is replayed), and when batch runs without it (batch starts
+        from the EKF's estimate).
     progress
         Progress bars on stderr; default: only on a terminal.
     """
@@ -126,7 +127,10 @@ def compare(
     results, seconds = {}, {}
     smoothers = [e for e in estimators if e != "ekf"]
     filt = None
-    if "ekf" in estimators or (smoothers and not data.known_association):
+    # the EKF also runs, unreported, to give the smoothers its association (unknown ids) and
+    # batch Levenberg-Marquardt its starting point (from dead reckoning it can take 70+
+    # iterations and stop in a worse minimum on Victoria Park)
+    if "ekf" in estimators or (smoothers and not data.known_association) or "batch" in smoothers:
         t0 = time.perf_counter()
         result, filt = run_builtin("ekf", data, ekf_options=ekf_options, progress=progress)
         seconds["ekf"] = time.perf_counter() - t0
