@@ -33,7 +33,7 @@ COLORS = {
     "batch": "tab:green",
     "fixed-lag": "tab:purple",
 }
-_SPARE = ("tab:orange", "tab:brown", "tab:pink", "tab:olive", "tab:cyan", "tab:gray")
+_SPARE = ("tab:orange", "tab:cyan", "tab:pink", "tab:olive", "tab:gray", "tab:brown")
 CONFIDENCE = 0.95
 
 
@@ -121,11 +121,12 @@ def plot_nees_on_axes(
         else:
             ax.plot(steps, values, color=colors[name], lw=1, label=name)
     ax.set_yscale("log")
-    ax.yaxis.set_major_formatter(ticker.ScalarFormatter())
-    ax.yaxis.set_minor_formatter(ticker.FormatStrFormatter("%g"))
+    ax.yaxis.set_major_locator(ticker.LogLocator(base=10, subs=(1.0, 2.0, 5.0)))
+    ax.yaxis.set_major_formatter(ticker.FormatStrFormatter("%g"))
+    ax.yaxis.set_minor_formatter(ticker.NullFormatter())
     ax.set_xlabel("step")
     ax.set_ylabel("pose NEES")
-    ax.legend(loc="upper left", fontsize="small")
+    ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize="small")
     return ax
 
 
@@ -210,22 +211,23 @@ FIGURES = ("trajectories", "nees", "covariances", "information", "fill_in")
 
 def _covariance_figure(cmp, ref_name: str, ref, tested: list[str]):
     """Covariance (top) and correlation (bottom) of each tested final joint beside the
-    reference's, all in the tested estimate's landmark order (the reference's first)."""
+    reference's (first panel), all in the first tested estimate's landmark order."""
     first = cmp.estimates[tested[0]].final
     common = [j for j in first.landmark_ids.tolist() if j in set(ref.landmark_ids.tolist())]
-    panels = [(f"{ref_name} joint marginal", ref.reordered(common).cov)]
+    panels = [(f"{ref_name} (reference)", ref.reordered(common).cov)]
     for n in tested:
         e = cmp.estimates[n].final
         ids = [j for j in common if j in set(e.landmark_ids.tolist())]
-        panels.append((f"{n} joint covariance", e.reordered(ids).cov))
+        panels.append((n, e.reordered(ids).cov))
     cols = len(panels)
     fig, axes = plt.subplots(
         2, cols, figsize=(4.8 * cols + 0.4, 9), layout="constrained", squeeze=False
     )
     vmax = float(max(np.abs(c).max() for _, c in panels))
     for i, (title, cov) in enumerate(panels):
-        plot_covariance_on_axes(axes[0, i], cov, f"{title} (pose, landmarks)", vmax)
-        plot_correlation_on_axes(axes[1, i], cov, title.replace("covariance", "correlation"))
+        plot_covariance_on_axes(axes[0, i], cov, f"{title}: joint covariance", vmax)
+        plot_correlation_on_axes(axes[1, i], cov, f"{title}: correlation")
+        axes[1, i].set_xlabel("pose (0-2), then landmarks, 2 rows each")
     return fig
 
 
