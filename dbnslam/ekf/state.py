@@ -92,17 +92,22 @@ class EKFState:
         return n
 
     def subtract_outer(self, V: np.ndarray) -> None:
-        """``P <- P - V V^T`` in place for ``V`` ``(n, k)``: one BLAS pass, then exact symmetry.
+        """``P <- P - V V^T`` for ``V`` ``(n, k)``, keeping ``P`` exactly symmetric.
 
-        The first ``n`` rows of the row-major buffer are, read column-major, a contiguous
-        ``(capacity, n)`` matrix whose leading ``n x n`` block is ``P^T = P``; ``dgemm`` updates
-        it in place with ``V_padded V^T``, the padding rows being zero.  BLAS does not promise
-        that entries ``(i, j)`` and ``(j, i)`` round alike (OpenBLAS's Zen kernels differ by an
-        ulp at the tile edges), so the upper triangle is then copied onto the lower one, block
-        by block (:func:`_mirror_upper`), which keeps ``P`` exactly symmetric on every CPU.
+        Small states (``n <`` :data:`_IN_PLACE_FROM`): numpy's ``V @ V.T``, which BLAS computes
+        as a symmetric rank-k product (one triangle, then copied), subtracted elementwise.
+        Large states: no ``n x n`` temporary; the first ``n`` rows of the row-major buffer are,
+        read column-major, a contiguous ``(capacity, n)`` matrix whose leading ``n x n`` block
+        is ``P^T = P``, and ``dgemm`` updates it in place with ``V_padded V^T`` (padding rows
+        zero).  BLAS does not promise that entries ``(i, j)`` and ``(j, i)`` round alike
+        (OpenBLAS's Zen kernels differ by an ulp once ``k >= 8``), so the upper triangle is then
+        copied onto the lower one (:func:`_mirror_upper`).
         """
         n = self._size
         V = np.asarray(V, dtype=float)
+        if n < _IN_PLACE_FROM:
+            self._P[:n, :n] -= V @ V.T
+            return
         padded = np.zeros((self._P.shape[0], V.shape[1]))
         padded[:n] = V
         target = self._P[:n, :].T
@@ -121,17 +126,29 @@ class EKFState:
         return out
 
 
-_BLOCK = 128  # rows and columns per block: two 128 x 128 tiles of doubles fit in L2 cache
+#: State dimension from which the in-place ``dgemm`` (plus the mirror) beats numpy's symmetric
+#: product and temporary: measured between 1000 and 2000 on the 2-core development machine
+#: (benchmarks/ekf_scaling.py times both sides of it).
+_IN_PLACE_FROM = 1500
+_BLOCK = 64  # rows per strip: the diagonal tile and its strip stay in cache
+_STRICT_LOWER: dict[int, np.ndarray] = {}
+
+
+def _strict_lower(m: int) -> np.ndarray:
+    """Boolean mask of the strict lower triangle of an ``m x m`` tile (cached)."""
+    mask = _STRICT_LOWER.get(m)
+    if mask is None:
+        mask = _STRICT_LOWER[m] = np.tri(m, k=-1, dtype=bool)
+    return mask
 
 
 def _mirror_upper(P: np.ndarray, n: int) -> None:
-    """Copy the strict upper triangle of ``P[:n, :n]`` onto the lower one, tile by tile, so
-    that reads and writes both stay in cache."""
+    """Copy the strict upper triangle of ``P[:n, :n]`` onto the lower one, one strip of
+    ``_BLOCK`` columns at a time (a masked copy of the diagonal tile, one transposed copy of
+    the strip below it), so that reads and writes stay in cache."""
     for i in range(0, n, _BLOCK):
-        rows = slice(i, min(i + _BLOCK, n))
-        diag = P[rows, rows]
-        lower = np.tril_indices(diag.shape[0], -1)
-        diag[lower] = diag.T[lower]
-        for j in range(i + _BLOCK, n, _BLOCK):
-            cols = slice(j, min(j + _BLOCK, n))
-            P[cols, rows] = P[rows, cols].T
+        e = min(i + _BLOCK, n)
+        tile = P[i:e, i:e]
+        np.copyto(tile, tile.T, where=_strict_lower(e - i))
+        if e < n:
+            P[e:n, i:e] = P[i:e, e:n].T
