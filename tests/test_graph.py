@@ -11,7 +11,7 @@ import pytest
 from helpers import central_difference
 from scipy import stats
 
-from dbnslam import datasets, graph, models, spatial
+from dbnslam import datasets, ekf, graph, models, spatial
 from dbnslam.errors import GraphError
 from dbnslam.graph import L, X
 
@@ -213,3 +213,84 @@ def test_an_unresolvable_landmark_is_named():
 def test_bad_method_is_named():
     with pytest.raises(GraphError, match="unknown method 'ukf'"):
         graph.smooth(datasets.load("dissertation"), "ukf")
+
+
+# ------------------------------------------------- Levenberg-Marquardt driven from Python
+
+
+def _gtsam_lm(graph, values, max_iterations=100):
+    params = gtsam.LevenbergMarquardtParams()
+    params.setMaxIterations(max_iterations)
+    optimizer = gtsam.LevenbergMarquardtOptimizer(graph, values, params)
+    return optimizer.optimize(), optimizer.iterations()
+
+
+def _max_difference(a: gtsam.Values, b: gtsam.Values) -> float:
+    worst = 0.0
+    for key in b.keys():
+        if gtsam.Symbol(key).chr() == ord("x"):
+            pa, pb = a.atPose2(key), b.atPose2(key)
+            d = np.abs(np.r_[pa.translation() - pb.translation(), pa.theta() - pb.theta()])
+        else:
+            d = np.abs(a.atPoint2(key) - b.atPoint2(key))
+        worst = max(worst, float(d.max()))
+    return worst
+
+
+@pytest.mark.parametrize(
+    ("name", "start"),
+    [
+        ("dissertation", "dead reckoning"),
+        ("loop", "dead reckoning"),
+        ("loop", "ekf"),
+        ("esde-range-bearing", "dead reckoning"),
+        ("victoria-park-1k", "ekf"),
+    ],
+)
+def test_python_driven_levenberg_marquardt_reaches_gtsams_optimum(name, start):
+    if name == "esde-range-bearing":
+        data = datasets.simulate("esde", sensor="range-bearing", seed=3)
+    else:
+        data = datasets.load(name)
+    initial = None
+    if start == "ekf":
+        r = ekf.run(data)
+        initial = (r.pose_mean, dict(zip(r.landmark_ids.tolist(), r.landmark_mean, strict=True)))
+    graph_, values = graph.build(data, initial=initial)
+    ours = graph.levenberg_marquardt(graph_, values)
+    theirs, iterations = _gtsam_lm(graph_, values)
+    assert ours.error == pytest.approx(graph_.error(theirs), rel=1e-9)
+    assert ours.iterations == iterations
+    assert _max_difference(ours.values, theirs) < 1e-9
+
+
+def test_python_driven_levenberg_marquardt_respects_max_iterations_and_params():
+    data = datasets.load("loop")
+    graph_, values = graph.build(data)
+    params = gtsam.LevenbergMarquardtParams()
+    params.setMaxIterations(1)
+    ours = graph.levenberg_marquardt(graph_, values, params)
+    theirs, iterations = _gtsam_lm(graph_, values, max_iterations=1)
+    assert ours.iterations == iterations == 1
+    assert ours.error == pytest.approx(graph_.error(theirs), rel=1e-12)
+    params.setDiagonalDamping(True)
+    with pytest.raises(ValueError, match="only GTSAM's default damping"):
+        graph.levenberg_marquardt(graph_, values, params)
+
+
+def test_batch_smoother_result_is_gtsams_optimum_with_the_same_marginal():
+    data = datasets.load("victoria-park-1k")
+    r = ekf.run(data)
+    initial = (r.pose_mean, dict(zip(r.landmark_ids.tolist(), r.landmark_mean, strict=True)))
+    batch = graph.smooth(data, "batch", initial=initial, pose_marginals=False)
+    graph_, values = graph.build(data, initial=initial)
+    theirs, _ = _gtsam_lm(graph_, values)
+    assert batch.error == pytest.approx(graph_.error(theirs), rel=1e-9)
+    marginals = gtsam.Marginals(graph_, theirs)
+    keys = gtsam.KeyVector([graph.X(data.num_steps)] + [graph.L(j) for j in batch.landmark_ids])
+    pose = theirs.atPose2(graph.X(data.num_steps))
+    cov = graph.tangent_to_global(
+        marginals.jointMarginalCovariance(keys).fullMatrix(),
+        [pose.theta()] + [None] * len(batch.landmark_ids),
+    )
+    assert np.allclose(batch.final.cov, cov, rtol=1e-9, atol=1e-12)

@@ -12,6 +12,7 @@ from .dbn import Stage, dbn, ekf_stage_graphs, eliminate, hidden_moral_graph, mo
 from .factors import L, X, noise_model, relative_position_factor, sighting_factor
 from .frames import global_to_tangent, tangent_to_global
 from .information import information_pattern
+from .levenberg import LMResult, levenberg_marquardt
 from .result import SmootherResult
 from .smooth import METHODS, smooth
 
@@ -19,6 +20,7 @@ __all__ = [
     "METHODS",
     "GraphError",
     "L",
+    "LMResult",
     "SmootherResult",
     "Stage",
     "X",
@@ -31,6 +33,7 @@ __all__ = [
     "hidden_moral_graph",
     "information_pattern",
     "key_name",
+    "levenberg_marquardt",
     "measurement_landmarks",
     "moralize",
     "noise_model",

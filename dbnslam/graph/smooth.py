@@ -24,6 +24,7 @@ from .build import (
 )
 from .factors import L, X
 from .frames import tangent_to_global
+from .levenberg import LMResult, levenberg_marquardt
 from .result import SmootherResult
 
 __all__ = ["METHODS", "smooth"]
@@ -144,35 +145,19 @@ def _landmark_order(data: Dataset, landmarks: np.ndarray) -> list[int]:
     return list(seen)
 
 
-def _levenberg_marquardt(graph, values, max_iterations: int):
-    """GTSAM's Levenberg-Marquardt, iterated here so that each iteration's linearization point
-    has a live Python wrapper (see the note in :func:`_incremental`); the stopping rule is
-    GTSAM's own ``checkConvergence`` with the default tolerances."""
+def _levenberg_marquardt(graph, values, max_iterations: int) -> LMResult:
+    """GTSAM's Levenberg-Marquardt with its default parameters, driven from Python so that
+    every ``Values`` the exact factors see is Python-held (:mod:`.levenberg`)."""
     params = gtsam.LevenbergMarquardtParams()
     params.setMaxIterations(max_iterations)
-    optimizer = gtsam.LevenbergMarquardtOptimizer(graph, values, params)
-    error = optimizer.error()
-    while optimizer.iterations() < max_iterations and error > params.getErrorTol():
-        anchor = optimizer.values()  # noqa: F841 - held so callbacks see it without a copy
-        optimizer.iterate()
-        new_error = optimizer.error()
-        done = gtsam.checkConvergence(
-            params.getRelativeErrorTol(),
-            params.getAbsoluteErrorTol(),
-            params.getErrorTol(),
-            error,
-            new_error,
-        )
-        error = new_error
-        if done:
-            break
-    return optimizer, optimizer.values()
+    return levenberg_marquardt(graph, values, params)
 
 
 def _batch(data, initial, association, pose_marginals, max_iterations) -> dict:
     graph, values = build(data, initial=initial, association=association)
     landmarks = measurement_landmarks(data, association)
-    optimizer, estimate = _levenberg_marquardt(graph, values, max_iterations)
+    lm = _levenberg_marquardt(graph, values, max_iterations)
+    estimate = lm.values
     t0 = time.perf_counter()
     marginals = gtsam.Marginals(graph, estimate)
     ids = _landmark_order(data, landmarks)
@@ -189,8 +174,8 @@ def _batch(data, initial, association, pose_marginals, max_iterations) -> dict:
         landmark_cov=lm_cov,
         final=final,
         joints={K: final},
-        iterations=optimizer.iterations(),
-        error=graph.error(estimate),
+        iterations=lm.iterations,
+        error=lm.error,
         marginal_seconds=time.perf_counter() - t0,
         gtsam={"graph": graph, "values": estimate, "initial": values, "marginals": marginals},
     )

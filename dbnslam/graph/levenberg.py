@@ -1,0 +1,148 @@
+"""GTSAM's Levenberg-Marquardt, driven step by step from Python on Python-held ``Values``.
+
+Why: pybind11 copies a C++-owned ``gtsam.Values`` into every ``CustomFactor`` callback.
+``gtsam.LevenbergMarquardtOptimizer`` evaluates each trial point on ``Values`` that exist only
+in C++, so on Victoria Park every one of its 3640 exact perception factors received a copy of
+all 7120 variables per error evaluation (7.2 s per iteration against 0.09 s with native
+factors).  Here every ``Values`` the callbacks see is returned to Python first (``retract``), so
+pybind11 hands the callbacks that same object.
+
+What stays GTSAM's: linearization (``NonlinearFactorGraph.linearize``), the damped linear system
+(one isotropic ``JacobianFactor`` prior per variable, as ``LevenbergMarquardtState::
+buildDampedSystem``), its elimination and back-substitution (``GaussianFactorGraph.optimize``
+with GTSAM's COLAMD ordering and default Cholesky elimination), ``retract``, the errors, and the
+stopping rule (``gtsam.checkConvergence``).  The loop reproduces ``LevenbergMarquardtOptimizer``
+(``tryLambda``, ``increaseLambda``, ``decreaseLambda`` with a fixed lambda factor, and
+``NonlinearOptimizer::defaultOptimize``) with GTSAM's default parameters; the tests check that
+it reaches the same optimum as GTSAM's own optimizer.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import gtsam
+import numpy as np
+
+__all__ = ["LMResult", "levenberg_marquardt"]
+
+#: ``LevenbergMarquardtParams::minModelFidelity``'s default (not exposed in GTSAM's Python API):
+#: a step is accepted when the actual cost reduction is at least this share of the predicted.
+MIN_MODEL_FIDELITY = 1e-3
+
+
+@dataclass(frozen=True)
+class LMResult:
+    """The optimum and how it was reached: ``values`` (Python-held), ``error`` (``0.5 sum
+    ||r||^2``), outer ``iterations``, ``inner_iterations`` (linear solves) and ``lambda_``."""
+
+    values: gtsam.Values
+    error: float
+    iterations: int
+    inner_iterations: int
+    lambda_: float
+
+
+class _Damping:
+    """``sqrt(lambda) I`` priors on every variable, one graph per lambda (cached: lambda
+    takes few distinct values during a run)."""
+
+    def __init__(self, values: gtsam.Values):
+        self._keys = [(key, _dim(values, key)) for key in values.keys()]
+        self._graphs: dict[float, gtsam.GaussianFactorGraph] = {}
+
+    def graph(self, lam: float) -> gtsam.GaussianFactorGraph:
+        g = self._graphs.get(lam)
+        if g is None:
+            g = gtsam.GaussianFactorGraph()
+            models = {d: gtsam.noiseModel.Isotropic.Sigma(d, 1.0 / math.sqrt(lam)) for d in (2, 3)}
+            eyes = {d: np.eye(d) for d in (2, 3)}
+            zeros = {d: np.zeros(d) for d in (2, 3)}
+            for key, d in self._keys:
+                g.add(gtsam.JacobianFactor(key, eyes[d], zeros[d], models[d]))
+            self._graphs[lam] = g
+        return g
+
+
+def _dim(values: gtsam.Values, key: int) -> int:
+    return 3 if gtsam.Symbol(key).chr() == ord("x") else 2
+
+
+def levenberg_marquardt(
+    graph: gtsam.NonlinearFactorGraph,
+    initial: gtsam.Values,
+    params: gtsam.LevenbergMarquardtParams | None = None,
+) -> LMResult:
+    """Minimize ``graph``'s error from ``initial`` as ``gtsam.LevenbergMarquardtOptimizer``
+    does with ``params`` (default ``LevenbergMarquardtParams()``; isotropic damping and a fixed
+    lambda factor, which are GTSAM's defaults, are the variants implemented)."""
+    params = params or gtsam.LevenbergMarquardtParams()
+    if params.getDiagonalDamping() or not params.getUseFixedLambdaFactor():
+        raise ValueError("only GTSAM's default damping (isotropic, fixed lambda factor)")
+    rel_tol, abs_tol = params.getRelativeErrorTol(), params.getAbsoluteErrorTol()
+    err_tol, max_iterations = params.getErrorTol(), params.getMaxIterations()
+    factor, upper = params.getlambdaFactor(), params.getlambdaUpperBound()
+    lower = params.getlambdaLowerBound()
+    ordering = gtsam.Ordering.ColamdNonlinearFactorGraph(graph)
+    damping = _Damping(initial)
+    values = initial
+    error = graph.error(values)
+    lam = params.getlambdaInitial()
+    iterations = inner = 0
+    if error <= err_tol or max_iterations <= 0:
+        return LMResult(values, error, 0, 0, lam)
+    eps = np.finfo(float).eps
+    zero = _zero_delta(values)
+    while True:
+        current = error
+        linear = graph.linearize(values)
+        old_linear = linear.error(zero)
+        while True:  # tryLambda until a step is taken or LM gives up
+            damped = gtsam.GaussianFactorGraph()
+            damped.push_back(linear)
+            damped.push_back(damping.graph(lam))
+            accepted, stop = False, False
+            try:
+                delta = damped.optimize(ordering)
+                solved = True
+            except RuntimeError as exc:  # GTSAM's IndeterminantLinearSystemException
+                if "ndetermina" not in str(exc):
+                    raise
+                solved = False
+            if solved:
+                change_linear = old_linear - linear.error(delta)
+                if change_linear >= 0:
+                    trial = values.retract(delta)  # Python-held: callbacks see it uncopied
+                    trial_error = graph.error(trial)
+                    change = error - trial_error
+                    if change_linear > eps * old_linear:
+                        accepted = change / change_linear > MIN_MODEL_FIDELITY
+                    if abs(change) < rel_tol * error:
+                        stop = True
+            if accepted:  # decreaseLambda
+                values, error = trial, trial_error
+                lam = max(lower, lam / factor)
+                iterations += 1
+                inner += 1
+                break
+            if stop:
+                break
+            lam *= factor  # increaseLambda
+            inner += 1
+            if lam >= upper:
+                break
+        if (
+            iterations >= max_iterations
+            or not math.isfinite(current)
+            or gtsam.checkConvergence(rel_tol, abs_tol, err_tol, current, error)
+        ):
+            return LMResult(values, error, iterations, inner, lam)
+
+
+def _zero_delta(values: gtsam.Values) -> gtsam.VectorValues:
+    """Zero ``VectorValues`` with one block per variable of ``values``."""
+    zero = gtsam.VectorValues()
+    for key in values.keys():
+        zero.insert(key, np.zeros(_dim(values, key)))
+    return zero
