@@ -68,7 +68,8 @@ def isam2(data) -> None:
     )
     K = data.num_poses
     print(
-        f"iSAM2, exact relative-position factor  {t_exact:8.2f} s  ({1e3 * t_exact / K:.2f} ms/step)"
+        f"iSAM2, exact relative-position factor  {t_exact:8.2f} s  "
+        f"({1e3 * t_exact / K:.2f} ms/step)"
     )
     print(f"iSAM2, native BearingRangeFactor2D      {t_native:8.2f} s")
     print(f"ratio exact / native                    {t_exact / t_native:8.2f}   (goal <= 2)")
@@ -118,7 +119,8 @@ def batch(data, skip_gtsam: bool) -> None:
 def fixed_lag(data) -> None:
     r, t = timed(lambda: graph.smooth(data, "fixed-lag", lag=50.0, progress=False))
     print(
-        f"fixed-lag (lag 50)                      {t:8.2f} s  ({1e3 * t / data.num_poses:.2f} ms/step)"
+        f"fixed-lag (lag 50)                      {t:8.2f} s  "
+        f"({1e3 * t / data.num_poses:.2f} ms/step)"
     )
 
 
