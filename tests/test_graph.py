@@ -293,4 +293,43 @@ def test_batch_smoother_result_is_gtsams_optimum_with_the_same_marginal():
         marginals.jointMarginalCovariance(keys).fullMatrix(),
         [pose.theta()] + [None] * len(batch.landmark_ids),
     )
-    assert np.allclose(batch.final.cov, cov, rtol=1e-9, atol=1e-12)
+    # the two optima agree to about 1e-7 m (both stop where the error changes by less than a
+    # relative 1e-5, along slightly different round-off paths), and a marginal is smooth in its
+    # linearization point: changes of the same relative order, far below 1e-6 of its norm
+    assert _max_difference(batch.gtsam["values"], theirs) < 1e-6
+    assert np.linalg.norm(batch.final.cov - cov) <= 1e-6 * np.linalg.norm(cov)
+
+
+def test_batched_sightings_linearize_as_gtsam_linearizes_the_custom_factors():
+    from dbnslam.graph.sightings import RelativePositionSightings
+
+    data = datasets.load("loop")
+    graph_, values = graph.build(data)  # dead reckoning: far from the optimum, large residuals
+    custom = gtsam.NonlinearFactorGraph()
+    for i in range(graph_.size()):
+        if isinstance(graph_.at(i), gtsam.CustomFactor):
+            custom.add(graph_.at(i))
+    sightings = RelativePositionSightings(
+        data.measurement_step,
+        data.measurement_landmark,
+        data.measurement_value,
+        data.measurement_cov,
+    )
+    assert len(sightings) == custom.size() == data.num_measurements
+    assert sightings.error(values) == pytest.approx(custom.error(values), rel=1e-12)
+    ordering = gtsam.Ordering.ColamdNonlinearFactorGraph(graph_)
+    ours = sightings.linearize(values).augmentedHessian(ordering)
+    theirs = custom.linearize(values).augmentedHessian(ordering)
+    assert np.allclose(ours, theirs, rtol=1e-12, atol=1e-9 * np.abs(theirs).max())
+
+
+def test_batch_with_batched_sightings_reaches_gtsams_optimum_on_victoria_park_1k():
+    data = datasets.load("victoria-park-1k")
+    r = ekf.run(data)
+    initial = (r.pose_mean, dict(zip(r.landmark_ids.tolist(), r.landmark_mean, strict=True)))
+    batch = graph.smooth(data, "batch", initial=initial, pose_marginals=False)
+    graph_, values = graph.build(data, initial=initial)
+    theirs, iterations = _gtsam_lm(graph_, values)
+    assert batch.iterations == iterations
+    assert batch.error == pytest.approx(graph_.error(theirs), rel=1e-9)
+    assert _max_difference(batch.gtsam["values"], theirs) < 1e-6

@@ -13,8 +13,6 @@ Keys are ``X(k)`` for the pose of step ``k`` and ``L(j)`` for landmark id ``j``.
 
 from __future__ import annotations
 
-import math
-
 import gtsam
 import numpy as np
 from gtsam.symbol_shorthand import L, X
@@ -62,22 +60,24 @@ def between_factor(k: int, u, Q) -> gtsam.BetweenFactorPose2:
     )
 
 
-def _relative_position_error(zx: float, zy: float):
-    """Error ``x.transformTo(m) - z`` and its Jacobians w.r.t. the tangent spaces of x and m."""
+def _relative_position_error(kx: int, km: int, zx: float, zy: float):
+    """Error ``x.transformTo(m) - z`` and its Jacobians w.r.t. the tangent spaces of x and m.
+
+    The keys are captured rather than read from the factor, and the pose is read once as a
+    matrix: each callback is a round trip through pybind11, and these run ~10^5 times per
+    smoothing run."""
 
     def error(factor: gtsam.CustomFactor, values: gtsam.Values, H) -> np.ndarray:
-        kx, km = factor.keys()
-        pose = values.atPose2(kx)
+        T = values.atPose2(kx).matrix()  # [[c, -s, x], [s, c, y], [0, 0, 1]]
         m = values.atPoint2(km)
-        th = pose.theta()
-        c, s = math.cos(th), math.sin(th)
-        dx, dy = m[0] - pose.x(), m[1] - pose.y()
+        c, s = T[0, 0], T[1, 0]
+        dx, dy = m[0] - T[0, 2], m[1] - T[1, 2]
         qx, qy = c * dx + s * dy, -s * dx + c * dy
         if H is not None:
             # x * Exp([vx, vy, w]): dq/dv = -I, dq/dw = (qy, -qx); dq/dm = R(theta)^T
-            H[0] = np.array([[-1.0, 0.0, qy], [0.0, -1.0, -qx]])
-            H[1] = np.array([[c, s], [-s, c]])
-        return np.array([qx - zx, qy - zy])
+            H[0] = np.array(((-1.0, 0.0, qy), (0.0, -1.0, -qx)))
+            H[1] = np.array(((c, s), (-s, c)))
+        return np.array((qx - zx, qy - zy))
 
     return error
 
@@ -87,7 +87,7 @@ def relative_position_factor(k: int, landmark: int, z, R) -> gtsam.CustomFactor:
     return gtsam.CustomFactor(
         noise_model(R, f"sighting of L({landmark}) from X({k})"),
         [X(k), L(landmark)],
-        _relative_position_error(float(z[0]), float(z[1])),
+        _relative_position_error(X(k), L(landmark), float(z[0]), float(z[1])),
     )
 
 

@@ -56,11 +56,14 @@ class _Damping:
         g = self._graphs.get(lam)
         if g is None:
             g = gtsam.GaussianFactorGraph()
-            models = {d: gtsam.noiseModel.Isotropic.Sigma(d, 1.0 / math.sqrt(lam)) for d in (2, 3)}
-            eyes = {d: np.eye(d) for d in (2, 3)}
-            zeros = {d: np.zeros(d) for d in (2, 3)}
+            sigma = 1.0 / math.sqrt(lam)
+            parts = {
+                d: (np.eye(d), np.zeros(d), gtsam.noiseModel.Isotropic.Sigma(d, sigma))
+                for d in (2, 3)
+            }
+            add = g.add
             for key, d in self._keys:
-                g.add(gtsam.JacobianFactor(key, eyes[d], zeros[d], models[d]))
+                add(key, *parts[d])
             self._graphs[lam] = g
         return g
 
@@ -73,10 +76,20 @@ def levenberg_marquardt(
     graph: gtsam.NonlinearFactorGraph,
     initial: gtsam.Values,
     params: gtsam.LevenbergMarquardtParams | None = None,
+    *,
+    batched=None,
+    ordering: gtsam.Ordering | None = None,
 ) -> LMResult:
     """Minimize ``graph``'s error from ``initial`` as ``gtsam.LevenbergMarquardtOptimizer``
     does with ``params`` (default ``LevenbergMarquardtParams()``; isotropic damping and a fixed
-    lambda factor, which are GTSAM's defaults, are the variants implemented)."""
+    lambda factor, which are GTSAM's defaults, are the variants implemented).
+
+    ``batched``: more factors of the same problem, kept out of ``graph`` and evaluated all at
+    once (an object with ``error(values) -> float`` and ``linearize(values) ->
+    GaussianFactorGraph``, e.g. :class:`~dbnslam.graph.sightings.RelativePositionSightings`).
+    ``ordering``: the elimination ordering (default GTSAM's COLAMD of ``graph``; pass the
+    COLAMD of the whole problem when some factors are ``batched``).
+    """
     params = params or gtsam.LevenbergMarquardtParams()
     if params.getDiagonalDamping() or not params.getUseFixedLambdaFactor():
         raise ValueError("only GTSAM's default damping (isotropic, fixed lambda factor)")
@@ -84,10 +97,21 @@ def levenberg_marquardt(
     err_tol, max_iterations = params.getErrorTol(), params.getMaxIterations()
     factor, upper = params.getlambdaFactor(), params.getlambdaUpperBound()
     lower = params.getlambdaLowerBound()
-    ordering = gtsam.Ordering.ColamdNonlinearFactorGraph(graph)
+    if ordering is None:
+        ordering = gtsam.Ordering.ColamdNonlinearFactorGraph(graph)
+
+    def total_error(values: gtsam.Values) -> float:
+        return graph.error(values) + (0.0 if batched is None else batched.error(values))
+
+    def linearize(values: gtsam.Values) -> gtsam.GaussianFactorGraph:
+        linear = graph.linearize(values)
+        if batched is not None:
+            linear.push_back(batched.linearize(values))
+        return linear
+
     damping = _Damping(initial)
     values = initial
-    error = graph.error(values)
+    error = total_error(values)
     lam = params.getlambdaInitial()
     iterations = inner = 0
     if error <= err_tol or max_iterations <= 0:
@@ -96,7 +120,7 @@ def levenberg_marquardt(
     zero = _zero_delta(values)
     while True:
         current = error
-        linear = graph.linearize(values)
+        linear = linearize(values)
         old_linear = linear.error(zero)
         while True:  # tryLambda until a step is taken or LM gives up
             damped = gtsam.GaussianFactorGraph()
@@ -114,7 +138,7 @@ def levenberg_marquardt(
                 change_linear = old_linear - linear.error(delta)
                 if change_linear >= 0:
                     trial = values.retract(delta)  # Python-held: callbacks see it uncopied
-                    trial_error = graph.error(trial)
+                    trial_error = total_error(trial)
                     change = error - trial_error
                     if change_linear > eps * old_linear:
                         accepted = change / change_linear > MIN_MODEL_FIDELITY

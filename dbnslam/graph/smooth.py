@@ -26,6 +26,7 @@ from .factors import L, X
 from .frames import tangent_to_global
 from .levenberg import LMResult, levenberg_marquardt
 from .result import SmootherResult
+from .sightings import RelativePositionSightings
 
 __all__ = ["METHODS", "smooth"]
 
@@ -145,18 +146,34 @@ def _landmark_order(data: Dataset, landmarks: np.ndarray) -> list[int]:
     return list(seen)
 
 
-def _levenberg_marquardt(graph, values, max_iterations: int) -> LMResult:
+def _levenberg_marquardt(data, landmarks, graph, values, max_iterations: int) -> LMResult:
     """GTSAM's Levenberg-Marquardt with its default parameters, driven from Python so that
-    every ``Values`` the exact factors see is Python-held (:mod:`.levenberg`)."""
+    every ``Values`` the factors see is Python-held (:mod:`.levenberg`).  With the
+    relative-position sensor the sightings are evaluated all at once
+    (:class:`~.sightings.RelativePositionSightings`) instead of one Python callback per factor;
+    the elimination ordering is COLAMD of the whole graph either way, as GTSAM's optimizer's."""
     params = gtsam.LevenbergMarquardtParams()
     params.setMaxIterations(max_iterations)
-    return levenberg_marquardt(graph, values, params)
+    used = landmarks != UNKNOWN
+    R = data.measurement_cov[used]
+    if data.sensor != "relative-position" or not np.all(np.linalg.eigvalsh(R)[:, 0] > 0):
+        return levenberg_marquardt(graph, values, params)
+    native = gtsam.NonlinearFactorGraph()
+    for i in range(graph.size()):
+        factor = graph.at(i)
+        if not isinstance(factor, gtsam.CustomFactor):
+            native.add(factor)
+    sightings = RelativePositionSightings(
+        data.measurement_step[used], landmarks[used], data.measurement_value[used], R
+    )
+    ordering = gtsam.Ordering.ColamdNonlinearFactorGraph(graph)
+    return levenberg_marquardt(native, values, params, batched=sightings, ordering=ordering)
 
 
 def _batch(data, initial, association, pose_marginals, max_iterations) -> dict:
     graph, values = build(data, initial=initial, association=association)
     landmarks = measurement_landmarks(data, association)
-    lm = _levenberg_marquardt(graph, values, max_iterations)
+    lm = _levenberg_marquardt(data, landmarks, graph, values, max_iterations)
     estimate = lm.values
     t0 = time.perf_counter()
     marginals = gtsam.Marginals(graph, estimate)
