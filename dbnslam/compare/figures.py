@@ -250,11 +250,18 @@ def _information_figure(cmp, ref_name: str | None, tested: list[str]):
             1e-3,
         )
     if ref_name is not None:
-        pattern = graph.information_pattern(cmp.data, cmp.association)
-        zero = 1.0 - pattern.nnz / (pattern.shape[0] ** 2)
+        blocks = graph.information_pattern(cmp.data, cmp.association, level="variable").tocoo()
+        poses = cmp.data.num_poses
+        dims = np.r_[np.full(poses, 3), np.full(blocks.shape[0] - poses, 2)]
+        nonzero = float(np.sum(dims[blocks.row] * dims[blocks.col]))
+        zero = 1.0 - nonzero / float(dims.sum()) ** 2
+        ax = axes[0, -1]
         plot_information_spy_on_axes(
-            axes[0, -1],
-            pattern,
-            f"smoother information over all poses and landmarks:\n{zero:.1%} exactly zero",
+            ax,
+            blocks,
+            f"smoother information, one dot per block (poses, then landmarks):\n"
+            f"{zero:.1%} of all entries exactly zero",
         )
+        ax.axhline(poses - 0.5, color="0.6", lw=0.6)
+        ax.axvline(poses - 0.5, color="0.6", lw=0.6)
     return fig
