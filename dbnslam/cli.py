@@ -7,7 +7,7 @@ exit code 1; everything else is a bug and keeps its traceback.
 from __future__ import annotations
 
 import argparse
-import os
+import signal
 import sys
 from pathlib import Path
 
@@ -16,6 +16,7 @@ import pandas as pd
 from . import __version__, datasets
 from .compare.estimators import ESTIMATORS
 from .errors import DbnslamError
+from .outputs import check_target, write_folder
 
 DEFAULT_DATASET = "loop"
 DEFAULT_ESTIMATORS = ("ekf", "isam2", "batch")
@@ -75,6 +76,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
 
     if args.runs < 0:
         raise compare.CompareError(f"--runs must be >= 0, got {args.runs}")
+    check_target(args.out)  # before a minute of work, not after
     data, world, simulated = _load_data(args)
     if args.runs and not simulated:
         raise compare.CompareError(f"--runs needs a simulated world, not {args.dataset!r}")
@@ -134,25 +136,28 @@ def cmd_dbn(args: argparse.Namespace) -> int:
     import matplotlib.pyplot as plt
 
     from .compare import structure
-    from .datasets.textio import atomic_write_text
 
+    check_target(args.out)
     data = datasets.simulate("dissertation", duration=args.steps, landmarks=args.landmarks)
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    lines = [f"# DBN figures, duration {args.steps}, {args.landmarks} landmark(s)", ""]
-    for number, fig in structure.dbn_figures(data).items():
-        name = f"figure_{number.replace('.', '_')}.png"
-        fig.savefig(out / f".{name}.tmp.png", dpi=110)
-        os.replace(out / f".{name}.tmp.png", out / name)
-        plt.close(fig)
-        lines += [
-            f"![Figure {number}]({name})",
-            "",
-            structure.CAPTIONS[number].format(n=args.steps) + f" (figure {number}).",
-            "",
-        ]
-        print(out / name)
-    atomic_write_text(out / "README.md", "\n".join(lines))
+    figures = structure.dbn_figures(data)
+
+    def fill(tmp: Path) -> None:
+        lines = [f"# DBN figures, duration {args.steps}, {args.landmarks} landmark(s)", ""]
+        for number, fig in figures.items():
+            name = f"figure_{number.replace('.', '_')}.png"
+            fig.savefig(tmp / name, dpi=110)
+            plt.close(fig)
+            lines += [
+                f"![Figure {number}]({name})",
+                "",
+                structure.CAPTIONS[number].format(n=args.steps) + f" (figure {number}).",
+                "",
+            ]
+        (tmp / "README.md").write_text("\n".join(lines), encoding="utf-8")
+
+    out = write_folder(args.out, fill, "dbn-figures")
+    for number in figures:
+        print(out / f"figure_{number.replace('.', '_')}.png")
     return 0
 
 
@@ -223,13 +228,26 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+class _Terminated(BaseException):
+    """SIGTERM, raised where the program is so that every writer cleans up."""
+
+
+def _on_sigterm(signum, frame):
+    raise _Terminated
+
+
 def main(argv: list[str] | None = None) -> int:
-    parser = build_parser()
-    args = parser.parse_args(argv)
-    if not getattr(args, "func", None):
-        parser.print_help()
-        return 1
     try:
+        previous = signal.signal(signal.SIGTERM, _on_sigterm)
+    except ValueError:  # not the main thread: leave signals alone
+        previous = None
+    try:
+        parser = build_parser()
+        args = parser.parse_args(argv)
+        if not getattr(args, "func", None):
+            parser.print_usage(sys.stderr)
+            print(f"{parser.prog}: error: a command is required", file=sys.stderr)
+            return 2
         return args.func(args)
     except DbnslamError as exc:
         print(f"dbnslam: error: {exc}", file=sys.stderr)
@@ -237,6 +255,12 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("dbnslam: interrupted", file=sys.stderr)
         return 130
+    except _Terminated:
+        print("dbnslam: terminated", file=sys.stderr)
+        return 143
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
 
 
 if __name__ == "__main__":  # pragma: no cover

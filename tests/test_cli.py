@@ -45,7 +45,9 @@ def test_bad_arguments_exit_non_zero(capsys):
     err = capsys.readouterr().err
     assert err.startswith("dbnslam: error: argument COMMAND: invalid choice: 'frobnicate'")
     assert err.count("\n") == 1
-    assert cli.main([]) == 1  # no command: help and a failing exit code
+    assert cli.main([]) == 2  # no command: usage on stderr, exit 2 as argparse does
+    err = capsys.readouterr().err
+    assert err.startswith("usage: dbnslam") and "a command is required" in err
 
 
 def test_installed_console_script_runs():

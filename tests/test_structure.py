@@ -194,8 +194,9 @@ def test_information_sparsity_of_the_two_estimators():
 
 
 def test_cli_regenerates_the_duration_three_figures(tmp_path, capsys):
-    assert cli.main(["dbn", "--steps", "3", "--landmarks", "2", "--out", str(tmp_path)]) == 0
-    pngs = sorted(p.name for p in tmp_path.glob("*.png"))
+    out = tmp_path / "figures"
+    assert cli.main(["dbn", "--steps", "3", "--landmarks", "2", "--out", str(out)]) == 0
+    pngs = sorted(p.name for p in out.glob("*.png"))
     assert pngs == [
         "figure_2_11.png",
         "figure_2_13.png",
@@ -203,5 +204,5 @@ def test_cli_regenerates_the_duration_three_figures(tmp_path, capsys):
         "figure_2_7.png",
         "figure_2_9.png",
     ]
-    readme = (tmp_path / "README.md").read_text()
+    readme = (out / "README.md").read_text()
     assert "(figure 2.13)" in readme and "fully correlated" in readme

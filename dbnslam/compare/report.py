@@ -1,20 +1,19 @@
 """The report folder: CSV tables, PNG figures and ``report.md``, written atomically.
 
 Everything goes into a fresh temporary folder beside the target; only when all of it is written
-does it replace the target (the previous report is moved aside and removed), so an interrupted
-run never leaves a half-written report over an earlier good one.
+does it replace the target, and only if the target is a report the toolkit wrote itself
+(:mod:`dbnslam.outputs`): an interrupted run never leaves a half-written report, and a user's
+own file or folder is never replaced.
 """
 
 from __future__ import annotations
 
 import os
-import shutil
-import tempfile
 from pathlib import Path
 
 import matplotlib.pyplot as plt
 
-from ..errors import DbnslamError
+from ..outputs import write_folder
 from .core import Comparison
 
 __all__ = ["write_report"]
@@ -71,42 +70,35 @@ def _markdown(cmp: Comparison, names: list[str], mc) -> str:
 
 
 def write_report(cmp: Comparison, out: str | os.PathLike, monte_carlo=None) -> Path:
-    """Write the report of ``cmp`` (and a Monte Carlo result) to the folder ``out``."""
-    out = Path(out)
-    parent = out.resolve().parent
-    if not parent.is_dir():
-        raise DbnslamError(f"{out}: folder {parent} does not exist")
-    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=parent))
-    try:
+    """Write the report of ``cmp`` (and a Monte Carlo result) to the folder ``out``.
+
+    Raises :class:`~dbnslam.outputs.OutputError` (before writing anything) when ``out`` exists
+    and is not a report folder the toolkit wrote, or cannot be written."""
+
+    def fill(tmp: Path) -> None:
         cmp.summary.to_csv(tmp / "summary.csv")
         cmp.per_step.to_csv(tmp / "per_step.csv", index=False)
         cmp.landmarks.to_csv(tmp / "landmarks.csv", index=False)
         figs = cmp.figures()
-        if monte_carlo is not None:
-            from .figures import plot_nees_on_axes
+        try:
+            if monte_carlo is not None:
+                from .figures import plot_nees_on_axes
 
-            fig, ax = plt.subplots(figsize=(8, 4), layout="constrained")
-            frame = monte_carlo.average
-            avg = {n: g["nees"].to_numpy() for n, g in frame.groupby("estimator", sort=False)}
-            steps = range(len(next(iter(avg.values()))))
-            plot_nees_on_axes(
-                ax, steps, avg, runs=monte_carlo.runs, confidence=monte_carlo.confidence
-            )
-            ax.set_title(f"{monte_carlo.world}: average pose NEES over {monte_carlo.runs} runs")
-            figs["monte_carlo"] = fig
-            monte_carlo.average.to_csv(tmp / "monte_carlo.csv", index=False)
-        for name, fig in figs.items():
-            fig.savefig(tmp / f"{name}.png", dpi=110)
-            plt.close(fig)
+                fig, ax = plt.subplots(figsize=(8, 4), layout="constrained")
+                figs["monte_carlo"] = fig
+                frame = monte_carlo.average
+                avg = {n: g["nees"].to_numpy() for n, g in frame.groupby("estimator", sort=False)}
+                steps = range(len(next(iter(avg.values()))))
+                plot_nees_on_axes(
+                    ax, steps, avg, runs=monte_carlo.runs, confidence=monte_carlo.confidence
+                )
+                ax.set_title(f"{monte_carlo.world}: average pose NEES over {monte_carlo.runs} runs")
+                frame.to_csv(tmp / "monte_carlo.csv", index=False)
+            for name, fig in figs.items():
+                fig.savefig(tmp / f"{name}.png", dpi=110)
+        finally:
+            for fig in figs.values():
+                plt.close(fig)
         (tmp / "report.md").write_text(_markdown(cmp, list(figs), monte_carlo), encoding="utf-8")
-        old = None
-        if out.exists():
-            old = Path(tempfile.mkdtemp(prefix=f".{out.name}.old.", dir=parent))
-            os.replace(out, old / out.name)
-        os.replace(tmp, out)
-        if old is not None:
-            shutil.rmtree(old, ignore_errors=True)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
-    return out
+
+    return write_folder(out, fill, "report")

@@ -141,6 +141,8 @@ def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> Path:
     path = Path(path)
     if not path.parent.is_dir():
         raise DatasetError(f"{path}: folder {path.parent} does not exist")
+    if path.is_dir():
+        raise DatasetError(f"{path}: is a folder; refusing to replace it with a file")
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     try:
         with os.fdopen(fd, "wb") as fh:
