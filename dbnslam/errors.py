@@ -34,3 +34,13 @@ class GraphError(DbnslamError, RuntimeError):
 class EstimateError(DbnslamError, ValueError):
     """An estimate that is malformed or does not fit its dataset: the message names the file
     and the key (NPZ) or line (CSV) when it came from one."""
+
+
+class InvalidArgument(DbnslamError, ValueError):
+    """An argument of a public function with the wrong shape or value; the message names the
+    function and the parameter."""
+
+
+class InvalidType(DbnslamError, TypeError):
+    """An argument of a public function of the wrong type; the message names the function and
+    the parameter."""

@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from . import spatial
+from . import checks, spatial
 from .errors import ModelError
 
 __all__ = [
@@ -44,8 +44,13 @@ SENSOR_KINDS = ("relative-position", "range-bearing")
 
 
 def sample_gaussian(cov, rng: np.random.Generator, size: int | None = None) -> np.ndarray:
-    """Zero-mean samples with covariance ``cov`` (``(d, d)``, PSD; a zero matrix gives zeros)."""
+    """Zero-mean samples with covariance ``cov`` (``(d, d)``, PSD; a zero matrix gives zeros).
+
+    Raises :class:`~dbnslam.errors.InvalidArgument` for a ``cov`` that is not a square,
+    symmetric positive semi-definite matrix (a negative variance is refused, not clipped)."""
     cov = np.asarray(cov, dtype=float)
+    dim = cov.shape[0] if cov.ndim == 2 else (cov.shape[0] if cov.ndim == 1 else 1)
+    cov = checks.covariance(cov, dim, "cov", "sample_gaussian")
     w, V = np.linalg.eigh(0.5 * (cov + cov.T))
     root = V * np.sqrt(np.clip(w, 0.0, None))
     shape = (cov.shape[0],) if size is None else (size, cov.shape[0])

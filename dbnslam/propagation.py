@@ -14,6 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from . import checks
 from .errors import SpatialError
 from .spatial import RELATIONSHIPS, Relationship, wrap_angle
 
@@ -63,6 +64,7 @@ def _check_gaussian(rel: Relationship, mean, cov) -> tuple[np.ndarray, np.ndarra
         )
     if not (np.all(np.isfinite(mean)) and np.all(np.isfinite(cov))):
         raise SpatialError(f"{rel.name}: input mean or covariance is not finite")
+    checks.covariance(cov, n, "cov", rel.name)  # symmetric positive semi-definite
     return mean, cov
 
 

@@ -68,12 +68,15 @@ def wrap_angle(theta):
     """
     if isinstance(theta, float | int | np.floating):  # one angle: the filter's hot path
         t = float(theta)
+        if not math.isfinite(t):  # NaN and +-inf wrap to NaN, as in the array path
+            return np.float64(math.nan)
         if not -math.pi < t <= math.pi:
             t -= 2.0 * math.pi * math.ceil((t - math.pi) / (2.0 * math.pi))
             t = t - 2.0 * math.pi if t > math.pi else (t + 2.0 * math.pi if t <= -math.pi else t)
         return np.float64(t)
     theta = np.asarray(theta, dtype=float)
-    out = theta - 2.0 * np.pi * np.ceil((theta - np.pi) / (2.0 * np.pi))
+    with np.errstate(invalid="ignore"):  # +-inf gives NaN, like NaN itself
+        out = theta - 2.0 * np.pi * np.ceil((theta - np.pi) / (2.0 * np.pi))
     out = np.where(out > np.pi, out - 2.0 * np.pi, out)
     out = np.where(out <= -np.pi, out + 2.0 * np.pi, out)
     return np.where((theta > -np.pi) & (theta <= np.pi), theta, out)

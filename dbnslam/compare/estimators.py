@@ -14,8 +14,8 @@ from dataclasses import replace
 
 import numpy as np
 
+from .. import checks, graph
 from .. import ekf as ekf_
-from .. import graph
 from ..datasets import Dataset
 from ..errors import DbnslamError
 from ..estimates import Estimate, load_estimate
@@ -41,12 +41,7 @@ class CompareError(DbnslamError, ValueError):
 
 
 def check_dataset(data, where: str) -> Dataset:
-    if not isinstance(data, Dataset):
-        raise CompareError(
-            f"{where}: data must be a dbnslam Dataset (from datasets.load or datasets.simulate), "
-            f"not {type(data).__name__}"
-        )
-    return data
+    return checks.dataset(data, where)
 
 
 def run_builtin(

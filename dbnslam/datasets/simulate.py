@@ -196,6 +196,21 @@ def simulate(
     cfg = {**_COMMON, **geometry.defaults, **{k: v for k, v in options.items() if k in _COMMON}}
     sensor = models.sensor_model(cfg["sensor"])
     sigma = cfg["measurement_sigma"] or _default_sigma(sensor.kind)
+    for name, value, n in (
+        ("measurement_sigma", sigma, 2),
+        ("odometry_sigma", cfg["odometry_sigma"], 3),
+        ("prior_sigma", cfg["prior_sigma"], 3),
+    ):
+        try:
+            arr = np.asarray(value, dtype=float)
+        except (TypeError, ValueError):
+            raise DatasetError(f"simulate({world!r}): {name} must be {n} numbers") from None
+        if arr.shape != (n,) or not np.all(np.isfinite(arr)) or np.any(arr < 0):
+            raise DatasetError(
+                f"simulate({world!r}): {name} needs {n} entries, finite standard deviations "
+                f">= 0, "
+                f"got {np.asarray(value).tolist()}"
+            )
     R = np.diag(np.square(np.asarray(sigma, dtype=float)))
     Q = np.diag(np.square(np.asarray(cfg["odometry_sigma"], dtype=float)))
     P0 = np.diag(np.square(np.asarray(cfg["prior_sigma"], dtype=float)))

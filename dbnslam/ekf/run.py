@@ -8,14 +8,14 @@ from dataclasses import asdict, dataclass, field, replace
 
 import numpy as np
 
-from .. import models
+from .. import checks, models
 from ..datasets import UNKNOWN, Dataset
 from ..errors import EKFError
 from ..gaussian import JointGaussian, select_steps
 from ..progress import progress_bar
 from .association import ASSOCIATION_METHODS, AssociationRecord, associate
 from .result import EKFResult
-from .stages import COVARIANCE_FORMS, PROPAGATIONS, individual_d2, initialize, predict, update
+from .stages import COVARIANCE_FORMS, PROPAGATIONS, _initialize, _predict, _update, individual_d2
 from .state import ROBOT, EKFState
 
 __all__ = ["run"]
@@ -95,6 +95,7 @@ def run(
         naming the step and landmark when an innovation covariance is not positive definite,
         the state is no longer finite, or the dataset is inconsistent with the options.
     """
+    checks.dataset(data, "ekf.run")
     if association is None:
         association = "known" if data.known_association else "jcbb"
     for name, value, choices in (
@@ -117,18 +118,20 @@ def run(
     next_id = int(known_ids.max()) + 1 if association != "known" and len(known_ids) else 0
     bar = progress_bar(K + 1, f"EKF {data.name}", progress)
     started = time.perf_counter()
-    try:
-        for k in range(K + 1):
-            try:
-                next_id = _step(data, k, state, sensor, settings, record, next_id)
-            except EKFError as exc:
-                raise EKFError(f"step {k} (pose id {data.pose_ids[k]}): {exc}") from None
-            pose_mean[k], pose_cov[k] = state.mean[ROBOT], state.cov[ROBOT, ROBOT]
-            if k in keep:
-                joints[k] = _snapshot(state, k)
-            bar.update()
-    finally:
-        bar.close()
+    # overflow in a diverging run is caught by the finiteness checks, which name the step
+    with np.errstate(over="ignore", invalid="ignore"):
+        try:
+            for k in range(K + 1):
+                try:
+                    next_id = _step(data, k, state, sensor, settings, record, next_id)
+                except EKFError as exc:
+                    raise EKFError(f"step {k} (pose id {data.pose_ids[k]}): {exc}") from None
+                pose_mean[k], pose_cov[k] = state.mean[ROBOT], state.cov[ROBOT, ROBOT]
+                if k in keep:
+                    joints[k] = _snapshot(state, k)
+                bar.update()
+        finally:
+            bar.close()
     elapsed = time.perf_counter() - started
     return EKFResult(
         dataset=data.name,
@@ -150,7 +153,7 @@ def run(
 def _step(data, k, state, sensor, settings: _Settings, record: _Record, next_id: int) -> int:
     t0 = time.perf_counter()
     if k:
-        predict(state, data.odometry[k - 1], data.odometry_cov[k - 1], settings.propagation)
+        _predict(state, data.odometry[k - 1], data.odometry_cov[k - 1], settings.propagation)
     t1 = time.perf_counter()
     record.timing[k, 0] = t1 - t0
     rows = data.measurement_slice(k)
@@ -178,7 +181,7 @@ def _step(data, k, state, sensor, settings: _Settings, record: _Record, next_id:
             total, n = 0.0, 0
             for g in groups:
                 landmarks = [records[i].landmark for i in g]
-                out = update(state, sensor, z[g], R[g], landmarks, settings.covariance_form)
+                out = _update(state, sensor, z[g], R[g], landmarks, settings.covariance_form)
                 total, n = total + out.nis, n + out.dof
                 if settings.association == "known":  # individual compatibility, from S
                     for i, d2 in zip(g, individual_d2(out), strict=True):
@@ -192,7 +195,7 @@ def _step(data, k, state, sensor, settings: _Settings, record: _Record, next_id:
             if lm in seen:
                 raise EKFError(f"landmark {lm} is first seen twice in one step (inconsistent ids)")
             seen.add(lm)
-            initialize(state, sensor, z[i], R[i], lm, settings.propagation)
+            _initialize(state, sensor, z[i], R[i], lm, settings.propagation)
         if settings.association != "known":
             next_id += len(new)
         record.timing[k, 1:] = t2 - t1, t3 - t2, time.perf_counter() - t3

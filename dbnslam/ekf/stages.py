@@ -17,8 +17,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import linalg
 
-from .. import models, spatial
-from ..errors import EKFError, ModelError
+from .. import checks, models, spatial
+from ..errors import EKFError, InvalidArgument, InvalidType, ModelError
 from .state import ROBOT, EKFState
 
 __all__ = [
@@ -63,12 +63,23 @@ class Prediction:
 
 
 def predict(state: EKFState, u, Q, propagation: str = "first-order") -> Prediction:
-    """Prediction stage, eqs. (2.20)-(2.22): move the robot by odometry ``u`` with noise ``Q``.
+    """Prediction stage, eqs. (2.20)-(2.22): move the robot by odometry ``u`` ``(3,)``
+    ``[dx, dy, dtheta]`` (frame of the previous pose) with noise covariance ``Q`` ``(3, 3)``.
 
     Only the robot's rows and columns change: ``x_r <- x_r (+) u`` (2.21),
     ``P_rr <- F P_rr F^T + G Q G^T`` and ``P_rm <- F P_rm`` (2.22).  ``O(n)``.
+
+    Raises :class:`~dbnslam.errors.InvalidArgument` for a ``u`` or ``Q`` of the wrong shape
+    (for instance the vector ``np.diag(Q)``), not finite, or a ``Q`` that is not a covariance.
     """
     _check_propagation(propagation)
+    u = checks.vector(u, 3, "u", "predict")
+    Q = checks.covariance(Q, 3, "Q", "predict")
+    return _predict(state, u, Q, propagation)
+
+
+def _predict(state: EKFState, u, Q, propagation: str) -> Prediction:
+    """:func:`predict` without the argument checks (the run checked the dataset once)."""
     x, P = state.mean, state.cov
     x_r = x[ROBOT].copy()
     if propagation == "first-order":
@@ -126,13 +137,22 @@ def initialize(
     the same step.  That holds only when ``Sigma_xx = 0``; the correct block is
     ``G_x1 Sigma_xx G_x2^T``.  Adding same-step landmarks one after the other with the
     general rows above gives exactly that block.
+
+    ``z`` is ``(2,)`` in the sensor's components, ``R`` its ``(2, 2)`` covariance; a wrong shape
+    or a matrix that is not a covariance raises :class:`~dbnslam.errors.InvalidArgument`.
     """
     _check_propagation(propagation)
+    z = checks.vector(z, 2, "z", "initialize")
+    R = checks.covariance(R, 2, "R", "initialize")
+    return _initialize(state, sensor, z, R, landmark, propagation)
+
+
+def _initialize(state, sensor, z, R, landmark: int, propagation: str) -> Initialization:
+    """:func:`initialize` without the argument checks."""
     if landmark in state:
         raise EKFError(f"landmark {landmark} is in the state already")
     x, P = state.mean, state.cov
     x_r, P_rr = x[ROBOT].copy(), P[ROBOT, ROBOT]
-    z, R = np.asarray(z, dtype=float), np.asarray(R, dtype=float)
     try:
         if propagation == "first-order":
             m = sensor.inverse(x_r, z)  # (2.18)
@@ -232,8 +252,27 @@ def update(
     """
     if form not in COVARIANCE_FORMS:
         raise EKFError(f"unknown covariance form {form!r}; choose from {COVARIANCE_FORMS}")
-    z = np.asarray(z, dtype=float).reshape(-1, 2)
-    R = np.asarray(R, dtype=float).reshape(-1, 2, 2)
+    landmarks = list(landmarks)
+    try:
+        z = np.asarray(z, dtype=float)
+    except (TypeError, ValueError):
+        raise InvalidType("update: z must be (p, 2) numbers") from None
+    z = z.reshape(1, 2) if z.shape == (2,) else z
+    if z.ndim != 2 or z.shape != (len(landmarks), 2) or not np.all(np.isfinite(z)):
+        raise InvalidArgument(
+            f"update: z must be finite with shape ({len(landmarks)}, 2) for {len(landmarks)} "
+            f"landmarks, got shape {z.shape}"
+        )
+    R = checks.covariances(R, 2, "R", "update")
+    if len(R) != len(landmarks):
+        raise InvalidArgument(f"update: {len(R)} covariances R for {len(landmarks)} landmarks")
+    if missing := [j for j in landmarks if j not in state]:
+        raise EKFError(f"update: landmarks {missing[:5]} are not in the state; initialize them")
+    return _update(state, sensor, z, R, landmarks, form)
+
+
+def _update(state, sensor, z, R, landmarks, form: str) -> Update:
+    """:func:`update` without the argument checks."""
     try:
         z_hat, cols, H = measurement_jacobian(state, sensor, landmarks)
     except ModelError as exc:
@@ -245,6 +284,9 @@ def update(
     for i, R_i in enumerate(R):
         S[2 * i : 2 * i + 2, 2 * i : 2 * i + 2] += R_i
     S = 0.5 * (S + S.T)
+    if not (np.all(np.isfinite(nu)) and np.all(np.isfinite(S))):
+        what = "innovation" if not np.all(np.isfinite(nu)) else "innovation covariance"
+        raise EKFError(f"the {what} of landmarks {list(landmarks)} is not finite")
     try:
         L = np.linalg.cholesky(S)  # S = L L^T
     except np.linalg.LinAlgError:

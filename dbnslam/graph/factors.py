@@ -17,7 +17,7 @@ import gtsam
 import numpy as np
 from gtsam.symbol_shorthand import L, X
 
-from .. import models
+from .. import checks, models
 from ..errors import GraphError
 
 __all__ = [
@@ -32,8 +32,13 @@ __all__ = [
 
 
 def noise_model(cov, where: str) -> gtsam.noiseModel.Base:
-    """A Gaussian noise model of covariance ``cov``; singular diagonal ones become constraints."""
+    """A Gaussian noise model of covariance ``cov``; singular diagonal ones become constraints.
+
+    A ``cov`` that is not a symmetric positive semi-definite square matrix raises
+    :class:`~dbnslam.errors.InvalidArgument` (a negative variance is not turned into a hard
+    constraint)."""
     cov = np.asarray(cov, dtype=float)
+    cov = checks.covariance(cov, cov.shape[0] if cov.ndim else 1, "cov", f"noise_model({where})")
     w = np.linalg.eigvalsh(cov)
     if w[0] > 1e-12 * max(w[-1], 1e-300):
         return gtsam.noiseModel.Gaussian.Covariance(cov)

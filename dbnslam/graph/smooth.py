@@ -8,7 +8,7 @@ from collections.abc import Iterable
 import gtsam
 import numpy as np
 
-from .. import models
+from .. import checks, models
 from ..datasets import UNKNOWN, Dataset
 from ..errors import GraphError
 from ..gaussian import JointGaussian, select_steps
@@ -96,6 +96,7 @@ def smooth(
     GraphError
         naming the variable when the problem is under-determined.
     """
+    checks.dataset(data, "graph.smooth")
     if method not in METHODS:
         raise GraphError(f"unknown method {method!r}; choose from {METHODS}")
     if steps is not None:
