@@ -347,3 +347,55 @@ def test_a_minimal_csv_dataset_reads(tmp_path):
     path.write_text("# sensor: sonar\n" + "\n".join(CSV_OK) + "\n")
     with pytest.raises(DatasetError, match="'# sensor: sonar' is not one of"):
         datasets.load(path)
+
+
+# ------------------------------------------------------------------ strict number syntax
+
+
+@pytest.mark.parametrize(
+    ("field", "message"),
+    [
+        ("1_0", "field dx is '1_0', expected a number"),
+        ("１.0", "field dx is '１.0', expected a number"),  # full-width digit
+        ("0x10", "field dx is '0x10', expected a number"),
+        ("nan", "field dx is nan, expected a finite number"),
+        ("-Infinity", "field dx is -Infinity, expected a finite number"),
+    ],
+)
+def test_only_plain_numbers_are_numbers(tmp_path, field, message):
+    path = tmp_path / "x.g2o"
+    path.write_text(f"EDGE_SE2 0 1 {field} 0 0 1 0 0 1 0 1\n")
+    with pytest.raises(DatasetError, match=rf"x.g2o:1: EDGE_SE2: {message}"):
+        datasets.read_g2o(path)
+
+
+@pytest.mark.parametrize("big", [2**56, 2**63, 10**30])
+def test_ids_beyond_a_gtsam_key_are_refused_at_their_line(tmp_path, big):
+    path = tmp_path / "x.g2o"
+    path.write_text(f"EDGE_SE2 0 1 1 0 0 1 0 0 1 0 1\nEDGE_SE2_XY 1 {big} 1 1 1 0 1\n")
+    with pytest.raises(DatasetError, match=r"x.g2o:2: EDGE_SE2_XY: field l is \d+, above"):
+        datasets.read_g2o(path)
+
+
+def test_invalid_utf8_names_its_line_and_a_bom_is_accepted(tmp_path):
+    good = "EDGE_SE2 0 1 1 0 0 1 0 0 1 0 1\nEDGE_SE2_XY 1 9 1 1 1 0 1\n"
+    path = tmp_path / "bom.g2o"
+    path.write_bytes(b"\xef\xbb\xbf" + good.encode())
+    assert datasets.read_g2o(path).num_measurements == 1
+    bad = tmp_path / "bad.g2o"
+    bad.write_bytes(good.encode() + b"# caf\xe9\n")
+    with pytest.raises(DatasetError, match=r"bad.g2o:3: not UTF-8"):
+        datasets.read_g2o(bad)
+
+
+def test_a_g2o_vertex_no_edge_reaches_is_reported(tmp_path):
+    path = tmp_path / "x.g2o"
+    path.write_text(
+        "VERTEX_SE2 0 0 0 0\nVERTEX_SE2 1 1 0 0\nVERTEX_SE2 7 5 5 0\n"
+        "EDGE_SE2 0 1 1 0 0 1 0 0 1 0 1\n"
+    )
+    with pytest.raises(DatasetError, match=r"x.g2o:3: VERTEX_SE2: pose vertex 7 is reached by"):
+        datasets.read_g2o(path)
+    path.write_text("VERTEX_XY 5 1 1\nEDGE_SE2 0 1 1 0 0 1 0 0 1 0 1\n")
+    with pytest.raises(DatasetError, match=r"x.g2o:1: VERTEX_XY: landmark vertex 5 is sighted"):
+        datasets.read_g2o(path)

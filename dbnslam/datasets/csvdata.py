@@ -44,6 +44,7 @@ from ..models import SENSOR_KINDS
 from .csvtable import CsvTable
 from .schema import UNKNOWN, Dataset, GroundTruth
 from .textio import (
+    MAX_ID,
     atomic_write_text,
     check_covariances,
     matrix_to_upper_triangle,
@@ -95,8 +96,10 @@ def read_csv_dataset(path: str | os.PathLike, name: str | None = None) -> Datase
 
         def ident(c, lineno=lineno, row=row, where=where):
             value = table.integer(lineno, row, c)
-            if value < 0:
-                raise DatasetError(f"{where}: column {c} is {value}, expected an id >= 0")
+            if not 0 <= value <= MAX_ID:
+                raise DatasetError(
+                    f"{where}: column {c} is {value}, expected an id in 0..{MAX_ID} (GTSAM keys)"
+                )
             return value
 
         if kind in ("prior", "odometry"):

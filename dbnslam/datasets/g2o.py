@@ -89,7 +89,8 @@ def read_g2o(
         raise DatasetError(f"information must be one of {INFORMATION_KINDS}, got {information!r}")
     path = Path(path)
     vertices: dict[int, list[float]] = {}
-    landmark_vertices: set[int] = set()
+    landmark_vertices: dict[int, LineParser] = {}
+    vertex_lines: dict[int, LineParser] = {}
     edges, sightings, fixes = [], [], []
     for lineno, fields in records(path):
         tag = fields[0]
@@ -104,8 +105,9 @@ def read_g2o(
                 raise p.error(f"vertex id {vals[0]} is defined twice (duplicate id)")
             if tag == "VERTEX_SE2":
                 vertices[vals[0]] = vals[1:]
+                vertex_lines[vals[0]] = p
             else:
-                landmark_vertices.add(vals[0])
+                landmark_vertices[vals[0]] = p
         elif tag == "EDGE_SE2":
             edges.append((p, vals[0], vals[1], vals[2:5], _covariance(p, vals[5:], 3, information)))
         elif tag == "FIX":
@@ -147,6 +149,13 @@ def read_g2o(
         if fixed != poses[0]:
             raise p.error(f"only the first pose ({poses[0]}) can be fixed, not {fixed}")
 
+    for vid, p in vertex_lines.items():
+        if vid not in step_of:
+            raise p.error(f"pose vertex {vid} is reached by no EDGE_SE2 of the odometry chain")
+    sighted = {lm for _, _, _, lm, _, _ in sightings}
+    for vid, p in landmark_vertices.items():
+        if vid not in sighted:
+            raise p.error(f"landmark vertex {vid} is sighted by no edge")
     m_step, m_val, m_cov, m_lm = [], [], [], []
     seen: set[tuple[int, int]] = set()
     for p, tag, i, lm, z, cov in sightings:

@@ -35,6 +35,8 @@ __all__ = [
 PLAIN_FLOAT = re.compile(r"[+-]?(?:[0-9]+\.?[0-9]*|\.[0-9]+)(?:[eE][+-]?[0-9]+)?", re.ASCII)
 PLAIN_INT = re.compile(r"[+-]?[0-9]+", re.ASCII)
 INT64_MAX = 2**63 - 1
+#: The largest id a ``gtsam.Symbol`` key holds (56 bits of index beside the 8-bit character).
+MAX_ID = 2**56 - 1
 
 
 def parse_float(text: str) -> float | None:
@@ -54,13 +56,21 @@ def parse_int(text: str) -> int | None:
 
 
 def records(path: Path) -> Iterator[tuple[int, list[str]]]:
-    """``(line number, fields)`` of every non-blank, non-comment (``#``) line of ``path``."""
+    """``(line number, fields)`` of every non-blank, non-comment (``#``) line of ``path``.
+
+    The whole file is read and decoded first (UTF-8, a byte-order mark at the start allowed),
+    so a decoding error names its line before any record is parsed."""
     try:
-        text = Path(path).read_text(encoding="utf-8")
+        raw = Path(path).read_bytes()
     except FileNotFoundError:
         raise DatasetError(f"{path}: no such file") from None
-    except (OSError, UnicodeDecodeError) as exc:
+    except OSError as exc:
         raise DatasetError(f"{path}: cannot be read ({exc})") from None
+    try:
+        text = raw.decode("utf-8-sig")
+    except UnicodeDecodeError as exc:
+        line = raw[: exc.start].count(b"\n") + 1
+        raise DatasetError(f"{path}:{line}: not UTF-8 text ({exc.reason})") from None
     for lineno, line in enumerate(text.splitlines(), start=1):
         fields = line.split()
         if fields and not fields[0].startswith("#"):
@@ -90,15 +100,24 @@ class LineParser:
         """Fields in layout order: ``"int"`` ones as ids, ``"float"`` ones as finite floats."""
         out = []
         for text, (name, kind) in zip(self.fields, self.layout, strict=True):
-            try:
-                value = int(text) if kind == "int" else float(text)
-            except ValueError:
-                expected = "an integer id" if kind == "int" else "a number"
-                raise self.error(f"field {name} is {text!r}, expected {expected}") from None
-            if kind == "float" and not np.isfinite(value):
-                raise self.error(f"field {name} is {text}, expected a finite number")
-            if kind == "int" and value < 0:
-                raise self.error(f"field {name} is {value}, expected a non-negative id")
+            if kind == "int":
+                if not PLAIN_INT.fullmatch(text):
+                    raise self.error(f"field {name} is {text!r}, expected an integer id")
+                value = int(text)
+                if value < 0:
+                    raise self.error(f"field {name} is {value}, expected a non-negative id")
+                if value > MAX_ID:
+                    raise self.error(
+                        f"field {name} is {text}, above the largest id a GTSAM key holds ({MAX_ID})"
+                    )
+            else:
+                if not PLAIN_FLOAT.fullmatch(text):
+                    if text.lower().lstrip("+-") in ("inf", "infinity", "nan"):
+                        raise self.error(f"field {name} is {text}, expected a finite number")
+                    raise self.error(f"field {name} is {text!r}, expected a number")
+                value = float(text)
+                if not np.isfinite(value):
+                    raise self.error(f"field {name} is {text}, expected a finite number")
             out.append(value)
         return out
 
