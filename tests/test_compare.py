@@ -2,10 +2,13 @@
 
 from __future__ import annotations
 
+import copy
+import pickle
 from concurrent.futures import ThreadPoolExecutor
 
 import matplotlib
 import numpy as np
+import pandas as pd
 import pytest
 
 matplotlib.use("Agg")
@@ -175,3 +178,38 @@ def test_cli_compare_errors_are_one_line(tmp_path, capsys):
     assert len(err) == 3 and all(line.startswith("dbnslam: error: ") for line in err)
     assert "--runs needs a simulated world" in err[1]
     assert not (tmp_path / "r").exists()
+
+
+# ------------------------------------------------------------------- keeping comparisons
+
+
+@pytest.mark.parametrize("known", [True, False])
+def test_a_saved_comparison_loads_with_the_same_tables(tmp_path, known):
+    data = (
+        datasets.load("loop")
+        if known
+        else datasets.simulate("loop", known_association=False, measurement_sigma=(0.05, 0.05))
+    )
+    cmp = compare.compare(data, ("ekf", "isam2", "batch"), ekf_options={"gate": 0.999})
+    out = cmp.save(tmp_path / "kept")
+    back = compare.Comparison.load(out)
+    pd.testing.assert_frame_equal(back.summary, cmp.summary)
+    pd.testing.assert_frame_equal(back.per_step, cmp.per_step)
+    pd.testing.assert_frame_equal(back.landmarks, cmp.landmarks)
+    assert back.references == cmp.references and back.reference == cmp.reference
+    assert (back.association is None) == known
+    assert set(back.figures(["trajectories", "nees"])) == {"trajectories", "nees"}
+    with pytest.raises(compare.CompareError, match="not a saved comparison"):
+        compare.Comparison.load(tmp_path)
+
+
+def test_results_and_comparisons_pickle_and_deep_copy(loop_cmp):
+    for obj in (loop_cmp, loop_cmp.data, *loop_cmp.results.values(), *loop_cmp.estimates.values()):
+        back = pickle.loads(pickle.dumps(obj))
+        assert type(back) is type(obj)
+        copy.deepcopy(obj)
+    back = pickle.loads(pickle.dumps(loop_cmp))
+    pd.testing.assert_frame_equal(back.summary, loop_cmp.summary)
+    assert back.results["batch"].gtsam == {}  # GTSAM objects are left out
+    assert np.array_equal(back.results["batch"].final.cov, loop_cmp.results["batch"].final.cov)
+    assert np.array_equal(back.data.landmark_ids, loop_cmp.data.landmark_ids)

@@ -11,9 +11,12 @@ the reference smoother of its kind (see :data:`~dbnslam.compare.estimators.REFER
 
 from __future__ import annotations
 
+import json
+import os
 import time
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 import pandas as pd
@@ -77,6 +80,58 @@ class Comparison:
     results: dict = field(default_factory=dict)
     seconds: dict = field(default_factory=dict)
 
+    def save(self, path: str | os.PathLike) -> Path:
+        """Keep this comparison in the folder ``path`` (written like a report: atomically,
+        never over a folder the toolkit did not write): the dataset in the CSV dataset format,
+        each estimate as NPZ, the tables as CSV and ``comparison.json``.  The native result
+        objects (``results``) are not kept; :meth:`load` rebuilds everything else."""
+        from ..datasets import write_csv_dataset
+        from ..estimates import write_estimate_npz
+        from ..outputs import write_folder
+
+        def fill(tmp: Path) -> None:
+            write_csv_dataset(self.data, tmp / "dataset.csv")
+            files = {}
+            for i, (name, est) in enumerate(self.estimates.items()):
+                files[name] = f"estimate_{i:02d}.npz"
+                write_estimate_npz(est, tmp / files[name])
+            self.summary.to_csv(tmp / "summary.csv")
+            self.per_step.to_csv(tmp / "per_step.csv", index=False)
+            self.landmarks.to_csv(tmp / "landmarks.csv", index=False)
+            meta = {
+                "estimates": files,
+                "references": self.references,
+                "association": None if self.association is None else self.association.tolist(),
+                "seconds": {k: (None if np.isnan(v) else v) for k, v in self.seconds.items()},
+            }
+            (tmp / "comparison.json").write_text(json.dumps(meta, indent=1), encoding="utf-8")
+
+        return write_folder(path, fill, "comparison")
+
+    @classmethod
+    def load(cls, path: str | os.PathLike) -> Comparison:
+        """A comparison kept by :meth:`save`, with the same tables (``results`` is empty)."""
+        from ..datasets import read_csv_dataset
+        from ..estimates import read_estimate_npz
+        from ..outputs import MANIFEST
+
+        folder = Path(path)
+        try:
+            manifest = json.loads((folder / MANIFEST).read_text(encoding="utf-8"))
+            meta = json.loads((folder / "comparison.json").read_text(encoding="utf-8"))
+        except (OSError, ValueError) as exc:
+            raise CompareError(f"{folder}: not a saved comparison ({exc})") from None
+        if manifest.get("kind") != "comparison":
+            raise CompareError(f"{folder}: a dbnslam {manifest.get('kind')}, not a comparison")
+        data = read_csv_dataset(folder / "dataset.csv")
+        estimates = {
+            name: read_estimate_npz(folder / file, name=name, strict=False)
+            for name, file in meta["estimates"].items()
+        }
+        association = None if meta["association"] is None else np.array(meta["association"])
+        seconds = {k: (np.nan if v is None else v) for k, v in meta["seconds"].items()}
+        return _tabulate(data, estimates, meta["references"], association, {}, seconds)
+
     def figures(self, names=None) -> dict:
         """The report's figures, ``{name: matplotlib Figure}`` (see :mod:`.figures`); ``names``
         picks some of ``trajectories``, ``nees``, ``covariances``, ``information``, ``fill_in``."""
@@ -118,10 +173,9 @@ def compare(
     check_dataset(data, "compare")
     estimators, external = check_names(estimators, external, "compare")
     estimates: dict[str, Estimate] = {}
-    steps: dict[str, np.ndarray] = {}
     for name, spec in external.items():  # outside estimates first: fail before a long run
         est = external_estimate(name, spec, data)
-        steps[name] = align(est, data)
+        align(est, data)
         estimates[name] = est
     ordered = {}
     results, seconds = {}, {}
@@ -148,15 +202,20 @@ def compare(
             initial_from=filt,
         )
         seconds[name] = time.perf_counter() - t0
-    for est in ordered.values():
-        steps[est.name] = align(est, data)
     builtin = set(ordered)
     ordered = {e: ordered[e] for e in estimators}
     estimates = {**ordered, **estimates}
-    steps = {name: steps[name] for name in estimates}
     for name, est in estimates.items():
         seconds.setdefault(name, est.runtime_s)
-    refs = reference_names(estimates, builtin)
+    return _tabulate(
+        data, estimates, reference_names(estimates, builtin), association, results, seconds
+    )
+
+
+def _tabulate(data, estimates, refs, association, results, seconds) -> Comparison:
+    """The comparison's tables from its estimates: the same code for a fresh comparison and
+    for one read back by :meth:`Comparison.load`."""
+    steps = {name: align(est, data) for name, est in estimates.items()}
     if data.truth is not None:
         reference = "truth"
     elif refs["smoothed"] is not None:

@@ -260,6 +260,18 @@ class Dataset:
             fail(f"truth.association has {len(assoc)} entries for {M} measurements")
         object.__setattr__(self, "truth", GroundTruth(poses, lm_ids, lms, assoc))
 
+    def __getstate__(self) -> dict:
+        state = dict(self.__dict__)
+        state["metadata"] = dict(self.metadata)  # a mappingproxy does not pickle
+        state.pop("landmark_ids", None)  # cached views, rebuilt on demand
+        state.pop("_bounds", None)
+        return state
+
+    def __setstate__(self, state: dict) -> None:
+        for key, value in state.items():
+            object.__setattr__(self, key, value)
+        object.__setattr__(self, "metadata", MappingProxyType(dict(state["metadata"])))
+
     # ------------------------------------------------------------------ sizes and views
 
     @property

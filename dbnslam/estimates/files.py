@@ -128,10 +128,14 @@ def _jsonable(value):
 
 
 def read_estimate_npz(
-    path: str | os.PathLike, name: str | None = None, distribution: str | None = None
+    path: str | os.PathLike,
+    name: str | None = None,
+    distribution: str | None = None,
+    strict: bool = True,
 ) -> Estimate:
     """Read an NPZ estimate (see the module docstring); ``name`` / ``distribution`` override
-    the file's metadata."""
+    the file's metadata.  ``strict=False`` also accepts pose covariances that are all NaN ("not
+    computed", as an in-memory estimate may hold them; a saved comparison does)."""
     path = Path(path)
     try:
         with np.load(path, allow_pickle=False) as npz:
@@ -140,6 +144,8 @@ def read_estimate_npz(
         raise EstimateError(f"{path}: no such file") from None
     except (OSError, ValueError, zipfile.BadZipFile, EOFError) as exc:
         raise EstimateError(f"{path}: not a readable NPZ file ({exc})") from None
+    if strict:
+        _no_nan(path, "pose_cov", arrays.get("pose_cov", np.zeros(0)))
     joint_keys = {k for k in arrays if _JOINT_KEY.fullmatch(k)}
     if unknown := sorted(set(arrays) - set(NPZ_KEYS) - joint_keys):
         raise EstimateError(
@@ -159,7 +165,9 @@ def read_estimate_npz(
             distribution=distribution,
             pose_ids=arrays["pose_ids"],
             pose_mean=arrays["pose_mean"],
-            pose_cov=_no_nan(path, "pose_cov", arrays["pose_cov"]),
+            pose_cov=_no_nan(path, "pose_cov", arrays["pose_cov"])
+            if strict
+            else arrays["pose_cov"],
             landmark_ids=arrays["landmark_ids"],
             landmark_mean=arrays["landmark_mean"],
             landmark_cov=arrays["landmark_cov"],

@@ -45,7 +45,8 @@ class SmootherResult:
         ``(K + 1,)`` wall time of each step's update (incremental methods), else ``None``.
     gtsam
         The GTSAM objects: ``graph``, ``values`` (the estimate), and ``marginals`` or
-        ``isam2`` / ``smoother``, for users who want to go further.
+        ``isam2`` / ``smoother``, for users who want to go further (not kept by pickling or
+        ``copy.deepcopy``).
     """
 
     dataset: str
@@ -66,6 +67,17 @@ class SmootherResult:
     marginal_seconds: float = 0.0
     step_seconds: np.ndarray | None = None
     gtsam: dict[str, Any] = field(default_factory=dict)
+
+    def __getstate__(self) -> dict:
+        """Pickling and copying keep every array and leave out the GTSAM objects (a factor
+        graph with Python callbacks does not serialize): ``gtsam`` is empty in the copy."""
+        state = dict(self.__dict__)
+        state["gtsam"] = {}
+        return state
+
+    def __setstate__(self, state: dict) -> None:
+        for key, value in state.items():
+            object.__setattr__(self, key, value)
 
     def to_frame(self, filtered: bool = False) -> pd.DataFrame:
         """One row per step: pose mean, standard deviations, correlations (smoothed by default,
