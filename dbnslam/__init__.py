@@ -6,19 +6,20 @@
 
 from __future__ import annotations
 
+import importlib
 from importlib.metadata import PackageNotFoundError, version
 
-from . import compare, datasets, ekf, estimates, graph, models, propagation, spatial
 from .errors import (
     DatasetError,
     DbnslamError,
     EKFError,
     EstimateError,
     GraphError,
+    InvalidArgument,
+    InvalidType,
     ModelError,
     SpatialError,
 )
-from .estimates import Estimate, load_estimate
 
 try:
     __version__ = version("dbnslam")
@@ -32,6 +33,8 @@ __all__ = [
     "Estimate",
     "EstimateError",
     "GraphError",
+    "InvalidArgument",
+    "InvalidType",
     "ModelError",
     "SpatialError",
     "__version__",
@@ -45,3 +48,31 @@ __all__ = [
     "propagation",
     "spatial",
 ]
+
+_SUBMODULES = {
+    "checks",
+    "compare",
+    "datasets",
+    "ekf",
+    "estimates",
+    "graph",
+    "models",
+    "outputs",
+    "propagation",
+    "spatial",
+}
+_FROM = {"Estimate": "estimates", "load_estimate": "estimates"}
+
+
+def __getattr__(name: str):
+    """The subpackages are imported on first use (``ds.ekf``, ``from dbnslam import graph``):
+    ``import dbnslam`` stays quick, and the command line starts under its own Ctrl-C handling."""
+    if name in _SUBMODULES:
+        return importlib.import_module(f".{name}", __name__)
+    if name in _FROM:
+        return getattr(importlib.import_module(f".{_FROM[name]}", __name__), name)
+    raise AttributeError(f"module 'dbnslam' has no attribute {name!r}")
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | _SUBMODULES | set(_FROM))

@@ -11,18 +11,21 @@ import signal
 import sys
 from pathlib import Path
 
-import pandas as pd
-
-from . import __version__, datasets
-from .compare.estimators import ESTIMATORS
 from .errors import DbnslamError
 from .outputs import check_target, write_folder
+
+# The heavy modules (numpy, pandas, gtsam, matplotlib) are imported inside the commands, so that
+# a Ctrl-C during start-up is handled like one at any other moment: one line, exit code 130.
 
 DEFAULT_DATASET = "loop"
 DEFAULT_ESTIMATORS = ("ekf", "isam2", "batch")
 
 
-def _datasets_table() -> pd.DataFrame:
+def _datasets_table():
+    import pandas as pd
+
+    from . import datasets
+
     rows = []
     for name in datasets.available():
         row = datasets.load(name).summary()
@@ -34,6 +37,8 @@ def _datasets_table() -> pd.DataFrame:
 
 def cmd_datasets(args: argparse.Namespace) -> int:
     """Print the named datasets with their sizes."""
+    import pandas as pd
+
     with pd.option_context(
         "display.width", 200, "display.max_colwidth", 70, "display.max_columns", 20
     ):
@@ -58,6 +63,8 @@ def _parse_estimate(text: str) -> tuple[str, str]:
 
 
 def _load_data(args: argparse.Namespace):
+    from . import datasets
+
     world = args.dataset.removeprefix("sim-")
     simulated = world in datasets.WORLDS
     if args.seed < 0:
@@ -72,6 +79,8 @@ def cmd_compare(args: argparse.Namespace) -> int:
     import matplotlib
 
     matplotlib.use("Agg")  # files only; never a window
+    import pandas as pd
+
     from . import compare
 
     if args.runs < 0:
@@ -135,6 +144,7 @@ def cmd_dbn(args: argparse.Namespace) -> int:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    from . import datasets
     from .compare import structure
 
     check_target(args.out)
@@ -162,6 +172,9 @@ def cmd_dbn(args: argparse.Namespace) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
+    from . import __version__
+    from .compare.estimators import ESTIMATORS
+
     parser = _Parser(
         prog="dbnslam",
         description="EKF-SLAM (Wang 2004, sec. 2.2) beside a GTSAM smoother of the same DBN.",

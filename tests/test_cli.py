@@ -55,3 +55,20 @@ def test_installed_console_script_runs():
     cmd = [exe, "--version"] if exe else [sys.executable, "-m", "dbnslam", "--version"]
     out = subprocess.run(cmd, capture_output=True, text=True, check=True)
     assert out.stdout.startswith("dbnslam ")
+
+
+def test_ctrl_c_during_start_up_is_one_line_and_exit_130():
+    import signal
+    import time
+
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "dbnslam", "compare", "--dataset", "esde", "--no-progress"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    time.sleep(0.8)  # inside the imports of numpy, gtsam and matplotlib (about 2 s)
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130
+    assert err.strip() == "dbnslam: interrupted"

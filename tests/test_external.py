@@ -82,7 +82,7 @@ def test_an_external_estimate_under_a_builtin_name_is_refused(loop):
         compare.compare(loop, (), external={})
     with pytest.raises(compare.CompareError, match="returned dict, expected a dbnslam Estimate"):
         compare.compare(loop, (), external={"x": lambda data: {}})
-    with pytest.raises(compare.CompareError, match="data must be a dbnslam Dataset"):
+    with pytest.raises(TypeError, match="data must be a dbnslam Dataset"):
         compare.compare("loop")
 
 
@@ -256,7 +256,11 @@ def test_cli_bad_estimate_arguments_are_one_line(tmp_path, capsys):
 
 
 def test_cli_choices_are_the_librarys():
-    assert cli.ESTIMATORS is compare.ESTIMATORS
+    parser = cli.build_parser()
+    sub = next(a for a in parser._actions if a.dest == "command").choices
+    for command, dest in (("compare", "estimators"), ("estimate", "estimator")):
+        action = next(a for a in sub[command]._actions if a.dest == dest)
+        assert tuple(action.choices) == compare.ESTIMATORS
 
 
 # ------------------------------------------------------------------- the worked example
