@@ -66,9 +66,21 @@ def test_ctrl_c_during_start_up_is_one_line_and_exit_130():
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
+        # a shell's background job ignores SIGINT and children inherit that: restore it
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
     )
     time.sleep(0.8)  # inside the imports of numpy, gtsam and matplotlib (about 2 s)
     proc.send_signal(signal.SIGINT)
     _, err = proc.communicate(timeout=60)
     assert proc.returncode == 130
     assert err.strip() == "dbnslam: interrupted"
+
+
+def test_cli_bad_numbers_are_one_line(tmp_path, capsys):
+    assert cli.main(["compare", "--seed", "-1", "--out", str(tmp_path / "r")]) == 1
+    assert cli.main(["compare", "--runs", "-2", "--out", str(tmp_path / "r")]) == 1
+    assert cli.main(["dbn", "--steps", "0", "--out", str(tmp_path / "d")]) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 3 and all(line.startswith("dbnslam: error: ") for line in err)
+    assert "--seed must be >= 0" in err[0] and "--runs must be >= 0" in err[1]
+    assert sorted(p.name for p in tmp_path.iterdir()) == []
