@@ -9,10 +9,11 @@ Runs, in one process and one after the other:
    measurement, covariance by first-order propagation), so that GTSAM's native
    ``BearingRangeFactor2D`` stands in: same sparsity, same settings and step loop, C++
    evaluation.  Ratio exact / native (goal: at most 2).
-2. Batch Levenberg-Marquardt from the EKF's estimate: the toolkit's (``graph.levenberg_marquardt``
-   on the exact graph) against ``gtsam.LevenbergMarquardtOptimizer`` on the native stand-in
-   graph, same start, same default parameters.  Ratio (goal: at most 2), and GTSAM's own
-   optimizer on the exact graph with the final errors of all three.
+2. Batch Levenberg-Marquardt from the EKF's estimate: the toolkit's (what
+   ``smooth(method="batch")`` runs: ``graph.levenberg_marquardt`` with the sightings evaluated
+   all at once) on the exact graph against ``gtsam.LevenbergMarquardtOptimizer`` on the
+   native stand-in graph, same start, same default parameters.  Ratio (goal: at most 2), and
+   GTSAM's own optimizer on the exact graph with the final errors of all three.
 3. Fixed-lag smoothing (lag 50) over the whole run.
 4. ``compare`` end to end as the command runs it (load, EKF, iSAM2, batch with marginals,
    tables, figures and report files), with the split (goal: at most 25 s).
@@ -35,6 +36,7 @@ import numpy as np
 matplotlib.use("Agg")
 
 from dbnslam import compare, datasets, ekf, graph  # noqa: E402
+from dbnslam.graph.batch import solve_batch  # noqa: E402
 
 
 def as_range_bearing(data: datasets.Dataset) -> datasets.Dataset:
@@ -80,7 +82,10 @@ def batch(data, skip_gtsam: bool) -> None:
     init = (filt.pose_mean, dict(zip(filt.landmark_ids.tolist(), filt.landmark_mean, strict=True)))
     exact_graph, start = graph.build(data, initial=init)
     native_graph, native_start = graph.build(as_range_bearing(data), initial=init)
-    ours, t_ours = timed(lambda: graph.levenberg_marquardt(exact_graph, start))
+    landmarks = graph.measurement_landmarks(data)
+    ours, t_ours = timed(
+        lambda: solve_batch(data, landmarks, exact_graph, start, graph.BatchParams())
+    )
     params = gtsam.LevenbergMarquardtParams()
 
     def native_lm():

@@ -333,3 +333,42 @@ def test_batch_with_batched_sightings_reaches_gtsams_optimum_on_victoria_park_1k
     assert batch.iterations == iterations
     assert batch.error == pytest.approx(graph_.error(theirs), rel=1e-9)
     assert _max_difference(batch.gtsam["values"], theirs) < 1e-6
+
+
+def test_smoother_options_are_typed_and_checked_once():
+    import importlib
+
+    from dbnslam.errors import InvalidArgument
+
+    data = datasets.load("dissertation")
+    a = graph.smooth(data, "fixed-lag", lag=5)
+    b = graph.smooth(data, "fixed-lag", params=graph.FixedLagParams(lag=5))
+    assert np.array_equal(a.filter_cov, b.filter_cov)
+    for bad, message in (
+        (lambda: graph.FixedLagParams(lag=-1), "lag must be a positive number"),
+        (lambda: graph.ISAM2Params(relinearize_skip=0), "relinearize_skip must be a positive"),
+        (lambda: graph.BatchParams(max_iterations=2.5), "max_iterations must be a positive int"),
+        (lambda: graph.smooth(data, "batch", params=graph.ISAM2Params()), "must be a BatchParams"),
+        (
+            lambda: graph.smooth(data, "isam2", params=graph.ISAM2Params(), relinearize_skip=3),
+            "either params or the keyword options",
+        ),
+    ):
+        with pytest.raises(InvalidArgument, match=message):
+            bad()
+    module = importlib.import_module("dbnslam.graph.smooth")
+    calls = []
+    original = module.measurement_landmarks
+
+    def counted(*args, **kwargs):
+        calls.append(1)
+        return original(*args, **kwargs)
+
+    module.measurement_landmarks = counted
+    try:
+        for method in ("batch", "isam2", "fixed-lag"):
+            calls.clear()
+            graph.smooth(data, method, steps=2)
+            assert len(calls) == 1, method
+    finally:
+        module.measurement_landmarks = original

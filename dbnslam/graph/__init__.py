@@ -13,11 +13,15 @@ from .factors import L, X, noise_model, relative_position_factor, sighting_facto
 from .frames import global_to_tangent, tangent_to_global
 from .information import information_pattern
 from .levenberg import LMResult, levenberg_marquardt
+from .params import BatchParams, FixedLagParams, ISAM2Params
 from .result import SmootherResult
 from .smooth import METHODS, smooth
 
 __all__ = [
     "METHODS",
+    "BatchParams",
+    "FixedLagParams",
+    "ISAM2Params",
     "GraphError",
     "L",
     "LMResult",

@@ -131,6 +131,12 @@ def build(data: Dataset, steps: int | None = None, initial=None, association=Non
     if steps is not None:
         m = data.measurement_slice(steps).stop if steps < data.num_steps else data.num_measurements
         data, landmarks = data.prefix(steps), landmarks[:m]
+    return graph_and_values(data, landmarks, initial)
+
+
+def graph_and_values(data: Dataset, landmarks: np.ndarray, initial=None):
+    """:func:`build` for landmark ids already resolved (``(M,)``, see
+    :func:`measurement_landmarks`): the factor graph and its initial values."""
     graph = gtsam.NonlinearFactorGraph()
     for k in range(data.num_poses):
         for f in step_factors(data, k, landmarks):

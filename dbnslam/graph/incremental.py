@@ -1,0 +1,233 @@
+"""Incremental smoothing: one GTSAM update per step, over a small solver adapter.
+
+The step loop (:func:`smooth_incremental`) is the same for every incremental solver: add the
+step's factors and its new variables (initialized from the current estimate), update, read the
+filtering estimate and marginal of ``x_k``.  What differs is in the adapters:
+
+* :class:`ISAM2Solver`: ``gtsam.ISAM2``; keeps joints along the way; the final marginals come
+  from ``gtsam.Marginals`` of the whole graph.
+* :class:`FixedLagSolver`: ``gtsam.IncrementalFixedLagSmoother``; every landmark is re-stamped
+  at every step, so only poses older than the window leave it (their estimate as they left is
+  kept); the final marginals come from the smoother.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import gtsam
+import numpy as np
+
+from .. import models
+from ..datasets import UNKNOWN, Dataset
+from ..gaussian import JointGaussian
+from ..progress import progress_bar
+from ..spatial import compound
+from .build import check_determined, initial_values, step_factors
+from .factors import L, X
+from .frames import tangent_to_global
+from .marginal_tables import joint, marginal_tables, pose_vector
+from .params import FixedLagParams, ISAM2Params
+from .result import SmootherResult
+
+__all__ = ["FixedLagSolver", "ISAM2Solver", "smooth_incremental"]
+
+
+@dataclass(frozen=True)
+class Smoothed:
+    """What a solver's :meth:`finish` reads out at the end of the run."""
+
+    pose_mean: np.ndarray
+    pose_cov: np.ndarray
+    landmark_ids: np.ndarray
+    landmark_mean: np.ndarray
+    landmark_cov: np.ndarray
+    final: JointGaussian
+    error: float | None
+    marginal_seconds: float
+    objects: dict
+
+
+class ISAM2Solver:
+    """``gtsam.ISAM2`` with :class:`~.params.ISAM2Params`."""
+
+    method = "isam2"
+    keeps_joints = True
+
+    def __init__(self, params: ISAM2Params):
+        self.solver = gtsam.ISAM2(params.gtsam())
+        self.isam2 = self.solver
+
+    def update(self, k: int, graph, values, stamps: dict, seen: list[int]) -> None:
+        self.solver.update(graph, values)
+
+    def pose_leaving(self, k: int) -> int | None:
+        return None
+
+    def finish(self, data: Dataset, full_graph, seen, pose_marginals: bool, left) -> Smoothed:
+        estimate = self.solver.calculateEstimate()
+        t0 = time.perf_counter()
+        check_determined(full_graph, estimate)
+        marginals = gtsam.Marginals(full_graph, estimate)
+        poses, pose_cov, lm_mean, lm_cov = marginal_tables(
+            data.num_poses, marginals, estimate, seen, pose_marginals
+        )
+        K = data.num_steps
+        final = joint(marginals, K, poses[K], seen, estimate.atPoint2)
+        objects = {"graph": full_graph, "values": estimate, "isam2": self.solver}
+        objects["marginals"] = marginals
+        return Smoothed(
+            poses,
+            pose_cov,
+            np.array(seen, dtype=int),
+            lm_mean,
+            lm_cov,
+            final,
+            full_graph.error(estimate),
+            time.perf_counter() - t0,
+            objects,
+        )
+
+
+class FixedLagSolver:
+    """``gtsam.IncrementalFixedLagSmoother`` with :class:`~.params.FixedLagParams`."""
+
+    method = "fixed-lag"
+    keeps_joints = False
+
+    def __init__(self, params: FixedLagParams):
+        self.lag = float(params.lag)
+        self.solver = gtsam.IncrementalFixedLagSmoother(self.lag, params.gtsam())
+        self.isam2 = self.solver.getISAM2()
+
+    def update(self, k: int, graph, values, stamps: dict, seen: list[int]) -> None:
+        # re-stamp every landmark: the map stays, only poses leave the window
+        stamps.update({L(j): float(k) for j in seen})
+        self.solver.update(graph, values, stamps)
+
+    def pose_leaving(self, k: int) -> int | None:
+        """The pose that leaves the window at step ``k`` (its estimate is read now)."""
+        old = k - self.lag
+        return int(old) if old >= 0 and float(old).is_integer() else None
+
+    def finish(self, data: Dataset, full_graph, seen, pose_marginals: bool, left) -> Smoothed:
+        estimate = self.solver.calculateEstimate()
+        t0 = time.perf_counter()
+        poses = left.copy()
+        pose_cov = np.full((data.num_poses, 3, 3), np.nan)
+        for k in range(data.num_poses):
+            if estimate.exists(X(k)):
+                poses[k] = pose_vector(estimate.atPose2(X(k)))
+                if pose_marginals:
+                    cov = self.solver.marginalCovariance(X(k))
+                    pose_cov[k] = tangent_to_global(cov, [poses[k, 2]])
+        kept = [j for j in seen if estimate.exists(L(j))]
+        lm_mean = np.array([estimate.atPoint2(L(j)) for j in kept]).reshape(-1, 2)
+        lm_cov = np.array([self.solver.marginalCovariance(L(j)) for j in kept]).reshape(-1, 2, 2)
+        K = data.num_steps
+        final = joint(self.isam2, K, poses[K], kept, estimate.atPoint2)
+        objects = {"graph": self.solver.getFactors(), "values": estimate}
+        objects["smoother"] = self.solver
+        return Smoothed(
+            poses,
+            pose_cov,
+            np.array(kept, dtype=int),
+            lm_mean,
+            lm_cov,
+            final,
+            None,
+            time.perf_counter() - t0,
+            objects,
+        )
+
+
+def smooth_incremental(
+    data: Dataset,
+    solver: ISAM2Solver | FixedLagSolver,
+    landmarks: np.ndarray,
+    initial,
+    keep: set[int],
+    pose_marginals: bool,
+    progress: bool | None,
+) -> SmootherResult:
+    """One ``solver`` update per step; the filtering estimate and marginal of ``x_k`` after
+    each, the joints at the steps in ``keep`` (solvers that keep them), then the smoothed
+    estimates and marginals at the end."""
+    given = initial is not None
+    poses0, lms0 = initial_values(data, landmarks, initial) if given else (None, None)
+    sensor = models.sensor_model(data.sensor)
+    K = data.num_steps
+    # Keep a Python wrapper of iSAM2's linearization point alive: pybind11 then hands that
+    # same object to every CustomFactor callback instead of copying the whole Values per call
+    # (which made each relinearization O(number of variables)).
+    anchor = solver.isam2.getLinearizationPoint()  # noqa: F841 - held for its side effect
+    full_graph = gtsam.NonlinearFactorGraph()
+    filt_mean, filt_cov = np.empty((K + 1, 3)), np.empty((K + 1, 3, 3))
+    step_seconds = np.zeros(K + 1)
+    left = np.full((K + 1, 3), np.nan)
+    joints: dict[int, JointGaussian] = {}
+    seen: list[int] = []  # landmarks in order of first sighting
+    in_map: set[int] = set()
+    bar = progress_bar(data.num_poses, f"{solver.method} {data.name}", progress)
+    try:
+        for k in range(K + 1):
+            new_graph, new_values, stamps = gtsam.NonlinearFactorGraph(), gtsam.Values(), {}
+            for f in step_factors(data, k, landmarks):
+                new_graph.add(f)
+                full_graph.add(f)
+            # new variables start from the current estimate (previous pose (+) odometry, and
+            # the landmark from that pose), not from whole-run dead reckoning, which drifts
+            if given:
+                guess = poses0[k]
+            else:
+                guess = (
+                    data.prior_mean if k == 0 else compound(filt_mean[k - 1], data.odometry[k - 1])
+                )
+            new_values.insert(X(k), gtsam.Pose2(*guess))
+            stamps[X(k)] = float(k)
+            rows = data.measurement_slice(k)
+            for i in range(rows.start, rows.stop):
+                j = int(landmarks[i])
+                if j == UNKNOWN or j in in_map:
+                    continue
+                seen.append(j)
+                in_map.add(j)
+                m = lms0[j] if given else sensor.inverse(guess, data.measurement_value[i])
+                new_values.insert(L(j), np.asarray(m, dtype=float))
+            t_step = time.perf_counter()
+            solver.update(k, new_graph, new_values, stamps, seen)
+            if (old := solver.pose_leaving(k)) is not None:
+                left[old] = pose_vector(solver.solver.calculateEstimatePose2(X(old)))
+            step_seconds[k] = time.perf_counter() - t_step
+            pose_k = pose_vector(solver.solver.calculateEstimatePose2(X(k)))
+            filt_mean[k] = pose_k
+            cov = solver.solver.marginalCovariance(X(k))
+            filt_cov[k] = tangent_to_global(cov, [pose_k[2]])
+            if solver.keeps_joints and k in keep:
+                point_of = solver.solver.calculateEstimatePoint2
+                joints[k] = joint(solver.solver, k, pose_k, list(seen), point_of)
+            bar.update()
+    finally:
+        bar.close()
+    out = solver.finish(data, full_graph, seen, pose_marginals, left)
+    if not solver.keeps_joints or K not in joints:
+        joints[K] = out.final
+    return SmootherResult(
+        dataset=data.name,
+        method=solver.method,
+        pose_ids=data.pose_ids.copy(),
+        pose_mean=out.pose_mean,
+        pose_cov=out.pose_cov,
+        landmark_ids=out.landmark_ids,
+        landmark_mean=out.landmark_mean,
+        landmark_cov=out.landmark_cov,
+        final=out.final,
+        filter_mean=filt_mean,
+        filter_cov=filt_cov,
+        joints=joints,
+        error=out.error,
+        marginal_seconds=out.marginal_seconds,
+        step_seconds=step_seconds,
+        gtsam=out.objects,
+    )
