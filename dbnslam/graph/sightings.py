@@ -39,6 +39,9 @@ class RelativePositionSightings:
         # whitening W = L^-1 with R = L L^T, so that ||W e||^2 = e^T R^-1 e
         self.W = np.linalg.inv(np.linalg.cholesky(R))
         self._unit = gtsam.noiseModel.Unit.Create(2)
+        self._keys = [
+            (X(int(k)), L(int(j))) for k, j in zip(self.steps, self.landmarks, strict=True)
+        ]
         self._rows: tuple | None = None
 
     def __len__(self) -> int:
@@ -54,8 +57,8 @@ class RelativePositionSightings:
             pose_row = {k: i for i, k in enumerate(pose_keys)}
             point_row = {k: i for i, k in enumerate(point_keys)}
             self._rows = (
-                np.array([pose_row[X(int(k))] for k in self.steps], dtype=int),
-                np.array([point_row[L(int(j))] for j in self.landmarks], dtype=int),
+                np.array([pose_row[kx] for kx, _ in self._keys], dtype=int),
+                np.array([point_row[km] for _, km in self._keys], dtype=int),
             )
         poses = gtsam.utilities.extractPose2(values)
         points = gtsam.utilities.extractPoint2(values)
@@ -89,7 +92,7 @@ class RelativePositionSightings:
         A1, A2 = self.W @ H_x, self.W @ H_m
         b = -np.einsum("nij,nj->ni", self.W, e)
         linear = gtsam.GaussianFactorGraph()
-        unit = self._unit
-        for i, (k, j) in enumerate(zip(self.steps.tolist(), self.landmarks.tolist(), strict=True)):
-            linear.add(X(k), A1[i], L(j), A2[i], b[i], unit)
+        add, unit = linear.add, self._unit
+        for (kx, km), a1, a2, bi in zip(self._keys, A1, A2, b, strict=True):
+            add(kx, a1, km, a2, bi, unit)
         return linear
