@@ -44,3 +44,12 @@ class InvalidArgument(DbnslamError, ValueError):
 class InvalidType(DbnslamError, TypeError):
     """An argument of a public function of the wrong type; the message names the function and
     the parameter."""
+
+
+class EKFOptionError(EKFError, InvalidArgument):
+    """A bad option of the EKF (unknown method name, bad step selection): an :class:`EKFError`
+    and a ``ValueError``."""
+
+
+class GraphOptionError(GraphError, InvalidArgument):
+    """A bad option of the smoothers: a :class:`GraphError` and a ``ValueError``."""

@@ -11,6 +11,8 @@ from dataclasses import dataclass
 import numpy as np
 import pandas as pd
 
+from .errors import InvalidArgument
+
 __all__ = ["JointGaussian", "landmark_table", "pose_table", "select_steps"]
 
 
@@ -102,7 +104,7 @@ def landmark_table(estimator: str, landmark_ids, mean, cov) -> pd.DataFrame:
     )
 
 
-def select_steps(last: int, every: int | None, steps, error=ValueError) -> set[int]:
+def select_steps(last: int, every: int | None, steps, error=InvalidArgument) -> set[int]:
     """Steps at which to keep a joint: the last one, every ``every``-th, and ``steps``."""
     chosen = {last}
     if every is not None:

@@ -119,3 +119,16 @@ def test_wrap_angle_treats_nan_and_inf_alike_on_both_paths():
     for value in (math.nan, math.inf, -math.inf):
         assert math.isnan(spatial.wrap_angle(value))
         assert np.all(np.isnan(spatial.wrap_angle(np.array([value, value]))))
+
+
+def test_bad_options_are_value_errors_of_the_part_they_belong_to():
+    data = datasets.load("dissertation")
+    for call, part in (
+        (lambda: ekf.run(data, association="psychic"), EKFError),
+        (lambda: ekf.run(data, joint_every=0), EKFError),
+        (lambda: graph.smooth(data, "magic"), graph.GraphError),
+        (lambda: graph.smooth(data, "isam2", joint_steps=[99]), graph.GraphError),
+    ):
+        with pytest.raises(part) as info:
+            call()
+        assert isinstance(info.value, ValueError) and isinstance(info.value, InvalidArgument)

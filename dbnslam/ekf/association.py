@@ -28,7 +28,7 @@ import numpy as np
 from scipy import linalg, stats
 
 from .. import models
-from ..errors import EKFError, ModelError
+from ..errors import EKFError, EKFOptionError, ModelError
 from .stages import measurement_jacobian
 from .state import ROBOT, EKFState
 
@@ -197,7 +197,7 @@ def associate(
     them in from the update's innovation covariance, which holds the same blocks).
     """
     if method not in ASSOCIATION_METHODS:
-        raise EKFError(f"unknown association {method!r}; choose from {ASSOCIATION_METHODS}")
+        raise EKFOptionError(f"unknown association {method!r}; choose from {ASSOCIATION_METHODS}")
     if not 0 < gate < new_landmark < 1:
         raise EKFError(f"need 0 < gate < new_landmark < 1, got {gate} and {new_landmark}")
     z = np.asarray(z, dtype=float).reshape(-1, 2)

@@ -10,7 +10,7 @@ import numpy as np
 
 from .. import checks, models
 from ..datasets import UNKNOWN, Dataset
-from ..errors import EKFError
+from ..errors import EKFError, EKFOptionError
 from ..gaussian import JointGaussian, select_steps
 from ..progress import progress_bar
 from .association import ASSOCIATION_METHODS, AssociationRecord, associate
@@ -22,7 +22,7 @@ __all__ = ["run"]
 
 
 def _joint_steps(K: int, joint_every, joint_steps) -> set[int]:
-    return select_steps(K, joint_every, joint_steps, EKFError)
+    return select_steps(K, joint_every, joint_steps, EKFOptionError)
 
 
 @dataclass(frozen=True)
@@ -104,7 +104,7 @@ def run(
         ("covariance_form", covariance_form, COVARIANCE_FORMS),
     ):
         if value not in choices:
-            raise EKFError(f"unknown {name} {value!r}; choose from {choices}")
+            raise EKFOptionError(f"ekf.run: unknown {name} {value!r}; choose from {choices}")
     sensor = models.sensor_model(data.sensor)
     K = data.num_steps
     keep = _joint_steps(K, joint_every, joint_steps)

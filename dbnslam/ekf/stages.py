@@ -18,7 +18,7 @@ import numpy as np
 from scipy import linalg
 
 from .. import checks, models, spatial
-from ..errors import EKFError, InvalidArgument, InvalidType, ModelError
+from ..errors import EKFError, EKFOptionError, InvalidArgument, InvalidType, ModelError
 from .state import ROBOT, EKFState
 
 __all__ = [
@@ -39,7 +39,7 @@ COVARIANCE_FORMS = ("cholesky", "joseph")
 
 def _check_propagation(propagation: str) -> None:
     if propagation not in PROPAGATIONS:
-        raise EKFError(f"unknown propagation {propagation!r}; choose from {PROPAGATIONS}")
+        raise EKFOptionError(f"unknown propagation {propagation!r}; choose from {PROPAGATIONS}")
 
 
 def _regression(cross_r: np.ndarray, P_rr: np.ndarray) -> np.ndarray:
@@ -251,7 +251,7 @@ def update(
         errors in ``K``), added as an exactly symmetric increment; a slower reference.
     """
     if form not in COVARIANCE_FORMS:
-        raise EKFError(f"unknown covariance form {form!r}; choose from {COVARIANCE_FORMS}")
+        raise EKFOptionError(f"unknown covariance form {form!r}; choose from {COVARIANCE_FORMS}")
     landmarks = list(landmarks)
     try:
         z = np.asarray(z, dtype=float)

@@ -13,7 +13,7 @@ from dataclasses import replace
 
 from .. import checks
 from ..datasets import Dataset
-from ..errors import GraphError
+from ..errors import GraphOptionError
 from ..gaussian import select_steps
 from .batch import smooth_batch
 from .build import explain_indeterminant, measurement_landmarks
@@ -76,7 +76,7 @@ def smooth(
     """
     checks.dataset(data, "graph.smooth")
     if method not in METHODS:
-        raise GraphError(f"unknown method {method!r}; choose from {METHODS}")
+        raise GraphOptionError(f"unknown method {method!r}; choose from {METHODS}")
     options = params_for(
         method,
         params,
@@ -89,7 +89,7 @@ def smooth(
     if steps is not None:
         landmarks = landmarks[: data.measurement_slice(steps).stop]
         data = data.prefix(steps)
-    keep = select_steps(data.num_steps, joint_every, joint_steps, GraphError)
+    keep = select_steps(data.num_steps, joint_every, joint_steps, GraphOptionError)
     started = time.perf_counter()
     try:
         if method == "batch":
