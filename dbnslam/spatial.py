@@ -308,12 +308,21 @@ RELATIONSHIPS = {
 }
 
 
-# The propagation functions live in their own module; spatial re-exports them (imported last,
-# because propagation builds on the relationships defined above).
-from .propagation import (  # noqa: E402
-    Propagated,
-    propagate,
-    propagate_first_order,
-    propagate_monte_carlo,
-    propagate_unscented,
+# The propagation functions live in their own module, which builds on the relationships above;
+# spatial re-exports them on first use (PEP 562), so neither module imports the other while it
+# is being imported and either can be imported first.
+_PROPAGATION = (
+    "Propagated",
+    "propagate",
+    "propagate_first_order",
+    "propagate_monte_carlo",
+    "propagate_unscented",
 )
+
+
+def __getattr__(name: str):
+    if name in _PROPAGATION:
+        from . import propagation
+
+        return getattr(propagation, name)
+    raise AttributeError(f"module 'dbnslam.spatial' has no attribute {name!r}")

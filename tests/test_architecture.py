@@ -61,3 +61,50 @@ def test_layering(sub, forbidden):
 def test_math_does_no_plotting(sub):
     for path in _modules(sub):
         assert not any(m.startswith("matplotlib") for m in _imports(path)), path
+
+
+def _module_name(path: Path) -> str:
+    parts = path.relative_to(PACKAGE.parent).with_suffix("").parts
+    return ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
+
+
+def _load_time_imports(path: Path, modules: set[str]) -> set[str]:
+    """The dbnslam modules ``path`` imports while it is itself being imported: statements at
+    module level (imports inside functions run later and cannot form a cycle).  ``from P import
+    name`` needs the module ``P.name`` when there is one, else ``P`` itself."""
+    tree = ast.parse(path.read_text(encoding="utf-8"))
+    here = path.relative_to(PACKAGE.parent).with_suffix("").parts
+    package = here[:-1]  # the package relative imports start from (for __init__ too)
+    found = set()
+    for node in tree.body:
+        if isinstance(node, ast.Import):
+            found |= {a.name for a in node.names}
+        elif isinstance(node, ast.ImportFrom):
+            base = package[: len(package) - node.level + 1] if node.level else ()
+            mod = ".".join(base + ((node.module,) if node.module else ()))
+            for a in node.names:
+                found.add(f"{mod}.{a.name}" if f"{mod}.{a.name}" in modules else mod)
+    return {m for m in found if m in modules}
+
+
+def test_no_import_cycles():
+    import networkx as nx
+
+    paths = sorted(PACKAGE.rglob("*.py"))
+    modules = {_module_name(p): p for p in paths}
+    g = nx.DiGraph()
+    for name, path in modules.items():
+        g.add_node(name)
+        for target in _load_time_imports(path, set(modules)):
+            if target != name:
+                g.add_edge(name, target)
+    cycles = list(nx.simple_cycles(g))
+    assert not cycles, f"import cycles: {cycles[:3]}"
+
+
+@pytest.mark.parametrize("module", ["dbnslam.propagation", "dbnslam.estimates.files"])
+def test_any_module_can_be_imported_first(module):
+    import subprocess
+    import sys
+
+    subprocess.run([sys.executable, "-c", f"import {module}"], check=True)
