@@ -38,7 +38,7 @@ __all__ = [
     "RELATIONSHIPS",
     "RELATIVE_POINT",
     "TAIL_TO_TAIL",
-    "Propagated",
+    "Propagated",  # noqa: F822 - provided by __getattr__ (re-export)
     "Relationship",
     "compound",
     "compound_jacobians",
@@ -47,10 +47,10 @@ __all__ = [
     "global_from_tangent_jacobian",
     "inverse",
     "inverse_jacobian",
-    "propagate",
-    "propagate_first_order",
-    "propagate_monte_carlo",
-    "propagate_unscented",
+    "propagate",  # noqa: F822 - provided by __getattr__ (re-export)
+    "propagate_first_order",  # noqa: F822 - provided by __getattr__ (re-export)
+    "propagate_monte_carlo",  # noqa: F822 - provided by __getattr__ (re-export)
+    "propagate_unscented",  # noqa: F822 - provided by __getattr__ (re-export)
     "relative_point",
     "relative_point_jacobians",
     "rotation",
