@@ -1,6 +1,6 @@
 """The full Victoria Park run: ``dbnslam.ekf`` against a textbook dense EKF, same run.
 
-6968 predictions, 3640 sightings of 151 landmarks.  The textbook EKF (``textbook_ekf.py``
+6968 predictions, 3640 sightings of 151 landmarks.  The textbook EKF (``tests/textbook_ekf.py``
 beside this file) forms the dense ``n x n`` motion Jacobian and ``F P F^T``, a dense ``grad h``
 over the whole state and ``P = (I - K H) P``.  Both must give the same answers (checked), and
 the script prints both times and their ratio (goal: ``dbnslam.ekf`` at least 5x faster, the
@@ -10,12 +10,16 @@ whole run around a second on a 2-core machine).  Run with
 
 from __future__ import annotations
 
+import sys
 import time
+from pathlib import Path
 
 import numpy as np
-from textbook_ekf import run_textbook
 
 from dbnslam import datasets, ekf
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))  # the test oracle
+from textbook_ekf import run_textbook  # noqa: E402
 
 
 def main() -> None:

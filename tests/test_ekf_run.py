@@ -2,19 +2,15 @@
 
 from __future__ import annotations
 
-import sys
 from dataclasses import replace
-from pathlib import Path
 
 import numpy as np
 import pytest
 from scipy import stats
+from textbook_ekf import run_textbook  # the independent dense implementation (tests/)
 
 from dbnslam import datasets, ekf, models, spatial
 from dbnslam.errors import EKFError
-
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
-from textbook_ekf import run_textbook  # noqa: E402  (independent dense implementation)
 
 
 def _healthy(joint, what=""):

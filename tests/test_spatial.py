@@ -164,9 +164,15 @@ def test_named_jacobians_differentiate_what_they_say(a, b):
     assert np.allclose(
         J_b, central_difference(lambda v: spatial.compound(a, v), b, (2,)), atol=1e-5
     )
-    # the chained tail-to-tail Jacobian of eq. 2.10: grad1(+)((-)a, b) grad(-)(a)
-    J1, _ = spatial.compound_jacobians(spatial.inverse(a), b)
-    assert np.allclose(spatial.tail_to_tail_jacobians(a, b)[0], J1 @ spatial.inverse_jacobian(a))
+    # the chained tail-to-tail Jacobians of eq. 2.10, against central differences of
+    # tail_to_tail itself (not the chain rule the implementation uses)
+    T_a, T_b = spatial.tail_to_tail_jacobians(a, b)
+    assert np.allclose(
+        T_a, central_difference(lambda v: spatial.tail_to_tail(v, b), a, (2,)), atol=1e-5
+    )
+    assert np.allclose(
+        T_b, central_difference(lambda v: spatial.tail_to_tail(a, v), b, (2,)), atol=1e-5
+    )
 
 
 # ------------------------------------------------------------------------- propagation
