@@ -137,7 +137,13 @@ def test_monte_carlo_pose_nees_inside_the_chi_square_band(capsys):
             f"\nEKF pose NEES over {runs} runs: {inside:.0%} of {steps} steps inside "
             f"the 95% band [{lo:.2f}, {hi:.2f}]"
         )
-    assert inside >= 0.85
+    # each step's average lies inside its 95 % band with probability 0.95; with independent
+    # steps the share inside falls below the 1 % quantile of Binomial(steps, 0.95) / steps
+    # (0.86 for 50 steps) one time in a hundred
+    assert inside >= stats.binom.ppf(0.01, steps, 0.95) / steps
+    # and the grand mean is 3 within four Monte Carlo standard errors of the run averages
+    per_run = nees[:, 1:].mean(axis=1)
+    assert abs(per_run.mean() - 3.0) <= 4.0 * per_run.std(ddof=1) / np.sqrt(runs)
 
 
 # ------------------------------------------------------------------------------- errors
