@@ -24,6 +24,7 @@ import numpy as np
 
 from . import checks, spatial
 from .errors import ModelError
+from .numerics import congruence, wrapped_difference
 
 __all__ = [
     "SENSOR_KINDS",
@@ -101,7 +102,7 @@ def odometry_cov_to_tangent(u, Q) -> np.ndarray:
     """
     u = np.asarray(u, dtype=float)
     J = np.swapaxes(spatial.global_from_tangent_jacobian(u[..., 2]), -1, -2)
-    return J @ np.asarray(Q, dtype=float) @ np.swapaxes(J, -1, -2)
+    return congruence(J, Q)
 
 
 def prior_cov_to_tangent(x0, cov) -> np.ndarray:
@@ -114,7 +115,7 @@ def prior_cov_to_tangent(x0, cov) -> np.ndarray:
     """
     x0 = np.asarray(x0, dtype=float)
     J = np.swapaxes(spatial.global_from_tangent_jacobian(x0[..., 2]), -1, -2)
-    return J @ np.asarray(cov, dtype=float) @ np.swapaxes(J, -1, -2)
+    return congruence(J, cov)
 
 
 # ---------------------------------------------------------------------------- sensors
@@ -150,10 +151,7 @@ class Sensor:
 
     def residual(self, z, z_hat) -> np.ndarray:
         """Innovation ``measured - predicted`` (DESIGN.md: not the printed sign of 2.23)."""
-        r = np.asarray(z, dtype=float) - np.asarray(z_hat, dtype=float)
-        for i in self.angle_components:
-            r[..., i] = spatial.wrap_angle(r[..., i])
-        return r
+        return wrapped_difference(z, z_hat, self.angle_components)
 
     def sample(self, x, m, R, rng: np.random.Generator) -> np.ndarray:
         """Noisy measurements ``h(x, m) + w``, ``w ~ N(0, R)`` (angles wrapped).

@@ -16,7 +16,8 @@ import numpy as np
 
 from . import checks
 from .errors import SpatialError
-from .spatial import RELATIONSHIPS, Relationship, wrap_angle
+from .numerics import wrapped_difference
+from .spatial import RELATIONSHIPS, Relationship
 
 __all__ = [
     "Propagated",
@@ -66,13 +67,6 @@ def _check_gaussian(rel: Relationship, mean, cov) -> tuple[np.ndarray, np.ndarra
         raise SpatialError(f"{rel.name}: input mean or covariance is not finite")
     checks.covariance(cov, n, "cov", rel.name)  # symmetric positive semi-definite
     return mean, cov
-
-
-def _wrap_components(diff: np.ndarray, angles: tuple[int, ...]) -> np.ndarray:
-    if angles:
-        diff = diff.copy()
-        diff[..., list(angles)] = wrap_angle(diff[..., list(angles)])
-    return diff
 
 
 def _weighted_mean(points: np.ndarray, weights: np.ndarray, angles: tuple[int, ...]) -> np.ndarray:
@@ -135,7 +129,7 @@ def propagate_unscented(
     wc[0] += 1.0 - alpha**2 + beta
     ys = rel(sigma)
     y_mean = _weighted_mean(ys, wm, rel.output_angles)
-    dy = _wrap_components(ys - y_mean, rel.output_angles)
+    dy = wrapped_difference(ys, y_mean, rel.output_angles)
     dx = sigma - mean
     out_cov = (wc[:, None] * dy).T @ dy
     cross = (wc[:, None] * dy).T @ dx
@@ -160,7 +154,7 @@ def propagate_monte_carlo(
     ys = rel(xs)
     w = np.full(samples, 1.0 / samples)
     y_mean = _weighted_mean(ys, w, rel.output_angles)
-    dy = _wrap_components(ys - y_mean, rel.output_angles)
+    dy = wrapped_difference(ys, y_mean, rel.output_angles)
     dx = xs - xs.mean(axis=0)
     out_cov = dy.T @ dy / (samples - 1)
     cross = dy.T @ dx / (samples - 1)

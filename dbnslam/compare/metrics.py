@@ -10,6 +10,7 @@ from __future__ import annotations
 import numpy as np
 from scipy import linalg, stats
 
+from ..numerics import mahalanobis2, wrapped_difference
 from ..spatial import compound, inverse, wrap_angle
 
 __all__ = [
@@ -29,37 +30,13 @@ __all__ = [
 
 def pose_error(truth, estimate) -> np.ndarray:
     """``truth - estimate`` with the heading wrapped, shape ``(..., 3)``."""
-    e = np.asarray(truth, dtype=float) - np.asarray(estimate, dtype=float)
-    e[..., 2] = wrap_angle(e[..., 2])
-    return e
-
-
-def mahalanobis2(error, cov) -> np.ndarray:
-    """``e^T P^-1 e`` for stacks ``(..., d)`` and ``(..., d, d)`` (pseudo-inverse if singular);
-    NaN where ``e`` or ``P`` is not finite (a covariance that was not computed)."""
-    error = np.asarray(error, dtype=float)
-    cov = np.asarray(cov, dtype=float)
-    ok = np.all(np.isfinite(cov), axis=(-2, -1)) & np.all(np.isfinite(error), axis=-1)
-    if np.all(ok):
-        return np.einsum("...i,...ij,...j->...", error, np.linalg.pinv(cov, hermitian=True), error)
-    shape = np.broadcast_shapes(error.shape[:-1], cov.shape[:-2])
-    d = error.shape[-1]
-    error, cov = np.broadcast_to(error, shape + (d,)), np.broadcast_to(cov, shape + (d, d))
-    ok = np.broadcast_to(ok, shape)
-    out = np.full(shape, np.nan)
-    if np.any(ok):
-        e, P = error[ok], cov[ok]
-        out[ok] = np.einsum("ni,nij,nj->n", e, np.linalg.pinv(P, hermitian=True), e)
-    return out
+    return wrapped_difference(truth, estimate)
 
 
 def nees(truth, estimate, cov, angles=(2,)) -> np.ndarray:
     """Normalized estimation error squared ``e^T P^-1 e``, ``e = truth - estimate`` (angles
     wrapped); for poses ``(..., 3)`` by default, pass ``angles=()`` for points."""
-    e = np.asarray(truth, dtype=float) - np.asarray(estimate, dtype=float)
-    for i in angles:
-        e[..., i] = wrap_angle(e[..., i])
-    return mahalanobis2(e, cov)
+    return mahalanobis2(wrapped_difference(truth, estimate, angles), cov)
 
 
 def chi2_band(dof: int, runs: int = 1, confidence: float = 0.95) -> tuple[float, float]:
@@ -119,9 +96,7 @@ def _logdet(L) -> float:
 def gaussian_kl(mean0, cov0, mean1, cov1, angles=()) -> float:
     """``KL(N0 || N1) = 1/2 [tr(S1^-1 S0) + d^T S1^-1 d - k + ln det S1 - ln det S0]``,
     ``d = mean1 - mean0`` (components in ``angles`` wrapped)."""
-    d = np.asarray(mean1, float) - np.asarray(mean0, float)
-    for i in angles:
-        d[i] = wrap_angle(d[i])
+    d = wrapped_difference(mean1, mean0, angles)
     L0, L1 = _chol(cov0), _chol(cov1)
     A = linalg.solve_triangular(L1, L0, lower=True)
     y = linalg.solve_triangular(L1, d, lower=True)
@@ -130,9 +105,7 @@ def gaussian_kl(mean0, cov0, mean1, cov1, angles=()) -> float:
 
 def bhattacharyya(mean0, cov0, mean1, cov1, angles=()) -> float:
     """``1/8 d^T S^-1 d + 1/2 ln(det S / sqrt(det S0 det S1))``, ``S = (S0 + S1) / 2``."""
-    d = np.asarray(mean1, float) - np.asarray(mean0, float)
-    for i in angles:
-        d[i] = wrap_angle(d[i])
+    d = wrapped_difference(mean1, mean0, angles)
     S = 0.5 * (np.asarray(cov0, float) + np.asarray(cov1, float))
     L = _chol(S)
     y = linalg.solve_triangular(L, d, lower=True)

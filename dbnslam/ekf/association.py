@@ -29,6 +29,7 @@ from scipy import linalg, stats
 
 from .. import models
 from ..errors import EKFError, EKFOptionError, ModelError
+from ..numerics import mahalanobis2
 from .stages import measurement_jacobian
 from .state import ROBOT, EKFState
 
@@ -78,15 +79,6 @@ def _predicted_blocks(state: EKFState, sensor: models.Sensor, columns: np.ndarra
     return z_hat, S0 + H_m @ P_mm @ H_mT
 
 
-def _mahalanobis2(nu: np.ndarray, S: np.ndarray) -> np.ndarray:
-    """``nu^T S^-1 nu`` for stacks of 2-vectors and 2 x 2 matrices (inf where S is singular)."""
-    a, b, d = S[..., 0, 0], S[..., 0, 1], S[..., 1, 1]
-    det = a * d - b * b
-    with np.errstate(divide="ignore", invalid="ignore"):
-        d2 = (d * nu[..., 0] ** 2 - 2 * b * nu[..., 0] * nu[..., 1] + a * nu[..., 1] ** 2) / det
-    return np.where(det > 0, d2, np.inf)
-
-
 def individual_compatibility(state: EKFState, sensor: models.Sensor, z, R) -> np.ndarray:
     """``(p, L)`` squared Mahalanobis distances of every measurement to every landmark.
 
@@ -100,7 +92,7 @@ def individual_compatibility(state: EKFState, sensor: models.Sensor, z, R) -> np
     z_hat, S0 = _predicted_blocks(state, sensor, np.arange(state.num_landmarks))
     S = S0[None] + np.asarray(R, dtype=float).reshape(-1, 1, 2, 2)  # (p, L, 2, 2)
     nu = sensor.residual(z[:, None, :], z_hat[None, :, :])  # (p, L, 2)
-    return _mahalanobis2(nu, S)
+    return mahalanobis2(nu, S, singular=np.inf)  # a singular S is never compatible
 
 
 def pair_compatibility(state: EKFState, sensor: models.Sensor, z, R, landmarks) -> np.ndarray:
@@ -110,7 +102,7 @@ def pair_compatibility(state: EKFState, sensor: models.Sensor, z, R, landmarks) 
     if cols.size == 0:
         return np.empty(0)
     z_hat, S0 = _predicted_blocks(state, sensor, cols)
-    return _mahalanobis2(sensor.residual(z, z_hat), S0 + np.asarray(R, dtype=float))
+    return mahalanobis2(sensor.residual(z, z_hat), S0 + np.asarray(R, dtype=float), np.inf)
 
 
 def _joint_d2(state, sensor, z, R, pairs) -> float:

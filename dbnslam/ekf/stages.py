@@ -19,6 +19,7 @@ from scipy import linalg
 
 from .. import checks, models, spatial
 from ..errors import EKFError, EKFOptionError, InvalidArgument, InvalidType, ModelError
+from ..numerics import mahalanobis2
 from .state import ROBOT, EKFState
 
 __all__ = [
@@ -314,4 +315,4 @@ def individual_d2(out: Update) -> np.ndarray:
     p = len(out.innovation) // 2
     nu = out.innovation.reshape(p, 2)
     blocks = out.S.reshape(p, 2, p, 2)[np.arange(p), :, np.arange(p), :]
-    return np.einsum("pi,pij,pj->p", nu, np.linalg.inv(blocks), nu)
+    return mahalanobis2(nu, blocks)

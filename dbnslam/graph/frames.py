@@ -15,6 +15,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from ..errors import GraphError
+from ..numerics import congruence
 from ..spatial import global_from_tangent_jacobian
 
 __all__ = ["global_to_tangent", "tangent_to_global"]
@@ -50,12 +51,10 @@ def tangent_to_global(cov, headings: Sequence[float | None]) -> np.ndarray:
     estimated heading (rad) for a Pose2, ``None`` for a Point2.
     """
     cov = _check(cov, headings)
-    J = _jacobian(headings)
-    return J @ cov @ J.T
+    return congruence(_jacobian(headings), cov)
 
 
 def global_to_tangent(cov, headings: Sequence[float | None]) -> np.ndarray:
     """``J^T Sigma J``: the inverse of :func:`tangent_to_global` (``J`` is orthogonal)."""
     cov = _check(cov, headings)
-    J = _jacobian(headings)
-    return J.T @ cov @ J
+    return congruence(_jacobian(headings).T, cov)

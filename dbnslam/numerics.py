@@ -1,0 +1,66 @@
+"""Small numerics every part of the toolkit uses, written once.
+
+* :func:`wrapped_difference`: ``a - b`` with the angle components wrapped to (-pi, pi];
+* :func:`mahalanobis2`: ``e^T S^-1 e`` for stacks, by Cholesky (closed form for 2 x 2), with a
+  chosen value where ``S`` is not positive definite (no pseudo-inverse: a zero prior covariance
+  has no finite NEES);
+* :func:`congruence`: ``J S J^T`` for stacks (frame changes of covariances).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .spatial import wrap_angle
+
+__all__ = ["congruence", "mahalanobis2", "wrapped_difference"]
+
+
+def wrapped_difference(a, b, angles=(2,)) -> np.ndarray:
+    """``a - b`` ``(..., d)`` with the components in ``angles`` wrapped to (-pi, pi]."""
+    d = np.asarray(a, dtype=float) - np.asarray(b, dtype=float)
+    if angles:
+        idx = list(angles)
+        d[..., idx] = wrap_angle(d[..., idx])
+    return d
+
+
+def mahalanobis2(e, S, singular: float = np.nan) -> np.ndarray:
+    """``e^T S^-1 e`` for stacks ``(..., d)`` and ``(..., d, d)``.
+
+    ``singular`` is returned where ``S`` is not positive definite or ``e``/``S`` is not finite
+    (NaN by default: a NEES there is undefined; ``np.inf`` for gating: never compatible)."""
+    e = np.asarray(e, dtype=float)
+    S = np.asarray(S, dtype=float)
+    shape = np.broadcast_shapes(e.shape[:-1], S.shape[:-2])
+    d = e.shape[-1]
+    e = np.broadcast_to(e, shape + (d,))
+    S = np.broadcast_to(S, shape + (d, d))
+    out = np.full(shape, float(singular))
+    ok = np.all(np.isfinite(S), axis=(-2, -1)) & np.all(np.isfinite(e), axis=-1)
+    if d == 2:
+        a, b, c = S[..., 0, 0], S[..., 0, 1], S[..., 1, 1]
+        det = a * c - b * b
+        ok &= (a > 0) & (det > 0)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            q = (c * e[..., 0] ** 2 - 2 * b * e[..., 0] * e[..., 1] + a * e[..., 1] ** 2) / det
+        return np.where(ok, q, out)
+    if not np.any(ok):
+        return out
+    e_ok, S_ok = e[ok], S[ok]
+    result = np.full(len(S_ok), float(singular))
+    eig_min = np.linalg.eigvalsh(S_ok)[:, 0]
+    scale = np.maximum(np.abs(S_ok).max(axis=(1, 2)), 1e-300)
+    pd = eig_min > 1e-14 * scale
+    if np.any(pd):
+        L = np.linalg.cholesky(S_ok[pd])
+        y = np.linalg.solve(L, e_ok[pd][..., None])[..., 0]
+        result[pd] = np.sum(y * y, axis=-1)
+    out[ok] = result
+    return out
+
+
+def congruence(J, S) -> np.ndarray:
+    """``J S J^T`` for stacks ``(..., m, n)`` and ``(..., n, n)``."""
+    J = np.asarray(J, dtype=float)
+    return J @ np.asarray(S, dtype=float) @ np.swapaxes(J, -1, -2)
