@@ -17,6 +17,7 @@ import networkx as nx
 import numpy as np
 import pandas as pd
 
+from .. import graph
 from ..datasets import Dataset
 from ..graph import X, build
 from ..graph.dbn import Stage, dbn, ekf_stage_graphs
@@ -180,7 +181,7 @@ def _symbolic_graph(data: Dataset, association=None) -> tuple[gtsam.SymbolicFact
 
 def _orderings(data: Dataset, sfg, keys) -> dict:
     poses = [X(k) for k in range(data.num_poses)]
-    lms = sorted(k for k in keys if gtsam.Symbol(k).chr() == ord("l"))
+    lms = sorted(k for k in keys if not graph.is_pose(k))
     chrono = gtsam.Ordering()
     for k in poses + lms:
         chrono.push_back(k)
@@ -203,7 +204,7 @@ def elimination_table(data: Dataset, association=None) -> pd.DataFrame:
     clique is ``1 + parents`` of some conditional) and the number of Bayes-tree cliques.
     """
     sfg, keys = _symbolic_graph(data, association)
-    dim = {k: 3 if gtsam.Symbol(k).chr() == ord("x") else 2 for k in keys}
+    dim = {k: graph.key_dim(k) for k in keys}
     rows = []
     for name, ordering in _orderings(data, sfg, keys).items():
         bn = sfg.eliminateSequential(ordering)

@@ -9,7 +9,15 @@
 from ..errors import GraphError
 from .build import build, check_determined, key_name, measurement_landmarks, step_factors
 from .dbn import Stage, dbn, ekf_stage_graphs, eliminate, hidden_moral_graph, moralize
-from .factors import L, X, noise_model, relative_position_factor, sighting_factor
+from .factors import (
+    L,
+    X,
+    is_pose,
+    key_dim,
+    noise_model,
+    relative_position_factor,
+    sighting_factor,
+)
 from .frames import global_to_tangent, tangent_to_global
 from .information import information_pattern
 from .levenberg import LMResult, levenberg_marquardt
@@ -36,6 +44,8 @@ __all__ = [
     "global_to_tangent",
     "hidden_moral_graph",
     "information_pattern",
+    "is_pose",
+    "key_dim",
     "key_name",
     "levenberg_marquardt",
     "measurement_landmarks",

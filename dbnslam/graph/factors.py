@@ -24,11 +24,23 @@ __all__ = [
     "L",
     "X",
     "between_factor",
+    "is_pose",
+    "key_dim",
     "noise_model",
     "prior_factor",
     "relative_position_factor",
     "sighting_factor",
 ]
+
+
+def is_pose(key: int) -> bool:
+    """Whether a GTSAM key is a pose ``X(k)`` (else a landmark ``L(j)``)."""
+    return gtsam.Symbol(key).chr() == ord("x")
+
+
+def key_dim(key: int) -> int:
+    """Tangent dimension of a variable: 3 for a pose ``X(k)``, 2 for a landmark ``L(j)``."""
+    return 3 if is_pose(key) else 2
 
 
 def noise_model(cov, where: str) -> gtsam.noiseModel.Base:

@@ -25,6 +25,8 @@ from dataclasses import dataclass
 import gtsam
 import numpy as np
 
+from .factors import key_dim
+
 __all__ = ["LMResult", "levenberg_marquardt"]
 
 #: ``LevenbergMarquardtParams::minModelFidelity``'s default (not exposed in GTSAM's Python API):
@@ -49,7 +51,7 @@ class _Damping:
     takes few distinct values during a run)."""
 
     def __init__(self, values: gtsam.Values):
-        self._keys = [(key, _dim(values, key)) for key in values.keys()]
+        self._keys = [(key, key_dim(key)) for key in values.keys()]
         self._graphs: dict[float, gtsam.GaussianFactorGraph] = {}
 
     def graph(self, lam: float) -> gtsam.GaussianFactorGraph:
@@ -66,10 +68,6 @@ class _Damping:
                 add(key, *parts[d])
             self._graphs[lam] = g
         return g
-
-
-def _dim(values: gtsam.Values, key: int) -> int:
-    return 3 if gtsam.Symbol(key).chr() == ord("x") else 2
 
 
 def levenberg_marquardt(
@@ -168,5 +166,5 @@ def _zero_delta(values: gtsam.Values) -> gtsam.VectorValues:
     """Zero ``VectorValues`` with one block per variable of ``values``."""
     zero = gtsam.VectorValues()
     for key in values.keys():
-        zero.insert(key, np.zeros(_dim(values, key)))
+        zero.insert(key, np.zeros(key_dim(key)))
     return zero

@@ -14,7 +14,7 @@ from __future__ import annotations
 import gtsam
 import numpy as np
 
-from .factors import L, X
+from .factors import L, X, is_pose
 
 __all__ = ["RelativePositionSightings"]
 
@@ -52,8 +52,8 @@ class RelativePositionSightings:
         GTSAM's ``extractPose2`` / ``extractPoint2`` (in key order)."""
         if self._rows is None:
             keys = list(values.keys())
-            pose_keys = [k for k in keys if gtsam.Symbol(k).chr() == ord("x")]
-            point_keys = [k for k in keys if gtsam.Symbol(k).chr() == ord("l")]
+            pose_keys = [k for k in keys if is_pose(k)]
+            point_keys = [k for k in keys if not is_pose(k)]
             pose_row = {k: i for i, k in enumerate(pose_keys)}
             point_row = {k: i for i, k in enumerate(point_keys)}
             self._rows = (
