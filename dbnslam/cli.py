@@ -7,6 +7,7 @@ exit code 1; everything else is a bug and keeps its traceback.
 from __future__ import annotations
 
 import argparse
+import os
 import signal
 import sys
 from pathlib import Path
@@ -245,36 +246,76 @@ class _Terminated(BaseException):
     """SIGTERM, raised where the program is so that every writer cleans up."""
 
 
-def _on_sigterm(signum, frame):
-    raise _Terminated
+class _Signals:
+    """SIGINT and SIGTERM raised as exceptions while the command runs, and remembered: a C
+    extension interrupted during its import (gtsam, numpy) reports ``ImportError:
+    initialization failed`` instead of the KeyboardInterrupt."""
+
+    def __init__(self):
+        self.received: int | None = None
+        self.previous = {}
+
+    def __enter__(self):
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            try:
+                self.previous[sig] = signal.signal(sig, self._raise)
+            except ValueError:  # not the main thread: leave signals alone
+                pass
+        return self
+
+    def _raise(self, signum, frame):
+        self.received = signum
+        raise _Terminated if signum == signal.SIGTERM else KeyboardInterrupt
+
+    def __exit__(self, *exc):
+        if self.received is not None:  # ignore a repeated signal while the process exits
+            for sig in self.previous:
+                signal.signal(sig, signal.SIG_IGN)
+        else:
+            for sig, handler in self.previous.items():
+                signal.signal(sig, handler)
+        return False
 
 
 def main(argv: list[str] | None = None) -> int:
-    try:
-        previous = signal.signal(signal.SIGTERM, _on_sigterm)
-    except ValueError:  # not the main thread: leave signals alone
-        previous = None
-    try:
-        parser = build_parser()
-        args = parser.parse_args(argv)
-        if not getattr(args, "func", None):
-            parser.print_usage(sys.stderr)
-            print(f"{parser.prog}: error: a command is required", file=sys.stderr)
-            return 2
-        return args.func(args)
-    except DbnslamError as exc:
-        print(f"dbnslam: error: {exc}", file=sys.stderr)
-        return 1
-    except KeyboardInterrupt:
-        print("dbnslam: interrupted", file=sys.stderr)
-        return 130
-    except _Terminated:
-        print("dbnslam: terminated", file=sys.stderr)
-        return 143
-    finally:
-        if previous is not None:
-            signal.signal(signal.SIGTERM, previous)
+    with _Signals() as signals:
+        try:
+            parser = build_parser()
+            args = parser.parse_args(argv)
+            if not getattr(args, "func", None):
+                parser.print_usage(sys.stderr)
+                print(f"{parser.prog}: error: a command is required", file=sys.stderr)
+                return 2
+            return args.func(args)
+        except DbnslamError as exc:
+            print(f"dbnslam: error: {exc}", file=sys.stderr)
+            return 1
+        except KeyboardInterrupt:
+            print("dbnslam: interrupted", file=sys.stderr)
+            return 130
+        except _Terminated:
+            print("dbnslam: terminated", file=sys.stderr)
+            return 143
+        except ImportError:
+            if signals.received is None:
+                raise
+            terminated = signals.received == signal.SIGTERM
+            print(f"dbnslam: {'terminated' if terminated else 'interrupted'}", file=sys.stderr)
+            return 143 if terminated else 130
+
+
+def run() -> None:
+    """The console script: :func:`main`, then exit with its code.  After Ctrl-C or SIGTERM the
+    process leaves at once (``os._exit``): an interpreter interrupted inside an import can
+    otherwise re-raise the signal while it shuts down and die by it instead of exit code
+    130 / 143."""
+    code = main()
+    if code in (130, 143):
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(code)
+    sys.exit(code)
 
 
 if __name__ == "__main__":  # pragma: no cover
-    sys.exit(main())
+    run()

@@ -69,7 +69,17 @@ def test_ctrl_c_during_start_up_is_one_line_and_exit_130():
         # a shell's background job ignores SIGINT and children inherit that: restore it
         preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
     )
-    time.sleep(0.8)  # inside the imports of numpy, gtsam and matplotlib (about 2 s)
+    # wait until the interpreter handles SIGINT itself (bit 2 of SigCgt), then a little more:
+    # inside the command's imports of numpy, gtsam and matplotlib (about 2 s)
+    deadline = time.monotonic() + 30
+    while time.monotonic() < deadline:
+        with open(f"/proc/{proc.pid}/status") as fh:
+            status = fh.read()
+        caught = int(next(x for x in status.splitlines() if x.startswith("SigCgt")).split()[1], 16)
+        if caught & (1 << (signal.SIGINT - 1)):
+            break
+        time.sleep(0.02)
+    time.sleep(0.3)
     proc.send_signal(signal.SIGINT)
     _, err = proc.communicate(timeout=60)
     assert proc.returncode == 130

@@ -21,8 +21,8 @@ import numpy as np
 import pandas as pd
 
 from ..errors import DatasetError
-from ..models import SENSOR_KINDS
 from ..spatial import compound
+from .validation import UNKNOWN, covariance_problem, first_bad_covariance, validate
 
 __all__ = [
     "UNKNOWN",
@@ -33,56 +33,6 @@ __all__ = [
     "covariance_problem",
     "first_bad_covariance",
 ]
-
-#: Landmark id stored for a measurement whose association is unknown.
-UNKNOWN = -1
-
-
-def covariance_problem(cov: np.ndarray) -> str | None:
-    """Why ``cov`` (``(d, d)``) is not a symmetric PSD covariance, or ``None`` if it is."""
-    if not np.all(np.isfinite(cov)):
-        return "is not finite"
-    scale = max(1.0, float(np.max(np.abs(cov)))) if cov.size else 1.0
-    if np.max(np.abs(cov - cov.T), initial=0.0) > 1e-9 * scale:
-        return "is not symmetric"
-    if cov.size and np.linalg.eigvalsh(cov)[0] < -1e-9 * max(float(np.trace(cov)), 1e-300):
-        return "is not positive semi-definite"
-    return None
-
-
-def first_bad_covariance(stack: np.ndarray) -> tuple[int, str] | None:
-    """Index and reason of the first non-PSD matrix in a ``(n, d, d)`` stack (vectorized)."""
-    if stack.shape[0] == 0:
-        return None
-    finite = np.all(np.isfinite(stack), axis=(1, 2))
-    scale = np.maximum(1.0, np.max(np.abs(np.where(np.isfinite(stack), stack, 0.0)), axis=(1, 2)))
-    sym = np.max(np.abs(stack - np.swapaxes(stack, 1, 2)), axis=(1, 2)) <= 1e-9 * scale
-    ok = finite & sym
-    eig_min = np.full(stack.shape[0], -np.inf)
-    eig_min[ok] = np.linalg.eigvalsh(stack[ok])[:, 0]
-    trace = np.trace(stack, axis1=1, axis2=2)
-    ok &= eig_min >= -1e-9 * np.maximum(np.where(np.isfinite(trace), trace, 0.0), 1e-300)
-    if np.all(ok):
-        return None
-    i = int(np.argmin(ok))
-    return i, covariance_problem(stack[i]) or "is not a covariance"
-
-
-def _first_false(mask: np.ndarray) -> int:
-    """Row index of the first row of ``mask`` that is not all true."""
-    return int(np.argmin(np.all(mask.reshape(len(mask), -1), axis=1)))
-
-
-def _frozen(arr, dtype, shape_tail: tuple[int, ...], what: str, name: str) -> np.ndarray:
-    try:
-        out = np.array(arr, dtype=dtype)
-    except (TypeError, ValueError) as exc:
-        raise DatasetError(f"dataset {name!r}: {what} is not numeric ({exc})") from None
-    if out.ndim != 1 + len(shape_tail) or out.shape[1:] != shape_tail:
-        tail = ", ".join(str(d) for d in shape_tail)
-        raise DatasetError(f"dataset {name!r}: {what} must have shape (n, {tail}), got {out.shape}")
-    out.setflags(write=False)
-    return out
 
 
 @dataclass(frozen=True)
@@ -162,103 +112,8 @@ class Dataset:
     truth: GroundTruth | None = None
     metadata: Mapping = field(default_factory=dict)
 
-    def __post_init__(self) -> None:  # noqa: C901 - one validation pass, in reading order
-        name = self.name
-        put = object.__setattr__  # frozen dataclass: normalise fields once, here
-        if self.sensor not in SENSOR_KINDS:
-            raise DatasetError(f"dataset {name!r}: unknown sensor {self.sensor!r}")
-        put(self, "prior_mean", _frozen([self.prior_mean], float, (3,), "prior_mean", name)[0])
-        put(self, "prior_cov", _frozen([self.prior_cov], float, (3, 3), "prior_cov", name)[0])
-        put(self, "odometry", _frozen(self.odometry, float, (3,), "odometry", name))
-        put(self, "odometry_cov", _frozen(self.odometry_cov, float, (3, 3), "odometry_cov", name))
-        put(
-            self,
-            "measurement_step",
-            _frozen(self.measurement_step, int, (), "measurement_step", name),
-        )
-        put(
-            self,
-            "measurement_value",
-            _frozen(self.measurement_value, float, (2,), "measurement_value", name),
-        )
-        put(
-            self,
-            "measurement_cov",
-            _frozen(self.measurement_cov, float, (2, 2), "measurement_cov", name),
-        )
-        put(
-            self,
-            "measurement_landmark",
-            _frozen(self.measurement_landmark, int, (), "measurement_landmark", name),
-        )
-        K, M = len(self.odometry), len(self.measurement_step)
-        ids = np.arange(K + 1) if self.pose_ids is None else self.pose_ids
-        put(self, "pose_ids", _frozen(ids, int, (), "pose_ids", name))
-        put(self, "metadata", MappingProxyType(dict(self.metadata)))
-
-        def fail(what: str):
-            raise DatasetError(f"dataset {name!r}: {what}")
-
-        if not np.all(np.isfinite(self.prior_mean)):
-            fail("prior_mean is not finite")
-        if (why := covariance_problem(self.prior_cov)) is not None:
-            fail(f"prior_cov {why}")
-        if len(self.odometry_cov) != K:
-            fail(f"{K} odometry steps but {len(self.odometry_cov)} odometry covariances")
-        if not np.all(np.isfinite(self.odometry)):
-            fail(f"odometry[{_first_false(np.isfinite(self.odometry))}] is not finite")
-        if (bad := first_bad_covariance(self.odometry_cov)) is not None:
-            fail(f"odometry_cov[{bad[0]}] (step {bad[0] + 1}) {bad[1]}")
-        if len(self.pose_ids) != K + 1:
-            fail(f"{len(self.pose_ids)} pose ids for {K + 1} poses")
-        if len(np.unique(self.pose_ids)) != K + 1:
-            fail("pose ids are not unique")
-        if not (
-            len(self.measurement_value)
-            == len(self.measurement_cov)
-            == len(self.measurement_landmark)
-            == M
-        ):
-            fail("measurement arrays have different lengths")
-        if M:
-            if self.measurement_step.min() < 0 or self.measurement_step.max() > K:
-                fail(f"measurement step outside 0..{K}")
-            if np.any(np.diff(self.measurement_step) < 0):
-                fail("measurements are not ordered by step")
-            if not np.all(np.isfinite(self.measurement_value)):
-                fail(
-                    f"measurement_value[{_first_false(np.isfinite(self.measurement_value))}] "
-                    "is not finite"
-                )
-            if (bad := first_bad_covariance(self.measurement_cov)) is not None:
-                fail(f"measurement_cov[{bad[0]}] {bad[1]}")
-            if self.measurement_landmark.min() < UNKNOWN:
-                fail("landmark ids must be >= 0 (or -1 for unknown association)")
-        if self.truth is not None:
-            self._validate_truth(fail, K, M)
-
-    def _validate_truth(self, fail, K: int, M: int) -> None:
-        t, name = self.truth, self.name
-        poses = _frozen(t.poses, float, (3,), "truth.poses", name)
-        lm_ids = _frozen(t.landmark_ids, int, (), "truth.landmark_ids", name)
-        lms = _frozen(t.landmarks, float, (2,), "truth.landmarks", name)
-        assoc = (
-            None
-            if t.association is None
-            else _frozen(t.association, int, (), "truth.association", name)
-        )
-        if len(poses) != K + 1:
-            fail(f"truth has {len(poses)} poses for {K + 1} steps")
-        if len(lm_ids) != len(lms) or len(np.unique(lm_ids)) != len(lm_ids):
-            fail("truth landmark ids are not unique or do not match the positions")
-        if not (np.all(np.isfinite(poses)) and np.all(np.isfinite(lms))):
-            fail("truth is not finite")
-        known = self.measurement_landmark[self.measurement_landmark != UNKNOWN]
-        if missing := sorted(set(known.tolist()) - set(lm_ids.tolist())):
-            fail(f"landmarks {missing[:5]} are measured but have no ground truth")
-        if assoc is not None and len(assoc) != M:
-            fail(f"truth.association has {len(assoc)} entries for {M} measurements")
-        object.__setattr__(self, "truth", GroundTruth(poses, lm_ids, lms, assoc))
+    def __post_init__(self) -> None:
+        validate(self)
 
     def __getstate__(self) -> dict:
         state = dict(self.__dict__)

@@ -8,7 +8,8 @@ import numpy as np
 import pandas as pd
 
 from ..estimates import Estimate
-from ..gaussian import JointGaussian, landmark_table, pose_table
+from ..joint import JointGaussian
+from ..tables import landmark_table, pose_table
 from .association import AssociationRecord
 
 __all__ = ["EKFResult"]

@@ -11,7 +11,7 @@ import numpy as np
 from .. import checks, models
 from ..datasets import UNKNOWN, Dataset
 from ..errors import EKFError, EKFOptionError
-from ..gaussian import JointGaussian, select_steps
+from ..joint import JointGaussian, select_steps
 from ..progress import progress_bar
 from .association import ASSOCIATION_METHODS, AssociationRecord, associate
 from .result import EKFResult

@@ -25,7 +25,8 @@ import pandas as pd
 from ..datasets import UNKNOWN
 from ..datasets.schema import covariance_problem, first_bad_covariance
 from ..errors import EstimateError
-from ..gaussian import JointGaussian, landmark_table, pose_table
+from ..joint import JointGaussian
+from ..tables import landmark_table, pose_table
 
 __all__ = ["DISTRIBUTIONS", "Estimate", "align"]
 

@@ -48,7 +48,7 @@ import numpy as np
 from ..datasets.csvtable import CsvTable
 from ..datasets.textio import upper_triangle_to_matrix
 from ..errors import DbnslamError, EstimateError
-from ..gaussian import JointGaussian
+from ..joint import JointGaussian
 from .estimate import _COV_NAMES, DISTRIBUTIONS, Estimate
 
 __all__ = [

@@ -21,7 +21,7 @@ import numpy as np
 
 from .. import models
 from ..datasets import UNKNOWN, Dataset
-from ..gaussian import JointGaussian
+from ..joint import JointGaussian
 from ..progress import progress_bar
 from ..spatial import compound
 from .build import check_determined, initial_values, step_factors

@@ -6,6 +6,7 @@ import numpy as np
 from scipy import sparse
 
 from ..datasets import UNKNOWN, Dataset
+from ..errors import InvalidArgument
 from .build import measurement_landmarks
 
 __all__ = ["information_pattern"]
@@ -23,7 +24,7 @@ def information_pattern(
     landmark; ``"variable"``: one row per variable (far fewer entries to draw).
     """
     if level not in ("scalar", "variable"):
-        raise ValueError(f"level must be 'scalar' or 'variable', not {level!r}")
+        raise InvalidArgument(f"level must be 'scalar' or 'variable', not {level!r}")
     landmarks = measurement_landmarks(data, association)
     used = landmarks != UNKNOWN
     ids = np.unique(landmarks[used])

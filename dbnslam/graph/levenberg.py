@@ -25,6 +25,7 @@ from dataclasses import dataclass
 import gtsam
 import numpy as np
 
+from ..errors import InvalidArgument
 from .factors import key_dim
 
 __all__ = ["LMResult", "levenberg_marquardt"]
@@ -90,7 +91,7 @@ def levenberg_marquardt(
     """
     params = params or gtsam.LevenbergMarquardtParams()
     if params.getDiagonalDamping() or not params.getUseFixedLambdaFactor():
-        raise ValueError("only GTSAM's default damping (isotropic, fixed lambda factor)")
+        raise InvalidArgument("only GTSAM's default damping (isotropic, fixed lambda factor)")
     rel_tol, abs_tol = params.getRelativeErrorTol(), params.getAbsoluteErrorTol()
     err_tol, max_iterations = params.getErrorTol(), params.getMaxIterations()
     factor, upper = params.getlambdaFactor(), params.getlambdaUpperBound()

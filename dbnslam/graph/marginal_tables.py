@@ -6,7 +6,7 @@ import gtsam
 import numpy as np
 
 from ..datasets import UNKNOWN
-from ..gaussian import JointGaussian
+from ..joint import JointGaussian
 from .factors import L, X
 from .frames import tangent_to_global
 

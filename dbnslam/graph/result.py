@@ -8,8 +8,10 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from ..errors import InvalidArgument
 from ..estimates import Estimate
-from ..gaussian import JointGaussian, landmark_table, pose_table
+from ..joint import JointGaussian
+from ..tables import landmark_table, pose_table
 
 __all__ = ["SmootherResult"]
 
@@ -83,7 +85,7 @@ class SmootherResult:
         """One row per step: pose mean, standard deviations, correlations (smoothed by default,
         the filtering distribution with ``filtered=True``)."""
         if filtered and self.filter_mean is None:
-            raise ValueError(f"a {self.method} run has no per-step filtering distribution")
+            raise InvalidArgument(f"a {self.method} run has no per-step filtering distribution")
         if filtered:
             return pose_table(self.method, self.pose_ids, self.filter_mean, self.filter_cov)
         return pose_table(self.method, self.pose_ids, self.pose_mean, self.pose_cov)
@@ -96,7 +98,7 @@ class SmootherResult:
         if distribution is None:
             distribution = "smoothed" if self.filter_mean is None else "filtering"
         if distribution == "filtering" and self.filter_mean is None:
-            raise ValueError(f"a {self.method} run has no per-step filtering distribution")
+            raise InvalidArgument(f"a {self.method} run has no per-step filtering distribution")
         filtering = distribution == "filtering"
         return Estimate(
             name=name or self.method,

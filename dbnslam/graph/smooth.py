@@ -14,7 +14,7 @@ from dataclasses import replace
 from .. import checks
 from ..datasets import Dataset
 from ..errors import GraphOptionError
-from ..gaussian import select_steps
+from ..joint import select_steps
 from .batch import smooth_batch
 from .build import explain_indeterminant, measurement_landmarks
 from .incremental import FixedLagSolver, ISAM2Solver, smooth_incremental

@@ -1,4 +1,5 @@
-"""A joint Gaussian over ``[x_r, m_1, ..., m_L]`` in global coordinates, shared by both estimators.
+"""A joint Gaussian over ``[x_r, m_1, ..., m_L]`` in global coordinates, shared by both estimators,
+and the choice of the steps at which one is kept.
 
 The EKF's state at a step and the smoother's joint marginal over the last pose and the
 landmarks have the same layout, so :mod:`dbnslam.compare` can put them side by side.
@@ -9,11 +10,10 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-import pandas as pd
 
 from .errors import InvalidArgument
 
-__all__ = ["JointGaussian", "landmark_table", "pose_table", "select_steps"]
+__all__ = ["JointGaussian", "select_steps"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -29,7 +29,7 @@ class JointGaussian:
     def __post_init__(self) -> None:
         n = 3 + 2 * len(self.landmark_ids)
         if self.mean.shape != (n,) or self.cov.shape != (n, n):
-            raise ValueError(
+            raise InvalidArgument(
                 f"joint over {len(self.landmark_ids)} landmarks needs shapes ({n},) "
                 f"and ({n}, {n}), got {self.mean.shape} and {self.cov.shape}"
             )
@@ -56,52 +56,6 @@ class JointGaussian:
             [np.arange(3)] + [np.arange(self.index(j).start, self.index(j).stop) for j in ids]
         )
         return JointGaussian(self.step, self.mean[rows], self.cov[np.ix_(rows, rows)], ids)
-
-
-def pose_table(estimator: str, pose_ids, mean, cov) -> pd.DataFrame:
-    """One row per step: ``mean`` ``(K + 1, 3)``, standard deviations and correlations of
-    ``cov`` ``(K + 1, 3, 3)`` (global frame), for the ``to_frame`` methods of both estimators."""
-    mean, P = np.asarray(mean), np.asarray(cov)
-    sd = np.sqrt(np.clip(np.diagonal(P, axis1=1, axis2=2), 0.0, None))
-    with np.errstate(invalid="ignore", divide="ignore"):
-        rho = {
-            f"rho_{a}{b}": P[:, i, j] / (sd[:, i] * sd[:, j])
-            for (i, a), (j, b) in (
-                ((0, "x"), (1, "y")),
-                ((0, "x"), (2, "theta")),
-                ((1, "y"), (2, "theta")),
-            )
-        }
-    return pd.DataFrame(
-        {
-            "estimator": estimator,
-            "step": np.arange(len(mean)),
-            "pose_id": pose_ids,
-            "x": mean[:, 0],
-            "y": mean[:, 1],
-            "theta": mean[:, 2],
-            "sd_x": sd[:, 0],
-            "sd_y": sd[:, 1],
-            "sd_theta": sd[:, 2],
-            **rho,
-        }
-    )
-
-
-def landmark_table(estimator: str, landmark_ids, mean, cov) -> pd.DataFrame:
-    """One row per landmark: ``mean`` ``(L, 2)`` and the entries of ``cov`` ``(L, 2, 2)``."""
-    m, C = np.asarray(mean).reshape(-1, 2), np.asarray(cov).reshape(-1, 2, 2)
-    return pd.DataFrame(
-        {
-            "estimator": estimator,
-            "landmark": landmark_ids,
-            "x": m[:, 0],
-            "y": m[:, 1],
-            "cov_xx": C[:, 0, 0],
-            "cov_xy": C[:, 0, 1],
-            "cov_yy": C[:, 1, 1],
-        }
-    )
 
 
 def select_steps(last: int, every: int | None, steps, error=InvalidArgument) -> set[int]:
