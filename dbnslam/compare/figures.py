@@ -235,6 +235,7 @@ def _information_figure(cmp, ref_name: str | None, tested: list[str]):
     """Each tested estimate's normalized information over (pose, landmarks), and the
     smoother's exactly sparse information over every pose and landmark."""
     from .. import graph
+    from .structure import information_sparsity
 
     cols = len(tested) + (ref_name is not None)
     fig, axes = plt.subplots(1, cols, figsize=(5 * cols, 5), layout="constrained", squeeze=False)
@@ -242,7 +243,7 @@ def _information_figure(cmp, ref_name: str | None, tested: list[str]):
         info = np.linalg.inv(cmp.estimates[n].final.cov)
         sd = np.sqrt(np.abs(np.diag(info)))
         normalized = info / np.outer(sd, sd)
-        small = float(np.mean(np.abs(normalized) < 1e-3))
+        small = information_sparsity(info, 1e-3)
         plot_information_spy_on_axes(
             ax,
             normalized,
