@@ -1,5 +1,6 @@
-"""Views of the dependency structure: DBN drawings in the dissertation's conventions, GTSAM's
-symbolic elimination by ordering, and the information matrices of both estimators.
+"""Views of the dependency structure: DBN drawings in the dissertation's conventions, the plot of
+GTSAM's symbolic elimination by ordering (computed by :mod:`dbnslam.graph.elimination`), and the
+sparsity of information matrices.
 
 Drawing conventions (Wang 2004, fig. 2.5): hidden continuous nodes are clear circles, observed
 nodes shaded; landmarks are squares; landmark -> measurement edges, which data association
@@ -11,16 +12,14 @@ from __future__ import annotations
 
 import textwrap
 
-import gtsam
 import matplotlib.pyplot as plt
 import networkx as nx
 import numpy as np
 import pandas as pd
 
-from .. import graph
 from ..datasets import Dataset
-from ..graph import X, build
 from ..graph.dbn import Stage, dbn, ekf_stage_graphs
+from ..graph.elimination import elimination_table  # GTSAM's part, re-exported beside its plot
 
 __all__ = [
     "draw_dbn_on_axes",
@@ -166,70 +165,6 @@ def dbn_figures(data: Dataset) -> dict:
         if stage.figure in CAPTIONS and stage.figure not in figs:
             figs[stage.figure] = _stage_figure(stage, CAPTIONS[stage.figure], pos)
     return figs
-
-
-# ------------------------------------------------------------------ symbolic elimination
-
-
-def _symbolic_graph(data: Dataset, association=None) -> tuple[gtsam.SymbolicFactorGraph, list]:
-    g, values = build(data, association=association)
-    sfg = gtsam.SymbolicFactorGraph()
-    for i in range(g.size()):
-        sfg.push_factor(*g.at(i).keys())  # every factor here has one or two keys
-    return sfg, list(values.keys())
-
-
-def _orderings(data: Dataset, sfg, keys) -> dict:
-    poses = [X(k) for k in range(data.num_poses)]
-    lms = sorted(k for k in keys if not graph.is_pose(k))
-    chrono = gtsam.Ordering()
-    for k in poses + lms:
-        chrono.push_back(k)
-    out = {
-        "chronological, landmarks last (the filter's)": chrono,
-        "COLAMD": gtsam.Ordering.ColamdSymbolicFactorGraph(sfg),
-    }
-    try:
-        out["METIS"] = gtsam.Ordering.MetisSymbolicFactorGraph(sfg)
-    except (RuntimeError, AttributeError):  # pragma: no cover - a wheel without METIS
-        pass
-    return out
-
-
-def elimination_table(data: Dataset, association=None) -> pd.DataFrame:
-    """Fill-in of GTSAM's symbolic elimination for the filter's order, COLAMD and METIS.
-
-    Per ordering: non-zeros of the square-root information ``R`` (scalar entries, poses 3 and
-    landmarks 2 dimensions), the largest clique (variables; for an elimination the largest
-    clique is ``1 + parents`` of some conditional) and the number of Bayes-tree cliques.
-    """
-    sfg, keys = _symbolic_graph(data, association)
-    dim = {k: graph.key_dim(k) for k in keys}
-    rows = []
-    for name, ordering in _orderings(data, sfg, keys).items():
-        bn = sfg.eliminateSequential(ordering)
-        nnz, largest = 0, 0
-        for i in range(bn.size()):
-            c = bn.at(i)
-            ks = list(c.keys())
-            front, parents = ks[: c.nrFrontals()], ks[c.nrFrontals() :]
-            df = sum(dim[k] for k in front)
-            nnz += df * (df + 1) // 2 + df * sum(dim[k] for k in parents)
-            largest = max(largest, len(ks))
-        tree = sfg.eliminateMultifrontal(ordering)
-        rows.append(
-            {
-                "dataset": data.name,
-                "ordering": name,
-                "nnz_R": nnz,
-                "largest_clique": largest,
-                "cliques": tree.size(),
-            }
-        )
-    n = sum(dim.values())
-    frame = pd.DataFrame(rows)
-    frame["dense_R"] = n * (n + 1) // 2
-    return frame
 
 
 def information_sparsity(information: np.ndarray, threshold: float = 1e-3) -> float:

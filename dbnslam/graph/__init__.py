@@ -9,6 +9,7 @@
 from ..errors import GraphError
 from .build import build, check_determined, key_name, measurement_landmarks, step_factors
 from .dbn import Stage, dbn, ekf_stage_graphs, eliminate, hidden_moral_graph, moralize
+from .elimination import elimination_table
 from .factors import (
     L,
     X,
@@ -41,6 +42,7 @@ __all__ = [
     "dbn",
     "ekf_stage_graphs",
     "eliminate",
+    "elimination_table",
     "global_to_tangent",
     "hidden_moral_graph",
     "information_pattern",
