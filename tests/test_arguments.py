@@ -132,3 +132,26 @@ def test_bad_options_are_value_errors_of_the_part_they_belong_to():
         with pytest.raises(part) as info:
             call()
         assert isinstance(info.value, ValueError) and isinstance(info.value, InvalidArgument)
+
+
+def test_association_options_ids_and_decisions():
+    with pytest.raises(EKFError, match="unknown association 'psychic'") as info:
+        ekf.AssociationOptions(method="psychic")
+    assert isinstance(info.value, ValueError)
+    with pytest.raises(EKFError, match=r"need 0 < gate < new_landmark < 1"):
+        ekf.AssociationOptions(method="nn", gate=0.99, new_landmark=0.9)
+    state, sensor = _state(), models.sensor_model("relative-position")
+    with pytest.raises(EKFError, match="give options or"):
+        ekf.associate(state, sensor, [[1.0, 2.0]], [R], options=ekf.AssociationOptions(), gate=0.9)
+    ids = ekf.LandmarkIds.after([3, 7])
+    records = ekf.associate(
+        state,
+        sensor,
+        [[1.0, 2.0], [5.0, -4.0]],
+        [R, R],
+        options=ekf.AssociationOptions("nn"),
+        ids=ids,
+    )
+    assert [r.landmark for r in records] == [8, 9] and ids.next_id == 10  # one owner of ids
+    assert all(r.decision is ekf.Decision.NEW and r.decision == "new" for r in records)
+    assert str(records[0].decision) == "new"

@@ -13,7 +13,10 @@ Stages (each changes the state in place and returns what it computed): :func:`in
 from ..errors import EKFError
 from .association import (
     ASSOCIATION_METHODS,
+    AssociationOptions,
     AssociationRecord,
+    Decision,
+    LandmarkIds,
     associate,
     individual_compatibility,
 )
@@ -33,10 +36,12 @@ from .state import ROBOT, EKFState
 
 __all__ = [
     "ASSOCIATION_METHODS",
+    "AssociationOptions",
     "COVARIANCE_FORMS",
     "PROPAGATIONS",
     "ROBOT",
     "AssociationRecord",
+    "Decision",
     "EKFError",
     "EKFResult",
     "EKFState",
@@ -46,6 +51,7 @@ __all__ = [
     "associate",
     "individual_compatibility",
     "initialize",
+    "LandmarkIds",
     "predict",
     "run",
     "update",

@@ -23,6 +23,7 @@ and rejected (not used).
 from __future__ import annotations
 
 from dataclasses import dataclass
+from enum import Enum
 
 import numpy as np
 from scipy import linalg, stats
@@ -35,7 +36,10 @@ from .state import ROBOT, EKFState
 
 __all__ = [
     "ASSOCIATION_METHODS",
+    "AssociationOptions",
     "AssociationRecord",
+    "Decision",
+    "LandmarkIds",
     "associate",
     "individual_compatibility",
     "pair_compatibility",
@@ -44,17 +48,71 @@ __all__ = [
 ASSOCIATION_METHODS = ("known", "nn", "jcbb")
 
 
+class Decision(str, Enum):
+    """What association decided for one measurement (compares equal to its string value)."""
+
+    KNOWN = "known"  # the dataset's id, of a landmark in the state
+    MATCHED = "matched"  # paired with a landmark of the state by gating
+    NEW = "new"  # starts a landmark
+    REJECTED = "rejected"  # ambiguous: not used
+
+    def __str__(self) -> str:
+        return self.value
+
+
+@dataclass(frozen=True)
+class AssociationOptions:
+    """How measurements are associated (module docstring): ``method`` (``"known"``, ``"nn"``,
+    ``"jcbb"``) and the chi-square confidences ``gate`` (individual compatibility) and
+    ``new_landmark`` (a measurement farther than this from every landmark starts one);
+    validated once, here."""
+
+    method: str = "known"
+    gate: float = 0.99
+    new_landmark: float = 0.9999
+
+    def __post_init__(self) -> None:
+        if self.method not in ASSOCIATION_METHODS:
+            raise EKFOptionError(
+                f"unknown association {self.method!r}; choose from {ASSOCIATION_METHODS}"
+            )
+        if not 0 < self.gate < self.new_landmark < 1:
+            raise EKFOptionError(
+                f"need 0 < gate < new_landmark < 1, got {self.gate} and {self.new_landmark}"
+            )
+
+
+class LandmarkIds:
+    """The one owner of the ids that association gives new landmarks: ``next_id``,
+    ``next_id + 1``, ... (for a dataset with ids, start above its largest)."""
+
+    def __init__(self, next_id: int = 0):
+        self.next_id = int(next_id)
+
+    @classmethod
+    def after(cls, known_ids) -> LandmarkIds:
+        """Ids that cannot collide with ``known_ids``."""
+        known = np.asarray(known_ids, dtype=int)
+        return cls(int(known.max()) + 1 if known.size else 0)
+
+    def new(self) -> int:
+        """A fresh id."""
+        j = self.next_id
+        self.next_id += 1
+        return j
+
+
 @dataclass(frozen=True)
 class AssociationRecord:
-    """The decision for one measurement: ``decision`` is ``"known"``, ``"matched"`` (paired by
-    gating), ``"new"`` (starts landmark ``landmark``) or ``"rejected"``; ``d2`` is the squared
-    Mahalanobis distance to the chosen (or nearest) landmark, NaN when there is none."""
+    """The decision for one measurement (:class:`Decision`: known, matched, new - starting
+    landmark ``landmark`` -, rejected); ``d2`` is the squared Mahalanobis distance to the
+    chosen (or nearest) landmark, NaN when there is none."""
 
     step: int
     measurement: int
     landmark: int | None
     d2: float
-    decision: str
+    decision: Decision
 
 
 def _predicted_blocks(state: EKFState, sensor: models.Sensor, columns: np.ndarray):
@@ -172,78 +230,84 @@ def associate(
     z,
     R,
     landmarks=None,
-    method: str = "known",
-    gate: float = 0.99,
-    new_landmark: float = 0.9999,
+    *,
+    options: AssociationOptions | None = None,
+    ids: LandmarkIds | None = None,
     step: int = 0,
     first_measurement: int = 0,
-    next_id: int = 0,
     distances: bool = True,
+    method: str | None = None,
+    gate: float | None = None,
+    new_landmark: float | None = None,
 ) -> list[AssociationRecord]:
     """Associate ``p`` measurements ``z`` ``(p, 2)`` with covariances ``R`` ``(p, 2, 2)``.
 
-    ``landmarks`` are the ids for ``method="known"``; ``gate`` and ``new_landmark`` are
-    chi-square confidences (see the module docstring); new landmarks get ids ``next_id``,
-    ``next_id + 1``, ...  ``step`` and ``first_measurement`` only label the records.  With
-    ``method="known"`` and ``distances=False`` the records carry ``d2 = NaN`` (the runner fills
-    them in from the update's innovation covariance, which holds the same blocks).
+    ``landmarks`` are the ids for the ``"known"`` method.  ``options`` is an
+    :class:`AssociationOptions` (or give ``method``, ``gate``, ``new_landmark``); new landmarks
+    get their ids from ``ids`` (a :class:`LandmarkIds`, default starting at 0).  ``step`` and
+    ``first_measurement`` only label the records.  With the ``"known"`` method and
+    ``distances=False`` the records carry ``d2 = NaN`` (the runner fills them in from the
+    update's innovation covariance, which holds the same blocks).
     """
-    if method not in ASSOCIATION_METHODS:
-        raise EKFOptionError(f"unknown association {method!r}; choose from {ASSOCIATION_METHODS}")
-    if not 0 < gate < new_landmark < 1:
-        raise EKFError(f"need 0 < gate < new_landmark < 1, got {gate} and {new_landmark}")
+    given = {
+        k: v
+        for k, v in (("method", method), ("gate", gate), ("new_landmark", new_landmark))
+        if v is not None
+    }
+    if options is None:
+        options = AssociationOptions(**given)
+    elif given:
+        raise EKFOptionError(f"associate: give options or {sorted(given)}, not both")
+    ids = ids if ids is not None else LandmarkIds()
     z = np.asarray(z, dtype=float).reshape(-1, 2)
     R = np.asarray(R, dtype=float).reshape(-1, 2, 2)
-    p = len(z)
-    records = []
-    if method == "known":
-        if landmarks is None or any(lm is None or lm < 0 for lm in landmarks):
-            raise EKFError(
-                f"step {step}: association 'known' needs a landmark id for every "
-                "measurement; use 'jcbb' or 'nn'"
-            )
-        old = [i for i, lm in enumerate(landmarks) if lm in state]
-        found = (
-            pair_compatibility(state, sensor, z[old], R[old], [landmarks[i] for i in old])
-            if distances
-            else np.full(len(old), np.nan)
-        )
-        d2 = dict(zip(old, found, strict=True))
-        for i, lm in enumerate(landmarks):
-            decision = "known" if i in d2 else "new"
-            records.append(
-                AssociationRecord(
-                    step, first_measurement + i, int(lm), float(d2.get(i, np.nan)), decision
-                )
-            )
-        return records
+    if options.method == "known":
+        return _known(state, sensor, z, R, landmarks, step, first_measurement, distances)
     d2 = individual_compatibility(state, sensor, z, R)
-    g = stats.chi2.ppf(gate, 2)
-    new_threshold = stats.chi2.ppf(new_landmark, 2)
-    pairs = _nearest_neighbour(d2, g) if method == "nn" else _jcbb(state, sensor, z, R, d2, g, gate)
-    for i in range(p):
+    g = stats.chi2.ppf(options.gate, 2)
+    new_threshold = stats.chi2.ppf(options.new_landmark, 2)
+    if options.method == "nn":
+        pairs = _nearest_neighbour(d2, g)
+    else:
+        pairs = _jcbb(state, sensor, z, R, d2, g, options.gate)
+    records = []
+    for i in range(len(z)):
+        m = first_measurement + i
         if i in pairs:
             j = pairs[i]
-            records.append(
-                AssociationRecord(
-                    step, first_measurement + i, state.landmark_ids[j], float(d2[i, j]), "matched"
-                )
-            )
+            lm = state.landmark_ids[j]
+            records.append(AssociationRecord(step, m, lm, float(d2[i, j]), Decision.MATCHED))
             continue
         nearest = float(d2[i].min()) if d2.shape[1] else np.inf
         if nearest > new_threshold:
-            records.append(
-                AssociationRecord(
-                    step,
-                    first_measurement + i,
-                    next_id,
-                    nearest if np.isfinite(nearest) else np.nan,
-                    "new",
-                )
-            )
-            next_id += 1
+            d = nearest if np.isfinite(nearest) else np.nan
+            records.append(AssociationRecord(step, m, ids.new(), d, Decision.NEW))
         else:
-            records.append(
-                AssociationRecord(step, first_measurement + i, None, nearest, "rejected")
-            )
+            records.append(AssociationRecord(step, m, None, nearest, Decision.REJECTED))
     return records
+
+
+def _known(state, sensor, z, R, landmarks, step, first_measurement, distances):
+    """The dataset's ids: known when the landmark is in the state, else new."""
+    if landmarks is None or any(lm is None or lm < 0 for lm in landmarks):
+        raise EKFError(
+            f"step {step}: association 'known' needs a landmark id for every "
+            "measurement; use 'jcbb' or 'nn'"
+        )
+    old = [i for i, lm in enumerate(landmarks) if lm in state]
+    found = (
+        pair_compatibility(state, sensor, z[old], R[old], [landmarks[i] for i in old])
+        if distances
+        else np.full(len(old), np.nan)
+    )
+    d2 = dict(zip(old, found, strict=True))
+    return [
+        AssociationRecord(
+            step,
+            first_measurement + i,
+            int(lm),
+            float(d2.get(i, np.nan)),
+            Decision.KNOWN if i in d2 else Decision.NEW,
+        )
+        for i, lm in enumerate(landmarks)
+    ]

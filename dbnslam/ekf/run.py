@@ -13,7 +13,7 @@ from ..datasets import UNKNOWN, Dataset
 from ..errors import EKFError, EKFOptionError
 from ..joint import JointGaussian, select_steps
 from ..progress import progress_bar
-from .association import ASSOCIATION_METHODS, AssociationRecord, associate
+from .association import AssociationOptions, AssociationRecord, Decision, LandmarkIds, associate
 from .result import EKFResult
 from .stages import COVARIANCE_FORMS, PROPAGATIONS, _initialize, _predict, _update, individual_d2
 from .state import ROBOT, EKFState
@@ -30,9 +30,7 @@ class _Settings:
     """The options of one run, as :func:`run` documents them."""
 
     propagation: str
-    association: str
-    gate: float
-    new_landmark: float
+    association: AssociationOptions
     batch: bool
     covariance_form: str
 
@@ -100,7 +98,6 @@ def run(
         association = "known" if data.known_association else "jcbb"
     for name, value, choices in (
         ("propagation", propagation, PROPAGATIONS),
-        ("association", association, ASSOCIATION_METHODS),
         ("covariance_form", covariance_form, COVARIANCE_FORMS),
     ):
         if value not in choices:
@@ -112,10 +109,10 @@ def run(
     state = EKFState(data.prior_mean, data.prior_cov, capacity=capacity)
     pose_mean, pose_cov = np.empty((K + 1, 3)), np.empty((K + 1, 3, 3))
     record = _Record(np.full(K + 1, np.nan), np.zeros(K + 1, dtype=int), np.zeros((K + 1, 4)))
-    settings = _Settings(propagation, association, gate, new_landmark, batch, covariance_form)
+    options = AssociationOptions(association, gate, new_landmark)  # validated once, here
+    settings = _Settings(propagation, options, batch, covariance_form)
     joints: dict[int, JointGaussian] = {}
-    known_ids = data.measurement_landmark[data.measurement_landmark != UNKNOWN]
-    next_id = int(known_ids.max()) + 1 if association != "known" and len(known_ids) else 0
+    ids = LandmarkIds.after(data.measurement_landmark[data.measurement_landmark != UNKNOWN])
     bar = progress_bar(K + 1, f"EKF {data.name}", progress)
     started = time.perf_counter()
     # overflow in a diverging run is caught by the finiteness checks, which name the step
@@ -123,7 +120,7 @@ def run(
         try:
             for k in range(K + 1):
                 try:
-                    next_id = _step(data, k, state, sensor, settings, record, next_id)
+                    _step(data, k, state, sensor, settings, record, ids)
                 except EKFError as exc:
                     raise EKFError(f"step {k} (pose id {data.pose_ids[k]}): {exc}") from None
                 pose_mean[k], pose_cov[k] = state.mean[ROBOT], state.cov[ROBOT, ROBOT]
@@ -150,7 +147,7 @@ def run(
     )
 
 
-def _step(data, k, state, sensor, settings: _Settings, record: _Record, next_id: int) -> int:
+def _step(data, k, state, sensor, settings: _Settings, record: _Record, ids: LandmarkIds) -> None:
     t0 = time.perf_counter()
     if k:
         _predict(state, data.odometry[k - 1], data.odometry_cov[k - 1], settings.propagation)
@@ -159,23 +156,23 @@ def _step(data, k, state, sensor, settings: _Settings, record: _Record, next_id:
     rows = data.measurement_slice(k)
     if rows.stop > rows.start:
         z, R = data.measurement_value[rows], data.measurement_cov[rows]
-        ids = [None if j == UNKNOWN else int(j) for j in data.measurement_landmark[rows]]
+        method = settings.association.method
         records = associate(
             state,
             sensor,
             z,
             R,
-            ids,
-            settings.association,
-            settings.gate,
-            settings.new_landmark,
+            [None if j == UNKNOWN else int(j) for j in data.measurement_landmark[rows]],
+            options=settings.association,
+            ids=ids,
             step=k,
             first_measurement=rows.start,
-            next_id=next_id,
-            distances=settings.association != "known",
+            distances=method != "known",
         )
         t2 = time.perf_counter()
-        used = [i for i, r in enumerate(records) if r.decision in ("known", "matched")]
+        used = [
+            i for i, r in enumerate(records) if r.decision in (Decision.KNOWN, Decision.MATCHED)
+        ]
         if used:
             groups = [used] if settings.batch else [[i] for i in used]
             total, n = 0.0, 0
@@ -183,12 +180,12 @@ def _step(data, k, state, sensor, settings: _Settings, record: _Record, next_id:
                 landmarks = [records[i].landmark for i in g]
                 out = _update(state, sensor, z[g], R[g], landmarks, settings.covariance_form)
                 total, n = total + out.nis, n + out.dof
-                if settings.association == "known":  # individual compatibility, from S
+                if method == "known":  # individual compatibility, from S
                     for i, d2 in zip(g, individual_d2(out), strict=True):
                         records[i] = replace(records[i], d2=float(d2))
             record.nis[k], record.dof[k] = total, n
         t3 = time.perf_counter()
-        new = [i for i, r in enumerate(records) if r.decision == "new"]
+        new = [i for i, r in enumerate(records) if r.decision is Decision.NEW]
         seen = set()
         for i in new:
             lm = records[i].landmark
@@ -196,8 +193,6 @@ def _step(data, k, state, sensor, settings: _Settings, record: _Record, next_id:
                 raise EKFError(f"landmark {lm} is first seen twice in one step (inconsistent ids)")
             seen.add(lm)
             _initialize(state, sensor, z[i], R[i], lm, settings.propagation)
-        if settings.association != "known":
-            next_id += len(new)
         record.timing[k, 1:] = t2 - t1, t3 - t2, time.perf_counter() - t3
         record.log.extend(records)
     x, P = state.mean, state.cov
@@ -209,4 +204,3 @@ def _step(data, k, state, sensor, settings: _Settings, record: _Record, next_id:
             else f"landmark {state.landmark_ids[(bad[0] - 3) // 2]}"
         )
         raise EKFError(f"the state is not finite ({where})")
-    return next_id
