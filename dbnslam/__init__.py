@@ -56,8 +56,11 @@ _SUBMODULES = {
     "ekf",
     "estimates",
     "graph",
+    "joint",
     "models",
+    "numerics",
     "outputs",
+    "plotting",
     "propagation",
     "spatial",
 }

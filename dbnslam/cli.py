@@ -145,12 +145,11 @@ def cmd_dbn(args: argparse.Namespace) -> int:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from . import datasets
-    from .compare import structure
+    from . import datasets, plotting
 
     check_target(args.out)
     data = datasets.simulate("dissertation", duration=args.steps, landmarks=args.landmarks)
-    figures = structure.dbn_figures(data)
+    figures = plotting.dbn_figures(data)
 
     def fill(tmp: Path) -> None:
         lines = [f"# DBN figures, duration {args.steps}, {args.landmarks} landmark(s)", ""]
@@ -161,7 +160,7 @@ def cmd_dbn(args: argparse.Namespace) -> int:
             lines += [
                 f"![Figure {number}]({name})",
                 "",
-                structure.CAPTIONS[number].format(n=args.steps) + f" (figure {number}).",
+                plotting.CAPTIONS[number].format(n=args.steps) + f" (figure {number}).",
                 "",
             ]
         (tmp / "README.md").write_text("\n".join(lines), encoding="utf-8")

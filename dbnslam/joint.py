@@ -13,7 +13,7 @@ import numpy as np
 
 from .errors import InvalidArgument
 
-__all__ = ["JointGaussian", "select_steps"]
+__all__ = ["JointGaussian", "information_sparsity", "select_steps"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -58,16 +58,27 @@ class JointGaussian:
         return JointGaussian(self.step, self.mean[rows], self.cov[np.ix_(rows, rows)], ids)
 
 
-def select_steps(last: int, every: int | None, steps, error=InvalidArgument) -> set[int]:
-    """Steps at which to keep a joint: the last one, every ``every``-th, and ``steps``."""
+def select_steps(last: int, every: int | None, steps) -> set[int]:
+    """Steps at which to keep a joint: the last one, every ``every``-th, and ``steps``.
+
+    Raises :class:`~dbnslam.errors.InvalidArgument` for ``every < 1`` or a step outside
+    ``0..last``; the estimators re-raise it as their own option error."""
     chosen = {last}
     if every is not None:
         if every < 1:
-            raise error(f"joint_every must be a positive number of steps, got {every}")
+            raise InvalidArgument(f"joint_every must be a positive number of steps, got {every}")
         chosen |= set(range(0, last + 1, every))
     if steps is not None:
         bad = [s for s in steps if not 0 <= s <= last]
         if bad:
-            raise error(f"joint_steps {bad[:5]} outside 0..{last}")
+            raise InvalidArgument(f"joint_steps {bad[:5]} outside 0..{last}")
         chosen |= {int(s) for s in steps}
     return chosen
+
+
+def information_sparsity(information: np.ndarray, threshold: float = 1e-3) -> float:
+    """Share of entries of the normalized information ``|L_ij| / sqrt(L_ii L_jj)`` below
+    ``threshold`` (the sparse extended information filter's observation)."""
+    d = np.sqrt(np.abs(np.diag(information)))
+    normalized = np.abs(information) / np.outer(d, d)
+    return float(np.mean(normalized < threshold))

@@ -108,3 +108,16 @@ def test_any_module_can_be_imported_first(module):
     import sys
 
     subprocess.run([sys.executable, "-c", f"import {module}"], check=True)
+
+
+def test_gtsam_is_used_only_in_graph():
+    # GTSAM's knowledge (keys, factors, elimination) lives in graph/; compare, the EKF and the
+    # drawings reach it only through graph's own functions
+    outside = [
+        p for p in sorted(PACKAGE.rglob("*.py")) if "graph" not in p.relative_to(PACKAGE).parts
+    ]
+    for path in outside:
+        tree = ast.parse(path.read_text(encoding="utf-8"))
+        names = {a.name for n in ast.walk(tree) if isinstance(n, ast.Import) for a in n.names}
+        names |= {n.module or "" for n in ast.walk(tree) if isinstance(n, ast.ImportFrom)}
+        assert not any(m == "gtsam" or m.startswith("gtsam.") for m in names), path

@@ -60,10 +60,18 @@ def test_without_truth_the_batch_smoother_is_the_reference():
 
 
 def test_unknown_association_replays_the_ekf_log():
+    # the smoothers replay the EKF's association; where it found every true pairing, they
+    # must solve the very graph of the known-id run: the same metrics, to rounding
     data = datasets.simulate("loop", known_association=False, measurement_sigma=(0.05, 0.05))
+    known = datasets.simulate("loop", measurement_sigma=(0.05, 0.05))
+    np.testing.assert_array_equal(data.measurement_value, known.measurement_value)
     cmp = compare.compare(data, ("isam2", "batch"), ekf_options={"gate": 0.999})
     assert list(cmp.summary.index) == ["isam2", "batch"]
-    assert cmp.summary.loc["batch", "landmark_rmse"] < 0.5
+    reference = compare.compare(known, ("isam2", "batch")).summary
+    for column in ("ate_rmse", "landmark_rmse", "pose_nees", "landmark_nees"):
+        assert cmp.summary.loc["batch", column] == pytest.approx(
+            reference.loc["batch", column], rel=1e-9
+        )
 
 
 def test_bad_estimator_is_named():

@@ -78,7 +78,11 @@ def test_ten_thousand_steps_circling_with_heading_wrapping():
         _healthy(joint, f"step {step}")
     err = data.truth.poses - result.pose_mean
     err[:, 2] = spatial.wrap_angle(err[:, 2])
-    assert np.all(np.isfinite(result.pose_mean)) and np.abs(err[:, :2]).max() < 5.0
+    assert np.all(np.isfinite(result.pose_mean))
+    # a consistent filter's pose NEES is chi-square(3) at every step: the largest of 10,001
+    # stays below the Bonferroni quantile at family-wise level 0.001
+    nees = np.einsum("ki,kij,kj->k", err, np.linalg.inv(result.pose_cov), err)
+    assert nees.max() < stats.chi2.ppf(1 - 0.001 / len(nees), 3)
 
 
 def _association_accuracy(result, data) -> float:

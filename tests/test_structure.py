@@ -12,10 +12,10 @@ from scipy import sparse
 
 matplotlib.use("Agg")
 
-from dbnslam import cli, datasets, ekf, graph  # noqa: E402
-from dbnslam.compare import structure  # noqa: E402
+from dbnslam import cli, datasets, ekf, graph, joint  # noqa: E402
 from dbnslam.errors import GraphError  # noqa: E402
 from dbnslam.graph.dbn import dbn, ekf_stage_graphs, eliminate, hidden_moral_graph  # noqa: E402
+from dbnslam.graph.elimination import elimination_table  # noqa: E402
 
 
 def _edges(g) -> set:
@@ -175,7 +175,7 @@ def test_ekf_information_pattern_is_inside_the_graph_with_the_past_eliminated(na
 @pytest.mark.parametrize("name", ["loop", "victoria-park"])
 def test_fill_in_by_ordering(name):
     data = datasets.load(name)
-    table = structure.elimination_table(data).set_index("ordering")
+    table = elimination_table(data).set_index("ordering")
     chrono = table.iloc[0]
     # the filter's order ends with the last pose and every landmark in one clique
     assert chrono["largest_clique"] >= data.num_landmarks + 1
@@ -185,12 +185,12 @@ def test_fill_in_by_ordering(name):
 
 
 def test_information_sparsity_of_the_two_estimators():
-    assert structure.information_sparsity(np.array([[4.0, 0.0], [0.0, 1.0]])) == 0.5
+    assert joint.information_sparsity(np.array([[4.0, 0.0], [0.0, 1.0]])) == 0.5
     data = datasets.load("loop")
     pattern, _ = _gtsam_information_pattern(data)
     assert 1 - pattern.mean() > 0.9  # the smoother's information is exactly sparse
     info = np.linalg.inv(ekf.run(data).final.cov)
-    assert 0.0 < structure.information_sparsity(info, 1e-2) < 1.0
+    assert 0.0 < joint.information_sparsity(info, 1e-2) < 1.0
 
 
 def test_cli_regenerates_the_duration_three_figures(tmp_path, capsys):

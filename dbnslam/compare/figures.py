@@ -196,7 +196,8 @@ def comparison_figures(cmp, names=None) -> dict:
     if want("information") and tested:
         figs["information"] = _information_figure(cmp, ref_name, tested)
     if want("fill_in") and ref is not None:
-        from .structure import elimination_table, plot_fill_in_on_axes
+        from ..graph.elimination import elimination_table
+        from ..plotting import plot_fill_in_on_axes
 
         table = elimination_table(cmp.data, cmp.association)
         fig, ax = plt.subplots(figsize=(7, 4.5), layout="constrained")
@@ -235,7 +236,7 @@ def _information_figure(cmp, ref_name: str | None, tested: list[str]):
     """Each tested estimate's normalized information over (pose, landmarks), and the
     smoother's exactly sparse information over every pose and landmark."""
     from .. import graph
-    from .structure import information_sparsity
+    from ..joint import information_sparsity
 
     cols = len(tested) + (ref_name is not None)
     fig, axes = plt.subplots(1, cols, figsize=(5 * cols, 5), layout="constrained", squeeze=False)

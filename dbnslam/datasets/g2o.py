@@ -31,11 +31,11 @@ import numpy as np
 
 from ..errors import DatasetError
 from ..spatial import compound_point
+from .chain import ChainBuilder
 from .schema import Dataset
 from .textio import (
     LineParser,
     atomic_write_text,
-    check_covariances,
     format_floats,
     matrix_to_upper_triangle,
     records,
@@ -117,76 +117,35 @@ def read_g2o(
                 (p, tag, vals[0], vals[1], vals[2:4], _covariance(p, vals[4:], 2, information))
             )
 
-    poses: list[int] = []
-    step_of: dict[int, int] = {}
-    for p, i, j, _, _ in edges:
-        if not poses:
-            poses.append(i)
-            step_of[i] = 0
-        if i in step_of and j in step_of:
-            raise p.error(
-                f"edge {i} -> {j} joins two poses that exist already: a loop closure; loop "
-                "closures between poses are not part of this DBN (odometry and landmark "
-                "sightings only), so the file cannot be compared here"
-            )
-        if i != poses[-1]:
-            raise p.error(
-                f"edge {i} -> {j} does not extend the odometry chain at pose {poses[-1]} "
-                "(loop closures between poses are not part of this DBN)"
-            )
+    chain = ChainBuilder(path)
+    for p, i, j, u, cov in edges:
         if j in landmark_vertices:
             raise p.error(f"pose id {j} is used already by a landmark (duplicate id)")
+        chain.odometry(p, i, j, u, cov)
         if vertices and j not in vertices:
             raise p.error(f"pose {j} has no VERTEX_SE2")
-        step_of[j] = len(poses)
-        poses.append(j)
-    if not poses:
+    if not chain.poses:
         if not vertices:
             raise DatasetError(f"{path}: no poses (no EDGE_SE2 or VERTEX_SE2 lines)")
-        poses = [min(vertices)]
-        step_of = {poses[0]: 0}
+        chain.start(min(vertices))
+    first = chain.poses[0]
     for p, fixed in fixes:
-        if fixed != poses[0]:
-            raise p.error(f"only the first pose ({poses[0]}) can be fixed, not {fixed}")
-
+        if fixed != first:
+            raise p.error(f"only the first pose ({first}) can be fixed, not {fixed}")
     for vid, p in vertex_lines.items():
-        if vid not in step_of:
+        if vid not in chain.step_of:
             raise p.error(f"pose vertex {vid} is reached by no EDGE_SE2 of the odometry chain")
     sighted = {lm for _, _, _, lm, _, _ in sightings}
     for vid, p in landmark_vertices.items():
         if vid not in sighted:
             raise p.error(f"landmark vertex {vid} is sighted by no edge")
-    m_step, m_val, m_cov, m_lm = [], [], [], []
-    seen: set[tuple[int, int]] = set()
     for p, tag, i, lm, z, cov in sightings:
-        if i not in step_of:
-            raise p.error(f"sighting from pose {i}, which does not exist")
-        if tag == "EDGE_SE2_XY" and lm in step_of:
-            raise p.error(f"landmark id {lm} is a pose id (duplicate id)")
-        if (i, lm) in seen:
-            raise p.error(f"landmark {lm} is sighted twice from pose {i} (duplicate)")
-        seen.add((i, lm))
-        m_step.append(step_of[i])
-        m_val.append(z)
-        m_cov.append(cov)
-        m_lm.append(lm)
-    q = np.array([e[4] for e in edges]).reshape(-1, 3, 3)
-    r = np.array(m_cov).reshape(-1, 2, 2)
-    check_covariances(path, q, [e[0].lineno for e in edges], "EDGE_SE2")
-    order = np.argsort(np.array(m_step, dtype=int), kind="stable")
-    prior_mean = vertices.get(poses[0], [0.0, 0.0, 0.0])
-    return Dataset(
-        name=name or path.stem,
-        sensor="relative-position",
-        prior_mean=prior_mean,
-        prior_cov=np.zeros((3, 3)) if prior_cov is None else prior_cov,
-        odometry=np.array([e[3] for e in edges]).reshape(-1, 3),
-        odometry_cov=q,
-        measurement_step=np.array(m_step, dtype=int)[order],
-        measurement_value=np.array(m_val).reshape(-1, 2)[order],
-        measurement_cov=r[order],
-        measurement_landmark=np.array(m_lm, dtype=int)[order],
-        pose_ids=np.array(poses),
+        chain.sighting(p, i, lm, z, cov, shared_ids=tag == "EDGE_SE2_XY")
+    return chain.dataset(
+        tags=("EDGE_SE2", tag_of_sightings(sightings)),
+        name=name,
+        prior_mean=vertices.get(first, [0.0, 0.0, 0.0]),
+        prior_cov=prior_cov,
         metadata={
             "source": str(path),
             "format": "g2o",
@@ -194,6 +153,11 @@ def read_g2o(
             **(metadata or {}),
         },
     )
+
+
+def tag_of_sightings(sightings) -> str:
+    """The tag of the sighting lines, for covariance errors."""
+    return sightings[0][1] if sightings else "EDGE_SE2_XY"
 
 
 def _entries(cov: np.ndarray, information: str, where: str) -> np.ndarray:

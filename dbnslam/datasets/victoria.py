@@ -21,14 +21,12 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
-import numpy as np
-
 from ..errors import DatasetError
+from .chain import ChainBuilder
 from .schema import Dataset
 from .textio import (
     LineParser,
     atomic_write_text,
-    check_covariances,
     format_floats,
     matrix_to_upper_triangle,
     records,
@@ -67,76 +65,29 @@ def read_victoria_park(
     malformed line; nothing is returned half-loaded.
     """
     path = Path(path)
-    poses: list[int] = []
-    pose_step: dict[int, int] = {}
-    landmark_ids: set[int] = set()
-    u, q, u_lines = [], [], []
-    m_step, m_val, m_cov, m_lm, m_lines = [], [], [], [], []
-    seen: set[tuple[int, int]] = set()
-
-    def start_chain(pose_id: int) -> None:
-        if not poses:
-            poses.append(pose_id)
-            pose_step[pose_id] = 0
-
+    chain = ChainBuilder(path)
     for lineno, fields in records(path):
         tag = fields[0]
         if tag == "ODOMETRY":
             p = LineParser(path, lineno, fields, _ODOMETRY)
             i, j, *rest = p.values()
-            start_chain(i)
-            if i != poses[-1]:
-                raise p.error(
-                    f"starts at pose {i}, but the last pose is {poses[-1]} "
-                    "(odometry must extend the chain)"
-                )
-            if j in pose_step or j in landmark_ids:
-                raise p.error(f"pose id {j} is used already (duplicate id)")
-            pose_step[j] = len(poses)
-            poses.append(j)
-            u.append(rest[:3])
-            q.append(upper_triangle_to_matrix(rest[3:], 3))
-            u_lines.append(lineno)
+            chain.odometry(p, i, j, rest[:3], upper_triangle_to_matrix(rest[3:], 3))
         elif tag == "LANDMARK":
             p = LineParser(path, lineno, fields, _LANDMARK)
             i, lm, *rest = p.values()
-            start_chain(i)
-            if i not in pose_step:
-                raise p.error(f"sighting from pose {i}, which does not exist")
-            if lm in pose_step:
-                raise p.error(f"landmark id {lm} is a pose id (duplicate id)")
-            if (i, lm) in seen:
-                raise p.error(f"landmark {lm} is sighted twice from pose {i} (duplicate)")
-            seen.add((i, lm))
-            landmark_ids.add(lm)
-            m_step.append(pose_step[i])
-            m_val.append(rest[:2])
-            m_cov.append(upper_triangle_to_matrix(rest[2:], 2))
-            m_lm.append(lm)
-            m_lines.append(lineno)
+            chain.start(i)
+            chain.sighting(p, i, lm, rest[:2], upper_triangle_to_matrix(rest[2:], 2), True)
         else:
             raise DatasetError(
                 f"{path}:{lineno}: unknown tag {tag!r}, expected ODOMETRY or LANDMARK"
             )
-    if not poses:
+    if not chain.poses:
         raise DatasetError(f"{path}: no ODOMETRY or LANDMARK lines")
-    q_arr = np.array(q).reshape(-1, 3, 3)
-    r_arr = np.array(m_cov).reshape(-1, 2, 2)
-    check_covariances(path, q_arr, u_lines, "ODOMETRY")
-    check_covariances(path, r_arr, m_lines, "LANDMARK")
-    order = np.argsort(np.array(m_step, dtype=int), kind="stable")
-    return Dataset(
-        name=name or path.stem,
-        sensor="relative-position",
-        prior_mean=np.zeros(3) if prior_mean is None else prior_mean,
-        prior_cov=np.zeros((3, 3)) if prior_cov is None else prior_cov,
-        odometry=np.array(u).reshape(-1, 3),
-        odometry_cov=q_arr,
-        measurement_step=np.array(m_step, dtype=int)[order],
-        measurement_value=np.array(m_val).reshape(-1, 2)[order],
-        measurement_cov=r_arr[order],
-        measurement_landmark=np.array(m_lm, dtype=int)[order],
-        pose_ids=np.array(poses),
+    return chain.dataset(
+        tags=("ODOMETRY", "LANDMARK"),
+        name=name,
+        prior_mean=prior_mean,
+        prior_cov=prior_cov,
         metadata={"source": str(path), "format": "victoria-park", **(metadata or {})},
     )
 

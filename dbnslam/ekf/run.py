@@ -10,7 +10,7 @@ import numpy as np
 
 from .. import checks, models
 from ..datasets import UNKNOWN, Dataset
-from ..errors import EKFError, EKFOptionError
+from ..errors import EKFError, EKFOptionError, InvalidArgument
 from ..joint import JointGaussian, select_steps
 from ..progress import progress_bar
 from .association import AssociationOptions, AssociationRecord, Decision, LandmarkIds, associate
@@ -22,7 +22,10 @@ __all__ = ["run"]
 
 
 def _joint_steps(K: int, joint_every, joint_steps) -> set[int]:
-    return select_steps(K, joint_every, joint_steps, EKFOptionError)
+    try:
+        return select_steps(K, joint_every, joint_steps)
+    except InvalidArgument as exc:
+        raise EKFOptionError(f"ekf.run: {exc}") from None
 
 
 @dataclass(frozen=True)

@@ -13,7 +13,7 @@ from dataclasses import replace
 
 from .. import checks
 from ..datasets import Dataset
-from ..errors import GraphOptionError
+from ..errors import GraphOptionError, InvalidArgument
 from ..joint import select_steps
 from .batch import smooth_batch
 from .build import explain_indeterminant, measurement_landmarks
@@ -89,7 +89,10 @@ def smooth(
     if steps is not None:
         landmarks = landmarks[: data.measurement_slice(steps).stop]
         data = data.prefix(steps)
-    keep = select_steps(data.num_steps, joint_every, joint_steps, GraphOptionError)
+    try:
+        keep = select_steps(data.num_steps, joint_every, joint_steps)
+    except InvalidArgument as exc:
+        raise GraphOptionError(f"smooth: {exc}") from None
     started = time.perf_counter()
     try:
         if method == "batch":

@@ -1,6 +1,8 @@
-"""Views of the dependency structure: DBN drawings in the dissertation's conventions, the plot of
-GTSAM's symbolic elimination by ordering (computed by :mod:`dbnslam.graph.elimination`), and the
-sparsity of information matrices.
+"""Drawings of the dependency structure, all in one place: DBN drawings in the dissertation's
+conventions (:func:`dbn_figures`, figs. 2.5-2.13) and the plot of GTSAM's symbolic elimination by
+ordering (the table is computed by :func:`dbnslam.graph.elimination.elimination_table`).  The
+structure itself lives with the math (:mod:`dbnslam.graph.dbn`, :mod:`dbnslam.graph.elimination`);
+this module only draws it.
 
 Drawing conventions (Wang 2004, fig. 2.5): hidden continuous nodes are clear circles, observed
 nodes shaded; landmarks are squares; landmark -> measurement edges, which data association
@@ -14,19 +16,15 @@ import textwrap
 
 import matplotlib.pyplot as plt
 import networkx as nx
-import numpy as np
 import pandas as pd
 
-from ..datasets import Dataset
-from ..graph.dbn import Stage, dbn, ekf_stage_graphs
-from ..graph.elimination import elimination_table  # GTSAM's part, re-exported beside its plot
+from .datasets import Dataset
+from .graph.dbn import Stage, dbn, ekf_stage_graphs
 
 __all__ = [
     "draw_dbn_on_axes",
     "plot_fill_in_on_axes",
     "dbn_figures",
-    "elimination_table",
-    "information_sparsity",
     "layout",
 ]
 
@@ -165,14 +163,6 @@ def dbn_figures(data: Dataset) -> dict:
         if stage.figure in CAPTIONS and stage.figure not in figs:
             figs[stage.figure] = _stage_figure(stage, CAPTIONS[stage.figure], pos)
     return figs
-
-
-def information_sparsity(information: np.ndarray, threshold: float = 1e-3) -> float:
-    """Share of entries of the normalized information ``|L_ij| / sqrt(L_ii L_jj)`` below
-    ``threshold`` (the sparse extended information filter's observation)."""
-    d = np.sqrt(np.abs(np.diag(information)))
-    normalized = np.abs(information) / np.outer(d, d)
-    return float(np.mean(normalized < threshold))
 
 
 def plot_fill_in_on_axes(ax, table: pd.DataFrame):
