@@ -8,14 +8,18 @@
 (3, 2)
 
 Names accepted by :func:`load`: the simulated worlds (``"loop"`` - alias ``"sim-loop"`` -,
-``"dissertation"``, ``"esde"``, ``"grid"``; seed 0) and the real data shipped inside the installed
-gtsam package (``"victoria-park"``, ``"victoria-park-1k"``, ``"city-trees-1k"``), or a path to a
-``.g2o`` file, a Victoria Park ``.txt`` file, or a ``.csv`` file in the toolkit's own dataset
-format (:mod:`dbnslam.datasets.csvdata`).
+``"dissertation"``, ``"esde"``, ``"grid"``; seed 0), iSAM's ``"city-trees-10k"`` (shipped inside
+this package with its noise-free twin, which gives the ground truth; LGPL-2.1, see
+``dbnslam/datasets/data/isam/README.md``) and the data shipped inside the installed gtsam
+package (``"victoria-park"``, ``"victoria-park-1k"``, ``"city-trees-1k"`` - the first 999 steps
+of city-trees-10k, with the same truth), or a path to a ``.g2o`` file, a ``.txt`` file (Victoria
+Park's format or iSAM's, told apart by the first tag; ``.txt.gz`` too), or a ``.csv`` file in
+the toolkit's own dataset format (:mod:`dbnslam.datasets.csvdata`).
 """
 
 from __future__ import annotations
 
+import functools
 import os
 from dataclasses import dataclass
 from importlib import resources
@@ -24,8 +28,10 @@ from pathlib import Path
 from ..errors import DatasetError
 from .csvdata import read_csv_dataset, write_csv_dataset
 from .g2o import INFORMATION_KINDS, read_g2o, write_g2o
+from .isam import is_isam_file, read_isam
 from .schema import UNKNOWN, Dataset, GroundTruth, Measurement, Step
 from .simulate import WORLDS, simulate
+from .truth import truth_from_noise_free
 from .victoria import read_victoria_park, write_victoria_park
 
 __all__ = [
@@ -39,11 +45,14 @@ __all__ = [
     "available",
     "describe",
     "gtsam_data_file",
+    "package_data_file",
     "load",
     "read_csv_dataset",
     "read_g2o",
+    "read_isam",
     "read_victoria_park",
     "simulate",
+    "truth_from_noise_free",
     "write_csv_dataset",
     "write_g2o",
     "write_victoria_park",
@@ -53,11 +62,13 @@ __all__ = [
 @dataclass(frozen=True)
 class _Entry:
     description: str
-    kind: str  # "simulated" or "gtsam-data"
-    target: str  # world name or gtsam data file name
+    kind: str  # "simulated", "gtsam-data" or "package-data"
+    target: str  # world name, or data file name (gtsam's Data/ or this package's data/)
     options: tuple = ()
+    truth: str | None = None  # noise-free twin in this package's data/, giving the truth
 
 
+_CITY_TRUTH = "isam/cityTrees10000_groundtruth.txt.gz"
 _REGISTRY = {
     "dissertation": _Entry(
         "Wang (2004) duration-three example, two landmarks", "simulated", "dissertation"
@@ -81,10 +92,18 @@ _REGISTRY = {
         (("information", "sqrt-information"),),
     ),
     "city-trees-1k": _Entry(
-        "simulated city with trees, 1000 poses, g2o (gtsam data)",
+        "first 1000 poses of city-trees-10k, g2o (gtsam data; truth from iSAM's twin)",
         "gtsam-data",
         "cityTrees_reduced_1k.g2o",
         (("information", "sqrt-information"),),
+        _CITY_TRUTH,
+    ),
+    "city-trees-10k": _Entry(
+        "iSAM's simulated city with trees, 10000 poses, 100 landmarks (Johannsson & Kaess)",
+        "package-data",
+        "isam/cityTrees10000.txt.gz",
+        (),
+        _CITY_TRUTH,
     ),
 }
 _ALIASES = {
@@ -126,6 +145,20 @@ def gtsam_data_file(filename: str) -> Path:
     return Path(str(path))
 
 
+def package_data_file(relative: str) -> Path:
+    """Path of a data file shipped inside this package (``dbnslam/datasets/data``)."""
+    path = resources.files(__name__) / "data" / relative
+    if not path.is_file():
+        raise DatasetError(f"this installation of dbnslam has no datasets/data/{relative}")
+    return Path(str(path))
+
+
+@functools.lru_cache(maxsize=2)
+def _noise_free(relative: str) -> Dataset:
+    """A noise-free twin, read once per process (datasets are immutable)."""
+    return read_isam(package_data_file(relative))
+
+
 def load(name_or_path: str | os.PathLike, **options) -> Dataset:
     """Load a dataset by name (see :func:`available`) or from a ``.g2o`` / ``.txt`` / ``.csv``
     path.
@@ -139,8 +172,14 @@ def load(name_or_path: str | os.PathLike, **options) -> Dataset:
         entry = _REGISTRY[name]
         if entry.kind == "simulated":
             return simulate(entry.target, **options)
-        path = gtsam_data_file(entry.target)
-        return _read_path(path, name=name, **{**dict(entry.options), **options})
+        if entry.kind == "gtsam-data":
+            path = gtsam_data_file(entry.target)
+        else:
+            path = package_data_file(entry.target)
+        data = _read_path(path, name=name, **{**dict(entry.options), **options})
+        if entry.truth is not None:
+            data = truth_from_noise_free(data, _noise_free(entry.truth))
+        return data
     path = Path(text)
     if not path.exists():
         if path.suffix or os.sep in text:
@@ -152,10 +191,14 @@ def load(name_or_path: str | os.PathLike, **options) -> Dataset:
 def _read_path(path: Path, **options) -> Dataset:
     if path.suffix == ".g2o":
         return read_g2o(path, **options)
-    if path.suffix == ".txt":
+    if path.suffix == ".txt" or path.suffixes[-2:] == [".txt", ".gz"]:
         if "information" in options:
             raise DatasetError(f"{path}: 'information' applies to g2o files only")
+        if is_isam_file(path):
+            return read_isam(path, **options)
         return read_victoria_park(path, **options)
     if path.suffix == ".csv":
         return read_csv_dataset(path, **options)
-    raise DatasetError(f"{path}: unknown format {path.suffix!r}; expected .g2o, .txt or .csv")
+    raise DatasetError(
+        f"{path}: unknown format {path.suffix!r}; expected .g2o, .txt (.txt.gz) or .csv"
+    )

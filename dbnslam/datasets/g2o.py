@@ -36,10 +36,10 @@ from .schema import Dataset
 from .textio import (
     LineParser,
     atomic_write_text,
+    covariance_from_information,
     format_floats,
     matrix_to_upper_triangle,
     records,
-    upper_triangle_to_matrix,
 )
 
 __all__ = ["INFORMATION_KINDS", "read_g2o", "write_g2o"]
@@ -56,19 +56,6 @@ _LAYOUTS = {
     "LANDMARK2": {"i": "int", "l": "int", "x": "float", "y": "float", **_I2},
     "FIX": {"id": "int"},
 }
-
-
-def _covariance(p: LineParser, entries, dim: int, information: str) -> np.ndarray:
-    if information == "information":
-        info = upper_triangle_to_matrix(entries, dim)
-    else:
-        U = np.zeros((dim, dim))
-        U[np.triu_indices(dim)] = entries
-        info = U.T @ U
-    w = np.linalg.eigvalsh(info)
-    if w[0] <= 1e-12 * max(w[-1], 1e-300):
-        raise p.error(f"{information} matrix is not positive definite")
-    return np.linalg.inv(info)
 
 
 def read_g2o(
@@ -109,13 +96,13 @@ def read_g2o(
             else:
                 landmark_vertices[vals[0]] = p
         elif tag == "EDGE_SE2":
-            edges.append((p, vals[0], vals[1], vals[2:5], _covariance(p, vals[5:], 3, information)))
+            cov = covariance_from_information(p, vals[5:], 3, information)
+            edges.append((p, vals[0], vals[1], vals[2:5], cov))
         elif tag == "FIX":
             fixes.append((p, vals[0]))
         else:
-            sightings.append(
-                (p, tag, vals[0], vals[1], vals[2:4], _covariance(p, vals[4:], 2, information))
-            )
+            cov = covariance_from_information(p, vals[4:], 2, information)
+            sightings.append((p, tag, vals[0], vals[1], vals[2:4], cov))
 
     chain = ChainBuilder(path)
     for p, i, j, u, cov in edges:

@@ -7,9 +7,11 @@ interrupted write never leaves a half-written file behind.
 
 from __future__ import annotations
 
+import gzip
 import os
 import re
 import tempfile
+import zlib
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -25,6 +27,7 @@ __all__ = [
     "parse_float",
     "parse_int",
     "check_covariances",
+    "covariance_from_information",
     "format_floats",
     "records",
 ]
@@ -58,13 +61,16 @@ def parse_int(text: str) -> int | None:
 def records(path: Path) -> Iterator[tuple[int, list[str]]]:
     """``(line number, fields)`` of every non-blank, non-comment (``#``) line of ``path``.
 
-    The whole file is read and decoded first (UTF-8, a byte-order mark at the start allowed),
-    so a decoding error names its line before any record is parsed."""
+    The whole file is read and decoded first (UTF-8, a byte-order mark at the start allowed;
+    a ``.gz`` file is decompressed), so a decoding error names its line before any record is
+    parsed."""
     try:
         raw = Path(path).read_bytes()
+        if Path(path).suffix == ".gz":
+            raw = gzip.decompress(raw)
     except FileNotFoundError:
         raise DatasetError(f"{path}: no such file") from None
-    except OSError as exc:
+    except (OSError, EOFError, zlib.error) as exc:
         raise DatasetError(f"{path}: cannot be read ({exc})") from None
     try:
         text = raw.decode("utf-8-sig")
@@ -132,6 +138,23 @@ def upper_triangle_to_matrix(entries, dim: int) -> np.ndarray:
 def matrix_to_upper_triangle(M: np.ndarray) -> np.ndarray:
     """Row-by-row upper triangle of a square matrix."""
     return M[np.triu_indices(M.shape[0])]
+
+
+def covariance_from_information(p: LineParser, entries, dim: int, kind: str) -> np.ndarray:
+    """Covariance ``(dim, dim)`` from a line's matrix entries (upper triangle, row first):
+    ``kind`` ``"information"`` (the entries are ``Lambda``) or ``"sqrt-information"`` (they are
+    the upper-triangular ``U`` of ``Lambda = U^T U``, as in iSAM's files).  Raises naming the
+    line when ``Lambda`` is not positive definite."""
+    if kind == "information":
+        info = upper_triangle_to_matrix(entries, dim)
+    else:
+        U = np.zeros((dim, dim))
+        U[np.triu_indices(dim)] = entries
+        info = U.T @ U
+    w = np.linalg.eigvalsh(info)
+    if w[0] <= 1e-12 * max(w[-1], 1e-300):
+        raise p.error(f"{kind} matrix is not positive definite")
+    return np.linalg.inv(info)
 
 
 def check_covariances(path: Path, stack: np.ndarray, linenos: list[int], tag: str) -> None:
