@@ -4,6 +4,7 @@ exception."""
 
 from __future__ import annotations
 
+import gzip
 import re
 import tempfile
 from pathlib import Path
@@ -21,9 +22,15 @@ SOURCES = {
         datasets.gtsam_data_file("victoriaPark_reduced_1k.g2o"),
         {"information": "sqrt-information"},
     ),
+    "cityTrees10000.txt": (datasets.package_data_file("isam/cityTrees10000.txt.gz"), {}),
 }
 PREFIX = 60
-_LINES = {name: path.read_text().splitlines()[:PREFIX] for name, (path, _) in SOURCES.items()}
+_LINES = {
+    name: gzip.decompress(path.read_bytes()).decode().splitlines()[:PREFIX]
+    if path.suffix == ".gz"
+    else path.read_text().splitlines()[:PREFIX]
+    for name, (path, _) in SOURCES.items()
+}
 _TOKENS = ["nan", "inf", "-", "", "1_0", "１", "0x1F", "1e999", "-1", "9" * 30, "2.5.1", "é", "\t"]
 
 
