@@ -129,7 +129,7 @@ def fixed_lag(data) -> None:
     )
 
 
-def end_to_end(name: str, steps) -> None:
+def end_to_end(name: str, steps, goal: str = "(goal <= 25 s)") -> None:
     t0 = time.perf_counter()
     data, t_load = timed(lambda: datasets.load(name))
     if steps is not None:
@@ -149,7 +149,7 @@ def end_to_end(name: str, steps) -> None:
         "tables": tables,
         "figures and files": t_report,
     }
-    print(f"compare end to end (in process)          {total:8.2f} s   (goal <= 25 s)")
+    print(f"compare end to end (in process)          {total:8.2f} s   {goal}")
     for part, t in parts.items():
         print(f"  {part:<20} {t:7.2f} s  {t / total:6.1%}")
     print(f"  (of which smoother marginals {marginals:.2f} s)")

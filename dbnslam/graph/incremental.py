@@ -164,7 +164,7 @@ def smooth_incremental(
     anchor = solver.isam2.getLinearizationPoint()  # noqa: F841 - held for its side effect
     full_graph = gtsam.NonlinearFactorGraph()
     filt_mean, filt_cov = np.empty((K + 1, 3)), np.empty((K + 1, 3, 3))
-    step_seconds = np.zeros(K + 1)
+    step_seconds, filter_seconds = np.zeros(K + 1), np.zeros(K + 1)
     left = np.full((K + 1, 3), np.nan)
     joints: dict[int, JointGaussian] = {}
     seen: list[int] = []  # landmarks in order of first sighting
@@ -199,11 +199,13 @@ def smooth_incremental(
             solver.update(k, new_graph, new_values, stamps, seen)
             if (old := solver.pose_leaving(k)) is not None:
                 left[old] = pose_vector(solver.solver.calculateEstimatePose2(X(old)))
-            step_seconds[k] = time.perf_counter() - t_step
+            t_filter = time.perf_counter()
+            step_seconds[k] = t_filter - t_step
             pose_k = pose_vector(solver.solver.calculateEstimatePose2(X(k)))
             filt_mean[k] = pose_k
             cov = solver.solver.marginalCovariance(X(k))
             filt_cov[k] = tangent_to_global(cov, [pose_k[2]])
+            filter_seconds[k] = time.perf_counter() - t_filter
             if solver.keeps_joints and k in keep:
                 point_of = solver.solver.calculateEstimatePoint2
                 joints[k] = joint(solver.solver, k, pose_k, list(seen), point_of)
@@ -229,5 +231,6 @@ def smooth_incremental(
         error=out.error,
         marginal_seconds=out.marginal_seconds,
         step_seconds=step_seconds,
+        filter_seconds=filter_seconds,
         gtsam=out.objects,
     )

@@ -43,8 +43,10 @@ class SmootherResult:
         final graph error (incremental).
     seconds, marginal_seconds
         Wall time of the whole run and of recovering the marginals.
-    step_seconds
-        ``(K + 1,)`` wall time of each step's update (incremental methods), else ``None``.
+    step_seconds, filter_seconds
+        ``(K + 1,)`` wall time of each step's update, and of reading that step's filtering
+        estimate and pose marginal (``filter_mean``, ``filter_cov``) after it (incremental
+        methods), else ``None``.
     gtsam
         The GTSAM objects: ``graph``, ``values`` (the estimate), and ``marginals`` or
         ``isam2`` / ``smoother``, for users who want to go further (not kept by pickling or
@@ -68,6 +70,7 @@ class SmootherResult:
     seconds: float = 0.0
     marginal_seconds: float = 0.0
     step_seconds: np.ndarray | None = None
+    filter_seconds: np.ndarray | None = None
     gtsam: dict[str, Any] = field(default_factory=dict)
 
     def __getstate__(self) -> dict:
