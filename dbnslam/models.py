@@ -10,7 +10,9 @@ Wang (2004) sec. 2.2 writes the SLAM DBN with three kinds of density:
   Two sensors are provided: :class:`RelativePositionSensor` (the dissertation's: the landmark
   in the robot frame, the tail-to-tail relationship, ``z = [forward, left]`` in metres) and
   :class:`RangeBearingSensor` (``z = [bearing, range]`` in radians and metres, the component
-  order of ``gtsam.BearingRange2D``).
+  order of ``gtsam.BearingRange2D``), and the one-dimensional :class:`RangeSensor`
+  (``z = [range]``, ``gtsam.RangeFactor2D``), which has no inverse: one range cannot place a
+  landmark (:mod:`dbnslam.trilateration` places it from several).
 
 Each model gives its mean function, its Jacobians, the inverse used to initialize a landmark
 (eq. 2.18) and sampling for simulation.  The GTSAM noise conversions of DESIGN.md are plain
@@ -27,8 +29,10 @@ from .errors import ModelError
 from .numerics import congruence, wrapped_difference
 
 __all__ = [
+    "PLACING_SENSORS",
     "SENSOR_KINDS",
     "RangeBearingSensor",
+    "RangeSensor",
     "RelativePositionSensor",
     "Sensor",
     "motion_jacobians",
@@ -41,7 +45,9 @@ __all__ = [
     "sensor_model",
 ]
 
-SENSOR_KINDS = ("relative-position", "range-bearing")
+SENSOR_KINDS = ("relative-position", "range-bearing", "range")
+#: The sensors one measurement of which places a landmark (they have an inverse, eq. 2.18).
+PLACING_SENSORS = ("relative-position", "range-bearing")
 
 
 def sample_gaussian(cov, rng: np.random.Generator, size: int | None = None) -> np.ndarray:
@@ -122,14 +128,16 @@ def prior_cov_to_tangent(x0, cov) -> np.ndarray:
 
 
 class Sensor:
-    """Perception model ``z = h(x, m) + w`` for one landmark (eq. 2.17); 2-D measurements.
+    """Perception model ``z = h(x, m) + w`` for one landmark (eq. 2.17); ``dim``-dimensional
+    measurements (2, or 1 for :class:`RangeSensor`).
 
-    Subclasses set ``kind``, ``components`` (names and units) and ``angle_components``.
+    Subclasses set ``kind``, ``dim``, ``components`` (names and units) and
+    ``angle_components``.
     Arrays broadcast over leading dimensions like :mod:`dbnslam.spatial`.
     """
 
     kind: str = ""
-    components: tuple[str, str] = ("", "")
+    components: tuple[str, ...] = ("", "")
     angle_components: tuple[int, ...] = ()
     dim = 2
 
@@ -138,7 +146,8 @@ class Sensor:
         raise NotImplementedError
 
     def jacobians(self, x, m) -> tuple[np.ndarray, np.ndarray]:  # pragma: no cover
-        """``(H_x, H_m)``: derivatives of ``h`` w.r.t. pose (``(..., 2, 3)``) and landmark."""
+        """``(H_x, H_m)``: derivatives of ``h`` w.r.t. pose (``(..., dim, 3)``) and landmark
+        (``(..., dim, 2)``)."""
         raise NotImplementedError
 
     def inverse(self, x, z) -> np.ndarray:  # pragma: no cover
@@ -237,11 +246,52 @@ class RangeBearingSensor(Sensor):
         return P_x, P_q @ L
 
 
-_SENSORS = {"relative-position": RelativePositionSensor(), "range-bearing": RangeBearingSensor()}
+class RangeSensor(Sensor):
+    """Range-only sensor, ``z = [||m - p||]`` (m) from the robot's position ``p``, as
+    ``gtsam.RangeFactor2D`` (radio beacons: Plaza1, Plaza2).  One measurement dimension; no
+    inverse, since one range only puts the landmark on a circle: landmarks are placed by the
+    delayed initialization of :mod:`dbnslam.trilateration`."""
+
+    kind = "range"
+    dim = 1
+    components = ("range [m]",)
+    angle_components = ()
+
+    def predict(self, x, m):
+        x, m = np.asarray(x, dtype=float), np.asarray(m, dtype=float)
+        d = m - x[..., :2]
+        return np.hypot(d[..., 0], d[..., 1])[..., None]
+
+    def jacobians(self, x, m):
+        x, m = np.asarray(x, dtype=float), np.asarray(m, dtype=float)
+        d = m - x[..., :2]
+        r = np.hypot(d[..., 0], d[..., 1])
+        if np.any(r == 0.0):
+            raise ModelError("range Jacobian is undefined for a landmark at the robot")
+        u = d / r[..., None]
+        H_x = np.zeros(np.broadcast_shapes(x.shape[:-1], m.shape[:-1]) + (1, 3))
+        H_x[..., 0, :2] = -u
+        return H_x, u[..., None, :]
+
+    def inverse(self, x, z):
+        raise ModelError(
+            "a range alone cannot place a landmark (it lies anywhere on a circle); range-only "
+            "landmarks are placed from several ranges (dbnslam.trilateration)"
+        )
+
+    inverse_jacobians = inverse
+
+
+_SENSORS = {
+    "relative-position": RelativePositionSensor(),
+    "range-bearing": RangeBearingSensor(),
+    "range": RangeSensor(),
+}
 
 
 def sensor_model(kind: str) -> Sensor:
-    """The perception model for a sensor kind (``"relative-position"`` or ``"range-bearing"``)."""
+    """The perception model for a sensor kind (``"relative-position"``, ``"range-bearing"``
+    or ``"range"``)."""
     try:
         return _SENSORS[kind]
     except KeyError:

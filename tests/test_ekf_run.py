@@ -20,7 +20,7 @@ def _healthy(joint, what=""):
     assert w[0] >= -1e-9 * np.trace(P), f"{what}: smallest eigenvalue {w[0]}"
 
 
-@pytest.mark.parametrize("sensor", models.SENSOR_KINDS)
+@pytest.mark.parametrize("sensor", models.PLACING_SENSORS)
 @pytest.mark.parametrize("world", ["dissertation", "loop", "esde"])
 def test_agrees_with_an_independent_dense_textbook_ekf(world, sensor):
     data = datasets.simulate(world, sensor=sensor, seed=11)
@@ -32,7 +32,7 @@ def test_agrees_with_an_independent_dense_textbook_ekf(world, sensor):
     assert np.linalg.norm(result.final.cov - P) <= 1e-9 * np.linalg.norm(P)
 
 
-@pytest.mark.parametrize("sensor", models.SENSOR_KINDS)
+@pytest.mark.parametrize("sensor", models.PLACING_SENSORS)
 def test_noise_free_at_truth_the_mean_never_moves(sensor):
     data = datasets.simulate("loop", sensor=sensor, noise=False)
     result = ekf.run(data, joint_every=10)

@@ -111,7 +111,7 @@ def _rel(a, b):
     return np.linalg.norm(a - b) / np.linalg.norm(a)
 
 
-@pytest.mark.parametrize("sensor", models.SENSOR_KINDS)
+@pytest.mark.parametrize("sensor", models.PLACING_SENSORS)  # range-only: see test_range_only
 def test_exactness_ekf_equals_the_smoothers_on_noise_free_data(sensor):
     # Started at the truth on noise-free data, every linearization point coincides: the EKF's
     # joint over (last pose, landmarks) is the smoother's marginal, and the EKF's pose

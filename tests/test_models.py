@@ -15,6 +15,7 @@ from dbnslam import models, spatial
 from dbnslam.errors import ModelError
 
 SENSORS = [models.sensor_model(k) for k in models.SENSOR_KINDS]
+PLACING = [models.sensor_model(k) for k in models.PLACING_SENSORS]  # with an inverse (2.18)
 
 
 @pytest.mark.parametrize("sensor", SENSORS, ids=lambda s: s.kind)
@@ -28,7 +29,7 @@ def test_sensor_jacobians_against_central_differences(sensor, x, m):
     assert np.allclose(H_m, central_difference(lambda v: sensor.predict(x, v), m, ang), atol=1e-5)
 
 
-@pytest.mark.parametrize("sensor", SENSORS, ids=lambda s: s.kind)
+@pytest.mark.parametrize("sensor", PLACING, ids=lambda s: s.kind)
 @settings(max_examples=100)
 @given(x=pose, m=point)
 def test_sensor_inverse_and_its_jacobians(sensor, x, m):

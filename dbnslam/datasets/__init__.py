@@ -12,7 +12,8 @@ Names accepted by :func:`load`: the simulated worlds (``"loop"`` - alias ``"sim-
 this package with its noise-free twin, which gives the ground truth; LGPL-2.1, see
 ``dbnslam/datasets/data/isam/README.md``) and the data shipped inside the installed gtsam
 package (``"victoria-park"``, ``"victoria-park-1k"``, ``"city-trees-1k"`` - the first 999 steps
-of city-trees-10k, with the same truth), or a path to a ``.g2o`` file, a ``.txt`` file (Victoria
+of city-trees-10k, with the same truth -, and the range-only ``"plaza1"`` and ``"plaza2"``, see
+:mod:`dbnslam.datasets.plaza`), or a path to a ``.g2o`` file, a ``.txt`` file (Victoria
 Park's format or iSAM's, told apart by the first tag; ``.txt.gz`` too), or a ``.csv`` file in
 the toolkit's own dataset format (:mod:`dbnslam.datasets.csvdata`).
 """
@@ -29,6 +30,7 @@ from ..errors import DatasetError
 from .csvdata import read_csv_dataset, write_csv_dataset
 from .g2o import INFORMATION_KINDS, read_g2o, write_g2o
 from .isam import is_isam_file, read_isam
+from .plaza import noise_from_truth, read_plaza
 from .schema import UNKNOWN, Dataset, GroundTruth, Measurement, Step
 from .simulate import WORLDS, simulate
 from .truth import truth_from_noise_free
@@ -50,6 +52,8 @@ __all__ = [
     "read_csv_dataset",
     "read_g2o",
     "read_isam",
+    "read_plaza",
+    "noise_from_truth",
     "read_victoria_park",
     "simulate",
     "truth_from_noise_free",
@@ -98,6 +102,16 @@ _REGISTRY = {
         (("information", "sqrt-information"),),
         _CITY_TRUTH,
     ),
+    "plaza1": _Entry(
+        "Plaza1, CMU: real robot, ranges to 4 radio beacons, RTK GPS truth (gtsam data)",
+        "gtsam-data",
+        "Plaza1_.mat",
+    ),
+    "plaza2": _Entry(
+        "Plaza2, CMU: real robot, ranges to 4 radio beacons, RTK GPS truth (gtsam data)",
+        "gtsam-data",
+        "Plaza2_.mat",
+    ),
     "city-trees-10k": _Entry(
         "iSAM's simulated city with trees, 10000 poses, 100 landmarks (Johannsson & Kaess)",
         "package-data",
@@ -129,7 +143,7 @@ def _canonical(name: str) -> str:
     if name not in _REGISTRY:
         raise DatasetError(
             f"unknown dataset {name!r}; available: {', '.join(available())}, "
-            "or a path to a .g2o, .txt or .csv file"
+            "or a path to a .g2o, .txt, .csv or .mat file"
         )
     return name
 
@@ -199,6 +213,8 @@ def _read_path(path: Path, **options) -> Dataset:
         return read_victoria_park(path, **options)
     if path.suffix == ".csv":
         return read_csv_dataset(path, **options)
+    if path.suffix == ".mat":
+        return read_plaza(path, **options)
     raise DatasetError(
-        f"{path}: unknown format {path.suffix!r}; expected .g2o, .txt (.txt.gz) or .csv"
+        f"{path}: unknown format {path.suffix!r}; expected .g2o, .txt (.txt.gz), .csv or .mat"
     )

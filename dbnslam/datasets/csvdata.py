@@ -40,7 +40,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import DatasetError
-from ..models import SENSOR_KINDS
+from ..models import PLACING_SENSORS
 from .csvtable import CsvTable
 from .schema import UNKNOWN, Dataset, GroundTruth
 from .textio import (
@@ -74,8 +74,8 @@ def read_csv_dataset(path: str | os.PathLike, name: str | None = None) -> Datase
     path = Path(path)
     table = CsvTable(path, CSV_COLUMNS, ("true_landmark",), DatasetError)
     sensor = table.comments.get("sensor", "relative-position")
-    if sensor not in SENSOR_KINDS:
-        raise DatasetError(f"{path}: '# sensor: {sensor}' is not one of {SENSOR_KINDS}")
+    if sensor not in PLACING_SENSORS:
+        raise DatasetError(f"{path}: '# sensor: {sensor}' is not one of {PLACING_SENSORS}")
     prior, odometry, sightings, true_poses, true_lms = None, [], [], {}, {}
     for lineno, row in table.rows:
         kind = row["record"]
@@ -226,6 +226,10 @@ def write_csv_dataset(data: Dataset, path: str | os.PathLike) -> Path:
     import csv
 
     path = Path(path)
+    if data.sensor not in PLACING_SENSORS:
+        raise DatasetError(
+            f"{path}: the CSV dataset format holds 2-D measurements, not {data.sensor} ones"
+        )
     with_truth_assoc = data.truth is not None and data.truth.association is not None
     header = list(CSV_COLUMNS) + (["true_landmark"] if with_truth_assoc else [])
     out = io.StringIO()

@@ -23,7 +23,8 @@ Worlds (``simulate(world, ...)``; keyword options below, defaults in brackets):
     ``landmarks`` [1000] on a square grid of ``spacing`` [4 m], covered by a lawnmower path with
     ``step_length`` [1 m]; scales to several thousand landmarks for complexity benchmarks.
 
-Common options: ``sensor`` (``"relative-position"`` or ``"range-bearing"``), ``min_range``,
+Common options: ``sensor`` (``"relative-position"``, ``"range-bearing"`` or ``"range"``),
+``min_range``,
 ``max_range`` (m), ``fov`` (full field of view, rad, centred on the forward axis),
 ``measurement_sigma`` (per component of the sensor: [forward, left] m, or [bearing rad,
 range m]), ``odometry_sigma`` ([dx m, dy m, dtheta rad] per step), ``prior_sigma``
@@ -70,7 +71,9 @@ _COMMON = {
 }
 
 
-def _default_sigma(sensor: str) -> tuple[float, float]:
+def _default_sigma(sensor: str) -> tuple[float, ...]:
+    if sensor == "range":
+        return (0.1,)
     return (0.1, 0.1) if sensor == "relative-position" else (math.radians(1.0), 0.1)
 
 
@@ -196,8 +199,10 @@ def simulate(
     cfg = {**_COMMON, **geometry.defaults, **{k: v for k, v in options.items() if k in _COMMON}}
     sensor = models.sensor_model(cfg["sensor"])
     sigma = cfg["measurement_sigma"] or _default_sigma(sensor.kind)
+    if "measurement_sigma" not in options and len(sigma) != sensor.dim:
+        sigma = _default_sigma(sensor.kind)  # the world's default is for another sensor
     for name, value, n in (
-        ("measurement_sigma", sigma, 2),
+        ("measurement_sigma", sigma, sensor.dim),
         ("odometry_sigma", cfg["odometry_sigma"], 3),
         ("prior_sigma", cfg["prior_sigma"], 3),
     ):
@@ -214,8 +219,10 @@ def simulate(
     R = np.diag(np.square(np.asarray(sigma, dtype=float)))
     Q = np.diag(np.square(np.asarray(cfg["odometry_sigma"], dtype=float)))
     P0 = np.diag(np.square(np.asarray(cfg["prior_sigma"], dtype=float)))
-    if R.shape != (2, 2) or Q.shape != (3, 3) or P0.shape != (3, 3):
-        raise DatasetError("measurement_sigma needs 2 entries, odometry_sigma and prior_sigma 3")
+    if R.shape != (sensor.dim,) * 2 or Q.shape != (3, 3) or P0.shape != (3, 3):
+        raise DatasetError(
+            f"measurement_sigma needs {sensor.dim} entries, odometry_sigma and prior_sigma 3"
+        )
     rng = np.random.default_rng(seed)
 
     K = len(geometry.controls)
@@ -264,7 +271,7 @@ def simulate(
         odometry_cov=np.broadcast_to(Q, (K, 3, 3)),
         measurement_step=m_step,
         measurement_value=m_val,
-        measurement_cov=np.broadcast_to(R, (M, 2, 2)),
+        measurement_cov=np.broadcast_to(R, (M, *R.shape)),
         measurement_landmark=true_ids if known_association else np.full(M, UNKNOWN),
         truth=GroundTruth(truth, geometry.landmark_ids, geometry.landmarks, true_ids),
         metadata={

@@ -10,7 +10,7 @@ from types import MappingProxyType
 import numpy as np
 
 from ..errors import DatasetError
-from ..models import SENSOR_KINDS
+from ..models import SENSOR_KINDS, sensor_model
 
 __all__ = ["covariance_problem", "first_bad_covariance", "validate"]
 
@@ -72,6 +72,7 @@ def validate(data) -> None:  # noqa: C901 - one validation pass, in reading orde
     put = object.__setattr__  # frozen dataclass: normalise fields once, here
     if data.sensor not in SENSOR_KINDS:
         raise DatasetError(f"dataset {name!r}: unknown sensor {data.sensor!r}")
+    d = sensor_model(data.sensor).dim  # measurement dimension
     put(data, "prior_mean", _frozen([data.prior_mean], float, (3,), "prior_mean", name)[0])
     put(data, "prior_cov", _frozen([data.prior_cov], float, (3, 3), "prior_cov", name)[0])
     put(data, "odometry", _frozen(data.odometry, float, (3,), "odometry", name))
@@ -84,12 +85,12 @@ def validate(data) -> None:  # noqa: C901 - one validation pass, in reading orde
     put(
         data,
         "measurement_value",
-        _frozen(data.measurement_value, float, (2,), "measurement_value", name),
+        _frozen(data.measurement_value, float, (d,), "measurement_value", name),
     )
     put(
         data,
         "measurement_cov",
-        _frozen(data.measurement_cov, float, (2, 2), "measurement_cov", name),
+        _frozen(data.measurement_cov, float, (d, d), "measurement_cov", name),
     )
     put(
         data,

@@ -259,10 +259,13 @@ def associate(
     elif given:
         raise EKFOptionError(f"associate: give options or {sorted(given)}, not both")
     ids = ids if ids is not None else LandmarkIds()
-    z = np.asarray(z, dtype=float).reshape(-1, 2)
-    R = np.asarray(R, dtype=float).reshape(-1, 2, 2)
+    d = sensor.dim
+    z = np.asarray(z, dtype=float).reshape(-1, d)
+    R = np.asarray(R, dtype=float).reshape(-1, d, d)
     if options.method == "known":
         return _known(state, sensor, z, R, landmarks, step, first_measurement, distances)
+    if d != 2:
+        raise EKFOptionError(f"associate: {options.method!r} needs a 2-D sensor, not {sensor.kind}")
     d2 = individual_compatibility(state, sensor, z, R)
     g = stats.chi2.ppf(options.gate, 2)
     new_threshold = stats.chi2.ppf(options.new_landmark, 2)

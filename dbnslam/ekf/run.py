@@ -14,6 +14,7 @@ from ..errors import EKFError, EKFOptionError, InvalidArgument
 from ..joint import JointGaussian, select_steps
 from ..progress import progress_bar
 from .association import AssociationOptions, AssociationRecord, Decision, LandmarkIds, associate
+from .delayed import DelayedRanges, insert_landmark
 from .result import EKFResult
 from .stages import COVARIANCE_FORMS, PROPAGATIONS, _initialize, _predict, _update, individual_d2
 from .state import ROBOT, EKFState
@@ -36,6 +37,7 @@ class _Settings:
     association: AssociationOptions
     batch: bool
     covariance_form: str
+    delayed: DelayedRanges | None = None  # range-only: landmarks wait for trilateration
 
 
 @dataclass
@@ -113,7 +115,15 @@ def run(
     pose_mean, pose_cov = np.empty((K + 1, 3)), np.empty((K + 1, 3, 3))
     record = _Record(np.full(K + 1, np.nan), np.zeros(K + 1, dtype=int), np.zeros((K + 1, 4)))
     options = AssociationOptions(association, gate, new_landmark)  # validated once, here
-    settings = _Settings(propagation, options, batch, covariance_form)
+    delayed = None
+    if sensor.kind == "range":
+        if association != "known":
+            raise EKFOptionError(
+                f"ekf.run: range-only data need known association (got {association!r}): a "
+                "single range cannot tell which beacon it came from"
+            )
+        delayed = DelayedRanges()
+    settings = _Settings(propagation, options, batch, covariance_form, delayed)
     joints: dict[int, JointGaussian] = {}
     ids = LandmarkIds.after(data.measurement_landmark[data.measurement_landmark != UNKNOWN])
     bar = progress_bar(K + 1, f"EKF {data.name}", progress)
@@ -192,6 +202,10 @@ def _step(data, k, state, sensor, settings: _Settings, record: _Record, ids: Lan
         seen = set()
         for i in new:
             lm = records[i].landmark
+            if settings.delayed is not None:  # range-only: placed once its ranges determine it
+                if (placed := settings.delayed.add(state, lm, z[i], R[i])) is not None:
+                    insert_landmark(state, lm, placed)
+                continue
             if lm in seen:
                 raise EKFError(f"landmark {lm} is first seen twice in one step (inconsistent ids)")
             seen.add(lm)

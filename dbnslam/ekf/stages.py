@@ -186,10 +186,12 @@ def _initialize(state, sensor, z, R, landmark: int, propagation: str) -> Initial
 class Update:
     """What :func:`update` computed (eqs. 2.23-2.29) for ``p`` measurements.
 
-    ``innovation`` ``(2p,)`` measured minus predicted, ``S`` ``(2p, 2p)`` innovation covariance,
-    ``K`` ``(n, 2p)`` gain, ``nis`` the normalized innovation squared ``nu^T S^-1 nu`` with
-    ``dof = 2p`` degrees of freedom, ``predicted`` ``(p, 2)`` the predicted measurements and
-    ``columns`` the state rows where ``grad h`` is non-zero.
+    With ``d`` the sensor's measurement dimension (2, or 1 for ranges): ``innovation``
+    ``(dp,)`` measured minus predicted, ``S`` ``(dp, dp)`` innovation covariance, ``K``
+    ``(n, dp)`` gain, ``nis`` the normalized innovation squared ``nu^T S^-1 nu`` with
+    ``dof = dp`` degrees of freedom, ``predicted`` ``(p, d)`` the predicted measurements,
+    ``columns`` the state rows where ``grad h`` is non-zero and ``H`` ``(dp, c)`` ``grad h``
+    restricted to them.
     """
 
     innovation: np.ndarray
@@ -199,11 +201,12 @@ class Update:
     dof: int
     predicted: np.ndarray
     columns: np.ndarray
+    H: np.ndarray | None = None
 
 
 def measurement_jacobian(state: EKFState, sensor: models.Sensor, landmarks) -> tuple:
-    """Predicted measurements ``(p, 2)``, the non-zero columns of ``grad h`` and ``grad h``
-    restricted to them ``(2p, c)``, for the landmarks ``landmarks`` (ids, ``p`` of them)."""
+    """Predicted measurements ``(p, d)``, the non-zero columns of ``grad h`` and ``grad h``
+    restricted to them ``(dp, c)``, for the landmarks ``landmarks`` (ids, ``p`` of them)."""
     x = state.mean
     starts = np.array([state.landmark_start(j) for j in landmarks], dtype=int)
     first: dict[int, int] = {}  # unique landmark rows in order of appearance
@@ -213,10 +216,10 @@ def measurement_jacobian(state: EKFState, sensor: models.Sensor, landmarks) -> t
     x_r = x[ROBOT]
     z_hat = sensor.predict(x_r, m)
     H_x, H_m = sensor.jacobians(x_r, m)
-    p = len(starts)
-    H = np.zeros((2 * p, 3 + 2 * len(uniq)))
+    p, d = len(starts), sensor.dim
+    H = np.zeros((d * p, 3 + 2 * len(uniq)))
     for i in range(p):
-        rows = slice(2 * i, 2 * i + 2)
+        rows = slice(d * i, d * i + d)
         H[rows, :3] = H_x[i]
         H[rows, 3 + 2 * where[i] : 5 + 2 * where[i]] = H_m[i]
     columns = np.concatenate([np.arange(3), (uniq[:, None] + np.arange(2)).ravel()])
@@ -233,7 +236,8 @@ def update(
 ) -> Update:
     """Update stage, eqs. (2.23)-(2.29), with ``p`` measurements of landmarks in the state.
 
-    ``z`` is ``(p, 2)``, ``R`` ``(p, 2, 2)``, ``landmarks`` ``(p,)`` ids.  The innovation is
+    ``z`` is ``(p, d)``, ``R`` ``(p, d, d)`` (``d = sensor.dim``: 2, or 1 for ranges),
+    ``landmarks`` ``(p,)`` ids.  The innovation is
     ``nu = z - h(x)``, *measured minus predicted* (the excerpt's (2.23) prints the reverse,
     which would move the mean the wrong way), ``S = grad h P grad h^T + R`` (2.24),
     ``K = P grad h^T S^-1`` (2.29), ``x <- x + K nu`` (2.27).
@@ -253,18 +257,18 @@ def update(
     """
     if form not in COVARIANCE_FORMS:
         raise EKFOptionError(f"unknown covariance form {form!r}; choose from {COVARIANCE_FORMS}")
-    landmarks = list(landmarks)
+    landmarks, d = list(landmarks), sensor.dim
     try:
         z = np.asarray(z, dtype=float)
     except (TypeError, ValueError):
-        raise InvalidType("update: z must be (p, 2) numbers") from None
-    z = z.reshape(1, 2) if z.shape == (2,) else z
-    if z.ndim != 2 or z.shape != (len(landmarks), 2) or not np.all(np.isfinite(z)):
+        raise InvalidType(f"update: z must be (p, {d}) numbers") from None
+    z = z.reshape(1, d) if z.shape == (d,) else z
+    if z.ndim != 2 or z.shape != (len(landmarks), d) or not np.all(np.isfinite(z)):
         raise InvalidArgument(
-            f"update: z must be finite with shape ({len(landmarks)}, 2) for {len(landmarks)} "
+            f"update: z must be finite with shape ({len(landmarks)}, {d}) for {len(landmarks)} "
             f"landmarks, got shape {z.shape}"
         )
-    R = checks.covariances(R, 2, "R", "update")
+    R = checks.covariances(R, d, "R", "update")
     if len(R) != len(landmarks):
         raise InvalidArgument(f"update: {len(R)} covariances R for {len(landmarks)} landmarks")
     if missing := [j for j in landmarks if j not in state]:
@@ -282,8 +286,9 @@ def _update(state, sensor, z, R, landmarks, form: str) -> Update:
     nu = sensor.residual(z, z_hat).ravel()  # (2.23), measured - predicted
     W = P[:, cols] @ H.T  # P grad h^T, (n, 2p), from the non-zero columns only
     S = H @ W[cols]  # (2.24): grad h P grad h^T + R
+    d = sensor.dim
     for i, R_i in enumerate(R):
-        S[2 * i : 2 * i + 2, 2 * i : 2 * i + 2] += R_i
+        S[d * i : d * i + d, d * i : d * i + d] += R_i
     S = 0.5 * (S + S.T)
     if not (np.all(np.isfinite(nu)) and np.all(np.isfinite(S))):
         what = "innovation" if not np.all(np.isfinite(nu)) else "innovation covariance"
@@ -306,13 +311,14 @@ def _update(state, sensor, z, R, landmarks, form: str) -> Update:
     else:
         A = K @ (0.5 * (S @ K.T) - W.T)  # A + A^T = K S K^T - K W^T - W K^T
         P += A + A.T
-    return Update(nu, S, K, float(y @ y), len(nu), z_hat, cols)
+    return Update(nu, S, K, float(y @ y), len(nu), z_hat, cols, H)
 
 
 def individual_d2(out: Update) -> np.ndarray:
     """``(p,)`` squared Mahalanobis distance of each measurement alone, from an update's
-    innovation and the ``2 x 2`` diagonal blocks of its ``S`` (individual compatibility)."""
-    p = len(out.innovation) // 2
-    nu = out.innovation.reshape(p, 2)
-    blocks = out.S.reshape(p, 2, p, 2)[np.arange(p), :, np.arange(p), :]
+    innovation and the ``d x d`` diagonal blocks of its ``S`` (individual compatibility)."""
+    p = len(out.predicted)
+    d = len(out.innovation) // p
+    nu = out.innovation.reshape(p, d)
+    blocks = out.S.reshape(p, d, p, d)[np.arange(p), :, np.arange(p), :]
     return mahalanobis2(nu, blocks)

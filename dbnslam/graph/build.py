@@ -17,6 +17,7 @@ import numpy as np
 from .. import models
 from ..datasets import UNKNOWN, Dataset
 from ..errors import GraphError
+from ..trilateration import trilaterate
 from .factors import L, X, between_factor, prior_factor, sighting_factor
 
 __all__ = ["build", "check_determined", "key_name", "measurement_landmarks", "step_factors"]
@@ -85,16 +86,44 @@ def _initial_guess(data: Dataset, landmarks: np.ndarray, initial) -> tuple[np.nd
             raise GraphError(
                 f"initial poses have shape {poses.shape}, expected ({data.num_poses}, 3)"
             )
-        return poses, {int(j): np.asarray(m, dtype=float) for j, m in dict(lms).items()}
+        guess = {int(j): np.asarray(m, dtype=float) for j, m in dict(lms).items()}
+        if data.sensor == "range":  # the filter may not have placed every beacon
+            guess.update(_range_guesses(data, landmarks, poses, set(guess)))
+        return poses, guess
     poses = data.dead_reckoning()
+    if data.sensor == "range":
+        return poses, _range_guesses(data, landmarks, poses, set())
     sensor = models.sensor_model(data.sensor)
-    guess: dict[int, np.ndarray] = {}
+    guess = {}
     for i, j in enumerate(landmarks):
         if j != UNKNOWN and int(j) not in guess:
             guess[int(j)] = sensor.inverse(
                 poses[data.measurement_step[i]], data.measurement_value[i]
             )
     return poses, guess
+
+
+def _range_guesses(data: Dataset, landmarks: np.ndarray, poses, known: set) -> dict:
+    """Starting values of range-only landmarks not in ``known``: the best trilateration of
+    all their ranges from ``poses`` (:mod:`dbnslam.trilateration`, uniqueness not required:
+    the solver refines it)."""
+    guess = {}
+    for j in sorted(set(landmarks.tolist()) - {UNKNOWN} - known):
+        rows = np.flatnonzero(landmarks == j)
+        placed = trilaterate(
+            poses[data.measurement_step[rows], :2],
+            data.measurement_value[rows, 0],
+            data.measurement_cov[rows, 0, 0],
+            ambiguity=None,
+            max_sd=np.inf,
+        )
+        if placed is None:
+            raise GraphError(
+                f"L({j}): its {len(rows)} range(s) cannot place it (need at least 3, taken "
+                "from positions at least 1 m apart)"
+            )
+        guess[j] = placed.mean
+    return guess
 
 
 def initial_values(data: Dataset, landmarks: np.ndarray, initial=None) -> tuple[np.ndarray, dict]:

@@ -117,4 +117,7 @@ def sighting_factor(sensor: str, k: int, landmark: int, z, R) -> gtsam.Nonlinear
         return gtsam.BearingRangeFactor2D(
             X(k), L(landmark), gtsam.Rot2(float(z[0])), float(z[1]), noise
         )
+    if sensor == "range":
+        noise = noise_model(R, f"range of L({landmark}) from X({k})")
+        return gtsam.RangeFactor2D(X(k), L(landmark), float(z[0]), noise)
     raise GraphError(f"unknown sensor {sensor!r}")

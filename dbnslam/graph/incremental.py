@@ -24,6 +24,7 @@ from ..datasets import UNKNOWN, Dataset
 from ..joint import JointGaussian
 from ..progress import progress_bar
 from ..spatial import compound
+from ..trilateration import trilaterate
 from .build import check_determined, initial_values, step_factors
 from .factors import L, X
 from .frames import tangent_to_global
@@ -142,6 +143,57 @@ class FixedLagSolver:
         )
 
 
+class _HeldRanges:
+    """Range-only data: the range factors of a beacon are held back until its ranges place it
+    (:mod:`dbnslam.trilateration`, from the filtering estimates of the poses they were taken
+    at), then added with the beacon's variable in one update; one range alone would leave the
+    beacon's variable undetermined."""
+
+    def __init__(self, data: Dataset, landmarks: np.ndarray):
+        self.data, self.landmarks = data, landmarks
+        self.held: dict[int, list] = {}  # landmark -> [(step, row, factor)]
+
+    def hold(self, k: int, sightings: list, in_map: set) -> list:
+        """The step's range factors of placed beacons; the others are held."""
+        rows = [
+            i
+            for i in range(*self.data.measurement_slice(k).indices(len(self.landmarks)))
+            if self.landmarks[i] != UNKNOWN
+        ]
+        out = []
+        for i, f in zip(rows, sightings, strict=True):
+            j = int(self.landmarks[i])
+            if j in in_map:
+                out.append(f)
+            else:
+                self.held.setdefault(j, []).append((k, i, f))
+        return out
+
+    def place(self, k: int, guess, filt_mean, filt_cov):
+        """``(landmark, position, held factors)`` of each beacon that its held ranges now
+        place, with pose ``k`` at ``guess`` (its filtering estimate is not known yet)."""
+        placed = []
+        for j in [j for j, h in self.held.items() if h[-1][0] == k]:
+            held = self.held[j]
+            steps = np.array([s for s, _, _ in held])
+            rows = np.array([i for _, i, _ in held])
+            positions = np.where((steps == k)[:, None], np.asarray(guess)[:2], filt_mean[steps, :2])
+            prev = np.maximum(steps - 1, 0)
+            covs = np.where(
+                (steps == k)[:, None, None], filt_cov[prev, :2, :2], filt_cov[steps, :2, :2]
+            )
+            fit = trilaterate(
+                positions,
+                self.data.measurement_value[rows, 0],
+                self.data.measurement_cov[rows, 0, 0],
+                covs if k else None,
+            )
+            if fit is not None:
+                placed.append((j, fit.mean, [f for _, _, f in held]))
+                del self.held[j]
+        return placed
+
+
 def smooth_incremental(
     data: Dataset,
     solver: ISAM2Solver | FixedLagSolver,
@@ -158,6 +210,7 @@ def smooth_incremental(
     poses0, lms0 = initial_values(data, landmarks, initial) if given else (None, None)
     sensor = models.sensor_model(data.sensor)
     K = data.num_steps
+    delayed = _HeldRanges(data, landmarks) if data.sensor == "range" else None
     # Keep a Python wrapper of iSAM2's linearization point alive: pybind11 then hands that
     # same object to every CustomFactor callback instead of copying the whole Values per call
     # (which made each relinearization O(number of variables)).
@@ -173,7 +226,10 @@ def smooth_incremental(
     try:
         for k in range(K + 1):
             new_graph, new_values, stamps = gtsam.NonlinearFactorGraph(), gtsam.Values(), {}
-            for f in step_factors(data, k, landmarks):
+            factors = step_factors(data, k, landmarks)
+            if delayed is not None:  # range-only: a beacon's ranges wait until it is placed
+                factors = factors[:1] + delayed.hold(k, factors[1:], in_map)
+            for f in factors:
                 new_graph.add(f)
                 full_graph.add(f)
             # new variables start from the current estimate (previous pose (+) odometry, and
@@ -186,10 +242,18 @@ def smooth_incremental(
                 )
             new_values.insert(X(k), gtsam.Pose2(*guess))
             stamps[X(k)] = float(k)
+            if delayed is not None:
+                for j, m, held in delayed.place(k, guess, filt_mean, filt_cov):
+                    seen.append(j)
+                    in_map.add(j)
+                    new_values.insert(L(j), np.asarray(lms0[j] if given else m, dtype=float))
+                    for f in held:
+                        new_graph.add(f)
+                        full_graph.add(f)
             rows = data.measurement_slice(k)
             for i in range(rows.start, rows.stop):
                 j = int(landmarks[i])
-                if j == UNKNOWN or j in in_map:
+                if j == UNKNOWN or j in in_map or delayed is not None:
                     continue
                 seen.append(j)
                 in_map.add(j)
