@@ -73,7 +73,8 @@ def check_target(out: str | os.PathLike) -> Path:
     if not os.access(parent, os.W_OK | os.X_OK):
         raise OutputError(f"{out}: folder {parent} is not writable")
     try:  # a name the file system accepts (length, characters), tried for real
-        probe = Path(tempfile.mkdtemp(prefix=f".{out.name}{_TMP}-probe-", dir=parent))
+        # named like every temporary (with our pid), so that a kill right here is swept too
+        probe = Path(tempfile.mkdtemp(prefix=f".{out.name}{_TMP}-probe-{os.getpid()}-", dir=parent))
         probe.rmdir()
     except OSError as exc:
         raise OutputError(f"{out}: cannot be written ({exc.strerror or exc})") from None

@@ -198,3 +198,13 @@ def test_datasets_lists_plaza_with_ground_truth(capsys):
     for name in ("plaza1", "plaza2"):
         line = next(row for row in out.splitlines() if row.startswith(name + " "))
         assert " range " in line and " yes " in line
+
+
+def test_fixed_lag_holds_only_the_ranges_of_its_window(beacons):
+    # ranges from poses that left the window cannot be added; each beacon is still placed
+    # from those inside it, and the last pose stays consistent with the truth
+    lag = graph.smooth(beacons, "fixed-lag", lag=10)
+    assert sorted(lag.landmark_ids) == sorted(beacons.landmark_ids)
+    e = beacons.truth.poses[-1] - lag.pose_mean[-1]
+    e[2] = spatial.wrap_angle(e[2])
+    assert e @ np.linalg.solve(lag.pose_cov[-1], e) < stats.chi2.ppf(0.999, 3)

@@ -73,7 +73,9 @@ def run(
 
     Per step ``k``: predict with ``u_k`` (k >= 1), associate the measurements taken at ``x_k``,
     update with the associated ones (in one batch, or one at a time with ``batch=False``), then
-    initialize the new landmarks.
+    initialize the new landmarks.  With the range-only sensor a landmark cannot be initialized
+    from one range: its ranges wait in :class:`~dbnslam.ekf.delayed.DelayedRanges` until they
+    place it (:mod:`dbnslam.trilateration`), and association must be ``"known"``.
 
     Parameters
     ----------

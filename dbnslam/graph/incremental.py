@@ -147,10 +147,11 @@ class _HeldRanges:
     """Range-only data: the range factors of a beacon are held back until its ranges place it
     (:mod:`dbnslam.trilateration`, from the filtering estimates of the poses they were taken
     at), then added with the beacon's variable in one update; one range alone would leave the
-    beacon's variable undetermined."""
+    beacon's variable undetermined.  With a fixed lag only the ranges from poses still in the
+    window are held (older poses have been marginalized out of the smoother)."""
 
-    def __init__(self, data: Dataset, landmarks: np.ndarray):
-        self.data, self.landmarks = data, landmarks
+    def __init__(self, data: Dataset, landmarks: np.ndarray, lag: float | None = None):
+        self.data, self.landmarks, self.lag = data, landmarks, lag
         self.held: dict[int, list] = {}  # landmark -> [(step, row, factor)]
 
     def hold(self, k: int, sightings: list, in_map: set) -> list:
@@ -174,6 +175,8 @@ class _HeldRanges:
         place, with pose ``k`` at ``guess`` (its filtering estimate is not known yet)."""
         placed = []
         for j in [j for j, h in self.held.items() if h[-1][0] == k]:
+            if self.lag is not None:  # the oldest pose of the window is k - lag + 1 or later
+                self.held[j] = [h for h in self.held[j] if h[0] > k - self.lag]
             held = self.held[j]
             steps = np.array([s for s, _, _ in held])
             rows = np.array([i for _, i, _ in held])
@@ -210,7 +213,8 @@ def smooth_incremental(
     poses0, lms0 = initial_values(data, landmarks, initial) if given else (None, None)
     sensor = models.sensor_model(data.sensor)
     K = data.num_steps
-    delayed = _HeldRanges(data, landmarks) if data.sensor == "range" else None
+    lag = getattr(solver, "lag", None)
+    delayed = _HeldRanges(data, landmarks, lag) if data.sensor == "range" else None
     # Keep a Python wrapper of iSAM2's linearization point alive: pybind11 then hands that
     # same object to every CustomFactor callback instead of copying the whole Values per call
     # (which made each relinearization O(number of variables)).
