@@ -118,7 +118,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
 
 def cmd_estimate(args: argparse.Namespace) -> int:
     """Run one built-in estimator and write its estimate (.npz or .csv)."""
-    from .compare.estimators import run_builtin
+    from .compare.estimators import EKF_VARIANTS, run_builtin
     from .estimates import save_estimate
 
     suffix = Path(args.out).suffix.lower()
@@ -127,7 +127,11 @@ def cmd_estimate(args: argparse.Namespace) -> int:
     data, _, _ = _load_data(args)
     progress = False if args.no_progress else None
     association, initial = None, None
-    if args.estimator != "ekf" and not data.known_association or args.estimator == "batch":
+    if (
+        args.estimator not in EKF_VARIANTS
+        and not data.known_association
+        or (args.estimator == "batch")
+    ):
         _, initial = run_builtin("ekf", data, progress=progress)
         association = None if data.known_association else initial.association
     _, estimate = run_builtin(

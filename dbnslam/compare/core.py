@@ -26,6 +26,7 @@ from ..datasets import UNKNOWN, Dataset
 from ..estimates import Estimate, align
 from . import metrics
 from .estimators import (
+    EKF_VARIANTS,
     ESTIMATORS,
     CompareError,
     check_dataset,
@@ -179,7 +180,7 @@ def compare(
         estimates[name] = est
     ordered = {}
     results, seconds = {}, {}
-    smoothers = [e for e in estimators if e != "ekf"]
+    smoothers = [e for e in estimators if e not in EKF_VARIANTS]
     filt = None
     # the EKF also runs, unreported, to give the smoothers its association (unknown ids) and
     # batch Levenberg-Marquardt its starting point (from dead reckoning it can take 70+
@@ -190,6 +191,12 @@ def compare(
         seconds["ekf"] = time.perf_counter() - t0
         if "ekf" in estimators:
             results["ekf"], ordered["ekf"] = result, filt
+    for name in [e for e in estimators if e in EKF_VARIANTS and e != "ekf"]:
+        t0 = time.perf_counter()
+        results[name], ordered[name] = run_builtin(
+            name, data, ekf_options=ekf_options, progress=progress
+        )
+        seconds[name] = time.perf_counter() - t0
     association = None if data.known_association or filt is None else filt.association
     for name in sorted(smoothers, key=("isam2", "fixed-lag", "batch").index):
         t0 = time.perf_counter()

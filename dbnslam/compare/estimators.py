@@ -20,10 +20,28 @@ from ..datasets import Dataset
 from ..errors import DbnslamError
 from ..estimates import Estimate, load_estimate
 
-__all__ = ["ESTIMATORS", "CompareError", "check_dataset", "external_estimate", "run_builtin"]
+__all__ = [
+    "EKF_VARIANTS",
+    "ESTIMATORS",
+    "CompareError",
+    "check_dataset",
+    "external_estimate",
+    "run_builtin",
+]
+
+#: The EKF and its variants (the same filter and stages, :func:`dbnslam.ekf.run`'s options):
+#: ``ideal-ekf`` evaluates every Jacobian at the truth (simulation only; Huang, Mourikis &
+#: Roumeliotis, IJRR 2010), ``fej-ekf`` at the first estimates (the same authors, ICRA 2008),
+#: ``iekf`` iterates each update to convergence (Bell & Cathey 1993).
+EKF_VARIANTS = {
+    "ekf": {},
+    "ideal-ekf": {"linearization": "truth"},
+    "fej-ekf": {"linearization": "first-estimates"},
+    "iekf": {"iterations": 10},
+}
 
 #: The toolkit's own estimators, by name.
-ESTIMATORS = ("ekf", "isam2", "batch", "fixed-lag")
+ESTIMATORS = (*EKF_VARIANTS, "isam2", "batch", "fixed-lag")
 
 #: What stands in for "the smoother" when an estimate is checked against one: for a filtering
 #: estimate, the first of these that ran (its per-step filtering marginal, the distribution a
@@ -60,9 +78,10 @@ def run_builtin(
     Levenberg-Marquardt starts from ``initial_from`` (an estimate over every pose) unless
     ``smoother_options`` says ``initial``.
     """
-    if name == "ekf":
-        result = ekf_.run(data, progress=progress, **dict(ekf_options or {}))
-        return result, result.estimate()
+    if name in EKF_VARIANTS:
+        options = {**dict(ekf_options or {}), **EKF_VARIANTS[name]}
+        result = ekf_.run(data, progress=progress, **options)
+        return result, result.estimate(name)
     options = dict(smoother_options or {})
     if name == "batch":
         if initial_from is not None and "initial" not in options:

@@ -20,7 +20,7 @@ import pandas as pd
 from .. import datasets
 from ..estimates import align
 from . import metrics
-from .estimators import CompareError, check_names, external_estimate, run_builtin
+from .estimators import EKF_VARIANTS, CompareError, check_names, external_estimate, run_builtin
 
 __all__ = ["MonteCarloResult", "monte_carlo", "run_seeds"]
 
@@ -40,7 +40,7 @@ def one_run(
     data = datasets.simulate(world, seed=seed, **options)
     estimates = {}
     for name in estimators:
-        smoother = {} if name == "ekf" else {"pose_marginals": name == "batch"}
+        smoother = {} if name in EKF_VARIANTS else {"pose_marginals": name == "batch"}
         estimates[name] = run_builtin(name, data, smoother_options=smoother, progress=False)[1]
     for name, factory in (external or {}).items():
         estimates[name] = external_estimate(name, factory, data)

@@ -15,6 +15,7 @@ from ..joint import JointGaussian, select_steps
 from ..progress import progress_bar
 from .association import AssociationOptions, AssociationRecord, Decision, LandmarkIds, associate
 from .delayed import DelayedRanges, insert_landmark
+from .linearization import Linearization
 from .result import EKFResult
 from .stages import COVARIANCE_FORMS, PROPAGATIONS, _initialize, _predict, _update, individual_d2
 from .state import ROBOT, EKFState
@@ -38,6 +39,9 @@ class _Settings:
     batch: bool
     covariance_form: str
     delayed: DelayedRanges | None = None  # range-only: landmarks wait for trilateration
+    linearization: Linearization | None = None  # where the Jacobians are evaluated
+    iterations: int = 1  # of the update (Bell & Cathey's iterated EKF when > 1)
+    tolerance: float = 1e-10
 
 
 @dataclass
@@ -65,6 +69,9 @@ def run(
     new_landmark: float = 0.9999,
     batch: bool = True,
     covariance_form: str = "cholesky",
+    linearization: str = "estimate",
+    iterations: int = 1,
+    tolerance: float = 1e-10,
     joint_every: int | None = None,
     joint_steps: Iterable[int] | None = None,
     progress: bool | None = None,
@@ -85,6 +92,13 @@ def run(
     association
         ``"known"`` (default when every measurement has an id), ``"nn"`` or ``"jcbb"`` (the
         default otherwise); ``gate`` and ``new_landmark`` are its chi-square confidences.
+    linearization
+        Where the Jacobians are evaluated (:mod:`dbnslam.ekf.linearization`):
+        ``"estimate"`` (the dissertation's EKF), ``"truth"`` (the ideal EKF, simulation only)
+        or ``"first-estimates"`` (the FEJ-EKF); first-order propagation only.
+    iterations, tolerance
+        ``iterations > 1`` iterates each update (the iterated EKF of Bell & Cathey 1993,
+        :func:`~dbnslam.ekf.stages._update`) until the step is below ``tolerance``.
     covariance_form
         ``"cholesky"`` (default, the Joseph form in its Cholesky factor) or ``"joseph"`` (the
         literal Joseph product), see :func:`~dbnslam.ekf.stages.update`.
@@ -125,7 +139,22 @@ def run(
                 "single range cannot tell which beacon it came from"
             )
         delayed = DelayedRanges()
-    settings = _Settings(propagation, options, batch, covariance_form, delayed)
+    lin = Linearization(linearization, data)
+    if not lin.standard and propagation != "first-order":
+        raise EKFOptionError(
+            f"ekf.run: linearization {linearization!r} needs propagation='first-order'"
+        )
+    if (
+        isinstance(iterations, bool)
+        or not isinstance(iterations, int | np.integer)
+        or (iterations < 1)
+    ):
+        raise EKFOptionError(f"ekf.run: iterations must be a whole number >= 1, got {iterations!r}")
+    if not (isinstance(tolerance, int | float) and tolerance > 0):
+        raise EKFOptionError(f"ekf.run: tolerance must be a positive number, got {tolerance!r}")
+    settings = _Settings(
+        propagation, options, batch, covariance_form, delayed, lin, int(iterations), tolerance
+    )
     joints: dict[int, JointGaussian] = {}
     ids = LandmarkIds.after(data.measurement_landmark[data.measurement_landmark != UNKNOWN])
     bar = progress_bar(K + 1, f"EKF {data.name}", progress)
@@ -164,8 +193,11 @@ def run(
 
 def _step(data, k, state, sensor, settings: _Settings, record: _Record, ids: LandmarkIds) -> None:
     t0 = time.perf_counter()
+    lin = settings.linearization
     if k:
-        _predict(state, data.odometry[k - 1], data.odometry_cov[k - 1], settings.propagation)
+        u = data.odometry[k - 1]
+        jac = None if lin.standard else lin.motion(k, state.mean[ROBOT].copy(), u)
+        _predict(state, u, data.odometry_cov[k - 1], settings.propagation, jac)
     t1 = time.perf_counter()
     record.timing[k, 0] = t1 - t0
     rows = data.measurement_slice(k)
@@ -193,7 +225,18 @@ def _step(data, k, state, sensor, settings: _Settings, record: _Record, ids: Lan
             total, n = 0.0, 0
             for g in groups:
                 landmarks = [records[i].landmark for i in g]
-                out = _update(state, sensor, z[g], R[g], landmarks, settings.covariance_form)
+                at = None if lin.standard else lin.measurement(k, state.mean[ROBOT], landmarks)
+                out = _update(
+                    state,
+                    sensor,
+                    z[g],
+                    R[g],
+                    landmarks,
+                    settings.covariance_form,
+                    at,
+                    settings.iterations,
+                    settings.tolerance,
+                )
                 total, n = total + out.nis, n + out.dof
                 if method == "known":  # individual compatibility, from S
                     for i, d2 in zip(g, individual_d2(out), strict=True):
@@ -207,11 +250,14 @@ def _step(data, k, state, sensor, settings: _Settings, record: _Record, ids: Lan
             if settings.delayed is not None:  # range-only: placed once its ranges determine it
                 if (placed := settings.delayed.add(state, lm, z[i], R[i])) is not None:
                     insert_landmark(state, lm, placed)
+                    lin.added(lm, placed.mean)
                 continue
             if lm in seen:
                 raise EKFError(f"landmark {lm} is first seen twice in one step (inconsistent ids)")
             seen.add(lm)
-            _initialize(state, sensor, z[i], R[i], lm, settings.propagation)
+            at = None if lin.standard else lin.initialization(k, sensor, lm)
+            init = _initialize(state, sensor, z[i], R[i], lm, settings.propagation, at)
+            lin.added(lm, init.mean)
         record.timing[k, 1:] = t2 - t1, t3 - t2, time.perf_counter() - t3
         record.log.extend(records)
     x, P = state.mean, state.cov

@@ -19,7 +19,7 @@ from scipy import linalg
 
 from .. import checks, models, spatial
 from ..errors import EKFError, EKFOptionError, InvalidArgument, InvalidType, ModelError
-from ..numerics import mahalanobis2
+from ..numerics import mahalanobis2, wrapped_difference
 from .state import ROBOT, EKFState
 
 __all__ = [
@@ -79,12 +79,18 @@ def predict(state: EKFState, u, Q, propagation: str = "first-order") -> Predicti
     return _predict(state, u, Q, propagation)
 
 
-def _predict(state: EKFState, u, Q, propagation: str) -> Prediction:
-    """:func:`predict` without the argument checks (the run checked the dataset once)."""
+def _predict(state: EKFState, u, Q, propagation: str, jacobians=None) -> Prediction:
+    """:func:`predict` without the argument checks (the run checked the dataset once).
+
+    ``jacobians``: ``(F, G)`` evaluated elsewhere than at the estimate (the variants of
+    :mod:`dbnslam.ekf.linearization`); the mean is always ``x_r (+) u``."""
     x, P = state.mean, state.cov
     x_r = x[ROBOT].copy()
     if propagation == "first-order":
-        F, G = models.motion_jacobians(x_r, u)  # grad1(+), grad2(+) at (x_{k-1}, u_k)
+        if jacobians is None:
+            F, G = models.motion_jacobians(x_r, u)  # grad1(+), grad2(+) at (x_{k-1}, u_k)
+        else:
+            F, G = jacobians
         x[ROBOT] = models.motion_mean(x_r, u)  # (2.21)
         P_rr = F @ P[ROBOT, ROBOT] @ F.T + G @ Q @ G.T  # (2.22), top-left block
     else:
@@ -148,8 +154,11 @@ def initialize(
     return _initialize(state, sensor, z, R, landmark, propagation)
 
 
-def _initialize(state, sensor, z, R, landmark: int, propagation: str) -> Initialization:
-    """:func:`initialize` without the argument checks."""
+def _initialize(
+    state, sensor, z, R, landmark: int, propagation: str, jacobian_at=None
+) -> Initialization:
+    """:func:`initialize` without the argument checks; ``jacobian_at`` = ``(pose, z)`` where
+    the Jacobians of (2.19) are evaluated instead of the estimate (the ideal EKF)."""
     if landmark in state:
         raise EKFError(f"landmark {landmark} is in the state already")
     x, P = state.mean, state.cov
@@ -157,7 +166,7 @@ def _initialize(state, sensor, z, R, landmark: int, propagation: str) -> Initial
     try:
         if propagation == "first-order":
             m = sensor.inverse(x_r, z)  # (2.18)
-            G_x, G_z = sensor.inverse_jacobians(x_r, z)
+            G_x, G_z = sensor.inverse_jacobians(*((x_r, z) if jacobian_at is None else jacobian_at))
             P_mm = G_x @ P_rr @ G_x.T + G_z @ R @ G_z.T  # (2.19), diagonal block
         else:
             joint = linalg.block_diag(P_rr, R)
@@ -204,10 +213,16 @@ class Update:
     H: np.ndarray | None = None
 
 
-def measurement_jacobian(state: EKFState, sensor: models.Sensor, landmarks) -> tuple:
+def measurement_jacobian(
+    state: EKFState, sensor: models.Sensor, landmarks, mean=None, at=None
+) -> tuple:
     """Predicted measurements ``(p, d)``, the non-zero columns of ``grad h`` and ``grad h``
-    restricted to them ``(dp, c)``, for the landmarks ``landmarks`` (ids, ``p`` of them)."""
-    x = state.mean
+    restricted to them ``(dp, c)``, for the landmarks ``landmarks`` (ids, ``p`` of them).
+
+    ``mean`` replaces the state's mean (an iterate of the iterated update); ``at`` =
+    ``(pose (3,), landmark positions (p, 2))`` is where ``grad h`` is evaluated instead of the
+    mean (the variants of :mod:`dbnslam.ekf.linearization`); ``h`` is always at the mean."""
+    x = state.mean if mean is None else mean
     starts = np.array([state.landmark_start(j) for j in landmarks], dtype=int)
     first: dict[int, int] = {}  # unique landmark rows in order of appearance
     where = np.array([first.setdefault(s, len(first)) for s in starts.tolist()])
@@ -215,7 +230,7 @@ def measurement_jacobian(state: EKFState, sensor: models.Sensor, landmarks) -> t
     m = x[starts[:, None] + np.arange(2)]
     x_r = x[ROBOT]
     z_hat = sensor.predict(x_r, m)
-    H_x, H_m = sensor.jacobians(x_r, m)
+    H_x, H_m = sensor.jacobians(*((x_r, m) if at is None else at))
     p, d = len(starts), sensor.dim
     H = np.zeros((d * p, 3 + 2 * len(uniq)))
     for i in range(p):
@@ -276,13 +291,14 @@ def update(
     return _update(state, sensor, z, R, landmarks, form)
 
 
-def _update(state, sensor, z, R, landmarks, form: str) -> Update:
-    """:func:`update` without the argument checks."""
+def _gain(state, sensor, z, R, landmarks, mean=None, at=None):
+    """``(z_hat, columns, H, nu, S, W, L_inv)`` of one linearization: (2.23), (2.24), and
+    ``W = P grad h^T``, ``S = L L^T``."""
     try:
-        z_hat, cols, H = measurement_jacobian(state, sensor, landmarks)
+        z_hat, cols, H = measurement_jacobian(state, sensor, landmarks, mean, at)
     except ModelError as exc:
         raise EKFError(f"landmarks {list(landmarks)}: {exc}") from None
-    x, P = state.mean, state.cov
+    P = state.cov
     nu = sensor.residual(z, z_hat).ravel()  # (2.23), measured - predicted
     W = P[:, cols] @ H.T  # P grad h^T, (n, 2p), from the non-zero columns only
     S = H @ W[cols]  # (2.24): grad h P grad h^T + R
@@ -300,18 +316,48 @@ def _update(state, sensor, z, R, landmarks, form: str) -> Update:
             f"innovation covariance of landmarks {list(landmarks)} is not positive "
             f"definite (eigenvalues {np.linalg.eigvalsh(S).round(12).tolist()})"
         ) from None
-    L_inv = np.linalg.inv(L)  # 2p x 2p, small
+    return z_hat, cols, H, nu, S, W, np.linalg.inv(L)  # L^-1: 2p x 2p, small
+
+
+def _update(
+    state, sensor, z, R, landmarks, form: str, at=None, iterations: int = 1, tol: float = 1e-10
+) -> Update:
+    """:func:`update` without the argument checks.
+
+    ``at``: where ``grad h`` is evaluated (see :func:`measurement_jacobian`).  ``iterations >
+    1``: the iterated update of Bell & Cathey (1993), Gauss-Newton on the measurement:
+    ``x_{i+1} = x + K_i (z - h(x_i) - grad h_i (x - x_i))`` with ``K_i`` at ``x_i``, until the
+    step is below ``tol``; the covariance is updated with the last ``K_i`` (the Joseph form at
+    the last iterate).  One iteration is the dissertation's update."""
+    z_hat, cols, H, nu, S, W, L_inv = _gain(state, sensor, z, R, landmarks, at=at)
+    x, P = state.mean, state.cov
+    y = L_inv @ nu  # the NIS is that of the prior innovation, whatever the iterations
+    nis, record = float(y @ y), (nu, S, z_hat, cols, H)
+    if iterations > 1:
+        prior = x.copy()
+        iterate = prior + W @ (L_inv.T @ y)
+        for _ in range(iterations - 1):
+            iterate[2] = spatial.wrap_angle(iterate[2])
+            _, cols, H, nu_i, S, W, L_inv = _gain(state, sensor, z, R, landmarks, mean=iterate)
+            delta = wrapped_difference(prior[cols], iterate[cols], (2,))  # x - x_i
+            new = prior + W @ (L_inv.T @ (L_inv @ (nu_i - H @ delta)))
+            step = float(np.max(np.abs(wrapped_difference(new, iterate, (2,)))))
+            iterate = new
+            if step < tol:
+                break
+        x[:] = iterate
     V = W @ L_inv.T  # W L^-T
     K = V @ L_inv  # (2.29): W S^-1 = P grad h^T S^-1
-    y = L_inv @ nu
-    x += K @ nu  # (2.27)
+    if iterations <= 1:
+        x += K @ nu  # (2.27)
     x[2] = spatial.wrap_angle(x[2])
     if form == "cholesky":
         state.subtract_outer(V)  # (2.28) as P - W S^-1 W^T = P - V V^T
     else:
         A = K @ (0.5 * (S @ K.T) - W.T)  # A + A^T = K S K^T - K W^T - W K^T
         P += A + A.T
-    return Update(nu, S, K, float(y @ y), len(nu), z_hat, cols, H)
+    nu, S, z_hat, cols, H = record
+    return Update(nu, S, K, nis, len(nu), z_hat, cols, H)
 
 
 def individual_d2(out: Update) -> np.ndarray:

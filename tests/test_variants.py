@@ -1,0 +1,141 @@
+"""The EKF variants that differ only in their linearization points (ideal, FEJ) or iterate the
+update (IEKF): the smoother's marginal on noise-free data, their defining formulas, and the
+published direction of their consistency."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from helpers import central_difference
+from scipy import optimize
+
+from dbnslam import compare, datasets, ekf, graph, models, spatial
+from dbnslam.ekf.linearization import _motion_from_positions
+from dbnslam.errors import EKFOptionError
+
+VARIANTS = {
+    "ideal": {"linearization": "truth"},
+    "fej": {"linearization": "first-estimates"},
+    "iekf": {"iterations": 5},
+}
+
+
+def _rel(a, b):
+    return np.linalg.norm(a - b) / np.linalg.norm(a)
+
+
+@pytest.mark.parametrize("sensor", models.PLACING_SENSORS)
+@pytest.mark.parametrize("variant", sorted(VARIANTS))
+def test_on_noise_free_data_every_variant_is_the_smoother(variant, sensor):
+    # started at the truth, truth = estimate = first estimates: the linearization points of
+    # every variant coincide with the smoother's, so the exactness of DESIGN.md extends
+    data = datasets.simulate("loop", sensor=sensor, noise=False, prior_sigma=(0.05, 0.03, 0.02))
+    filt = ekf.run(data, joint_every=25, **VARIANTS[variant])
+    batch = graph.smooth(data, "batch")
+    assert _rel(filt.final.cov, batch.final.reordered(filt.landmark_ids).cov) <= 1e-8
+    inc = graph.smooth(data, "isam2")
+    for k in range(data.num_poses):
+        assert _rel(filt.pose_cov[k], inc.filter_cov[k]) <= 1e-8, f"step {k}"
+
+
+def test_the_fej_motion_jacobian_is_the_compounding_jacobian_written_with_positions():
+    # Huang et al. (2010) eq. 42: grad1(+) = [[I, J (p_k - p_{k-1})], [0, 1]]
+    rng = np.random.default_rng(1)
+    for _ in range(20):
+        x, u = rng.normal(size=3), rng.normal(size=3)
+        F = _motion_from_positions(x, models.motion_mean(x, u))
+        assert np.allclose(F, central_difference(lambda v, u=u: models.motion_mean(v, u), x, (2,)))
+
+
+def test_the_iterated_update_is_the_map_of_one_measurement():
+    # one update of a pose and a landmark: the IEKF's mean is the minimizer of
+    # |x - x0|^2_P + |z - h(x)|^2_R (Bell & Cathey 1993), found here by scipy instead
+    sensor = models.RangeBearingSensor()
+    x0 = np.array([0.0, 0.0, 0.3, 4.0, 1.0])
+    P = np.diag([0.3, 0.2, 0.15, 0.5, 0.4]) ** 2
+    z, R = np.array([0.6, 3.2]), np.diag([0.01, 0.05]) ** 2
+
+    def run(iterations):
+        state = ekf.EKFState(x0[:3], P[:3, :3])
+        ekf.initialize(state, models.RelativePositionSensor(), [4.0, 1.0], np.eye(2), 0)
+        state.cov[:] = P
+        state.mean[:] = x0
+        ekf.stages._update(state, sensor, z[None], R[None], [0], "cholesky", None, iterations)
+        return state.mean.copy()
+
+    def cost(x):
+        e = sensor.residual(z, sensor.predict(x[:3], x[3:]))
+        d = x - x0
+        return d @ np.linalg.solve(P, d) + e @ np.linalg.solve(R, e)
+
+    best = optimize.minimize(cost, x0, method="BFGS", options={"gtol": 1e-12}).x
+    assert np.allclose(run(30), best, atol=1e-6)
+    assert not np.allclose(run(1), best, atol=1e-3)  # the single update stops short
+
+
+def test_published_direction_ideal_and_fej_are_less_over_confident():
+    # Huang, Mourikis & Roumeliotis (IJRR 2010): on the same runs the ideal and FEJ EKFs'
+    # average pose NEES is below the standard EKF's, which is over-confident
+    data = [
+        datasets.simulate(
+            "esde",
+            sensor="range-bearing",
+            measurement_sigma=(0.087, 0.05),
+            odometry_sigma=(0.025, 0.01, 0.087),
+            min_range=0.5,
+            max_range=5.0,
+            seed=s,
+        )
+        for s in range(12)
+    ]
+
+    def anees(**options):
+        values = []
+        for d in data:
+            r = ekf.run(d, **options)
+            e = d.truth.poses - r.pose_mean
+            e[:, 2] = spatial.wrap_angle(e[:, 2])
+            P = r.pose_cov[1:]  # the first pose is anchored (covariance zero)
+            values.append(np.einsum("ki,kij,kj->k", e[1:], np.linalg.inv(P), e[1:]))
+        return float(np.mean(values))
+
+    standard = anees()
+    assert anees(linearization="truth") < standard
+    assert anees(linearization="first-estimates") < standard
+
+
+def test_bad_variant_options_are_named():
+    vp = datasets.load("victoria-park").prefix(20)
+    with pytest.raises(
+        EKFOptionError, match="'truth' .* needs ground truth; dataset 'victoria-park'"
+    ):
+        ekf.run(vp, linearization="truth")
+    loop = datasets.load("loop")
+    with pytest.raises(EKFOptionError, match="unknown linearization 'best'"):
+        ekf.run(loop, linearization="best")
+    with pytest.raises(EKFOptionError, match="iterations must be a whole number >= 1, got 0"):
+        ekf.run(loop, iterations=0)
+    with pytest.raises(EKFOptionError, match="needs propagation='first-order'"):
+        ekf.run(loop, linearization="first-estimates", propagation="unscented")
+
+
+def test_variants_by_name_in_compare_monte_carlo_and_the_command_line(tmp_path, capsys):
+    from dbnslam import cli
+
+    data = datasets.simulate("loop", seed=2)
+    names = ("ekf", "ideal-ekf", "fej-ekf", "iekf", "isam2")
+    cmp = compare.compare(data, names)
+    assert list(cmp.summary.index) == list(names)
+    for name, options in (("ideal-ekf", "truth"), ("fej-ekf", "first-estimates")):
+        direct = ekf.run(data, linearization=options)
+        np.testing.assert_array_equal(cmp.estimates[name].pose_mean, direct.pose_mean)
+    np.testing.assert_array_equal(
+        cmp.estimates["iekf"].pose_mean, ekf.run(data, iterations=10).pose_mean
+    )
+    mc = compare.monte_carlo("loop", runs=2, seed=0, estimators=("fej-ekf", "ideal-ekf"))
+    assert set(mc.nees) == {"fej-ekf", "ideal-ekf"}
+    out = tmp_path / "r"
+    assert cli.main(["compare", "--estimators", "ekf", "fej-ekf", "--out", str(out)]) == 0
+    assert "fej-ekf" in (out / "summary.csv").read_text()
+    assert cli.main(["compare", "--dataset", "victoria-park-1k", "--estimators", "ideal-ekf"]) == 1
+    assert "needs ground truth" in capsys.readouterr().err
