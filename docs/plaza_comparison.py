@@ -32,14 +32,15 @@ def main() -> None:
         s = cmp.summary
         print(
             "| estimator | ATE RMSE | ATE RMSE aligned | landmark RMSE | pose NEES "
-            "| landmark NEES | runtime |"
+            "| steps outside the one-step band | landmark NEES | runtime |"
         )
         for est, e in cmp.estimates.items():
             aligned = metrics.ate(data.truth.poses, e.pose_mean, align=True)["rmse"]
             r = s.loc[est]
             print(
                 f"| {est} ({r['distribution']}) | {r['ate_rmse']:.2f} m | {aligned:.2f} m | "
-                f"{r['landmark_rmse']:.2f} m | {r['pose_nees']:.1f} | {r['landmark_nees']:.1f} | "
+                f"{r['landmark_rmse']:.2f} m | {r['pose_nees']:.1f} | "
+                f"{r['pose_nees_outside']:.0%} | {r['landmark_nees']:.1f} | "
                 f"{r['runtime_s']:.1f} s |"
             )
         if name == "plaza2":

@@ -10,6 +10,7 @@ import matplotlib
 import numpy as np
 import pandas as pd
 import pytest
+from scipy import stats
 
 matplotlib.use("Agg")
 
@@ -221,3 +222,19 @@ def test_results_and_comparisons_pickle_and_deep_copy(loop_cmp):
     assert back.results["batch"].gtsam == {}  # GTSAM objects are left out
     assert np.array_equal(back.results["batch"].final.cov, loop_cmp.results["batch"].final.cov)
     assert np.array_equal(back.data.landmark_ids, loop_cmp.data.landmark_ids)
+
+
+def test_single_run_nees_band_is_one_steps_and_the_share_outside_it(loop_cmp):
+    # one run: the band of a single step's NEES (chi-square 3 / 2 dof), not of the steps'
+    # mean, and the share outside it recomputed from the per-step table
+    s, ps = loop_cmp.summary, loop_cmp.per_step
+    assert s.loc["batch", ["pose_nees_lo", "pose_nees_hi"]].tolist() == pytest.approx(
+        stats.chi2.ppf([0.025, 0.975], 3).tolist()
+    )
+    assert s.loc["batch", ["landmark_nees_lo", "landmark_nees_hi"]].tolist() == pytest.approx(
+        stats.chi2.ppf([0.025, 0.975], 2).tolist()
+    )
+    for name in s.index:
+        nees = ps.loc[(ps.estimator == name) & (ps.step >= 1), "nees"].to_numpy()
+        lo, hi = stats.chi2.ppf([0.025, 0.975], 3)
+        assert s.loc[name, "pose_nees_outside"] == pytest.approx(np.mean((nees < lo) | (nees > hi)))

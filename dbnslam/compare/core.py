@@ -219,6 +219,11 @@ def compare(
     )
 
 
+def _share_outside(values: np.ndarray, lo: float, hi: float) -> float:
+    finite = values[np.isfinite(values)]
+    return float(np.mean((finite < lo) | (finite > hi))) if finite.size else np.nan
+
+
 def _tabulate(data, estimates, refs, association, results, seconds) -> Comparison:
     """The comparison's tables from its estimates: the same code for a fresh comparison and
     for one read back by :meth:`Comparison.load`."""
@@ -341,13 +346,18 @@ def _summary(data, estimates, steps, per_step, landmarks, seconds, reference, re
             nees = ps["nees"].to_numpy()[ps["step"].to_numpy() >= 1]
             if not nees.size:
                 nees = ps["nees"].to_numpy()
-            n = int(np.sum(np.isfinite(nees)))
+            # one run: the band of a single step's NEES (chi-square, 3 dof), and the share of
+            # steps outside it - 5 % expected of a consistent estimator however correlated its
+            # steps are (an expectation of indicators); the steps' mean has no such band
             row["pose_nees"] = _finite_mean(nees)
-            row["pose_nees_lo"], row["pose_nees_hi"] = metrics.chi2_band(3, max(n, 1))
+            lo, hi = metrics.chi2_band(3, 1)
+            row["pose_nees_lo"], row["pose_nees_hi"] = lo, hi
+            row["pose_nees_outside"] = _share_outside(nees, lo, hi)
             lm_nees = lms["nees"].to_numpy()
             row["landmark_nees"] = _finite_mean(lm_nees)
-            n = max(int(np.sum(np.isfinite(lm_nees))), 1)
-            row["landmark_nees_lo"], row["landmark_nees_hi"] = metrics.chi2_band(2, n)
+            lo, hi = metrics.chi2_band(2, 1)
+            row["landmark_nees_lo"], row["landmark_nees_hi"] = lo, hi
+            row["landmark_nees_outside"] = _share_outside(lm_nees, lo, hi)
         if est.nis is not None and est.nis_dof.sum() > 0:
             dof = int(est.nis_dof.sum())
             row["nis_mean"] = float(np.sum(est.nis[est.nis_dof > 0]) / dof)
