@@ -10,6 +10,7 @@ from scipy import stats
 
 from dbnslam import spatial
 from dbnslam.compare import metrics
+from dbnslam.errors import InvalidArgument
 
 
 def test_nees_of_a_diagonal_case_by_hand():
@@ -96,3 +97,25 @@ def test_rpe_by_hand():
     # relative motions 1 vs 1.1 (error 0.1) and 1 vs 1.1 with 0.1 rad
     assert r["translation_rmse"] == pytest.approx(0.1, abs=1e-3)
     assert r["rotation_rmse"] == pytest.approx(0.1 / math.sqrt(2))
+
+
+def test_li_zhao_inclination_shifts_by_minus_ten_log_c_when_the_covariance_is_scaled():
+    rng = np.random.default_rng(4)
+    A = rng.normal(size=(60, 3, 3))
+    P = A @ np.swapaxes(A, 1, 2) + 0.1 * np.eye(3)
+    e = np.einsum("nij,nj->ni", np.linalg.cholesky(P), rng.normal(size=(60, 3)))
+    nci, inc = metrics.credibility(e, P)
+    for c in (0.25, 2.0, 10.0):
+        nci_c, inc_c = metrics.credibility(e, c * P)
+        assert inc_c == pytest.approx(inc - 10 * np.log10(c), abs=1e-12)
+        assert nci_c >= abs(inc_c) - 1e-12
+
+
+def test_li_zhao_indices_vanish_when_the_claim_is_the_actual_error():
+    rng = np.random.default_rng(5)
+    e = rng.normal(size=(40, 3)) * [0.1, 0.2, 0.05]
+    sigma = e.T @ e / len(e)  # the actual mean-square error of these runs
+    nci, inc = metrics.credibility(e, np.broadcast_to(sigma, (40, 3, 3)))
+    assert nci == pytest.approx(0.0, abs=1e-12) and inc == pytest.approx(0.0, abs=1e-12)
+    with pytest.raises(InvalidArgument, match="needs more runs than dimensions"):
+        metrics.credibility(e[:3], np.broadcast_to(sigma, (3, 3, 3)))

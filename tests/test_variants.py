@@ -139,3 +139,26 @@ def test_variants_by_name_in_compare_monte_carlo_and_the_command_line(tmp_path, 
     assert "fej-ekf" in (out / "summary.csv").read_text()
     assert cli.main(["compare", "--dataset", "victoria-park-1k", "--estimators", "ideal-ekf"]) == 1
     assert "needs ground truth" in capsys.readouterr().err
+
+
+def test_monte_carlo_credibility_ranks_the_standard_ekf_over_confident():
+    # Li & Zhao's inclination: positive = over-confident; the ideal EKF is less so (Huang et
+    # al. 2010), on the README's esde range-bearing preset
+    preset = {
+        "sensor": "range-bearing",
+        "measurement_sigma": (0.087, 0.05),
+        "odometry_sigma": (0.025, 0.01, 0.087),
+    }
+    mc = compare.monte_carlo("esde", runs=8, seed=3, estimators=("ekf", "ideal-ekf"), **preset)
+    table = mc.credibility()
+    assert list(table.columns) == [
+        "runs",
+        "anees",
+        "anees_lo",
+        "anees_hi",
+        "frac_outside",
+        "nci",
+        "inclination",
+    ]
+    assert table.loc["ekf", "inclination"] > table.loc["ideal-ekf", "inclination"]
+    assert table.loc["ekf", "anees"] == pytest.approx(np.nanmean(mc.nees["ekf"][:, 1:]))

@@ -10,6 +10,7 @@ from __future__ import annotations
 import numpy as np
 from scipy import linalg, stats
 
+from ..errors import InvalidArgument
 from ..numerics import mahalanobis2, wrapped_difference
 from ..spatial import compound, inverse, wrap_angle
 
@@ -18,6 +19,7 @@ __all__ = [
     "ate",
     "bhattacharyya",
     "chi2_band",
+    "credibility",
     "covariance_ratio_eigenvalues",
     "gaussian_kl",
     "hellinger",
@@ -49,6 +51,35 @@ def chi2_band(dof: int, runs: int = 1, confidence: float = 0.95) -> tuple[float,
     a = 1.0 - confidence
     lo, hi = stats.chi2.ppf([a / 2, 1 - a / 2], runs * dof) / runs
     return float(lo), float(hi)
+
+
+def credibility(errors, covs) -> tuple[float, float]:
+    """Non-credibility index and inclination indicator of Li & Zhao (2006, "Measuring
+    estimator's credibility: noncredibility index", FUSION), at one step over ``N`` runs.
+
+    ``errors`` ``(N, d)`` are ``truth - estimate`` (angles already wrapped), ``covs``
+    ``(N, d, d)`` the covariances the estimator claims.  With ``rho_i = e_i^T P_i^-1 e_i`` and
+    ``rho*_i = e_i^T Sigma^-1 e_i``, ``Sigma = (1/N) sum e_i e_i^T`` the actual mean-square
+    error matrix of the ``N`` runs::
+
+        NCI = (10/N) sum |log10 rho_i - log10 rho*_i|
+        inclination = (10/N) sum (log10 rho_i - log10 rho*_i)
+
+    0 for a credible estimator; an inclination above 0 is over-confidence (claiming a smaller
+    covariance than the actual error), below 0 pessimism; claiming ``c P`` instead of ``P``
+    shifts the inclination by exactly ``-10 log10 c``.  Needs ``N > d`` runs."""
+    e = np.asarray(errors, dtype=float)
+    P = np.asarray(covs, dtype=float)
+    n, d = e.shape
+    if n <= d:
+        raise InvalidArgument(
+            f"credibility: needs more runs than dimensions ({n} runs, {d} dimensions)"
+        )
+    sigma = e.T @ e / n
+    rho = mahalanobis2(e, P)
+    rho_star = mahalanobis2(e, sigma[None])
+    diff = 10.0 * (np.log10(rho) - np.log10(rho_star))
+    return float(np.mean(np.abs(diff))), float(np.mean(diff))
 
 
 def align_se2(truth_xy, estimate_xy) -> tuple[np.ndarray, np.ndarray]:

@@ -33,8 +33,9 @@ def run_seeds(seed: int, runs: int) -> list[int]:
 def one_run(
     world: str, seed: int, estimators: tuple, options: dict, external: dict | None = None
 ) -> dict[str, np.ndarray]:
-    """Per-step pose NEES ``(K + 1,)`` of each estimate in one simulated run (NaN at the steps
-    an estimate does not cover).  Built-in smoothers report their per-step filtering
+    """Per-step pose NEES ``(K + 1,)``, error ``(K + 1, 3)`` (truth - estimate) and claimed
+    covariance ``(K + 1, 3, 3)`` of each estimate in one simulated run (NaN at the steps an
+    estimate does not cover).  Built-in smoothers report their per-step filtering
     distribution (``batch``: the smoothed one), like :func:`compare`; each of ``external``'s
     factories is called once with the simulated :class:`~dbnslam.datasets.Dataset`."""
     data = datasets.simulate(world, seed=seed, **options)
@@ -47,9 +48,13 @@ def one_run(
     out = {}
     for name, est in estimates.items():
         nees = np.full(data.num_poses, np.nan)
+        error = np.full((data.num_poses, 3), np.nan)
+        cov = np.full((data.num_poses, 3, 3), np.nan)
         steps = align(est, data)
+        error[steps] = metrics.pose_error(data.truth.poses[steps], est.pose_mean)
+        cov[steps] = est.pose_cov
         nees[steps] = metrics.nees(data.truth.poses[steps], est.pose_mean, est.pose_cov)
-        out[name] = nees
+        out[name] = (nees, error, cov)
     return out
 
 
@@ -68,7 +73,9 @@ def _run_mean(values: np.ndarray) -> np.ndarray:
 @dataclass(frozen=True, eq=False)
 class MonteCarloResult:
     """``nees``: ``{estimator: (runs, K + 1)}``; ``average``: tidy table of the average NEES per
-    step with the band; ``band``: the two-sided chi-square band of the average of ``runs``."""
+    step with the band; ``band``: the two-sided chi-square band of the average of ``runs``;
+    ``errors`` ``{estimator: (runs, K + 1, 3)}`` and ``covs`` ``{estimator: (runs, K + 1, 3,
+    3)}``, the pose errors and claimed covariances behind them (:meth:`credibility`)."""
 
     world: str
     runs: int
@@ -76,6 +83,40 @@ class MonteCarloResult:
     confidence: float
     nees: dict
     band: tuple[float, float]
+    errors: dict | None = None
+    covs: dict | None = None
+
+    def credibility(self, skip_first: bool = True) -> pd.DataFrame:
+        """Per estimator: the average NEES over steps and runs, the share of steps outside the
+        band, and Li & Zhao's non-credibility index and inclination indicator
+        (:func:`~dbnslam.compare.metrics.credibility`, per step over the runs, averaged over
+        the steps; step 0 skipped by default)."""
+        if self.errors is None:
+            raise CompareError("this Monte Carlo result holds no errors (made by hand?)")
+        outside = self.outside(skip_first)
+        rows = []
+        for name, nees in self.nees.items():
+            first = 1 if skip_first else 0
+            e, P = self.errors[name][:, first:], self.covs[name][:, first:]
+            values = [
+                metrics.credibility(e[:, k], P[:, k])
+                for k in range(e.shape[1])
+                if np.all(np.isfinite(e[:, k])) and np.all(np.isfinite(P[:, k]))
+            ]
+            nci, inc = np.mean(values, axis=0) if values else (np.nan, np.nan)
+            rows.append(
+                {
+                    "estimator": name,
+                    "runs": self.runs,
+                    "anees": float(np.nanmean(nees[:, first:])),
+                    "anees_lo": self.band[0],
+                    "anees_hi": self.band[1],
+                    "frac_outside": outside[name],
+                    "nci": float(nci),
+                    "inclination": float(inc),
+                }
+            )
+        return pd.DataFrame(rows).set_index("estimator")
 
     @property
     def average(self) -> pd.DataFrame:
@@ -158,9 +199,12 @@ def monte_carlo(
             f"executor must be None, 'serial', an Executor or a Dask Client, "
             f"not {type(executor).__name__}"
         )
-    nees = {name: np.stack([r[name] for r in results]) for name in (*estimators, *external)}
+    names = (*estimators, *external)
+    nees, errors, covs = (
+        {name: np.stack([r[name][i] for r in results]) for name in names} for i in range(3)
+    )
     return MonteCarloResult(
-        world, runs, seed, confidence, nees, metrics.chi2_band(3, runs, confidence)
+        world, runs, seed, confidence, nees, metrics.chi2_band(3, runs, confidence), errors, covs
     )
 
 
