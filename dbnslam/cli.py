@@ -116,6 +116,45 @@ def cmd_compare(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_consistency(args: argparse.Namespace) -> int:
+    """Monte Carlo credibility table (and phase diagram with --sweep); writes its folder."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import pandas as pd
+
+    from . import compare, datasets
+    from .compare.consistency import parse_sweep
+
+    if args.runs < 4:
+        raise compare.CompareError(f"--runs must be at least 4 (credibility), got {args.runs}")
+    if args.world not in datasets.WORLDS:
+        raise compare.CompareError(
+            f"--world {args.world!r} is not a simulated world; choose from "
+            f"{sorted(datasets.WORLDS)}"
+        )
+    sweep = parse_sweep(args.sweep) if args.sweep else None
+    check_target(args.out)  # before the runs, not after
+    options = {} if args.sensor is None else {"sensor": args.sensor}
+    executor = None
+    if args.scheduler:
+        from dask.distributed import Client
+
+        executor = Client(args.scheduler)
+    try:
+        lab = compare.consistency(
+            args.world, args.runs, args.seed, args.estimators, executor, sweep, **options
+        )
+    finally:
+        if executor is not None:
+            executor.close()
+    out = compare.write_consistency_report(lab, args.out)
+    with pd.option_context("display.width", 200, "display.max_columns", 30):
+        print(lab.table.to_string(index=False, float_format=lambda v: f"{v:.4g}"))
+    print(f"report written to {out}/report.md")
+    return 0
+
+
 def cmd_estimate(args: argparse.Namespace) -> int:
     """Run one built-in estimator and write its estimate (.npz or .csv)."""
     from .compare.estimators import EKF_VARIANTS, run_builtin
@@ -237,6 +276,39 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0, help="seed of simulated datasets (default 0)")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
     p.set_defaults(func=cmd_estimate)
+    p = sub.add_parser(
+        "consistency", help="Monte Carlo credibility of several estimators, optionally swept"
+    )
+    p.add_argument("--world", default="esde", help="a simulated world (default: %(default)s)")
+    p.add_argument(
+        "--sensor",
+        default=None,
+        help="relative-position, range-bearing or range (default: the world's)",
+    )
+    p.add_argument("--runs", type=int, default=50, help="runs per grid point (default 50)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the runs (default 0)")
+    p.add_argument(
+        "--estimators",
+        nargs="+",
+        default=["ekf", "ideal-ekf", "fej-ekf", "iekf", "isam2"],
+        choices=ESTIMATORS,
+        metavar="NAME",
+        help=f"any of {' '.join(ESTIMATORS)} (default: the EKF, its variants and iSAM2)",
+    )
+    p.add_argument(
+        "--sweep",
+        default=None,
+        metavar="NAME=V1,V2,...",
+        help="sweep a noise parameter: heading-sigma (deg per step) or range-sigma (m)",
+    )
+    p.add_argument(
+        "--scheduler",
+        default=None,
+        metavar="ADDRESS",
+        help="a Dask scheduler address (tcp://host:8786) to run on; default: local processes",
+    )
+    p.add_argument("--out", default="dbnslam-consistency", help="folder (default %(default)s)")
+    p.set_defaults(func=cmd_consistency)
     p = sub.add_parser("dbn", help="regenerate the DBN figures 2.5-2.13 of the dissertation")
     p.add_argument("--steps", type=int, default=3, help="duration: number of poses (default 3)")
     p.add_argument("--landmarks", type=int, default=2, help="number of landmarks (default 2)")

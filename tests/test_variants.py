@@ -159,6 +159,9 @@ def test_monte_carlo_credibility_ranks_the_standard_ekf_over_confident():
         "frac_outside",
         "nci",
         "inclination",
+        "pos_rmse",
+        "heading_rmse",
+        "runtime_s",
     ]
     assert table.loc["ekf", "inclination"] > table.loc["ideal-ekf", "inclination"]
     assert table.loc["ekf", "anees"] == pytest.approx(np.nanmean(mc.nees["ekf"][:, 1:]))

@@ -7,20 +7,24 @@
 """
 
 from . import metrics
+from .consistency import ConsistencyResult, consistency
 from .core import Comparison, compare
 from .estimators import ESTIMATORS, REFERENCES, CompareError
 from .montecarlo import MonteCarloResult, monte_carlo, run_seeds
-from .report import write_report
+from .report import write_consistency_report, write_report
 
 __all__ = [
     "ESTIMATORS",
     "CompareError",
     "Comparison",
+    "ConsistencyResult",
     "MonteCarloResult",
     "REFERENCES",
     "compare",
+    "consistency",
     "metrics",
     "monte_carlo",
     "run_seeds",
+    "write_consistency_report",
     "write_report",
 ]

@@ -35,9 +35,10 @@ def one_run(
 ) -> dict[str, np.ndarray]:
     """Per-step pose NEES ``(K + 1,)``, error ``(K + 1, 3)`` (truth - estimate) and claimed
     covariance ``(K + 1, 3, 3)`` of each estimate in one simulated run (NaN at the steps an
-    estimate does not cover).  Built-in smoothers report their per-step filtering
-    distribution (``batch``: the smoothed one), like :func:`compare`; each of ``external``'s
-    factories is called once with the simulated :class:`~dbnslam.datasets.Dataset`."""
+    estimate does not cover), and its runtime (s).  Built-in smoothers report their per-step
+    filtering distribution (``batch``: the smoothed one), like :func:`compare`; each of
+    ``external``'s factories is called once with the simulated
+    :class:`~dbnslam.datasets.Dataset`."""
     data = datasets.simulate(world, seed=seed, **options)
     estimates = {}
     for name in estimators:
@@ -54,7 +55,7 @@ def one_run(
         error[steps] = metrics.pose_error(data.truth.poses[steps], est.pose_mean)
         cov[steps] = est.pose_cov
         nees[steps] = metrics.nees(data.truth.poses[steps], est.pose_mean, est.pose_cov)
-        out[name] = (nees, error, cov)
+        out[name] = (nees, error, cov, float(est.runtime_s))
     return out
 
 
@@ -85,6 +86,7 @@ class MonteCarloResult:
     band: tuple[float, float]
     errors: dict | None = None
     covs: dict | None = None
+    seconds: dict | None = None  # {estimator: (runs,)} runtime of each run
 
     def credibility(self, skip_first: bool = True) -> pd.DataFrame:
         """Per estimator: the average NEES over steps and runs, the share of steps outside the
@@ -114,6 +116,11 @@ class MonteCarloResult:
                     "frac_outside": outside[name],
                     "nci": float(nci),
                     "inclination": float(inc),
+                    "pos_rmse": float(np.sqrt(np.nanmean(np.sum(e[..., :2] ** 2, axis=-1)))),
+                    "heading_rmse": float(np.sqrt(np.nanmean(e[..., 2] ** 2))),
+                    "runtime_s": float(np.mean(self.seconds[name]))
+                    if self.seconds is not None
+                    else np.nan,
                 }
             )
         return pd.DataFrame(rows).set_index("estimator")
@@ -200,12 +207,11 @@ def monte_carlo(
             f"not {type(executor).__name__}"
         )
     names = (*estimators, *external)
-    nees, errors, covs = (
-        {name: np.stack([r[name][i] for r in results]) for name in names} for i in range(3)
+    nees, errors, covs, seconds = (
+        {name: np.stack([r[name][i] for r in results]) for name in names} for i in range(4)
     )
-    return MonteCarloResult(
-        world, runs, seed, confidence, nees, metrics.chi2_band(3, runs, confidence), errors, covs
-    )
+    band = metrics.chi2_band(3, runs, confidence)
+    return MonteCarloResult(world, runs, seed, confidence, nees, band, errors, covs, seconds)
 
 
 def _check_picklable(external: dict) -> None:

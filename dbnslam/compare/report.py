@@ -16,7 +16,7 @@ import matplotlib.pyplot as plt
 from ..outputs import write_folder
 from .core import Comparison
 
-__all__ = ["write_report"]
+__all__ = ["write_consistency_report", "write_report"]
 
 _GUIDE = {
     "trajectories": "Trajectories and landmarks with 95 % ellipses: every estimate is drawn over "
@@ -102,3 +102,50 @@ def write_report(cmp: Comparison, out: str | os.PathLike, monte_carlo=None) -> P
         (tmp / "report.md").write_text(_markdown(cmp, list(figs), monte_carlo), encoding="utf-8")
 
     return write_folder(out, fill, "report")
+
+
+_LAB_GUIDE = {
+    "nees": "Average pose NEES per step over the runs, with the band for that many runs (at "
+    "the first grid point of a sweep): above the band, an estimator claims more certainty than "
+    "its errors show.",
+    "phase_diagram": "Share of steps whose average NEES is outside the band, against the swept "
+    "noise, one line per estimator; bars: Monte Carlo standard error (bootstrap over runs).",
+}
+
+
+def write_consistency_report(lab, out: str | os.PathLike) -> Path:
+    """Write a :class:`~dbnslam.compare.consistency.ConsistencyResult` to the folder ``out``:
+    ``consistency.csv``, ``nees.png``, ``phase_diagram.png`` (with a sweep), ``report.md``;
+    atomically, and only over a folder the toolkit wrote (like :func:`write_report`)."""
+
+    def fill(tmp: Path) -> None:
+        lab.table.to_csv(tmp / "consistency.csv", index=False)
+        figs = lab.figures()
+        try:
+            for name, fig in figs.items():
+                fig.savefig(tmp / f"{name}.png", dpi=110)
+        finally:
+            for fig in figs.values():
+                plt.close(fig)
+        first = next(iter(lab.results.values()))
+        lines = [
+            f"# dbnslam consistency: {lab.world}",
+            "",
+            f"{first.runs} Monte Carlo runs per grid point (seed {first.seed}); band of the "
+            f"average NEES [{first.band[0]:.2f}, {first.band[1]:.2f}] "
+            f"({first.confidence:.0%}). Columns: `anees` the average pose NEES over steps and "
+            "runs; `frac_outside` the share of steps whose average NEES leaves the band; `nci` "
+            "and `inclination` Li & Zhao's non-credibility index and inclination indicator "
+            "(dB; above 0: over-confident); `pos_rmse` (m), `heading_rmse` (rad), `runtime_s` "
+            "per run.",
+            "",
+            "```",
+            lab.table.to_string(index=False, float_format=lambda v: f"{v:.4g}"),
+            "```",
+            "",
+        ]
+        for name in figs:
+            lines += [f"## {name}", "", f"![{name}]({name}.png)", "", _LAB_GUIDE[name], ""]
+        (tmp / "report.md").write_text("\n".join(lines), encoding="utf-8")
+
+    return write_folder(out, fill, "consistency")

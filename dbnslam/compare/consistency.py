@@ -1,0 +1,195 @@
+"""The consistency lab: Monte Carlo credibility of several estimators, optionally swept over a
+noise parameter, as one tidy table, the NEES-over-time figure and the "phase diagram".
+
+>>> import dbnslam as ds
+>>> lab = ds.compare.consistency("esde", runs=4, estimators=("ekf", "fej-ekf"),
+...                              sensor="range-bearing")  # doctest: +SKIP
+>>> lab.table[["estimator", "anees", "frac_outside", "inclination"]]  # doctest: +SKIP
+
+Each grid point is one :func:`~dbnslam.compare.monte_carlo` call (local processes by default, a
+Dask ``distributed.Client`` or any executor when given), so a sweep runs unchanged on a cluster.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+import pandas as pd
+
+from .. import datasets
+from .estimators import CompareError
+from .montecarlo import MonteCarloResult, _run_mean, monte_carlo
+
+__all__ = ["COLUMNS", "SWEEPS", "ConsistencyResult", "consistency", "parse_sweep"]
+
+#: The columns of :attr:`ConsistencyResult.table` (``consistency.csv``), after the sweep's.
+COLUMNS = (
+    "estimator",
+    "runs",
+    "anees",
+    "anees_lo",
+    "anees_hi",
+    "frac_outside",
+    "nci",
+    "inclination",
+    "pos_rmse",
+    "heading_rmse",
+    "runtime_s",
+)
+
+#: Sweepable parameters: name -> (unit, what it sets).
+SWEEPS = {
+    "heading-sigma": ("deg per step", "the heading component of the odometry noise"),
+    "range-sigma": ("m", "the range component of a range-bearing or range sensor's noise"),
+}
+
+
+def parse_sweep(text: str) -> tuple[str, list[float]]:
+    """``"heading-sigma=1,2,5"`` as ``("heading-sigma", [1.0, 2.0, 5.0])``."""
+    name, sep, values = text.partition("=")
+    name = name.strip()
+    if not sep or name not in SWEEPS:
+        raise CompareError(
+            f"sweep {text!r}: expected NAME=V1,V2,... with NAME one of {', '.join(SWEEPS)}"
+        )
+    try:
+        grid = [float(v) for v in values.split(",") if v.strip()]
+    except ValueError:
+        raise CompareError(f"sweep {text!r}: the values must be numbers") from None
+    if not grid:
+        raise CompareError(f"sweep {text!r}: empty grid")
+    if any(not math.isfinite(v) or v <= 0 for v in grid):
+        raise CompareError(f"sweep {text!r}: the values must be positive")
+    return name, grid
+
+
+def _options_at(world: str, options: dict, name: str, value: float) -> dict:
+    """The simulation options with sweep parameter ``name`` set to ``value``."""
+    base = datasets.simulate(world, noise=False, **options).metadata["parameters"]
+    if name == "heading-sigma":
+        sigma = list(base["odometry_sigma"])
+        sigma[2] = math.radians(value)
+        return {**options, "odometry_sigma": tuple(sigma)}
+    sensor = base["sensor"]
+    if sensor == "relative-position":
+        raise CompareError(
+            f"sweep range-sigma: world {world!r} with the relative-position sensor has no range"
+        )
+    sigma = list(base["measurement_sigma"])
+    sigma[-1] = value  # [bearing, range] or [range]
+    return {**options, "measurement_sigma": tuple(sigma)}
+
+
+@dataclass(frozen=True, eq=False)
+class ConsistencyResult:
+    """``table``: one row per estimator (and sweep value), :data:`COLUMNS`; ``results``: the
+    :class:`MonteCarloResult` of each grid point (``{value: result}``, key ``None`` without a
+    sweep); ``sweep``: the parameter's name or ``None``."""
+
+    world: str
+    table: pd.DataFrame
+    results: dict
+    sweep: str | None
+
+    def phase_diagram(self, resamples: int = 200, seed: int = 0) -> pd.DataFrame:
+        """Per estimator and sweep value: the share of steps outside the band, with its Monte
+        Carlo error (the standard deviation over ``resamples`` bootstrap resamples of the
+        runs)."""
+        rng = np.random.default_rng(seed)
+        rows = []
+        for value, mc in self.results.items():
+            for name, nees in mc.nees.items():
+                shares = []
+                for _ in range(resamples):
+                    pick = rng.integers(0, mc.runs, mc.runs)
+                    m = _run_mean(nees[pick, 1:])
+                    shares.append(np.mean((m < mc.band[0]) | (m > mc.band[1])))
+                rows.append(
+                    {
+                        "estimator": name,
+                        self.sweep or "value": value,
+                        "frac_outside": mc.outside()[name],
+                        "frac_outside_se": float(np.std(shares)),
+                    }
+                )
+        return pd.DataFrame(rows)
+
+    def figures(self) -> dict:
+        """``{"nees": ..., "phase_diagram": ...}`` (the second only with a sweep)."""
+        import matplotlib.pyplot as plt
+
+        from .figures import estimate_colors, plot_nees_on_axes
+
+        first = next(iter(self.results))
+        mc: MonteCarloResult = self.results[first]
+        fig, ax = plt.subplots(figsize=(8, 4), layout="constrained")
+        avg = {n: _run_mean(v) for n, v in mc.nees.items()}
+        plot_nees_on_axes(ax, np.arange(mc.nees[next(iter(mc.nees))].shape[1]), avg, runs=mc.runs)
+        at = "" if self.sweep is None else f", {self.sweep} = {first:g} {SWEEPS[self.sweep][0]}"
+        ax.set_title(f"{self.world}: average pose NEES over {mc.runs} runs{at}", fontsize="small")
+        figs = {"nees": fig}
+        if self.sweep is not None:
+            phase = self.phase_diagram()
+            fig, ax = plt.subplots(figsize=(7, 4), layout="constrained")
+            colors = estimate_colors(dict.fromkeys(phase["estimator"]))
+            for name, rows in phase.groupby("estimator", sort=False):
+                ax.errorbar(
+                    rows[self.sweep],
+                    rows["frac_outside"],
+                    yerr=rows["frac_outside_se"],
+                    marker="o",
+                    capsize=3,
+                    color=colors[name],
+                    label=name,
+                )
+            ax.set_xscale("log")
+            ax.set_xlabel(f"{self.sweep} [{SWEEPS[self.sweep][0]}]")
+            ax.set_ylabel("share of steps outside the band")
+            ax.set_ylim(-0.03, 1.03)
+            ax.set_title(
+                f"{self.world}: consistency against {self.sweep} ({mc.runs} runs per point)",
+                fontsize="small",
+            )
+            ax.legend(fontsize="small")
+            figs["phase_diagram"] = fig
+        return figs
+
+
+def consistency(
+    world: str = "esde",
+    runs: int = 50,
+    seed: int = 0,
+    estimators: Sequence[str] = ("ekf", "isam2"),
+    executor=None,
+    sweep: tuple[str, Sequence[float]] | str | None = None,
+    **options,
+) -> ConsistencyResult:
+    """Monte Carlo credibility of ``estimators`` on ``world`` (``options`` go to
+    :func:`dbnslam.datasets.simulate`), at each value of ``sweep`` (``(name, values)`` or
+    ``"name=v1,v2"``, :data:`SWEEPS`) when given.  Same seeds at every grid point."""
+    if isinstance(sweep, str):
+        sweep = parse_sweep(sweep)
+    if sweep is not None:
+        name, values = sweep
+        if name not in SWEEPS:
+            raise CompareError(f"consistency: unknown sweep {name!r}; choose from {list(SWEEPS)}")
+        values = list(values)
+        if not values:
+            raise CompareError("consistency: empty sweep grid")
+        grid = [(v, _options_at(world, options, name, float(v))) for v in values]
+    else:
+        name, grid = None, [(None, options)]
+    results, frames = {}, []
+    for value, opts in grid:
+        mc = monte_carlo(world, runs, seed, estimators, executor, **opts)
+        results[value] = mc
+        frame = mc.credibility().reset_index()
+        if name is not None:
+            frame.insert(0, name, value)
+        frames.append(frame)
+    table = pd.concat(frames, ignore_index=True)
+    order = ([name] if name else []) + list(COLUMNS)
+    return ConsistencyResult(world, table[order], results, name)
