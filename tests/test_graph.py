@@ -372,3 +372,30 @@ def test_smoother_options_are_typed_and_checked_once():
             assert len(calls) == 1, method
     finally:
         module.measurement_landmarks = original
+
+
+def test_the_batch_optimum_test_counts_residuals_minus_variables_and_holds_in_monte_carlo():
+    # by hand: 3 per odometry step + 2 per sighting + 3 for the prior, minus 3 per pose and 2
+    # per landmark
+    data = datasets.simulate("loop", seed=0)
+    result = graph.smooth(data, "batch", pose_marginals=False)
+    dof = 3 * data.num_steps + 2 * data.num_measurements + 3
+    dof -= 3 * data.num_poses + 2 * data.num_landmarks
+    assert result.dof == dof
+    # with the simulator's own noise model, 2 x error is chi-square(dof): the mean over 20
+    # seeds stays in the band of the mean of 20 such draws
+    values = [
+        2 * graph.smooth(datasets.simulate("loop", seed=s), "batch", pose_marginals=False).error
+        for s in range(20)
+    ]
+    lo, hi = stats.chi2.ppf([0.0005, 0.9995], 20 * dof) / 20
+    assert lo < np.mean(values) < hi
+    # a noise model claimed twice too large halves the statistic: "too large"
+    loose = replace(
+        data, measurement_cov=4 * data.measurement_cov, odometry_cov=4 * data.odometry_cov
+    )
+    assert graph.smooth(loose, "batch", pose_marginals=False).optimum_test()["verdict"] == (
+        "noise model too large"
+    )
+    with pytest.raises(GraphError, match="optimum_test needs a batch result"):
+        graph.smooth(data, "isam2", pose_marginals=False).optimum_test()

@@ -73,6 +73,7 @@ def smooth_batch(
         joints={K: final},
         iterations=lm.iterations,
         error=lm.error,
+        dof=sum(graph.at(i).dim() for i in range(graph.size())) - estimate.dim(),
         marginal_seconds=time.perf_counter() - t0,
         gtsam={"graph": graph, "values": estimate, "initial": values, "marginals": marginals},
     )

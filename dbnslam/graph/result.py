@@ -7,8 +7,9 @@ from typing import Any
 
 import numpy as np
 import pandas as pd
+from scipy import stats
 
-from ..errors import InvalidArgument
+from ..errors import GraphError, InvalidArgument
 from ..estimates import Estimate
 from ..joint import JointGaussian
 from ..tables import landmark_table, pose_table
@@ -41,6 +42,9 @@ class SmootherResult:
     iterations, error
         Levenberg-Marquardt iterations and final error ``0.5 sum ||r||^2`` (batch), or the
         final graph error (incremental).
+    dof
+        (batch) degrees of freedom of the optimum's residual: residual dimensions ``m`` of all
+        factors minus variable dimensions ``n``; see :meth:`optimum_test`.
     seconds, marginal_seconds
         Wall time of the whole run and of recovering the marginals.
     step_seconds, filter_seconds
@@ -67,6 +71,7 @@ class SmootherResult:
     joints: dict[int, JointGaussian] = field(default_factory=dict)
     iterations: int | None = None
     error: float | None = None
+    dof: int | None = None
     seconds: float = 0.0
     marginal_seconds: float = 0.0
     step_seconds: np.ndarray | None = None
@@ -92,6 +97,31 @@ class SmootherResult:
         if filtered:
             return pose_table(self.method, self.pose_ids, self.filter_mean, self.filter_cov)
         return pose_table(self.method, self.pose_ids, self.pose_mean, self.pose_cov)
+
+    def optimum_test(self, confidence: float = 0.95) -> dict:
+        """The chi-square test of the batch optimum, for data without ground truth: if the
+        noise model is right (and the problem nearly linear at the optimum), ``2 x error`` is
+        chi-square with ``dof = m - n`` degrees of freedom.  Returns ``statistic`` (``2 x
+        error``), ``dof``, the two-sided band ``lo``, ``hi`` and ``verdict``: ``"consistent"``,
+        ``"noise model too small"`` (above the band: the residuals exceed what the
+        covariances allow) or ``"noise model too large"`` (below it)."""
+        if self.dof is None or self.error is None:
+            raise GraphError(f"optimum_test needs a batch result, not {self.method!r}")
+        a = 1.0 - confidence
+        lo, hi = stats.chi2.ppf([a / 2, 1 - a / 2], self.dof)
+        value = 2.0 * self.error
+        verdict = "consistent"
+        if value > hi:
+            verdict = "noise model too small"
+        elif value < lo:
+            verdict = "noise model too large"
+        return {
+            "statistic": value,
+            "dof": self.dof,
+            "lo": float(lo),
+            "hi": float(hi),
+            "verdict": verdict,
+        }
 
     def estimate(self, name: str | None = None, distribution: str | None = None) -> Estimate:
         """This run as an :class:`~dbnslam.estimates.Estimate` named ``name`` (default the
