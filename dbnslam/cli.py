@@ -136,6 +136,11 @@ def cmd_consistency(args: argparse.Namespace) -> int:
     sweep = parse_sweep(args.sweep) if args.sweep else None
     check_target(args.out)  # before the runs, not after
     options = {} if args.sensor is None else {"sensor": args.sensor}
+    if args.measurement_sigma is not None:
+        options["measurement_sigma"] = tuple(args.measurement_sigma)
+    if args.odometry_sigma is not None:
+        options["odometry_sigma"] = tuple(args.odometry_sigma)
+    datasets.simulate(args.world, noise=False, **options)  # bad options named before the runs
     executor = None
     if args.scheduler:
         from dask.distributed import Client
@@ -284,6 +289,22 @@ def build_parser() -> argparse.ArgumentParser:
         "--sensor",
         default=None,
         help="relative-position, range-bearing or range (default: the world's)",
+    )
+    p.add_argument(
+        "--measurement-sigma",
+        type=float,
+        nargs="+",
+        default=None,
+        metavar="S",
+        help="standard deviations of the sensor's components (rad for bearings, m)",
+    )
+    p.add_argument(
+        "--odometry-sigma",
+        type=float,
+        nargs=3,
+        default=None,
+        metavar=("DX", "DY", "DTHETA"),
+        help="odometry noise per step: m, m, rad (default: the world's)",
     )
     p.add_argument("--runs", type=int, default=50, help="runs per grid point (default 50)")
     p.add_argument("--seed", type=int, default=0, help="seed of the runs (default 0)")

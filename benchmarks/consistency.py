@@ -1,0 +1,41 @@
+"""The consistency lab's cost: Monte Carlo runs of every built-in filter variant and iSAM2 on the
+esde range-bearing preset of the README, on local processes.
+
+Prints, from one run: the wall time of the whole table, and per estimator its mean time per run
+and runs per second (one process), so that the cost of each variant beside the standard EKF is
+a ratio measured in the same run.  ``python benchmarks/consistency.py [runs]`` (default 50).
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+import time
+
+from dbnslam import compare
+
+PRESET = {
+    "sensor": "range-bearing",
+    "measurement_sigma": (math.radians(5.0), 0.05),
+    "odometry_sigma": (0.025, 0.01, math.radians(5.0)),
+}
+ESTIMATORS = ("ekf", "ideal-ekf", "fej-ekf", "iekf", "isam2")
+
+
+def main() -> None:
+    runs = int(sys.argv[1]) if len(sys.argv) > 1 else 50
+    t0 = time.perf_counter()
+    mc = compare.monte_carlo("esde", runs=runs, seed=2026, estimators=ESTIMATORS, **PRESET)
+    wall = time.perf_counter() - t0
+    print(f"{runs} runs x {len(ESTIMATORS)} estimators on esde (range-bearing): {wall:.1f} s wall")
+    base = mc.seconds["ekf"].mean()
+    for name in ESTIMATORS:
+        per_run = mc.seconds[name].mean()
+        print(
+            f"  {name:10s} {per_run:7.3f} s per run, {1 / per_run:6.2f} runs/s, "
+            f"{per_run / base:5.2f} x the EKF"
+        )
+
+
+if __name__ == "__main__":
+    main()
