@@ -16,6 +16,7 @@ from dbnslam.errors import EKFOptionError
 VARIANTS = {
     "ideal": {"linearization": "truth"},
     "fej": {"linearization": "first-estimates"},
+    "oc": {"linearization": "observability-constrained"},
     "iekf": {"iterations": 5},
 }
 
@@ -45,6 +46,27 @@ def test_the_fej_motion_jacobian_is_the_compounding_jacobian_written_with_positi
         x, u = rng.normal(size=3), rng.normal(size=3)
         F = _motion_from_positions(x, models.motion_mean(x, u))
         assert np.allclose(F, central_difference(lambda v, u=u: models.motion_mean(v, u), x, (2,)))
+
+
+def test_the_oc_projection_makes_the_measurement_jacobian_blind_to_the_unobservable_motions():
+    # H N = 0 after the projection: a global translation or rotation of robot and landmark
+    # (the columns of N) changes no predicted measurement; and a Jacobian that already
+    # satisfies it (evaluated where N is) is left alone
+    state = ekf.EKFState(np.array([1.0, 2.0, 0.4]), np.eye(3) * 0.01)
+    ekf.initialize(state, models.RelativePositionSensor(), [3.0, 1.0], np.eye(2) * 0.01, 7)
+    lin_points = np.array([0.8, 2.3]), np.array([4.4, 3.9])  # elsewhere than the estimate
+    J = np.array([[0.0, -1.0], [1.0, 0.0]])
+    N = np.zeros((1, 5, 3))
+    N[0, :2, :2], N[0, 2, 2], N[0, 3:, :2] = np.eye(2), 1.0, np.eye(2)
+    N[0, :2, 2], N[0, 3:, 2] = J @ lin_points[0], J @ lin_points[1]
+    for sensor in (models.RelativePositionSensor(), models.RangeBearingSensor()):
+        _, _, H = ekf.stages.measurement_jacobian(state, sensor, [7], nullspace=N)
+        assert np.abs(H @ N[0]).max() < 1e-12
+        _, _, plain = ekf.stages.measurement_jacobian(state, sensor, [7])
+        here = N.copy()
+        here[0, :2, 2], here[0, 3:, 2] = J @ state.mean[:2], J @ state.mean[3:5]
+        _, _, same = ekf.stages.measurement_jacobian(state, sensor, [7], nullspace=here)
+        assert np.allclose(same, plain, atol=1e-12)
 
 
 def test_the_iterated_update_is_the_map_of_one_measurement():
@@ -102,6 +124,7 @@ def test_published_direction_ideal_and_fej_are_less_over_confident():
     standard = anees()
     assert anees(linearization="truth") < standard
     assert anees(linearization="first-estimates") < standard
+    assert anees(linearization="observability-constrained") < standard
 
 
 def test_bad_variant_options_are_named():
@@ -123,7 +146,7 @@ def test_variants_by_name_in_compare_monte_carlo_and_the_command_line(tmp_path, 
     from dbnslam import cli
 
     data = datasets.simulate("loop", seed=2)
-    names = ("ekf", "ideal-ekf", "fej-ekf", "iekf", "isam2")
+    names = ("ekf", "ideal-ekf", "fej-ekf", "oc-ekf", "iekf", "isam2")
     cmp = compare.compare(data, names)
     assert list(cmp.summary.index) == list(names)
     for name, options in (("ideal-ekf", "truth"), ("fej-ekf", "first-estimates")):

@@ -32,11 +32,13 @@ __all__ = [
 #: The EKF and its variants (the same filter and stages, :func:`dbnslam.ekf.run`'s options):
 #: ``ideal-ekf`` evaluates every Jacobian at the truth (simulation only; Huang, Mourikis &
 #: Roumeliotis, IJRR 2010), ``fej-ekf`` at the first estimates (the same authors, ICRA 2008),
-#: ``iekf`` iterates each update to convergence (Bell & Cathey 1993).
+#: ``oc-ekf`` projects the measurement Jacobians onto the observability constraint (IJRR
+#: 2010), ``iekf`` iterates each update to convergence (Bell & Cathey 1993).
 EKF_VARIANTS = {
     "ekf": {},
     "ideal-ekf": {"linearization": "truth"},
     "fej-ekf": {"linearization": "first-estimates"},
+    "oc-ekf": {"linearization": "observability-constrained"},
     "iekf": {"iterations": 10},
 }
 

@@ -21,6 +21,14 @@ the filter's equations and change only the linearization points:
     landmark's first estimate (its value when initialized), so that every Jacobian of a
     variable is evaluated at the same point and the filter keeps the observability of the
     true system.
+``"observability-constrained"``
+    the OC-EKF (Huang, Mourikis & Roumeliotis, IJRR 2010, sec. 6): the motion Jacobian of the
+    FEJ-EKF, and each measurement Jacobian ``[H_x, H_m]``, evaluated at the current estimate,
+    projected onto the constraint ``H N = 0`` with ``N = [[I, J p_R], [0, 1], [I, J p_L]]`` the
+    unobservable directions (global translation and rotation) at the predicted robot position
+    ``p_R`` and the landmark's first estimate ``p_L``, the points the nullspace is propagated
+    with: ``H <- H - H N (N^T N)^-1 N^T``, the closest Jacobian in the Frobenius norm that keeps
+    the unobservable subspace of the true system.
 
 The means are always propagated with the estimates (``x (+) u``, ``h(x)``); only ``F``, ``G``
 and ``grad h`` move.  On noise-free data started at the truth every variant evaluates at the
@@ -36,7 +44,7 @@ from ..errors import EKFOptionError
 
 __all__ = ["LINEARIZATIONS", "Linearization"]
 
-LINEARIZATIONS = ("estimate", "truth", "first-estimates")
+LINEARIZATIONS = ("estimate", "truth", "first-estimates", "observability-constrained")
 
 _J = np.array([[0.0, -1.0], [1.0, 0.0]])  # rotation by +90 degrees
 
@@ -78,7 +86,7 @@ class Linearization:
         if self.mode == "truth":
             t0, t1 = self.truth.poses[k - 1], self.truth.poses[k]
             return _motion_from_positions(t0, t1), models.motion_jacobians(t0, u)[1]
-        if self.mode == "first-estimates":
+        if self.mode in ("first-estimates", "observability-constrained"):
             predicted = models.motion_mean(x_prev, u)  # x_{k|k-1}
             F = _motion_from_positions(self.predicted, predicted)  # against x_{k-1|k-2}
             self.predicted = predicted
@@ -95,6 +103,21 @@ class Linearization:
             pose = self.predicted if k else pose
             return pose, np.array([self.first[j] for j in landmarks]).reshape(-1, 2)
         return None
+
+    def nullspace(self, k: int, pose: np.ndarray, landmarks) -> np.ndarray | None:
+        """``(p, 5, 3)`` unobservable directions over (robot, landmark) per measurement (the
+        OC-EKF), or ``None``."""
+        if self.mode != "observability-constrained":
+            return None
+        p_r = (self.predicted if k else pose)[:2]
+        N = np.zeros((len(landmarks), 5, 3))
+        N[:, 0:2, 0:2] = np.eye(2)
+        N[:, 0:2, 2] = _J @ p_r
+        N[:, 2, 2] = 1.0
+        N[:, 3:5, 0:2] = np.eye(2)
+        for i, j in enumerate(landmarks):
+            N[i, 3:5, 2] = _J @ self.first[j]
+        return N
 
     def initialization(self, k: int, sensor, landmark: int) -> tuple | None:
         """``(pose, z)`` at which the initialization Jacobians (2.19) are evaluated."""

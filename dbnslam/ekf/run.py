@@ -94,8 +94,9 @@ def run(
         default otherwise); ``gate`` and ``new_landmark`` are its chi-square confidences.
     linearization
         Where the Jacobians are evaluated (:mod:`dbnslam.ekf.linearization`):
-        ``"estimate"`` (the dissertation's EKF), ``"truth"`` (the ideal EKF, simulation only)
-        or ``"first-estimates"`` (the FEJ-EKF); first-order propagation only.
+        ``"estimate"`` (the dissertation's EKF), ``"truth"`` (the ideal EKF, simulation only),
+        ``"first-estimates"`` (the FEJ-EKF) or ``"observability-constrained"`` (the OC-EKF);
+        first-order propagation only.
     iterations, tolerance
         ``iterations > 1`` iterates each update (the iterated EKF of Bell & Cathey 1993,
         :func:`~dbnslam.ekf.stages._update`) until the step is below ``tolerance``.
@@ -225,7 +226,10 @@ def _step(data, k, state, sensor, settings: _Settings, record: _Record, ids: Lan
             total, n = 0.0, 0
             for g in groups:
                 landmarks = [records[i].landmark for i in g]
-                at = None if lin.standard else lin.measurement(k, state.mean[ROBOT], landmarks)
+                at = null = None
+                if not lin.standard:
+                    at = lin.measurement(k, state.mean[ROBOT], landmarks)
+                    null = lin.nullspace(k, state.mean[ROBOT], landmarks)
                 out = _update(
                     state,
                     sensor,
@@ -236,6 +240,7 @@ def _step(data, k, state, sensor, settings: _Settings, record: _Record, ids: Lan
                     at,
                     settings.iterations,
                     settings.tolerance,
+                    null,
                 )
                 total, n = total + out.nis, n + out.dof
                 if method == "known":  # individual compatibility, from S

@@ -214,14 +214,17 @@ class Update:
 
 
 def measurement_jacobian(
-    state: EKFState, sensor: models.Sensor, landmarks, mean=None, at=None
+    state: EKFState, sensor: models.Sensor, landmarks, mean=None, at=None, nullspace=None
 ) -> tuple:
     """Predicted measurements ``(p, d)``, the non-zero columns of ``grad h`` and ``grad h``
     restricted to them ``(dp, c)``, for the landmarks ``landmarks`` (ids, ``p`` of them).
 
     ``mean`` replaces the state's mean (an iterate of the iterated update); ``at`` =
     ``(pose (3,), landmark positions (p, 2))`` is where ``grad h`` is evaluated instead of the
-    mean (the variants of :mod:`dbnslam.ekf.linearization`); ``h`` is always at the mean."""
+    mean (the variants of :mod:`dbnslam.ekf.linearization`); ``h`` is always at the mean.
+    ``nullspace`` ``(p, 5, 3)``: per measurement, the unobservable directions over (robot,
+    landmark) that ``[H_x, H_m]`` is projected to respect, ``H <- H (I - N (N^T N)^-1 N^T)``
+    (the observability-constrained EKF)."""
     x = state.mean if mean is None else mean
     starts = np.array([state.landmark_start(j) for j in landmarks], dtype=int)
     first: dict[int, int] = {}  # unique landmark rows in order of appearance
@@ -231,6 +234,11 @@ def measurement_jacobian(
     x_r = x[ROBOT]
     z_hat = sensor.predict(x_r, m)
     H_x, H_m = sensor.jacobians(*((x_r, m) if at is None else at))
+    if nullspace is not None:
+        Hi = np.concatenate([H_x, H_m], axis=-1)  # (p, d, 5)
+        N = np.asarray(nullspace, dtype=float)
+        Hi = Hi - Hi @ N @ np.linalg.solve(np.swapaxes(N, 1, 2) @ N, np.swapaxes(N, 1, 2))
+        H_x, H_m = Hi[..., :3], Hi[..., 3:]
     p, d = len(starts), sensor.dim
     H = np.zeros((d * p, 3 + 2 * len(uniq)))
     for i in range(p):
@@ -291,11 +299,11 @@ def update(
     return _update(state, sensor, z, R, landmarks, form)
 
 
-def _gain(state, sensor, z, R, landmarks, mean=None, at=None):
+def _gain(state, sensor, z, R, landmarks, mean=None, at=None, nullspace=None):
     """``(z_hat, columns, H, nu, S, W, L_inv)`` of one linearization: (2.23), (2.24), and
     ``W = P grad h^T``, ``S = L L^T``."""
     try:
-        z_hat, cols, H = measurement_jacobian(state, sensor, landmarks, mean, at)
+        z_hat, cols, H = measurement_jacobian(state, sensor, landmarks, mean, at, nullspace)
     except ModelError as exc:
         raise EKFError(f"landmarks {list(landmarks)}: {exc}") from None
     P = state.cov
@@ -320,7 +328,16 @@ def _gain(state, sensor, z, R, landmarks, mean=None, at=None):
 
 
 def _update(
-    state, sensor, z, R, landmarks, form: str, at=None, iterations: int = 1, tol: float = 1e-10
+    state,
+    sensor,
+    z,
+    R,
+    landmarks,
+    form: str,
+    at=None,
+    iterations: int = 1,
+    tol: float = 1e-10,
+    nullspace=None,
 ) -> Update:
     """:func:`update` without the argument checks.
 
@@ -329,7 +346,9 @@ def _update(
     ``x_{i+1} = x + K_i (z - h(x_i) - grad h_i (x - x_i))`` with ``K_i`` at ``x_i``, until the
     step is below ``tol``; the covariance is updated with the last ``K_i`` (the Joseph form at
     the last iterate).  One iteration is the dissertation's update."""
-    z_hat, cols, H, nu, S, W, L_inv = _gain(state, sensor, z, R, landmarks, at=at)
+    z_hat, cols, H, nu, S, W, L_inv = _gain(
+        state, sensor, z, R, landmarks, at=at, nullspace=nullspace
+    )
     x, P = state.mean, state.cov
     y = L_inv @ nu  # the NIS is that of the prior innovation, whatever the iterations
     nis, record = float(y @ y), (nu, S, z_hat, cols, H)
