@@ -11,8 +11,11 @@ same run:
   true memory-bound floor;
 * the median time of one :func:`dbnslam.ekf.predict`, which should grow linearly in ``n``.
 
-Prints the ratio update / floor (goal: at most 3 at 1000 landmarks and above).  Run with
-``python benchmarks/ekf_scaling.py [--sizes 50 200 1000 3000]``.
+Prints the ratio update / floor (goal: at most 3 at 1000 landmarks and above).  With
+``--variants`` it also times the update of each EKF variant at each size against the same
+floor: the Jacobians at given points (ideal / FEJ), projected on the observability constraint
+(OC), and the iterated update (3 iterations), each still one rank-2 covariance update.  Run
+with ``python benchmarks/ekf_scaling.py [--sizes 50 200 1000 3000] [--variants]``.
 """
 
 from __future__ import annotations
@@ -83,10 +86,41 @@ def measure(landmarks: int, form: str, rng: np.random.Generator) -> dict[str, fl
     }
 
 
+def measure_variants(landmarks: int, rng: np.random.Generator) -> dict[str, float]:
+    """Median seconds of one single-landmark update of each variant, and the numpy floor."""
+    from dbnslam.ekf.stages import _update
+
+    sensor = models.RelativePositionSensor()
+    R = np.array([0.01 * np.eye(2)])
+    state, positions = build_state(landmarks)
+    n = state.size
+    repeats = 31 if n < 3000 else 9
+    j = landmarks // 2
+    x_r = state.mean[:3].copy()
+    z = np.array([sensor.predict(x_r, positions[j])])
+    at = (x_r + 0.01, positions[j][None] + 0.01)  # elsewhere than the estimate
+    N = np.zeros((1, 5, 3))
+    N[0, :2, :2], N[0, 2, 2], N[0, 3:, :2] = np.eye(2), 1.0, np.eye(2)
+    A = np.array(state.cov)
+    U, V = rng.normal(size=(n, 2)), rng.normal(size=(n, 2)) * 1e-12
+    runs = {
+        "standard": lambda: _update(state, sensor, z, R, [j], "cholesky"),
+        "at points": lambda: _update(state, sensor, z, R, [j], "cholesky", at),
+        "projected": lambda: _update(state, sensor, z, R, [j], "cholesky", nullspace=N),
+        "iterated x3": lambda: _update(state, sensor, z, R, [j], "cholesky", None, 3, 0.0),
+    }
+    out = {"n": n, "floor": median_seconds(lambda: A.__isub__(U @ V.T), repeats)}
+    for name, fn in runs.items():
+        fn()
+        out[name] = median_seconds(fn, repeats)
+    return out
+
+
 def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--sizes", type=int, nargs="+", default=[50, 200, 1000, 3000])
     parser.add_argument("--form", choices=ekf.COVARIANCE_FORMS, default="cholesky")
+    parser.add_argument("--variants", action="store_true", help="also time each EKF variant")
     args = parser.parse_args(argv)
     rng = np.random.default_rng(0)
     print(f"covariance form: {args.form}; times are medians, all measured in this run")
@@ -103,6 +137,14 @@ def main(argv=None) -> None:
             f"{1e9 * t['predict'] / t['n']:13.1f}"
         )
     print("goal: update / numpy rank-2 <= 3 at 1000 landmarks and above")
+    if args.variants:
+        names = ("standard", "at points", "projected", "iterated x3")
+        print("variants, one update / numpy rank-2 floor (same run):")
+        print(f"{'landmarks':>9} {'n':>6} " + " ".join(f"{n:>12}" for n in names))
+        for L in args.sizes:
+            t = measure_variants(L, rng)
+            row = " ".join(f"{t[n] / t['floor']:12.2f}" for n in names)
+            print(f"{L:9d} {t['n']:6d} {row}")
 
 
 if __name__ == "__main__":
