@@ -10,7 +10,7 @@ import pytest
 
 matplotlib.use("Agg")
 
-from dbnslam import cli, compare, datasets  # noqa: E402
+from dbnslam import cli, compare, datasets, ekf  # noqa: E402
 from dbnslam.compare.consistency import COLUMNS, _options_at, parse_sweep  # noqa: E402
 
 
@@ -85,3 +85,23 @@ def test_the_command_writes_the_lab_folder_and_refuses_bad_input(tmp_path, capsy
     assert info.value.code == 1
     err = capsys.readouterr().err
     assert "not a simulated world" in err and "dbnslam did not write" in err
+
+
+def test_map_block_nees_is_the_final_joints_nees_against_the_truth():
+    mc = compare.monte_carlo("loop", runs=3, seed=4, estimators=("ekf",), executor="serial")
+    table = mc.map_credibility()
+    # recomputed here for each run from a fresh EKF on the same simulated world
+    values = []
+    for s in compare.run_seeds(4, 3):
+        data = datasets.simulate("loop", seed=s)
+        r = ekf.run(data)
+        truth = np.concatenate(
+            [data.truth.poses[-1], *[data.truth.landmark(j) for j in r.landmark_ids]]
+        )
+        e = truth - r.final.mean
+        e[2] = (e[2] + np.pi) % (2 * np.pi) - np.pi
+        values.append(e @ np.linalg.solve(r.final.cov, e))
+    assert table.loc["ekf", "map_anees"] == pytest.approx(np.mean(values), rel=1e-9)
+    assert table.loc["ekf", "map_dof"] == 3 + 2 * 24
+    lo, hi = table.loc["ekf", ["map_lo", "map_hi"]]
+    assert lo < 51 < hi

@@ -55,8 +55,27 @@ def one_run(
         error[steps] = metrics.pose_error(data.truth.poses[steps], est.pose_mean)
         cov[steps] = est.pose_cov
         nees[steps] = metrics.nees(data.truth.poses[steps], est.pose_mean, est.pose_cov)
-        out[name] = (nees, error, cov, float(est.runtime_s))
+        out[name] = (nees, error, cov, float(est.runtime_s), _map_nees(data, est))
     return out
+
+
+def _map_nees(data, est) -> np.ndarray:
+    """``[mean landmark NEES, map-block NEES, its dof]`` of one run: the landmarks' own NEES
+    (2 dof each) averaged, and the NEES of the final joint over (last pose, every landmark)
+    against the truth (NaN without a final joint)."""
+    t = data.truth
+    ids = est.landmark_ids
+    if not len(ids):
+        return np.array([np.nan, np.nan, np.nan])
+    true = np.array([t.landmark(int(j)) for j in ids])
+    lm = metrics.nees(true, est.landmark_mean, est.landmark_cov, angles=())
+    if est.final_cov is None:
+        return np.array([float(np.mean(lm)), np.nan, np.nan])
+    e = np.concatenate(
+        [metrics.pose_error(t.poses[-1], est.pose_mean[-1]), (true - est.landmark_mean).ravel()]
+    )
+    block = float(metrics.mahalanobis2(e, est.final_cov))
+    return np.array([float(np.mean(lm)), block, float(len(e))])
 
 
 def _star(args):
@@ -87,6 +106,35 @@ class MonteCarloResult:
     errors: dict | None = None
     covs: dict | None = None
     seconds: dict | None = None  # {estimator: (runs,)} runtime of each run
+    maps: dict | None = None  # {estimator: (runs, 3)} landmark NEES, map-block NEES, its dof
+
+    def map_credibility(self) -> pd.DataFrame:
+        """Per estimator, over the runs: the average landmark NEES (2 dof each) and the average
+        NEES of the final map block (last pose and every landmark, ``dof = 3 + 2L``), each with
+        the two-sided chi-square band of that average over ``runs`` runs."""
+        if self.maps is None:
+            raise CompareError("this Monte Carlo result holds no map errors (made by hand?)")
+        rows = []
+        for name, m in self.maps.items():
+            lm_lo, lm_hi = metrics.chi2_band(2, self.runs, self.confidence)
+            dof = int(np.nanmax(m[:, 2])) if np.any(np.isfinite(m[:, 2])) else 0
+            if dof:
+                lo, hi = metrics.chi2_band(dof, self.runs, self.confidence)
+            else:
+                lo = hi = np.nan
+            rows.append(
+                {
+                    "estimator": name,
+                    "landmark_anees": float(np.nanmean(m[:, 0])),
+                    "landmark_lo": lm_lo,
+                    "landmark_hi": lm_hi,
+                    "map_anees": float(np.nanmean(m[:, 1])),
+                    "map_dof": dof,
+                    "map_lo": lo,
+                    "map_hi": hi,
+                }
+            )
+        return pd.DataFrame(rows).set_index("estimator")
 
     def credibility(self, skip_first: bool = True) -> pd.DataFrame:
         """Per estimator: the average NEES over steps and runs, the share of steps outside the
@@ -207,11 +255,11 @@ def monte_carlo(
             f"not {type(executor).__name__}"
         )
     names = (*estimators, *external)
-    nees, errors, covs, seconds = (
-        {name: np.stack([r[name][i] for r in results]) for name in names} for i in range(4)
+    nees, errors, covs, seconds, maps = (
+        {name: np.stack([r[name][i] for r in results]) for name in names} for i in range(5)
     )
     band = metrics.chi2_band(3, runs, confidence)
-    return MonteCarloResult(world, runs, seed, confidence, nees, band, errors, covs, seconds)
+    return MonteCarloResult(world, runs, seed, confidence, nees, band, errors, covs, seconds, maps)
 
 
 def _check_picklable(external: dict) -> None:
