@@ -94,6 +94,18 @@ class ConsistencyResult:
     results: dict
     sweep: str | None
 
+    @property
+    def map_table(self) -> pd.DataFrame:
+        """Per estimator (and sweep value): average landmark NEES and map-block NEES with
+        their bands (:meth:`MonteCarloResult.map_credibility`)."""
+        frames = []
+        for value, mc in self.results.items():
+            frame = mc.map_credibility().reset_index()
+            if self.sweep is not None:
+                frame.insert(0, self.sweep, value)
+            frames.append(frame)
+        return pd.concat(frames, ignore_index=True)
+
     def phase_diagram(self, resamples: int = 200, seed: int = 0) -> pd.DataFrame:
         """Per estimator and sweep value: the share of steps outside the band, with its Monte
         Carlo error (the standard deviation over ``resamples`` bootstrap resamples of the

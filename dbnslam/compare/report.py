@@ -144,6 +144,19 @@ def write_consistency_report(lab, out: str | os.PathLike) -> Path:
             "```",
             "",
         ]
+        lines += [
+            "## The map",
+            "",
+            "Average landmark NEES (2 dof each) and NEES of the final map block (last pose and "
+            "every landmark, `map_dof` degrees of freedom), with their bands; also "
+            "`map.csv`.",
+            "",
+            "```",
+            lab.map_table.to_string(index=False, float_format=lambda v: f"{v:.4g}"),
+            "```",
+            "",
+        ]
+        lab.map_table.to_csv(tmp / "map.csv", index=False)
         for name in figs:
             lines += [f"## {name}", "", f"![{name}]({name}.png)", "", _LAB_GUIDE[name], ""]
         (tmp / "report.md").write_text("\n".join(lines), encoding="utf-8")
