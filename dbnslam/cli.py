@@ -198,6 +198,13 @@ def cmd_dbn(args: argparse.Namespace) -> int:
     check_target(args.out)
     data = datasets.simulate("dissertation", duration=args.steps, landmarks=args.landmarks)
     figures = plotting.dbn_figures(data)
+    missing = [(n, st) for st, n in plotting.STAGE_FIGURES.items() if n not in figures]
+    if missing:
+        what = ", ".join(f"figure {n} (no {st} stage)" for n, st in missing)
+        raise DbnslamError(
+            f"dbn --steps {args.steps} --landmarks {args.landmarks}: {what} in this world; "
+            "nothing written"
+        )
 
     def fill(tmp: Path) -> None:
         lines = [f"# DBN figures, duration {args.steps}, {args.landmarks} landmark(s)", ""]

@@ -40,6 +40,15 @@ CAPTIONS = {
 }
 
 
+#: The figure each EKF stage is drawn as (its first occurrence in the run).
+STAGE_FIGURES = {
+    "initialization": "2.7",
+    "prediction": "2.9",
+    "data association": "2.11",
+    "update": "2.13",
+}
+
+
 def layout(g) -> dict:
     """Time-ordered positions: u above, x in the middle, z below, landmarks at the bottom."""
     pos = {}
@@ -128,7 +137,7 @@ def draw_dbn_on_axes(ax, g, title: str = "", fill_in=(), pos=None):
     return ax
 
 
-def _stage_figure(stage: Stage, caption: str, pos: dict):
+def _stage_figure(stage: Stage, number: str, caption: str, pos: dict):
     fig, axes = plt.subplots(1, 2, figsize=(10, 4.4), layout="constrained")
     draw_dbn_on_axes(
         axes[0], stage.directed, f"{stage.name} at step {stage.step}: the model", pos=pos
@@ -140,9 +149,7 @@ def _stage_figure(stage: Stage, caption: str, pos: dict):
         stage.fill_in,
         pos=pos,
     )
-    fig.suptitle(
-        textwrap.fill(f"Figure {stage.figure} (regenerated): {caption}", 100), fontsize="medium"
-    )
+    fig.suptitle(textwrap.fill(f"Figure {number} (regenerated): {caption}", 100), fontsize="medium")
     return fig
 
 
@@ -160,9 +167,10 @@ def dbn_figures(data: Dataset) -> dict:
     )
     figs["2.5"] = fig
     for stage in ekf_stage_graphs(data):
-        if stage.figure in CAPTIONS and stage.figure not in figs:
-            figs[stage.figure] = _stage_figure(stage, CAPTIONS[stage.figure], pos)
-    return figs
+        number = stage.figure if stage.figure in CAPTIONS else STAGE_FIGURES.get(stage.name)
+        if number is not None and number not in figs:
+            figs[number] = _stage_figure(stage, number, CAPTIONS[number], pos)
+    return dict(sorted(figs.items(), key=lambda item: tuple(map(int, item[0].split(".")))))
 
 
 def plot_fill_in_on_axes(ax, table: pd.DataFrame):

@@ -12,7 +12,7 @@ from scipy import sparse
 
 matplotlib.use("Agg")
 
-from dbnslam import cli, datasets, ekf, graph, joint  # noqa: E402
+from dbnslam import cli, datasets, ekf, graph, joint, plotting  # noqa: E402
 from dbnslam.errors import GraphError  # noqa: E402
 from dbnslam.graph.dbn import dbn, ekf_stage_graphs, eliminate, hidden_moral_graph  # noqa: E402
 from dbnslam.graph.elimination import elimination_table  # noqa: E402
@@ -206,3 +206,21 @@ def test_cli_regenerates_the_duration_three_figures(tmp_path, capsys):
     ]
     readme = (out / "README.md").read_text()
     assert "(figure 2.13)" in readme and "fully correlated" in readme
+
+
+def test_cli_draws_every_stage_figure_for_a_longer_world_or_says_why_not(tmp_path, capsys):
+    # a world whose first step sees nothing: each figure is the first occurrence of its stage
+    out = tmp_path / "ten"
+    assert cli.main(["dbn", "--steps", "10", "--landmarks", "6", "--out", str(out)]) == 0
+    pngs = sorted(p.name for p in out.glob("*.png"))
+    assert pngs == sorted(f"figure_2_{n}.png" for n in (5, 7, 9, 11, 13))
+    figs = plotting.dbn_figures(datasets.simulate("dissertation", duration=10, landmarks=6))
+    for number, fig in figs.items():  # each titled with its own number
+        assert fig._suptitle.get_text().startswith(f"Figure {number} (regenerated)")
+        matplotlib.pyplot.close(fig)
+    # one pose: no prediction, association or update can exist; said, and nothing written
+    assert (
+        cli.main(["dbn", "--steps", "1", "--landmarks", "2", "--out", str(tmp_path / "one")]) == 1
+    )
+    err = capsys.readouterr().err
+    assert "figure 2.9 (no prediction stage)" in err and not (tmp_path / "one").exists()
