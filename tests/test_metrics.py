@@ -119,3 +119,20 @@ def test_li_zhao_indices_vanish_when_the_claim_is_the_actual_error():
     assert nci == pytest.approx(0.0, abs=1e-12) and inc == pytest.approx(0.0, abs=1e-12)
     with pytest.raises(InvalidArgument, match="needs more runs than dimensions"):
         metrics.credibility(e[:3], np.broadcast_to(sigma, (3, 3, 3)))
+
+
+def test_nis_whiteness_passes_independent_nis_and_flags_a_correlated_sequence():
+    rng = np.random.default_rng(7)
+    K = 2000
+    dof = rng.integers(1, 5, K) * 2
+    white = stats.chi2.rvs(dof, random_state=rng)
+    out = metrics.nis_whiteness(white, dof)
+    assert out["white"] and out["steps"] == K
+    assert out["band"] == pytest.approx(stats.norm.ppf(1 - 0.05 / 10) / np.sqrt(K))
+    # an over-confident filter with a slowly varying error: standardized NIS as AR(1), rho 0.5
+    r = np.zeros(K)
+    for k in range(1, K):
+        r[k] = 0.5 * r[k - 1] + np.sqrt(0.75) * rng.normal()
+    correlated = dof + np.sqrt(2 * dof) * r
+    out = metrics.nis_whiteness(correlated, dof)
+    assert not out["white"] and out["autocorrelation"][0] == pytest.approx(0.5, abs=0.06)

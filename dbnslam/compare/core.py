@@ -363,6 +363,10 @@ def _summary(data, estimates, steps, per_step, landmarks, seconds, reference, re
             row["nis_mean"] = float(np.sum(est.nis[est.nis_dof > 0]) / dof)
             lo, hi = stats.chi2.ppf([0.025, 0.975], dof) / dof
             row["nis_lo"], row["nis_hi"] = float(lo), float(hi)
+            if int(np.sum(est.nis_dof > 0)) > 6:  # whiteness of the innovations, lag 1
+                white = metrics.nis_whiteness(est.nis, est.nis_dof, lags=1)
+                row["nis_autocorr"] = float(white["autocorrelation"][0])
+                row["nis_autocorr_band"] = white["band"]
         row.update(_against_reference(est, steps, estimates, refs))
         rows.append(row)
     return pd.DataFrame(rows).set_index("estimator")

@@ -24,6 +24,7 @@ __all__ = [
     "gaussian_kl",
     "hellinger",
     "mahalanobis2",
+    "nis_whiteness",
     "nees",
     "pose_error",
     "rpe",
@@ -80,6 +81,35 @@ def credibility(errors, covs) -> tuple[float, float]:
     rho_star = mahalanobis2(e, sigma[None])
     diff = 10.0 * (np.log10(rho) - np.log10(rho_star))
     return float(np.mean(np.abs(diff))), float(np.mean(diff))
+
+
+def nis_whiteness(nis, dof, lags: int = 5, confidence: float = 0.95) -> dict:
+    """Whiteness of a filter's innovation sequence from its per-step NIS (for data without
+    ground truth; Bar-Shalom, Li & Kirubarajan 2001, sec. 5.4).
+
+    A consistent filter's innovations are independent over time, so the standardized NIS
+    ``r_k = (NIS_k - dof_k) / sqrt(2 dof_k)`` (steps with ``dof_k > 0``) is a sequence of
+    independent zero-mean unit-variance values; its sample autocorrelation at lag ``1..lags``
+    is then about ``N(0, 1/K)``.  Returns ``autocorrelation`` ``(lags,)``, the two-sided band
+    ``+-z / sqrt(K)``, ``steps`` ``K`` and ``white`` (every lag inside the band, with a
+    Bonferroni correction over the lags)."""
+    nis, dof = np.asarray(nis, dtype=float), np.asarray(dof, dtype=float)
+    keep = (dof > 0) & np.isfinite(nis)
+    r = (nis[keep] - dof[keep]) / np.sqrt(2.0 * dof[keep])
+    K = len(r)
+    if K <= lags + 1:
+        raise InvalidArgument(f"nis_whiteness: {K} updates are too few for {lags} lags")
+    r = r - r.mean()
+    denom = float(r @ r)
+    rho = np.array([float(r[:-j] @ r[j:]) / denom for j in range(1, lags + 1)])
+    z = stats.norm.ppf(1 - (1 - confidence) / (2 * lags))
+    band = float(z / np.sqrt(K))
+    return {
+        "autocorrelation": rho,
+        "band": band,
+        "steps": K,
+        "white": bool(np.all(np.abs(rho) < band)),
+    }
 
 
 def align_se2(truth_xy, estimate_xy) -> tuple[np.ndarray, np.ndarray]:
