@@ -19,7 +19,7 @@ PRESET = {
     "measurement_sigma": (math.radians(5.0), 0.05),
     "odometry_sigma": (0.025, 0.01, math.radians(5.0)),
 }
-ESTIMATORS = ("ekf", "ideal-ekf", "fej-ekf", "oc-ekf", "iekf", "isam2")
+ESTIMATORS = ("ekf", "ideal-ekf", "fej-ekf", "oc-ekf", "iekf", "ukf", "isam2")
 
 
 def main() -> None:

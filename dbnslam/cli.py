@@ -318,7 +318,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--estimators",
         nargs="+",
-        default=["ekf", "ideal-ekf", "fej-ekf", "oc-ekf", "iekf", "isam2"],
+        default=["ekf", "ideal-ekf", "fej-ekf", "oc-ekf", "iekf", "ukf", "isam2"],
         choices=ESTIMATORS,
         metavar="NAME",
         help=f"any of {' '.join(ESTIMATORS)} (default: the EKF, its variants and iSAM2)",

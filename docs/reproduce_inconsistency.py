@@ -34,7 +34,7 @@ OPTIONS = {
 
 def main() -> None:
     runs = int(sys.argv[1]) if len(sys.argv) > 1 else 50
-    estimators = ("ekf", "ideal-ekf", "fej-ekf", "oc-ekf", "iekf", "isam2")
+    estimators = ("ekf", "ideal-ekf", "fej-ekf", "oc-ekf", "iekf", "ukf", "isam2")
     t0 = time.perf_counter()
     mc = compare.monte_carlo("esde", runs=runs, seed=2026, estimators=estimators, **OPTIONS)
     seconds = time.perf_counter() - t0

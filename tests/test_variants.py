@@ -188,3 +188,36 @@ def test_monte_carlo_credibility_ranks_the_standard_ekf_over_confident():
     ]
     assert table.loc["ekf", "inclination"] > table.loc["ideal-ekf", "inclination"]
     assert table.loc["ekf", "anees"] == pytest.approx(np.nanmean(mc.nees["ekf"][:, 1:]))
+
+
+def test_the_unscented_update_is_the_ekfs_on_a_measurement_linear_in_the_state():
+    # the UKF cannot equal the smoother on noise-free data (a sigma-point mean of a nonlinear h
+    # is not h of the mean); what it guarantees: with the heading known exactly, the
+    # relative-position measurement is linear in (robot position, landmarks), and the
+    # unscented update is then exactly the EKF's, O(n^2) cross-covariances included
+    rng = np.random.default_rng(2)
+    sensor = models.RelativePositionSensor()
+
+    def state():
+        s = ekf.EKFState(np.array([0.5, -0.2, 0.7]), np.diag([0.04, 0.03, 0.0]))
+        for j, m in enumerate(([3.0, 1.0], [2.0, -2.0], [-1.0, 4.0])):
+            ekf.initialize(s, sensor, sensor.predict(s.mean[:3], m), 0.05 * np.eye(2), j)
+        return s
+
+    a, b = state(), state()
+    assert np.allclose(a.cov[2], 0.0)  # heading exactly known, uncorrelated
+    z = sensor.predict(a.mean[:3], a.mean[3:5]) + rng.normal(scale=0.1, size=2)
+    R = np.array([0.01 * np.eye(2)])
+    ekf.stages._update(a, sensor, z[None], R, [0], "cholesky")
+    ekf.stages._unscented_update(b, sensor, z[None], R, [0], "cholesky")
+    assert np.allclose(a.mean, b.mean, atol=1e-12)
+    assert np.allclose(a.cov, b.cov, atol=1e-12)
+
+
+def test_ukf_options_are_checked():
+    loop = datasets.load("loop")
+    with pytest.raises(EKFOptionError, match="unscented_update needs propagation='unscented'"):
+        ekf.run(loop, unscented_update=True)
+    ukf = compare.compare(loop, ("ukf",)).estimates["ukf"]
+    direct = ekf.run(loop, propagation="unscented", unscented_update=True)
+    np.testing.assert_array_equal(ukf.pose_mean, direct.pose_mean)

@@ -33,13 +33,16 @@ __all__ = [
 #: ``ideal-ekf`` evaluates every Jacobian at the truth (simulation only; Huang, Mourikis &
 #: Roumeliotis, IJRR 2010), ``fej-ekf`` at the first estimates (the same authors, ICRA 2008),
 #: ``oc-ekf`` projects the measurement Jacobians onto the observability constraint (IJRR
-#: 2010), ``iekf`` iterates each update to convergence (Bell & Cathey 1993).
+#: 2010), ``iekf`` iterates each update to convergence (Bell & Cathey 1993), ``ukf`` is the
+#: unscented SLAM of Martinez-Cantin & Castellanos (2005): sigma points over the robot (and the
+#: landmarks involved) in prediction, initialization and update.
 EKF_VARIANTS = {
     "ekf": {},
     "ideal-ekf": {"linearization": "truth"},
     "fej-ekf": {"linearization": "first-estimates"},
     "oc-ekf": {"linearization": "observability-constrained"},
     "iekf": {"iterations": 10},
+    "ukf": {"propagation": "unscented", "unscented_update": True},
 }
 
 #: The toolkit's own estimators, by name.

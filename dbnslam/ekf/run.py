@@ -17,7 +17,15 @@ from .association import AssociationOptions, AssociationRecord, Decision, Landma
 from .delayed import DelayedRanges, insert_landmark
 from .linearization import Linearization
 from .result import EKFResult
-from .stages import COVARIANCE_FORMS, PROPAGATIONS, _initialize, _predict, _update, individual_d2
+from .stages import (
+    COVARIANCE_FORMS,
+    PROPAGATIONS,
+    _initialize,
+    _predict,
+    _unscented_update,
+    _update,
+    individual_d2,
+)
 from .state import ROBOT, EKFState
 
 __all__ = ["run"]
@@ -41,6 +49,7 @@ class _Settings:
     delayed: DelayedRanges | None = None  # range-only: landmarks wait for trilateration
     linearization: Linearization | None = None  # where the Jacobians are evaluated
     iterations: int = 1  # of the update (Bell & Cathey's iterated EKF when > 1)
+    unscented_update: bool = False  # UKF-SLAM's update (stages._unscented_update)
     tolerance: float = 1e-10
 
 
@@ -72,6 +81,7 @@ def run(
     linearization: str = "estimate",
     iterations: int = 1,
     tolerance: float = 1e-10,
+    unscented_update: bool = False,
     joint_every: int | None = None,
     joint_steps: Iterable[int] | None = None,
     progress: bool | None = None,
@@ -97,6 +107,10 @@ def run(
         ``"estimate"`` (the dissertation's EKF), ``"truth"`` (the ideal EKF, simulation only),
         ``"first-estimates"`` (the FEJ-EKF) or ``"observability-constrained"`` (the OC-EKF);
         first-order propagation only.
+    unscented_update
+        With ``propagation="unscented"``, the UKF-SLAM of Martinez-Cantin & Castellanos (2005):
+        the update from sigma points over the robot and the landmarks involved
+        (:func:`~dbnslam.ekf.stages._unscented_update`), still one ``O(n^2)`` covariance update.
     iterations, tolerance
         ``iterations > 1`` iterates each update (the iterated EKF of Bell & Cathey 1993,
         :func:`~dbnslam.ekf.stages._update`) until the step is below ``tolerance``.
@@ -153,8 +167,21 @@ def run(
         raise EKFOptionError(f"ekf.run: iterations must be a whole number >= 1, got {iterations!r}")
     if not (isinstance(tolerance, int | float) and tolerance > 0):
         raise EKFOptionError(f"ekf.run: tolerance must be a positive number, got {tolerance!r}")
+    if unscented_update and (propagation != "unscented" or not lin.standard or iterations > 1):
+        raise EKFOptionError(
+            "ekf.run: unscented_update needs propagation='unscented', the estimate's "
+            "linearization and one iteration"
+        )
     settings = _Settings(
-        propagation, options, batch, covariance_form, delayed, lin, int(iterations), tolerance
+        propagation,
+        options,
+        batch,
+        covariance_form,
+        delayed,
+        lin,
+        int(iterations),
+        tolerance,
+        bool(unscented_update),
     )
     joints: dict[int, JointGaussian] = {}
     ids = LandmarkIds.after(data.measurement_landmark[data.measurement_landmark != UNKNOWN])
@@ -230,18 +257,23 @@ def _step(data, k, state, sensor, settings: _Settings, record: _Record, ids: Lan
                 if not lin.standard:
                     at = lin.measurement(k, state.mean[ROBOT], landmarks)
                     null = lin.nullspace(k, state.mean[ROBOT], landmarks)
-                out = _update(
-                    state,
-                    sensor,
-                    z[g],
-                    R[g],
-                    landmarks,
-                    settings.covariance_form,
-                    at,
-                    settings.iterations,
-                    settings.tolerance,
-                    null,
-                )
+                if settings.unscented_update:
+                    out = _unscented_update(
+                        state, sensor, z[g], R[g], landmarks, settings.covariance_form
+                    )
+                else:
+                    out = _update(
+                        state,
+                        sensor,
+                        z[g],
+                        R[g],
+                        landmarks,
+                        settings.covariance_form,
+                        at,
+                        settings.iterations,
+                        settings.tolerance,
+                        null,
+                    )
                 total, n = total + out.nis, n + out.dof
                 if method == "known":  # individual compatibility, from S
                     for i, d2 in zip(g, individual_d2(out), strict=True):
