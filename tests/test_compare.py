@@ -76,8 +76,8 @@ def test_unknown_association_replays_the_ekf_log():
 
 
 def test_bad_estimator_is_named():
-    with pytest.raises(compare.CompareError, match=r"unknown estimators \['ukf'\]"):
-        compare.compare(datasets.load("dissertation"), ("ekf", "ukf"))
+    with pytest.raises(compare.CompareError, match=r"unknown estimators \[.fastslam.\]"):
+        compare.compare(datasets.load("dissertation"), ("ekf", "fastslam"))
 
 
 def test_plot_functions_draw_into_the_given_axes(loop_cmp):
@@ -159,8 +159,8 @@ def test_monte_carlo_on_a_local_dask_cluster():
 def test_monte_carlo_rejects_bad_options():
     with pytest.raises(compare.CompareError, match="runs must be an integer >= 1"):
         compare.monte_carlo("loop", runs=0)
-    with pytest.raises(compare.CompareError, match=r"unknown estimators \['ukf'\]"):
-        compare.monte_carlo("loop", runs=2, estimators=("ukf",))
+    with pytest.raises(compare.CompareError, match=r"unknown estimators \[.fastslam.\]"):
+        compare.monte_carlo("loop", runs=2, estimators=("fastslam",))
     with pytest.raises(compare.CompareError, match="nothing to compare"):
         compare.monte_carlo("loop", runs=2, estimators=())
     with pytest.raises(compare.CompareError, match=r"confidence must be in \(0, 1\)"):

@@ -81,7 +81,7 @@ def test_the_command_writes_the_lab_folder_and_refuses_bad_input(tmp_path, capsy
     assert (mine / "notes.txt").read_text() == "keep"
     assert cli.main(["consistency", "--world", "victoria-park", "--out", str(out)]) == 1
     with pytest.raises(SystemExit) as info:  # argument errors: one line, exit code 1
-        cli.main([*argv, "--estimators", "ukf", "--out", str(out)])
+        cli.main([*argv, "--estimators", "fastslam", "--out", str(out)])
     assert info.value.code == 1
     err = capsys.readouterr().err
     assert "not a simulated world" in err and "dbnslam did not write" in err

@@ -38,7 +38,7 @@ def _joint_steps(K: int, joint_every, joint_steps) -> set[int]:
         raise EKFOptionError(f"ekf.run: {exc}") from None
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class _Settings:
     """The options of one run, as :func:`run` documents them."""
 
@@ -173,15 +173,15 @@ def run(
             "linearization and one iteration"
         )
     settings = _Settings(
-        propagation,
-        options,
-        batch,
-        covariance_form,
-        delayed,
-        lin,
-        int(iterations),
-        tolerance,
-        bool(unscented_update),
+        propagation=propagation,
+        association=options,
+        batch=batch,
+        covariance_form=covariance_form,
+        delayed=delayed,
+        linearization=lin,
+        iterations=int(iterations),
+        tolerance=tolerance,
+        unscented_update=bool(unscented_update),
     )
     joints: dict[int, JointGaussian] = {}
     ids = LandmarkIds.after(data.measurement_landmark[data.measurement_landmark != UNKNOWN])
