@@ -86,6 +86,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
 
     if args.runs < 0:
         raise compare.CompareError(f"--runs must be >= 0, got {args.runs}")
+    _check_signals()  # the imports are done: a swallowed Ctrl-C ends here
     check_target(args.out)  # before a minute of work, not after
     data, world, simulated = _load_data(args)
     if args.runs and not simulated:
@@ -134,6 +135,7 @@ def cmd_consistency(args: argparse.Namespace) -> int:
             f"{sorted(datasets.WORLDS)}"
         )
     sweep = parse_sweep(args.sweep) if args.sweep else None
+    _check_signals()  # the imports are done: a swallowed Ctrl-C ends here
     check_target(args.out)  # before the runs, not after
     options = {} if args.sensor is None else {"sensor": args.sensor}
     if args.measurement_sigma is not None:
@@ -165,6 +167,7 @@ def cmd_estimate(args: argparse.Namespace) -> int:
     from .compare.estimators import EKF_VARIANTS, run_builtin
     from .estimates import save_estimate
 
+    _check_signals()
     suffix = Path(args.out).suffix.lower()
     if suffix not in (".npz", ".csv"):
         raise DbnslamError(f"{args.out}: --out must end in .npz or .csv")
@@ -195,6 +198,7 @@ def cmd_dbn(args: argparse.Namespace) -> int:
 
     from . import datasets, plotting
 
+    _check_signals()  # the imports are done: a swallowed Ctrl-C ends here
     check_target(args.out)
     data = datasets.simulate("dissertation", duration=args.steps, landmarks=args.landmarks)
     figures = plotting.dbn_figures(data)
@@ -370,6 +374,13 @@ class _Signals:
         self.received = signum
         raise _Terminated if signum == signal.SIGTERM else KeyboardInterrupt
 
+    def check(self) -> None:
+        """Raise again a signal that arrived but whose exception was swallowed on its way (a
+        library catching the ``ImportError`` of an interrupted C-extension import as a missing
+        optional dependency, or an exception raised inside a callback or finalizer)."""
+        if self.received is not None:
+            raise _Terminated if self.received == signal.SIGTERM else KeyboardInterrupt
+
     def __exit__(self, *exc):
         if self.received is not None:  # ignore a repeated signal while the process exits
             for sig in self.previous:
@@ -380,8 +391,18 @@ class _Signals:
         return False
 
 
+_ACTIVE: list[_Signals] = []  # the handler of the running command, for checks after imports
+
+
+def _check_signals() -> None:
+    """Called by the commands once their heavy imports are done, before they compute or write."""
+    if _ACTIVE:
+        _ACTIVE[-1].check()
+
+
 def main(argv: list[str] | None = None) -> int:
     with _Signals() as signals:
+        _ACTIVE.append(signals)
         try:
             parser = build_parser()
             args = parser.parse_args(argv)
@@ -389,7 +410,9 @@ def main(argv: list[str] | None = None) -> int:
                 parser.print_usage(sys.stderr)
                 print(f"{parser.prog}: error: a command is required", file=sys.stderr)
                 return 2
-            return args.func(args)
+            code = args.func(args)
+            signals.check()  # a signal swallowed on its way still ends the command
+            return code
         except DbnslamError as exc:
             print(f"dbnslam: error: {exc}", file=sys.stderr)
             return 1
@@ -405,6 +428,8 @@ def main(argv: list[str] | None = None) -> int:
             terminated = signals.received == signal.SIGTERM
             print(f"dbnslam: {'terminated' if terminated else 'interrupted'}", file=sys.stderr)
             return 143 if terminated else 130
+        finally:
+            _ACTIVE.remove(signals)
 
 
 def run() -> None:

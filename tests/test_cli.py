@@ -94,3 +94,29 @@ def test_cli_bad_numbers_are_one_line(tmp_path, capsys):
     assert len(err) == 3 and all(line.startswith("dbnslam: error: ") for line in err)
     assert "--seed must be >= 0" in err[0] and "--runs must be >= 0" in err[1]
     assert sorted(p.name for p in tmp_path.iterdir()) == []
+
+
+def test_a_ctrl_c_swallowed_on_its_way_still_ends_the_command(monkeypatch, capsys):
+    # a library that catches the interrupted import's ImportError (or an exception inside a
+    # callback) must not turn Ctrl-C into a finished run with exit code 0
+    import os
+    import signal
+
+    def swallowing(args):
+        try:
+            os.kill(os.getpid(), signal.SIGINT)
+            import time
+
+            time.sleep(0.5)  # the handler runs here
+        except KeyboardInterrupt:
+            pass  # what a careless library does
+        return 0
+
+    monkeypatch.setattr(cli, "cmd_datasets", swallowing)
+    before = {sig: signal.getsignal(sig) for sig in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        assert cli.main(["datasets"]) == 130
+    finally:  # main leaves the signals ignored after an interrupt (the process exits next)
+        for sig, handler in before.items():
+            signal.signal(sig, handler)
+    assert capsys.readouterr().err.strip() == "dbnslam: interrupted"
