@@ -14,7 +14,8 @@ same run:
 Prints the ratio update / floor (goal: at most 3 at 1000 landmarks and above).  With
 ``--variants`` it also times the update of each EKF variant at each size against the same
 floor: the Jacobians at given points (ideal / FEJ), projected on the observability constraint
-(OC), and the iterated update (3 iterations), each still one rank-2 covariance update.  Run
+(OC), the iterated update (3 iterations) and the unscented update (UKF), each still one
+rank-2 covariance update.  Run
 with ``python benchmarks/ekf_scaling.py [--sizes 50 200 1000 3000] [--variants]``.
 """
 
@@ -88,7 +89,7 @@ def measure(landmarks: int, form: str, rng: np.random.Generator) -> dict[str, fl
 
 def measure_variants(landmarks: int, rng: np.random.Generator) -> dict[str, float]:
     """Median seconds of one single-landmark update of each variant, and the numpy floor."""
-    from dbnslam.ekf.stages import _update
+    from dbnslam.ekf.stages import _unscented_update, _update
 
     sensor = models.RelativePositionSensor()
     R = np.array([0.01 * np.eye(2)])
@@ -108,6 +109,7 @@ def measure_variants(landmarks: int, rng: np.random.Generator) -> dict[str, floa
         "at points": lambda: _update(state, sensor, z, R, [j], "cholesky", at),
         "projected": lambda: _update(state, sensor, z, R, [j], "cholesky", nullspace=N),
         "iterated x3": lambda: _update(state, sensor, z, R, [j], "cholesky", None, 3, 0.0),
+        "unscented": lambda: _unscented_update(state, sensor, z, R, [j], "cholesky"),
     }
     out = {"n": n, "floor": median_seconds(lambda: A.__isub__(U @ V.T), repeats)}
     for name, fn in runs.items():
@@ -138,7 +140,7 @@ def main(argv=None) -> None:
         )
     print("goal: update / numpy rank-2 <= 3 at 1000 landmarks and above")
     if args.variants:
-        names = ("standard", "at points", "projected", "iterated x3")
+        names = ("standard", "at points", "projected", "iterated x3", "unscented")
         print("variants, one update / numpy rank-2 floor (same run):")
         print(f"{'landmarks':>9} {'n':>6} " + " ".join(f"{n:>12}" for n in names))
         for L in args.sizes:
