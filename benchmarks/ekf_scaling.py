@@ -89,7 +89,8 @@ def measure(landmarks: int, form: str, rng: np.random.Generator) -> dict[str, fl
 
 def measure_variants(landmarks: int, rng: np.random.Generator) -> dict[str, float]:
     """Median seconds of one single-landmark update of each variant, and the numpy floor."""
-    from dbnslam.ekf.stages import _unscented_update, _update
+    from dbnslam.ekf.stages import _update
+    from dbnslam.ekf.unscented import unscented_update
 
     sensor = models.RelativePositionSensor()
     R = np.array([0.01 * np.eye(2)])
@@ -109,7 +110,7 @@ def measure_variants(landmarks: int, rng: np.random.Generator) -> dict[str, floa
         "at points": lambda: _update(state, sensor, z, R, [j], "cholesky", at),
         "projected": lambda: _update(state, sensor, z, R, [j], "cholesky", nullspace=N),
         "iterated x3": lambda: _update(state, sensor, z, R, [j], "cholesky", None, 3, 0.0),
-        "unscented": lambda: _unscented_update(state, sensor, z, R, [j], "cholesky"),
+        "unscented": lambda: unscented_update(state, sensor, z, R, [j], "cholesky"),
     }
     out = {"n": n, "floor": median_seconds(lambda: A.__isub__(U @ V.T), repeats)}
     for name, fn in runs.items():

@@ -197,12 +197,13 @@ def cmd_dbn(args: argparse.Namespace) -> int:
     import matplotlib.pyplot as plt
 
     from . import datasets, plotting
+    from .graph.dbn import STAGE_FIGURES
 
     _check_signals()  # the imports are done: a swallowed Ctrl-C ends here
     check_target(args.out)
     data = datasets.simulate("dissertation", duration=args.steps, landmarks=args.landmarks)
     figures = plotting.dbn_figures(data)
-    missing = [(n, st) for st, n in plotting.STAGE_FIGURES.items() if n not in figures]
+    missing = [(n, st) for st, n in STAGE_FIGURES.items() if n not in figures]
     if missing:
         what = ", ".join(f"figure {n} (no {st} stage)" for n, st in missing)
         raise DbnslamError(

@@ -40,15 +40,6 @@ CAPTIONS = {
 }
 
 
-#: The figure each EKF stage is drawn as (its first occurrence in the run).
-STAGE_FIGURES = {
-    "initialization": "2.7",
-    "prediction": "2.9",
-    "data association": "2.11",
-    "update": "2.13",
-}
-
-
 def layout(g) -> dict:
     """Time-ordered positions: u above, x in the middle, z below, landmarks at the bottom."""
     pos = {}
@@ -167,9 +158,8 @@ def dbn_figures(data: Dataset) -> dict:
     )
     figs["2.5"] = fig
     for stage in ekf_stage_graphs(data):
-        number = stage.figure if stage.figure in CAPTIONS else STAGE_FIGURES.get(stage.name)
-        if number is not None and number not in figs:
-            figs[number] = _stage_figure(stage, number, CAPTIONS[number], pos)
+        if stage.figure in CAPTIONS:
+            figs[stage.figure] = _stage_figure(stage, stage.figure, CAPTIONS[stage.figure], pos)
     return dict(sorted(figs.items(), key=lambda item: tuple(map(int, item[0].split(".")))))
 
 

@@ -209,7 +209,7 @@ def test_the_unscented_update_is_the_ekfs_on_a_measurement_linear_in_the_state()
     z = sensor.predict(a.mean[:3], a.mean[3:5]) + rng.normal(scale=0.1, size=2)
     R = np.array([0.01 * np.eye(2)])
     ekf.stages._update(a, sensor, z[None], R, [0], "cholesky")
-    ekf.stages._unscented_update(b, sensor, z[None], R, [0], "cholesky")
+    ekf.unscented.unscented_update(b, sensor, z[None], R, [0], "cholesky")
     assert np.allclose(a.mean, b.mean, atol=1e-12)
     assert np.allclose(a.cov, b.cov, atol=1e-12)
 

@@ -16,7 +16,9 @@ does not extend the odometry chain (a loop closure between poses) is rejected wi
 
 from __future__ import annotations
 
+import gzip
 import os
+import zlib
 from pathlib import Path
 
 from ..errors import DatasetError
@@ -35,8 +37,16 @@ _LANDMARK = {"i": "int", "l": "int", "dx": "float", "dy": "float", **_S2}
 def is_isam_file(path: str | os.PathLike) -> bool:
     """Whether the first record of ``path`` is an iSAM ``EDGE2`` line (a ``.txt`` file can
     also be a Victoria Park file, whose odometry tag is ``ODOMETRY``)."""
-    for _, fields in records(Path(path)):
-        return fields[0] == "EDGE2"
+    path = Path(path)
+    opener = gzip.open if path.suffix == ".gz" else open
+    try:  # only the first record: the reader then reads (and checks) the whole file once
+        with opener(path, "rt", encoding="utf-8-sig", errors="replace") as fh:
+            for line in fh:
+                fields = line.split()
+                if fields and not fields[0].startswith("#"):
+                    return fields[0] == "EDGE2"
+    except (OSError, EOFError, zlib.error):
+        return False  # the reader names the problem
     return False
 
 

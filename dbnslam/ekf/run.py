@@ -22,11 +22,11 @@ from .stages import (
     PROPAGATIONS,
     _initialize,
     _predict,
-    _unscented_update,
     _update,
     individual_d2,
 )
 from .state import ROBOT, EKFState
+from .unscented import unscented_update
 
 __all__ = ["run"]
 
@@ -49,7 +49,7 @@ class _Settings:
     delayed: DelayedRanges | None = None  # range-only: landmarks wait for trilateration
     linearization: Linearization | None = None  # where the Jacobians are evaluated
     iterations: int = 1  # of the update (Bell & Cathey's iterated EKF when > 1)
-    unscented_update: bool = False  # UKF-SLAM's update (stages._unscented_update)
+    unscented_update: bool = False  # UKF-SLAM's update (unscented.unscented_update)
     tolerance: float = 1e-10
 
 
@@ -110,7 +110,7 @@ def run(
     unscented_update
         With ``propagation="unscented"``, the UKF-SLAM of Martinez-Cantin & Castellanos (2005):
         the update from sigma points over the robot and the landmarks involved
-        (:func:`~dbnslam.ekf.stages._unscented_update`), still one ``O(n^2)`` covariance update.
+        (:func:`~dbnslam.ekf.unscented.unscented_update`), still one ``O(n^2)`` covariance update.
     iterations, tolerance
         ``iterations > 1`` iterates each update (the iterated EKF of Bell & Cathey 1993,
         :func:`~dbnslam.ekf.stages._update`) until the step is below ``tolerance``.
@@ -258,7 +258,7 @@ def _step(data, k, state, sensor, settings: _Settings, record: _Record, ids: Lan
                     at = lin.measurement(k, state.mean[ROBOT], landmarks)
                     null = lin.nullspace(k, state.mean[ROBOT], landmarks)
                 if settings.unscented_update:
-                    out = _unscented_update(
+                    out = unscented_update(
                         state, sensor, z[g], R[g], landmarks, settings.covariance_form
                     )
                 else:

@@ -25,6 +25,7 @@ from ..errors import GraphError
 from .build import measurement_landmarks
 
 __all__ = [
+    "STAGE_FIGURES",
     "Stage",
     "dbn",
     "eliminate",
@@ -133,15 +134,19 @@ class Stage:
     fill_in: list = field(default_factory=list)
 
 
-_FIGURES = {
-    ("initialization", 0): "2.7",
-    ("prediction", 1): "2.9",
-    ("data association", 1): "2.11",
-    ("update", 1): "2.13",
+#: The dissertation's figure of each EKF stage; the first occurrence of a stage in a run is
+#: labelled with it, later ones ``"-"``.
+STAGE_FIGURES = {
+    "initialization": "2.7",
+    "prediction": "2.9",
+    "data association": "2.11",
+    "update": "2.13",
 }
 
 
-def _stage(name, step, prior: nx.Graph, full: nx.DiGraph, new_nodes, eliminate_nodes) -> Stage:
+def _stage(
+    name, step, prior: nx.Graph, full: nx.DiGraph, new_nodes, eliminate_nodes, figure="-"
+) -> Stage:
     directed = nx.DiGraph()
     directed.add_nodes_from(prior.nodes(data=True))
     for a, b in prior.edges():
@@ -157,7 +162,7 @@ def _stage(name, step, prior: nx.Graph, full: nx.DiGraph, new_nodes, eliminate_n
     if new_part.number_of_edges():
         moral.add_edges_from(moralize(new_part).edges())
     result, fill = eliminate(moral, [v for v in eliminate_nodes if v in moral])
-    return Stage(name, step, _FIGURES.get((name, step), "-"), directed, moral, result, fill)
+    return Stage(name, step, figure, directed, moral, result, fill)
 
 
 def ekf_stage_graphs(data: Dataset, steps: int | None = None, association=None) -> list[Stage]:
@@ -169,6 +174,10 @@ def ekf_stage_graphs(data: Dataset, steps: int | None = None, association=None) 
     K = max(d["time"] for _, d in full.nodes(data=True) if d["kind"] == "pose")
     stages: list[Stage] = []
     current = nx.Graph()
+    unlabelled = dict(STAGE_FIGURES)  # each figure goes to the first stage of its kind
+
+    def stage(name, *args):
+        return _stage(name, *args, figure=unlabelled.pop(name, "-"))
 
     sightings: dict[int, list[str]] = {}
     first_seen: dict[int, set[str]] = {}
@@ -186,17 +195,17 @@ def ekf_stage_graphs(data: Dataset, steps: int | None = None, association=None) 
         if k == 0:
             current.add_node(_pose(0), **full.nodes[_pose(0)])
         else:
-            s = _stage("prediction", k, current, full, [f"u{k}", _pose(k)], [f"u{k}", _pose(k - 1)])
+            s = stage("prediction", k, current, full, [f"u{k}", _pose(k)], [f"u{k}", _pose(k - 1)])
             stages.append(s)
             current = s.result
         if old_z:
-            s = _stage("data association", k, current, full, old_z, [])
+            s = stage("data association", k, current, full, old_z, [])
             stages.append(s)
-            s = _stage("update", k, s.result, full, [], old_z)
+            s = stage("update", k, s.result, full, [], old_z)
             stages.append(s)
             current = s.result
         if new_z:
-            s = _stage("initialization", k, current, full, sorted(fresh) + new_z, new_z)
+            s = stage("initialization", k, current, full, sorted(fresh) + new_z, new_z)
             stages.append(s)
             current = s.result
     return stages
