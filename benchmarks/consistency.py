@@ -19,7 +19,7 @@ PRESET = {
     "measurement_sigma": (math.radians(5.0), 0.05),
     "odometry_sigma": (0.025, 0.01, math.radians(5.0)),
 }
-ESTIMATORS = ("ekf", "ideal-ekf", "fej-ekf", "oc-ekf", "iekf", "ukf", "isam2")
+ESTIMATORS = ("ekf", "ideal-ekf", "fej-ekf", "oc-ekf", "iekf", "ukf", "invariant-ekf", "isam2")
 
 
 def main() -> None:
@@ -32,7 +32,7 @@ def main() -> None:
     for name in ESTIMATORS:
         per_run = mc.seconds[name].mean()
         print(
-            f"  {name:10s} {per_run:7.3f} s per run, {1 / per_run:6.2f} runs/s, "
+            f"  {name:13s} {per_run:7.3f} s per run, {1 / per_run:6.2f} runs/s, "
             f"{per_run / base:5.2f} x the EKF"
         )
 

@@ -190,29 +190,38 @@ def cmd_estimate(args: argparse.Namespace) -> int:
 
 
 def cmd_dbn(args: argparse.Namespace) -> int:
-    """Regenerate the figures of the duration-n DBN example (Wang 2004, figs. 2.5-2.13)."""
+    """Regenerate the figures of the duration-n example (Wang 2004, figs. 2.4-2.13): the DBN
+    stage graphs and the spatial scenes drawn from the EKF's states."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from . import datasets, plotting
+    from . import datasets, plotting, scenes
+    from .ekf import Stepper
     from .graph.dbn import STAGE_FIGURES
 
     _check_signals()  # the imports are done: a swallowed Ctrl-C ends here
     check_target(args.out)
     data = datasets.simulate("dissertation", duration=args.steps, landmarks=args.landmarks)
     figures = plotting.dbn_figures(data)
+    stages = {view.stage for view in Stepper(data)}
     missing = [(n, st) for st, n in STAGE_FIGURES.items() if n not in figures]
+    missing += [(n, st) for st, n in scenes.SCENE_FIGURES.items() if st not in stages]
     if missing:
-        what = ", ".join(f"figure {n} (no {st} stage)" for n, st in missing)
+        plt.close("all")
+        what = ", ".join(f"figure {n} (no {st} stage)" for n, st in sorted(missing, key=_number))
         raise DbnslamError(
             f"dbn --steps {args.steps} --landmarks {args.landmarks}: {what} in this world; "
             "nothing written"
         )
+    figures.update(scenes.spatial_figures(data))
+    captions = {**plotting.CAPTIONS, **scenes.SCENE_CAPTIONS}
+    figures = dict(sorted(figures.items(), key=lambda item: _number(item)))
 
     def fill(tmp: Path) -> None:
-        lines = [f"# DBN figures, duration {args.steps}, {args.landmarks} landmark(s)", ""]
+        title = f"# Section 2.2's figures, duration {args.steps}, {args.landmarks} landmark(s)"
+        lines = [title, ""]
         for number, fig in figures.items():
             name = f"figure_{number.replace('.', '_')}.png"
             fig.savefig(tmp / name, dpi=110)
@@ -220,7 +229,7 @@ def cmd_dbn(args: argparse.Namespace) -> int:
             lines += [
                 f"![Figure {number}]({name})",
                 "",
-                plotting.CAPTIONS[number].format(n=args.steps) + f" (figure {number}).",
+                captions[number].format(n=args.steps) + f" (figure {number}).",
                 "",
             ]
         (tmp / "README.md").write_text("\n".join(lines), encoding="utf-8")
@@ -229,6 +238,12 @@ def cmd_dbn(args: argparse.Namespace) -> int:
     for number in figures:
         print(out / f"figure_{number.replace('.', '_')}.png")
     return 0
+
+
+def _number(item) -> tuple[int, ...]:
+    """Sort key of a figure number ``"2.10"`` (or of a ``(number, ...)`` pair)."""
+    number = item if isinstance(item, str) else item[0]
+    return tuple(int(part) for part in number.split("."))
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -323,7 +338,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--estimators",
         nargs="+",
-        default=["ekf", "ideal-ekf", "fej-ekf", "oc-ekf", "iekf", "ukf", "isam2"],
+        default=["ekf", "ideal-ekf", "fej-ekf", "oc-ekf", "iekf", "ukf", "invariant-ekf", "isam2"],
         choices=ESTIMATORS,
         metavar="NAME",
         help=f"any of {' '.join(ESTIMATORS)} (default: the EKF, its variants and iSAM2)",
@@ -342,7 +357,9 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--out", default="dbnslam-consistency", help="folder (default %(default)s)")
     p.set_defaults(func=cmd_consistency)
-    p = sub.add_parser("dbn", help="regenerate the DBN figures 2.5-2.13 of the dissertation")
+    p = sub.add_parser(
+        "dbn", help="regenerate figures 2.4-2.13 of the dissertation (DBNs and scenes)"
+    )
     p.add_argument("--steps", type=int, default=3, help="duration: number of poses (default 3)")
     p.add_argument("--landmarks", type=int, default=2, help="number of landmarks (default 2)")
     p.add_argument("--out", default="dbnslam-dbn", help="folder for the PNGs (default %(default)s)")

@@ -1,6 +1,7 @@
 """Drawings of the dependency structure, all in one place: DBN drawings in the dissertation's
 conventions (:func:`dbn_figures`, figs. 2.5-2.13) and the plot of GTSAM's symbolic elimination by
-ordering (the table is computed by :func:`dbnslam.graph.elimination.elimination_table`).  The
+ordering (the table is computed by :func:`dbnslam.graph.elimination.elimination_table`) and the
+Bayes tree by ordering (:func:`dbnslam.graph.bayes_tree`).  The
 structure itself lives with the math (:mod:`dbnslam.graph.dbn`, :mod:`dbnslam.graph.elimination`);
 this module only draws it.
 
@@ -22,6 +23,8 @@ from .datasets import Dataset
 from .graph.dbn import Stage, dbn, ekf_stage_graphs
 
 __all__ = [
+    "bayes_tree_figure",
+    "draw_bayes_tree_on_axes",
     "draw_dbn_on_axes",
     "plot_fill_in_on_axes",
     "dbn_figures",
@@ -69,10 +72,11 @@ def _label(v: str) -> str:
     return f"${base}_{{{rest}}}$"
 
 
-def draw_dbn_on_axes(ax, g, title: str = "", fill_in=(), pos=None):
+def draw_dbn_on_axes(ax, g, title: str = "", fill_in=(), pos=None, married=()):
     """Draw a (directed or undirected) DBN fragment in the dissertation's conventions.
 
-    ``pos`` fixes node positions (default :func:`layout`), so that panels of one example line up.
+    ``pos`` fixes node positions (default :func:`layout`), so that panels of one example line up;
+    ``fill_in`` edges are dashed red, ``married`` edges (added by moralizing) dash-dotted green.
     """
     pos = layout(g) if pos is None else {v: pos[v] for v in g.nodes}
     hidden = [v for v, d in g.nodes(data=True) if not d.get("observed")]
@@ -84,7 +88,8 @@ def draw_dbn_on_axes(ax, g, title: str = "", fill_in=(), pos=None):
     nx.draw_networkx_nodes(g, nodelist=lms, node_color="white", node_shape="s", **common)
     nx.draw_networkx_nodes(g, nodelist=observed, node_color="0.75", node_shape="o", **common)
     fill = {tuple(sorted(e)) for e in fill_in}
-    plain = [e for e in g.edges() if tuple(sorted(e)) not in fill]
+    wed = {tuple(sorted(e)) for e in married} - fill
+    plain = [e for e in g.edges() if tuple(sorted(e)) not in fill | wed]
     directed = g.is_directed()
     prior = [e for e in plain if directed and g.edges[e].get("prior")]
     arrows = [e for e in plain if directed and not g.edges[e].get("prior")]
@@ -121,6 +126,16 @@ def draw_dbn_on_axes(ax, g, title: str = "", fill_in=(), pos=None):
         edge_color="tab:red",
         width=1.6,
     )
+    nx.draw_networkx_edges(
+        nx.Graph(list(wed)),
+        pos,
+        ax=ax,
+        edgelist=list(wed),
+        node_size=650,
+        style="dashdot",
+        edge_color="tab:green",
+        width=1.6,
+    )
     nx.draw_networkx_labels(g, pos, ax=ax, labels={v: _label(v) for v in g.nodes}, font_size=10)
     ax.set_title(title, fontsize="small")
     ax.axis("off")
@@ -128,19 +143,50 @@ def draw_dbn_on_axes(ax, g, title: str = "", fill_in=(), pos=None):
     return ax
 
 
+#: What the last panel of each stage figure shows (Wang 2004, the text beside each figure).
+_RESULT_TITLES = {
+    "initialization": "3. conditioned on the observed z: robot and objects directly dependent",
+    "prediction": "3. conditioned on u, the past pose eliminated (fill-in dashed red)",
+    "update": "3. conditioned on the observed z: robot and objects fully correlated",
+}
+
+
+def _married(stage: Stage) -> list:
+    """The moral graph's edges that are not edges of the directed model (parents married)."""
+    return [
+        (a, b)
+        for a, b in stage.moral.edges()
+        if not stage.directed.has_edge(a, b) and not stage.directed.has_edge(b, a)
+    ]
+
+
 def _stage_figure(stage: Stage, number: str, caption: str, pos: dict):
-    fig, axes = plt.subplots(1, 2, figsize=(10, 4.4), layout="constrained")
+    """The steps the text describes, one panel each: the directed model, the moral graph, and
+    (except at data association, which eliminates nothing) the graph after conditioning on the
+    observed nodes and eliminating."""
+    panels = 2 if stage.name == "data association" else 3
+    fig, axes = plt.subplots(1, panels, figsize=(5 * panels, 4.4), layout="constrained")
     draw_dbn_on_axes(
-        axes[0], stage.directed, f"{stage.name} at step {stage.step}: the model", pos=pos
+        axes[0],
+        stage.directed,
+        f"1. {stage.name} at step {stage.step}: the directed model",
+        pos=pos,
     )
     draw_dbn_on_axes(
         axes[1],
-        stage.result,
-        "after moralizing and eliminating (fill-in dashed)",
-        stage.fill_in,
+        stage.moral,
+        "2. moralized (parents married: dash-dotted green)",
         pos=pos,
+        married=_married(stage),
     )
-    fig.suptitle(textwrap.fill(f"Figure {number} (regenerated): {caption}", 100), fontsize="medium")
+    if panels == 3:
+        draw_dbn_on_axes(axes[2], stage.result, _RESULT_TITLES[stage.name], stage.fill_in, pos=pos)
+    else:
+        axes[1].set_title(
+            "2. moralized; association conditions on nothing and eliminates nothing",
+            fontsize="small",
+        )
+    fig.suptitle(textwrap.fill(f"Figure {number} (regenerated): {caption}", 120), fontsize="medium")
     return fig
 
 
@@ -183,3 +229,90 @@ def plot_fill_in_on_axes(ax, table: pd.DataFrame):
     )
     ax.legend(loc="lower left", fontsize="small")
     return ax
+
+
+def _tree_layout(tree: nx.DiGraph) -> dict:
+    """Root at the top, children below; leaves side by side in depth-first order, a parent
+    centred over its children."""
+    pos, next_x = {}, [0.0]
+    roots = [v for v in tree if tree.in_degree(v) == 0]
+    for root in roots:
+        stack = [(root, 0, False)]
+        while stack:  # post-order without recursion (a filter-order tree is a long chain)
+            v, depth, done = stack.pop()
+            children = list(tree.successors(v))
+            if done or not children:
+                if children:
+                    x = sum(pos[c][0] for c in children) / len(children)
+                else:
+                    x, next_x[0] = next_x[0], next_x[0] + 1.0
+                pos[v] = (x, -float(depth))
+                continue
+            stack.append((v, depth, True))
+            stack.extend((c, depth + 1, False) for c in reversed(children))
+    return pos
+
+
+def draw_bayes_tree_on_axes(
+    ax, tree: nx.DiGraph, labels: bool | None = None, vmax: int | None = None
+):
+    """A Bayes tree from :func:`dbnslam.graph.bayes_tree`: one node per clique, area and colour
+    by the clique's size (variables), labelled ``frontals : separator`` when ``labels`` (default:
+    trees of at most 12 cliques); ``vmax``: the clique size at the top of the colour scale
+    (default the largest here), to compare trees on one scale."""
+    pos = _tree_layout(tree)
+    sizes = [tree.nodes[v]["size"] for v in tree]
+    largest = tree.graph["largest"]
+    labels = tree.number_of_nodes() <= 12 if labels is None else labels
+    small = tree.number_of_nodes() > 40
+    nx.draw_networkx_edges(tree, pos, ax=ax, arrows=False, width=0.5 if small else 1.0)
+    nodes = nx.draw_networkx_nodes(
+        tree,
+        pos,
+        ax=ax,
+        node_size=[(8 if small else 40) * s for s in sizes],
+        node_color=sizes,
+        cmap="viridis",
+        vmin=1,
+        vmax=max(vmax or largest, 2),
+        edgecolors="black",
+        linewidths=0.3 if small else 0.8,
+    )
+    if labels:
+        for v, (x, y) in pos.items():
+            ax.annotate(
+                v.replace(" : ", "\n: "),
+                (x, y),
+                xytext=(0, -14),
+                textcoords="offset points",
+                ha="center",
+                va="top",
+                fontsize="x-small",
+            )
+    ax.figure.colorbar(nodes, ax=ax, label="clique size (variables)", shrink=0.8)
+    ax.set_title(
+        f"{tree.graph['ordering']}: {tree.number_of_nodes()} cliques, the largest {largest} "
+        "variables",
+        fontsize="small",
+    )
+    ax.axis("off")
+    ax.margins(0.1)
+    return ax
+
+
+def bayes_tree_figure(data: Dataset, association=None):
+    """GTSAM's Bayes tree of ``data``'s factor graph for the filter's order (past poses first,
+    landmarks last) beside COLAMD's: the filter's order ends in one dense root clique (the
+    EKF's full covariance), COLAMD's cliques stay small."""
+    from .graph.bayes_tree import bayes_tree
+
+    trees = [bayes_tree(data, ordering, association) for ordering in ("filter", "colamd")]
+    top = max(t.graph["largest"] for t in trees)
+    fig, axes = plt.subplots(1, 2, figsize=(12, 5), layout="constrained")
+    for ax, tree in zip(axes, trees, strict=True):
+        draw_bayes_tree_on_axes(ax, tree, vmax=top)
+    fig.suptitle(
+        f"{data.name}: the Bayes tree by elimination ordering (node area = clique size)",
+        fontsize="medium",
+    )
+    return fig

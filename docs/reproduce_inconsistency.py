@@ -5,7 +5,8 @@ The esde geometry (15 landmarks, 400 steps, 0.25 m and 0.075 rad per step, range
 range-bearing sensor (bearing 5 deg, range 5 cm) and odometry noise [2.5 cm, 1 cm, 5 deg] per
 step: heading uncertainty is large, which is when the standard EKF becomes over-confident.
 Prints the band and the share of steps outside it for the EKF, its variants (ideal: Jacobians
-at the truth; FEJ: first-estimates Jacobians; IEKF: iterated update) and iSAM2's per-step
+at the truth; FEJ: first-estimates Jacobians; OC: observability-constrained; IEKF: iterated
+update; UKF: unscented; invariant: right-invariant error) and iSAM2's per-step
 filtering marginal, with the time of each.  ``python docs/reproduce_inconsistency.py [runs]``.
 """
 
@@ -34,7 +35,7 @@ OPTIONS = {
 
 def main() -> None:
     runs = int(sys.argv[1]) if len(sys.argv) > 1 else 50
-    estimators = ("ekf", "ideal-ekf", "fej-ekf", "oc-ekf", "iekf", "ukf", "isam2")
+    estimators = ("ekf", "ideal-ekf", "fej-ekf", "oc-ekf", "iekf", "ukf", "invariant-ekf", "isam2")
     t0 = time.perf_counter()
     mc = compare.monte_carlo("esde", runs=runs, seed=2026, estimators=estimators, **OPTIONS)
     seconds = time.perf_counter() - t0

@@ -197,15 +197,10 @@ def test_cli_regenerates_the_duration_three_figures(tmp_path, capsys):
     out = tmp_path / "figures"
     assert cli.main(["dbn", "--steps", "3", "--landmarks", "2", "--out", str(out)]) == 0
     pngs = sorted(p.name for p in out.glob("*.png"))
-    assert pngs == [
-        "figure_2_11.png",
-        "figure_2_13.png",
-        "figure_2_5.png",
-        "figure_2_7.png",
-        "figure_2_9.png",
-    ]
+    assert pngs == sorted(f"figure_2_{n}.png" for n in range(4, 14))  # all ten of sec. 2.2
     readme = (out / "README.md").read_text()
     assert "(figure 2.13)" in readme and "fully correlated" in readme
+    assert "(figure 2.4)" in readme and "tail-to-tail" in readme
 
 
 def test_cli_draws_every_stage_figure_for_a_longer_world_or_says_why_not(tmp_path, capsys):
@@ -213,7 +208,7 @@ def test_cli_draws_every_stage_figure_for_a_longer_world_or_says_why_not(tmp_pat
     out = tmp_path / "ten"
     assert cli.main(["dbn", "--steps", "10", "--landmarks", "6", "--out", str(out)]) == 0
     pngs = sorted(p.name for p in out.glob("*.png"))
-    assert pngs == sorted(f"figure_2_{n}.png" for n in (5, 7, 9, 11, 13))
+    assert pngs == sorted(f"figure_2_{n}.png" for n in range(4, 14))
     figs = plotting.dbn_figures(datasets.simulate("dissertation", duration=10, landmarks=6))
     for number, fig in figs.items():  # each titled with its own number
         assert fig._suptitle.get_text().startswith(f"Figure {number} (regenerated)")
@@ -224,3 +219,4 @@ def test_cli_draws_every_stage_figure_for_a_longer_world_or_says_why_not(tmp_pat
     )
     err = capsys.readouterr().err
     assert "figure 2.9 (no prediction stage)" in err and not (tmp_path / "one").exists()
+    assert "figure 2.8 (no prediction stage)" in err and "figure 2.12 (no update stage)" in err

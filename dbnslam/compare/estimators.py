@@ -35,7 +35,8 @@ __all__ = [
 #: ``oc-ekf`` projects the measurement Jacobians onto the observability constraint (IJRR
 #: 2010), ``iekf`` iterates each update to convergence (Bell & Cathey 1993), ``ukf`` is the
 #: unscented SLAM of Martinez-Cantin & Castellanos (2005): sigma points over the robot (and the
-#: landmarks involved) in prediction, initialization and update.
+#: landmarks involved) in prediction, initialization and update, ``invariant-ekf`` the
+#: right-invariant EKF-SLAM of Barrau & Bonnabel (2015), reported in global coordinates.
 EKF_VARIANTS = {
     "ekf": {},
     "ideal-ekf": {"linearization": "truth"},
@@ -43,6 +44,7 @@ EKF_VARIANTS = {
     "oc-ekf": {"linearization": "observability-constrained"},
     "iekf": {"iterations": 10},
     "ukf": {"propagation": "unscented", "unscented_update": True},
+    "invariant-ekf": {"error": "right-invariant"},
 }
 
 #: The toolkit's own estimators, by name.

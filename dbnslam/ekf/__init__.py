@@ -7,7 +7,8 @@
 
 Stages (each changes the state in place and returns what it computed): :func:`initialize`
 (eqs. 2.16-2.19), :func:`predict` (2.20-2.22), :func:`associate` and :func:`update`
-(2.23-2.29).  :func:`run` applies them over a dataset.
+(2.23-2.29).  :func:`run` applies them over a dataset; :class:`Stepper` steps through the
+same run one stage at a time.
 """
 
 from ..errors import EKFError
@@ -33,6 +34,7 @@ from .stages import (
     update,
 )
 from .state import ROBOT, EKFState
+from .stepper import StageView, Stepper
 
 __all__ = [
     "ASSOCIATION_METHODS",
@@ -46,6 +48,8 @@ __all__ = [
     "EKFResult",
     "EKFState",
     "Initialization",
+    "StageView",
+    "Stepper",
     "Prediction",
     "Update",
     "associate",

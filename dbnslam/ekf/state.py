@@ -91,6 +91,11 @@ class EKFState:
         self.landmark_ids.append(landmark_id)
         return n
 
+    def add_symmetric(self, a: np.ndarray, b: np.ndarray) -> None:
+        """``P <- P + a b^T + b a^T`` for ``a``, ``b`` ``(n,)``, in place like
+        :meth:`subtract_outer` (a symmetric rank-2 change)."""
+        self._add_product(1.0, np.column_stack([a, b]), np.column_stack([b, a]))
+
     def subtract_outer(self, V: np.ndarray) -> None:
         """``P <- P - V V^T`` for ``V`` ``(n, k)``, keeping ``P`` exactly symmetric.
 
@@ -103,15 +108,24 @@ class EKFState:
         (OpenBLAS's Zen kernels differ by an ulp once ``k >= 8``), so the upper triangle is then
         copied onto the lower one (:func:`_mirror_upper`).
         """
-        n = self._size
         V = np.asarray(V, dtype=float)
+        self._add_product(-1.0, V, V)
+
+    def _add_product(self, alpha: float, V: np.ndarray, W: np.ndarray) -> None:
+        """``P <- P + alpha V W^T`` for a symmetric ``V W^T`` (see :meth:`subtract_outer`)."""
+        n = self._size
         if n < _IN_PLACE_FROM:
-            self._P[:n, :n] -= V @ V.T
+            M = V @ W.T
+            if W is not V:  # numpy's V @ V.T is exactly symmetric already
+                M += M.T.copy()
+                alpha *= 0.5
+            M *= alpha
+            self._P[:n, :n] += M
             return
         padded = np.zeros((self._P.shape[0], V.shape[1]))
         padded[:n] = V
         target = self._P[:n, :].T
-        out = dgemm(-1.0, padded, V, beta=1.0, c=target, trans_b=True, overwrite_c=True)
+        out = dgemm(alpha, padded, W, beta=1.0, c=target, trans_b=True, overwrite_c=True)
         if not np.shares_memory(out, self._P):  # pragma: no cover - BLAS wrapper copied
             self._P[:n, :] = out.T
         _mirror_upper(self._P, n)

@@ -7,6 +7,7 @@
 """
 
 from ..errors import GraphError
+from .bayes_tree import BAYES_TREE_ORDERINGS, bayes_tree
 from .build import build, check_determined, key_name, measurement_landmarks, step_factors
 from .dbn import Stage, dbn, ekf_stage_graphs, eliminate, hidden_moral_graph, moralize
 from .elimination import elimination_table
@@ -27,6 +28,7 @@ from .result import SmootherResult
 from .smooth import METHODS, smooth
 
 __all__ = [
+    "BAYES_TREE_ORDERINGS",
     "METHODS",
     "BatchParams",
     "FixedLagParams",
@@ -37,6 +39,7 @@ __all__ = [
     "SmootherResult",
     "Stage",
     "X",
+    "bayes_tree",
     "build",
     "check_determined",
     "dbn",

@@ -1,0 +1,81 @@
+"""GTSAM's symbolic Bayes tree of the DBN's factor graph, by elimination ordering.
+
+Eliminating the factor graph in an order gives a Bayes tree (Kaess et al., "The Bayes tree",
+2010): each clique holds the variables eliminated together (frontals) and the variables they are
+still conditioned on (separator).  The filter's order - past poses first, landmarks last - is
+the one the EKF uses: eliminating every pose leaves the landmarks and the current pose in one
+dense root clique, which is the EKF's full covariance.  COLAMD keeps the cliques small.
+"""
+
+from __future__ import annotations
+
+import gtsam
+import networkx as nx
+
+from ..datasets import Dataset
+from ..errors import GraphError
+from .elimination import _orderings, _symbolic_graph
+from .factors import is_pose, key_dim
+
+__all__ = ["BAYES_TREE_ORDERINGS", "bayes_tree"]
+
+#: Orderings by short name: ``"filter"`` (chronological poses, then landmarks: the EKF's),
+#: ``"colamd"`` and ``"metis"`` (GTSAM's fill-reducing orderings).
+BAYES_TREE_ORDERINGS = ("filter", "colamd", "metis")
+
+
+def _name(key: int) -> str:
+    """``x3`` / ``m17``: the DBN's node names (:mod:`dbnslam.graph.dbn`)."""
+    sym = gtsam.Symbol(key)
+    return f"{'x' if is_pose(key) else 'm'}{sym.index()}"
+
+
+def bayes_tree(data: Dataset, ordering: str = "colamd", association=None) -> nx.DiGraph:
+    """The Bayes tree of ``data``'s factor graph eliminated in ``ordering`` (GTSAM's symbolic
+    multifrontal elimination), as a tree of cliques, edges from parent to child.
+
+    Each node is a clique, labelled ``"frontals : separator"`` with attributes ``frontals`` and
+    ``separator`` (DBN node names, ``x3``, ``m17``), ``size`` (variables in the clique) and
+    ``dim`` (scalar dimension: poses 3, landmarks 2).  Graph attributes: ``ordering``,
+    ``dataset``, ``largest`` (the largest clique's size).
+
+    Raises
+    ------
+    GraphError
+        for an unknown ordering (or METIS missing from the GTSAM wheel).
+    """
+    if ordering not in BAYES_TREE_ORDERINGS:
+        raise GraphError(
+            f"bayes_tree: unknown ordering {ordering!r}; choose from {BAYES_TREE_ORDERINGS}"
+        )
+    sfg, keys = _symbolic_graph(data, association)
+    by_name = _orderings(data, sfg, keys)
+    long = {"filter": next(iter(by_name)), "colamd": "COLAMD", "metis": "METIS"}
+    orders = {short: by_name[name] for short, name in long.items() if name in by_name}
+    if ordering not in orders:  # pragma: no cover - a wheel without METIS
+        raise GraphError("bayes_tree: this GTSAM has no METIS ordering")
+    tree = sfg.eliminateMultifrontal(orders[ordering])
+    out = nx.DiGraph(ordering=ordering, dataset=data.name)
+
+    def label(clique) -> str:
+        c = clique.conditional()
+        ks = list(c.keys())
+        front, sep = ks[: c.nrFrontals()], ks[c.nrFrontals() :]
+        name = ", ".join(map(_name, front)) + (" : " + ", ".join(map(_name, sep)) if sep else "")
+        if name not in out:
+            out.add_node(
+                name,
+                frontals=[_name(k) for k in front],
+                separator=[_name(k) for k in sep],
+                size=len(ks),
+                dim=sum(key_dim(k) for k in ks),
+            )
+        return name
+
+    for key in keys:  # every variable is a frontal of exactly one clique
+        clique = tree[key]
+        child = label(clique)
+        if not clique.isRoot():
+            out.add_edge(label(clique.parent()), child)
+    out.graph["largest"] = max(d["size"] for _, d in out.nodes(data=True))
+    return out

@@ -1,0 +1,258 @@
+"""The spatial figures of section 2.2, drawn from the EKF's own numbers: fig. 2.4 (the
+tail-to-tail relationship) and the scenes of figs. 2.6, 2.8, 2.10 and 2.12 (the robot, the
+stationary objects and their distributions after each stage).
+
+Each scene is one :class:`~dbnslam.ekf.stepper.StageView` of a :class:`~dbnslam.ekf.Stepper`,
+so the ellipse of fig. 2.12 is the covariance the update computed.  Conventions of the captions
+(Wang 2004): the robot a black solid circle with its heading, stationary objects solid squares,
+distributions ellipses (95 %), new measurements irregular stars.  Drawing only: the numbers come
+from :mod:`dbnslam.ekf` and :mod:`dbnslam.spatial`.
+"""
+
+from __future__ import annotations
+
+import textwrap
+
+import matplotlib.pyplot as plt
+import numpy as np
+from matplotlib.path import Path
+
+from . import spatial
+from .compare.figures import plot_ellipse_on_axes
+from .datasets import Dataset
+from .ekf.stepper import StageView, Stepper
+from .errors import DbnslamError
+from .models import sensor_model
+
+__all__ = [
+    "SCENE_CAPTIONS",
+    "SCENE_FIGURES",
+    "draw_scene_on_axes",
+    "spatial_figures",
+    "tail_to_tail",
+]
+
+#: The dissertation's spatial figure of each stage (the first occurrence of it in a run).
+SCENE_FIGURES = {
+    "initialization": "2.6",
+    "prediction": "2.8",
+    "data association": "2.10",
+    "update": "2.12",
+}
+
+SCENE_CAPTIONS = {
+    "2.4": "The tail-to-tail relationship: robot x_ij and object x_ik in the world frame give the "
+    "object in the robot frame, x_jk = (-)x_ij (+) x_ik, with its first-order covariance "
+    "(eqs. 2.8-2.10)",
+    "2.6": "The initialization stage: solid squares are stationary objects, the black solid "
+    "circle the robot; distributions are ellipses",
+    "2.8": "The prediction stage: the robot moves with u and its ellipse grows",
+    "2.10": "The data association stage: irregular stars are the new measurements, put where "
+    "the predicted robot sees them",
+    "2.12": "The update stage: the ellipses the update computed (the predicted ones dotted)",
+}
+
+#: An irregular star (the captions' marker for new measurements).
+_STAR = Path(
+    [
+        (np.cos(a) * r, np.sin(a) * r)
+        for a, r in zip(
+            np.linspace(0, 2 * np.pi, 15)[:-1] + np.pi / 2,
+            [1.0, 0.35, 0.8, 0.45, 1.1, 0.3, 0.75, 0.5, 0.95, 0.35, 0.7, 0.4, 1.05, 0.45],
+            strict=True,
+        )
+    ]
+    + [(0.0, 1.0)],
+    closed=True,
+)
+
+
+def tail_to_tail(pose_mean, point_mean, joint_cov) -> tuple[np.ndarray, np.ndarray]:
+    """``x_jk = (-)x_ij (+) x_ik`` for a pose ``x_ij`` ``(3,)`` and a point ``x_ik`` ``(2,)``
+    with joint covariance ``(5, 5)`` (eqs. 2.8-2.10): mean ``(2,)`` and covariance ``(2, 2)``
+    in the frame of ``x_ij``, to first order ``J Sigma J^T`` with ``J`` the relationship's
+    Jacobian (which includes the cross-covariance of the two)."""
+    J_x, J_m = spatial.relative_point_jacobians(pose_mean, point_mean)
+    J = np.hstack([J_x, J_m])
+    return spatial.relative_point(pose_mean, point_mean), J @ joint_cov @ J.T
+
+
+def _landmarks(view: StageView):
+    joint = view.joint
+    for i, j in enumerate(joint.landmark_ids):
+        rows = slice(3 + 2 * i, 5 + 2 * i)
+        yield int(j), joint.mean[rows], joint.cov[rows, rows]
+
+
+def _robot(ax, pose, cov, color="black", alpha=1.0, label=None, ellipse_style="-", arrow=0.35):
+    plot_ellipse_on_axes(ax, pose[:2], cov[:2, :2], color=color, ls=ellipse_style, alpha=alpha)
+    ax.plot(*pose[:2], "o", color=color, ms=9, alpha=alpha, label=label, zorder=4)
+    d = arrow * np.array([np.cos(pose[2]), np.sin(pose[2])])
+    ax.annotate(
+        "",
+        xy=pose[:2] + d,
+        xytext=pose[:2],
+        arrowprops=dict(arrowstyle="-|>", color=color, alpha=alpha),
+        zorder=4,
+    )
+
+
+def draw_scene_on_axes(ax, view: StageView, data: Dataset, previous: StageView | None = None):
+    """The scene after ``view``'s stage: robot, objects and ellipses; for a prediction the
+    previous pose faded, for data association the new measurements as stars, for an update the
+    predicted ellipses dotted (``previous``: the view before this stage)."""
+    joint = view.joint
+    pose, pose_cov = joint.mean[:3], joint.cov[:3, :3]
+    points = [pose[:2], joint.mean[3:].reshape(-1, 2)]
+    if previous is not None:
+        points.append(previous.joint.mean[:2])
+    points = np.vstack(points)
+    arrow = 0.06 * max(float(np.ptp(points, axis=0).max()), 1.0)  # heading tick, scene-scaled
+    if view.stage == "update" and previous is not None:
+        _robot(ax, previous.joint.mean[:3], previous.joint.cov, "0.45", 0.8, None, ":", arrow)
+        for _, m, P in _landmarks(previous):
+            plot_ellipse_on_axes(ax, m, P, color="0.45", ls=":")
+    if view.stage == "prediction" and previous is not None:
+        before = previous.joint.mean[:3]
+        _robot(ax, before, previous.joint.cov, "0.55", 0.6, f"x{view.step - 1}", arrow=arrow)
+        ax.annotate(
+            "",
+            xy=pose[:2],
+            xytext=before[:2],
+            arrowprops=dict(arrowstyle="->", ls="--", color="0.4"),
+        )
+    _robot(ax, pose, pose_cov, label=f"robot x{view.step}", arrow=arrow)
+    for j, m, P in _landmarks(view):
+        plot_ellipse_on_axes(ax, m, P, color="tab:blue")
+        ax.plot(*m, "s", color="tab:blue", ms=8, zorder=3)
+        ax.annotate(f"m{j}", m, xytext=(6, 6), textcoords="offset points", fontsize="small")
+    rows = view.measurements
+    if data.sensor == "range" and view.stage == "data association":
+        for i, r in enumerate(data.measurement_value[rows, 0]):  # a range: a circle, no point
+            circle = plt.Circle(pose[:2], r, fill=False, ls=":", color="darkgoldenrod")
+            circle.set_label("new ranges" if i == 0 else None)
+            ax.add_patch(circle)
+    elif data.sensor != "range" and view.stage in ("data association", "initialization"):
+        sensor = sensor_model(data.sensor)
+        seen = sensor.inverse(pose, data.measurement_value[rows])
+        for p in np.atleast_2d(seen):
+            ax.plot([pose[0], p[0]], [pose[1], p[1]], ":", color="0.5", lw=0.8)
+        if view.stage == "data association":
+            ax.plot(
+                *np.atleast_2d(seen).T,
+                ls="none",
+                marker=_STAR,
+                ms=16,
+                mfc="gold",
+                mec="black",
+                label="new measurements",
+                zorder=5,
+            )
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.margins(0.25)
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    ax.set_title(f"{view.stage} at step {view.step}", fontsize="small")
+    ax.legend(loc="best", fontsize="x-small")
+    return ax
+
+
+def _tail_to_tail_figure(view: StageView):
+    joint = view.joint
+    pose = joint.mean[:3]
+    point = joint.mean[3:5]
+    rel, rel_cov = tail_to_tail(pose, point, joint.cov[:5, :5])
+    j = int(joint.landmark_ids[0])
+    fig, (world, robot) = plt.subplots(1, 2, figsize=(10, 4.6), layout="constrained")
+    world.annotate("", xy=pose[:2], xytext=(0, 0), arrowprops=dict(arrowstyle="->", lw=1.4))
+    world.annotate("", xy=point, xytext=(0, 0), arrowprops=dict(arrowstyle="->", lw=1.4))
+    world.annotate(
+        "", xy=point, xytext=pose[:2], arrowprops=dict(arrowstyle="->", lw=1.4, color="tab:red")
+    )
+    for a, b, text, color, side in (
+        (np.zeros(2), pose[:2], "$x_{ij}$", "black", 1.0),
+        (np.zeros(2), point, "$x_{ik}$", "black", 1.0),
+        (pose[:2], point, "$x_{jk}$", "tab:red", -1.0),
+    ):  # each vector's name beside its middle, on the side away from the others
+        d = (b - a) / max(np.linalg.norm(b - a), 1e-12)
+        world.annotate(
+            text,
+            (a + b) / 2,
+            xytext=side * 12 * np.array([-d[1], d[0]]),
+            textcoords="offset points",
+            color=color,
+            ha="center",
+            va="center",
+            fontsize="medium",
+        )
+    world.plot(0, 0, "k+", ms=12)
+    world.annotate(
+        "i (world)", (0, 0), xytext=(-8, -8), textcoords="offset points", ha="right", va="top"
+    )
+    _robot(world, pose, joint.cov[:3, :3], label=f"j: robot x{view.step}")
+    plot_ellipse_on_axes(world, point, joint.cov[3:5, 3:5], color="tab:blue")
+    world.plot(*point, "s", color="tab:blue", ms=8, label=f"k: object m{j}")
+    R = spatial.rotation(pose[2])  # the robot-frame ellipse, seen from the world
+    plot_ellipse_on_axes(world, point, R @ rel_cov @ R.T, color="tab:red", ls="--")
+    world.set_aspect("equal", adjustable="datalim")
+    world.margins(0.2)
+    world.set_title("world frame i: x_jk's ellipse dashed red", fontsize="small")
+    world.set_xlabel("x [m]")
+    world.set_ylabel("y [m]")
+    world.legend(loc="best", fontsize="x-small")
+    robot.plot(0, 0, "ko", ms=9)
+    robot.annotate("", xy=(0.35, 0), xytext=(0, 0), arrowprops=dict(arrowstyle="-|>"))
+    robot.annotate("", xy=rel, xytext=(0, 0), arrowprops=dict(arrowstyle="->", color="tab:red"))
+    plot_ellipse_on_axes(robot, rel, rel_cov, color="tab:red", ls="--")
+    robot.plot(*rel, "s", color="tab:red", ms=8)
+    robot.set_aspect("equal", adjustable="datalim")
+    robot.margins(0.25)
+    robot.set_title(
+        f"robot frame j: x_jk = ({rel[0]:.2f}, {rel[1]:.2f}) m, "
+        f"std ({np.sqrt(rel_cov[0, 0]):.3f}, {np.sqrt(rel_cov[1, 1]):.3f}) m",
+        fontsize="small",
+    )
+    robot.set_xlabel("forward [m]")
+    robot.set_ylabel("left [m]")
+    return fig
+
+
+def spatial_figures(data: Dataset, **options) -> dict:
+    """``{figure number: Figure}``: fig. 2.4 and the scenes of figs. 2.6, 2.8, 2.10, 2.12 after
+    the first stage of each kind in the EKF over ``data`` (``options``:
+    :func:`dbnslam.ekf.run`'s).  Fig. 2.4 relates the robot and the first object after the
+    first update, with their joint covariance from the filter.
+
+    Raises
+    ------
+    DbnslamError
+        naming the figures whose stage the run does not have.
+    """
+    firsts: dict[str, tuple[StageView, StageView | None]] = {}
+    stepper = Stepper(data, **options)
+    previous = (
+        StageView(  # the prior, before any stage (a run whose first step sees nothing)
+            "prior", 0, None, stepper.run_to(0), data.measurement_slice(0)
+        )
+        if data.measurement_slice(0).stop == data.measurement_slice(0).start
+        else None
+    )
+    for view in stepper:
+        firsts.setdefault(view.stage, (view, previous))
+        previous = view
+    if missing := [f"{n} (no {s} stage)" for s, n in SCENE_FIGURES.items() if s not in firsts]:
+        raise DbnslamError(f"{data.name}: no figure {', '.join(missing)} in this run")
+    figs = {}
+    source = firsts["update"][0]
+    figs["2.4"] = _tail_to_tail_figure(source)
+    for stage, number in SCENE_FIGURES.items():
+        view, before = firsts[stage]
+        fig, ax = plt.subplots(figsize=(6, 5), layout="constrained")
+        draw_scene_on_axes(ax, view, data, before)
+        figs[number] = fig
+    for number, fig in figs.items():
+        fig.suptitle(
+            textwrap.fill(f"Figure {number} (regenerated): {SCENE_CAPTIONS[number]}", 80),
+            fontsize="medium",
+        )
+    return figs
