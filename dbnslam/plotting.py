@@ -17,6 +17,7 @@ import textwrap
 
 import matplotlib.pyplot as plt
 import networkx as nx
+import numpy as np
 import pandas as pd
 
 from .datasets import Dataset
@@ -26,6 +27,9 @@ __all__ = [
     "bayes_tree_figure",
     "draw_bayes_tree_on_axes",
     "draw_dbn_on_axes",
+    "draw_factor_graph_on_axes",
+    "label_state_axes",
+    "plot_state_matrix_on_axes",
     "plot_fill_in_on_axes",
     "dbn_figures",
     "layout",
@@ -44,7 +48,8 @@ CAPTIONS = {
 
 
 def layout(g) -> dict:
-    """Time-ordered positions: u above, x in the middle, z below, landmarks at the bottom."""
+    """Time-ordered positions: u above, x in the middle, z below, landmarks at the bottom (on a
+    shallow arc when there are more than two)."""
     pos = {}
     lms = sorted(v for v, d in g.nodes(data=True) if d.get("kind") == "landmark")
     for v, d in g.nodes(data=True):
@@ -56,10 +61,11 @@ def layout(g) -> dict:
         elif kind == "measurement":
             j = lms.index(f"m{d['landmark']}") if f"m{d['landmark']}" in lms else 0
             pos[v] = (2.0 * t + 0.6 * (j - (len(lms) - 1) / 2), 0.0)
-        else:
+        else:  # on a shallow arc, so that edges between landmarks stay visible
             j = lms.index(v)
             span = max(2.0 * max(dd.get("time", 0) for _, dd in g.nodes(data=True)), 2.0)
-            pos[v] = (span * (j + 0.5) / max(len(lms), 1), -1.2)
+            t = (j + 0.5) / max(len(lms), 1)
+            pos[v] = (span * t, -1.2 - (0.9 * np.sin(np.pi * t) if len(lms) > 2 else 0.0))
     return pos
 
 
@@ -316,3 +322,64 @@ def bayes_tree_figure(data: Dataset, association=None):
         fontsize="medium",
     )
     return fig
+
+
+def label_state_axes(ax, landmark_ids) -> None:
+    """Tick labels of a matrix over the EKF state ``[x, y, theta, m_1, ...]``: the robot's three
+    rows by name, each landmark's two rows by its id (``m7``), block edges drawn thin."""
+    ids = [int(j) for j in landmark_ids]
+    every = max(1, len(ids) // 12)  # at most about a dozen landmark labels
+    ticks = [0, 1, 2] + [3 + 2 * i + 0.5 for i in range(0, len(ids), every)]
+    labels = ["x", "y", "θ"] + [f"m{ids[i]}" for i in range(0, len(ids), every)]
+    for axis in (ax.xaxis, ax.yaxis):
+        axis.set_ticks(ticks, labels, fontsize="x-small")
+    for edge in [2.5] + [3 + 2 * i + 1.5 for i in range(len(ids) - 1)]:
+        ax.axhline(edge, color="0.8", lw=0.3)
+        ax.axvline(edge, color="0.8", lw=0.3)
+
+
+def draw_factor_graph_on_axes(ax, g: nx.Graph, title: str = ""):
+    """A factor graph from :func:`dbnslam.graph.factor_graph`: poses circles, landmarks squares,
+    factors small black squares, laid out by time like the DBN drawings."""
+    pos = {}
+    lms = sorted(v for v, d in g.nodes(data=True) if d["kind"] == "landmark")
+    span = max(2.0 * max(d["time"] for _, d in g.nodes(data=True)), 2.0)
+    for v, d in g.nodes(data=True):
+        if d["kind"] == "pose":
+            pos[v] = (2.0 * d["time"], 1.0)
+        elif d["kind"] == "landmark":
+            t = (lms.index(v) + 0.5) / len(lms)
+            pos[v] = (span * t, -1.0 - (0.9 * np.sin(np.pi * t) if len(lms) > 2 else 0.0))
+    for v, d in g.nodes(data=True):
+        if d["kind"] == "factor":
+            xs = [pos[u] for u in g.neighbors(v)]
+            x, y = (sum(p[0] for p in xs) / len(xs), sum(p[1] for p in xs) / len(xs))
+            pos[v] = (x, y + (0.45 if len(xs) == 1 else 0.0))
+    small = g.number_of_nodes() > 60
+    size = 90 if small else 420
+    kinds = {k: [v for v, d in g.nodes(data=True) if d["kind"] == k] for k in ("pose", "landmark")}
+    factors = [v for v, d in g.nodes(data=True) if d["kind"] == "factor"]
+    nx.draw_networkx_edges(g, pos, ax=ax, width=0.5 if small else 1.0, edge_color="0.4")
+    common = dict(ax=ax, pos=pos, edgecolors="black", node_color="white")
+    nx.draw_networkx_nodes(g, nodelist=kinds["pose"], node_shape="o", node_size=size, **common)
+    nx.draw_networkx_nodes(g, nodelist=kinds["landmark"], node_shape="s", node_size=size, **common)
+    nx.draw_networkx_nodes(
+        g, pos, ax=ax, nodelist=factors, node_shape="s", node_size=size / 8, node_color="black"
+    )
+    if not small:
+        names = {v: _label(v) for v in kinds["pose"] + kinds["landmark"]}
+        nx.draw_networkx_labels(g, pos, ax=ax, labels=names, font_size=8)
+    ax.set_title(title or f"GTSAM's factor graph: {len(factors)} factors", fontsize="small")
+    ax.axis("off")
+    ax.margins(0.1)
+    return ax
+
+
+def plot_state_matrix_on_axes(ax, matrix, landmark_ids, title: str):
+    """A signed heatmap of a matrix over the state, its axes labelled by pose and landmark."""
+    vmax = float(np.max(np.abs(matrix))) or 1.0
+    im = ax.imshow(matrix, cmap="RdBu_r", vmin=-vmax, vmax=vmax, interpolation="nearest")
+    label_state_axes(ax, landmark_ids)
+    ax.set_title(title, fontsize="small")
+    ax.figure.colorbar(im, ax=ax, fraction=0.046)
+    return ax

@@ -4,6 +4,9 @@ through the CI / DBNSLAM_QUICK environment variable), and are committed without 
 from __future__ import annotations
 
 import os
+import re
+import subprocess
+import sys
 from pathlib import Path
 
 import nbformat
@@ -13,8 +16,8 @@ from nbclient import NotebookClient
 NOTEBOOKS = sorted((Path(__file__).resolve().parents[1] / "notebooks").glob("*.ipynb"))
 
 
-def test_all_five_notebooks_are_there():
-    assert [p.stem[:2] for p in NOTEBOOKS] == ["01", "02", "03", "04", "05"]
+def test_all_six_notebooks_are_there():
+    assert [p.stem[:2] for p in NOTEBOOKS] == ["01", "02", "03", "04", "05", "06"]
 
 
 @pytest.mark.parametrize("path", NOTEBOOKS, ids=lambda p: p.stem)
@@ -43,3 +46,23 @@ def test_notebook_runs_top_to_bottom(path, tmp_path, monkeypatch):
         for out in cell.outputs
     )
     assert images >= 1, f"{path.name} drew no figure"
+    # no cell ends in a stray matplotlib object (an "<Axes: ...>" or "Text(...)" printed)
+    stray = re.compile(r"^(<(Axes|matplotlib|Figure)|Text\(|\[<matplotlib)")
+    for cell in book.cells:
+        for out in cell.get("outputs", []):
+            text = out.get("data", {}).get("text/plain", "")
+            if "image/png" not in out.get("data", {}):
+                assert not stray.match(text), f"{path.name}: stray output {text[:60]!r}"
+
+
+def test_the_explorer_notebook_runs_as_a_plain_script(tmp_path):
+    # its code cells, concatenated, run in a Python without a notebook front end
+    book = nbformat.read(NOTEBOOKS[-1], as_version=4)
+    script = tmp_path / "explorer.py"
+    script.write_text("\n\n".join(c.source for c in book.cells if c.cell_type == "code"))
+    env = {**os.environ, "MPLBACKEND": "Agg", "DBNSLAM_QUICK": "1"}
+    done = subprocess.run(
+        [sys.executable, str(script)], cwd=tmp_path, env=env, capture_output=True, text=True
+    )
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert "largest gap to ekf.run of the prefix: 0.0" in done.stdout

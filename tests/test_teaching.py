@@ -15,7 +15,7 @@ from matplotlib.patches import Ellipse  # noqa: E402
 from scipy import stats  # noqa: E402
 
 from dbnslam import datasets, ekf, graph, models, plotting, scenes, spatial  # noqa: E402
-from dbnslam.errors import EKFOptionError, GraphError  # noqa: E402
+from dbnslam.errors import EKFOptionError, GraphError, InvalidArgument  # noqa: E402
 from dbnslam.graph.elimination import elimination_table  # noqa: E402
 
 
@@ -169,3 +169,43 @@ def test_range_only_scenes_draw_the_beacons_once_placed():
     figs = scenes.spatial_figures(data)
     assert set(figs) == {"2.4", "2.6", "2.8", "2.10", "2.12"}
     plt.close("all")
+
+
+def test_the_explorer_driven_headless_shows_the_run_of_each_prefix(tmp_path):
+    from dbnslam import explorer as ex
+
+    data = datasets.simulate("dissertation", duration=8, landmarks=5)
+    explorer = ex.StageExplorer(data)
+    box = explorer.widget()  # ipywidgets without a front end
+    slider, forward = box.controls["slider"], box.controls["next"]
+    last_of_step = {}
+    for i in range(explorer.num_stages):
+        slider.value = i  # what moving the slider does
+        assert explorer.index == i
+        last_of_step[explorer.view.step] = i
+    for k, i in sorted(last_of_step.items(), reverse=True):  # going back too
+        slider.value = i
+        ref = ekf.run(data.prefix(k)).final
+        assert np.abs(explorer.view.joint.mean - ref.mean).max() <= 1e-12
+        assert np.abs(explorer.view.joint.cov - ref.cov).max() <= 1e-12
+    slider.value = 0
+    forward.click()
+    assert explorer.index == 1
+    box.controls["world"].value = "dissertation"  # another world resets the stages
+    assert explorer.data.name == "dissertation" and slider.max == explorer.num_stages - 1
+    with pytest.raises(InvalidArgument, match="unknown world 'moon'"):
+        ex.StageExplorer("moon")
+    n = explorer.num_stages
+    with pytest.raises(InvalidArgument, match=rf"index must be in 0\.\.{n - 1}, got {n}"):
+        explorer.go_to(n)
+    plt.close("all")
+
+
+def test_the_explorer_writes_every_stage_without_a_notebook(tmp_path, capsys):
+    from dbnslam import explorer as ex
+
+    out = tmp_path / "stages"
+    assert ex.main(["--world", "dissertation", "--out", str(out)]) == 0
+    names = sorted(p.name for p in out.glob("stage_*.png"))
+    assert names == [f"stage_{i:02d}.png" for i in range(1, 8)]  # 2 steps: 1 + 3 + 3 stages
+    assert "update 2" in capsys.readouterr().out

@@ -7,7 +7,7 @@
 """
 
 from ..errors import GraphError
-from .bayes_tree import BAYES_TREE_ORDERINGS, bayes_tree
+from .bayes_tree import BAYES_TREE_ORDERINGS, bayes_tree, factor_graph
 from .build import build, check_determined, key_name, measurement_landmarks, step_factors
 from .dbn import Stage, dbn, ekf_stage_graphs, eliminate, hidden_moral_graph, moralize
 from .elimination import elimination_table
@@ -45,6 +45,7 @@ __all__ = [
     "dbn",
     "ekf_stage_graphs",
     "eliminate",
+    "factor_graph",
     "elimination_table",
     "global_to_tangent",
     "hidden_moral_graph",

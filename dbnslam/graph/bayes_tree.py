@@ -1,4 +1,5 @@
-"""GTSAM's symbolic Bayes tree of the DBN's factor graph, by elimination ordering.
+"""GTSAM's factor graph of the DBN and its symbolic Bayes tree by elimination ordering, as
+networkx graphs (for drawing and teaching).
 
 Eliminating the factor graph in an order gives a Bayes tree (Kaess et al., "The Bayes tree",
 2010): each clique holds the variables eliminated together (frontals) and the variables they are
@@ -14,10 +15,11 @@ import networkx as nx
 
 from ..datasets import Dataset
 from ..errors import GraphError
+from .build import build
 from .elimination import _orderings, _symbolic_graph
 from .factors import is_pose, key_dim
 
-__all__ = ["BAYES_TREE_ORDERINGS", "bayes_tree"]
+__all__ = ["BAYES_TREE_ORDERINGS", "bayes_tree", "factor_graph"]
 
 #: Orderings by short name: ``"filter"`` (chronological poses, then landmarks: the EKF's),
 #: ``"colamd"`` and ``"metis"`` (GTSAM's fill-reducing orderings).
@@ -78,4 +80,27 @@ def bayes_tree(data: Dataset, ordering: str = "colamd", association=None) -> nx.
         if not clique.isRoot():
             out.add_edge(label(clique.parent()), child)
     out.graph["largest"] = max(d["size"] for _, d in out.nodes(data=True))
+    return out
+
+
+def factor_graph(data: Dataset, steps: int | None = None, association=None) -> nx.Graph:
+    """GTSAM's factor graph of ``data`` over the first ``steps`` steps (:func:`build`) as a
+    bipartite networkx graph: variable nodes ``x3``, ``m17`` (``kind`` ``"pose"`` /
+    ``"landmark"``, ``time`` the step or first sighting) and one node per factor ``f0``, ``f1``,
+    ... (``kind`` ``"factor"``, ``factor`` the GTSAM class name, ``time`` its latest pose), an
+    edge between a factor and each variable it involves."""
+    g, _ = build(data, steps, association=association)
+    out = nx.Graph(dataset=data.name)
+    for i in range(g.size()):
+        f = g.at(i)
+        keys = list(f.keys())
+        names = [_name(k) for k in keys]
+        times = [gtsam.Symbol(k).index() for k in keys if is_pose(k)]
+        for k, name in zip(keys, names, strict=True):
+            if name not in out:
+                first = max(times) if times else 0
+                kind = "pose" if is_pose(k) else "landmark"
+                out.add_node(name, kind=kind, time=gtsam.Symbol(k).index() if is_pose(k) else first)
+        out.add_node(f"f{i}", kind="factor", factor=type(f).__name__, time=max(times, default=0))
+        out.add_edges_from((f"f{i}", name) for name in names)
     return out
