@@ -42,10 +42,13 @@ __all__ = [
     "datasets",
     "ekf",
     "estimates",
+    "explorer",
     "graph",
     "load_estimate",
     "models",
+    "plotting",
     "propagation",
+    "scenes",
     "spatial",
 ]
 
@@ -55,6 +58,7 @@ _SUBMODULES = {
     "datasets",
     "ekf",
     "estimates",
+    "explorer",
     "graph",
     "joint",
     "models",
@@ -62,6 +66,7 @@ _SUBMODULES = {
     "outputs",
     "plotting",
     "propagation",
+    "scenes",
     "spatial",
 }
 _FROM = {"Estimate": "estimates", "load_estimate": "estimates"}

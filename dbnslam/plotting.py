@@ -270,19 +270,19 @@ def draw_bayes_tree_on_axes(
     sizes = [tree.nodes[v]["size"] for v in tree]
     largest = tree.graph["largest"]
     labels = tree.number_of_nodes() <= 12 if labels is None else labels
-    small = tree.number_of_nodes() > 40
+    small, huge = tree.number_of_nodes() > 40, tree.number_of_nodes() > 500
     nx.draw_networkx_edges(tree, pos, ax=ax, arrows=False, width=0.5 if small else 1.0)
     nodes = nx.draw_networkx_nodes(
         tree,
         pos,
         ax=ax,
-        node_size=[(8 if small else 40) * s for s in sizes],
+        node_size=[(1.5 if huge else 8 if small else 40) * s for s in sizes],
         node_color=sizes,
         cmap="viridis",
         vmin=1,
         vmax=max(vmax or largest, 2),
         edgecolors="black",
-        linewidths=0.3 if small else 0.8,
+        linewidths=0.0 if huge else 0.3 if small else 0.8,
     )
     if labels:
         for v, (x, y) in pos.items():

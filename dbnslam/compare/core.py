@@ -135,7 +135,8 @@ class Comparison:
 
     def figures(self, names=None) -> dict:
         """The report's figures, ``{name: matplotlib Figure}`` (see :mod:`.figures`); ``names``
-        picks some of ``trajectories``, ``nees``, ``covariances``, ``information``, ``fill_in``."""
+        picks some of ``trajectories``, ``nees``, ``covariances``, ``information``, ``fill_in``,
+        ``bayes_tree``."""
         from .figures import comparison_figures
 
         return comparison_figures(self, names)

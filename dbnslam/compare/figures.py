@@ -203,11 +203,15 @@ def comparison_figures(cmp, names=None) -> dict:
         fig, ax = plt.subplots(figsize=(7, 4.5), layout="constrained")
         plot_fill_in_on_axes(ax, table)
         figs["fill_in"] = fig
+    if want("bayes_tree") and ref is not None:
+        from ..plotting import bayes_tree_figure
+
+        figs["bayes_tree"] = bayes_tree_figure(cmp.data, cmp.association)
     return figs
 
 
 #: The figures :func:`comparison_figures` can draw.
-FIGURES = ("trajectories", "nees", "covariances", "information", "fill_in")
+FIGURES = ("trajectories", "nees", "covariances", "information", "fill_in", "bayes_tree")
 
 
 def _covariance_figure(cmp, ref_name: str, ref, tested: list[str]):

@@ -32,6 +32,9 @@ _GUIDE = {
     "fill_in": "Non-zeros of the square-root information R after GTSAM's symbolic elimination, "
     "for the filter's order (past poses first, landmarks last), COLAMD and METIS: the filter's "
     "order ends in one clique with every landmark.",
+    "bayes_tree": "GTSAM's Bayes tree of the same graph for the filter's order and COLAMD (node "
+    "area and colour: clique size): the filter's order is a chain that ends in one dense clique, "
+    "the EKF's full covariance.",
     "monte_carlo": "Average pose NEES over the Monte Carlo runs with the band for that many runs.",
 }
 
