@@ -94,7 +94,14 @@ def test_plot_functions_draw_into_the_given_axes(loop_cmp):
     assert figures.plot_covariance_on_axes(axes[2], np.eye(3), "I") is axes[2]
     matplotlib.pyplot.close(fig)
     figs = loop_cmp.figures()
-    assert set(figs) == {"trajectories", "nees", "covariances", "information", "fill_in", "bayes_tree"}
+    assert set(figs) == {
+        "trajectories",
+        "nees",
+        "covariances",
+        "information",
+        "fill_in",
+        "bayes_tree",
+    }
     for f in figs.values():
         matplotlib.pyplot.close(f)
 
