@@ -134,7 +134,6 @@ class StageExplorer:
     def widget(self):
         """ipywidgets controls (world, stage slider, previous / next) and the figure."""
         import ipywidgets as widgets
-        from IPython.display import display
 
         names = list(WORLDS)
         world = widgets.Dropdown(options=names, description="world")
@@ -147,11 +146,12 @@ class StageExplorer:
 
         def show(*_):
             explorer.go_to(slider.value)
-            with out:
-                out.clear_output(wait=True)
-                fig = explorer.figure()
-                display(fig)
-                plt.close(fig)
+            fig = explorer.figure()
+            # the figure goes into the Output widget's state, not through its capture context
+            # (which needs a front end's message routing and can stall headless runners)
+            out.outputs = ()
+            out.append_display_data(fig)
+            plt.close(fig)
 
         def pick_world(change):
             fresh = StageExplorer(change["new"], **explorer.options)

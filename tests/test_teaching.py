@@ -191,6 +191,8 @@ def test_the_explorer_driven_headless_shows_the_run_of_each_prefix(tmp_path):
     slider.value = 0
     forward.click()
     assert explorer.index == 1
+    (shown,) = box.children[1].outputs  # the Output widget holds the one current figure
+    assert shown["output_type"] == "display_data"
     box.controls["world"].value = "dissertation"  # another world resets the stages
     assert explorer.data.name == "dissertation" and slider.max == explorer.num_stages - 1
     with pytest.raises(InvalidArgument, match="unknown world 'moon'"):
