@@ -197,27 +197,18 @@ def cmd_dbn(args: argparse.Namespace) -> int:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from . import datasets, plotting, scenes
-    from .ekf import Stepper
-    from .graph.dbn import STAGE_FIGURES
+    from . import datasets, scenes
 
     _check_signals()  # the imports are done: a swallowed Ctrl-C ends here
     check_target(args.out)
     data = datasets.simulate("dissertation", duration=args.steps, landmarks=args.landmarks)
-    figures = plotting.dbn_figures(data)
-    stages = {view.stage for view in Stepper(data)}
-    missing = [(n, st) for st, n in STAGE_FIGURES.items() if n not in figures]
-    missing += [(n, st) for st, n in scenes.SCENE_FIGURES.items() if st not in stages]
-    if missing:
-        plt.close("all")
-        what = ", ".join(f"figure {n} (no {st} stage)" for n, st in sorted(missing, key=_number))
+    try:
+        figures = scenes.section_figures(data)
+    except DbnslamError as exc:
         raise DbnslamError(
-            f"dbn --steps {args.steps} --landmarks {args.landmarks}: {what} in this world; "
-            "nothing written"
-        )
-    figures.update(scenes.spatial_figures(data))
-    captions = {**plotting.CAPTIONS, **scenes.SCENE_CAPTIONS}
-    figures = dict(sorted(figures.items(), key=lambda item: _number(item)))
+            f"dbn --steps {args.steps} --landmarks {args.landmarks}: {exc}; nothing written"
+        ) from None
+    captions = scenes.SECTION_CAPTIONS
 
     def fill(tmp: Path) -> None:
         title = f"# Section 2.2's figures, duration {args.steps}, {args.landmarks} landmark(s)"
@@ -238,12 +229,6 @@ def cmd_dbn(args: argparse.Namespace) -> int:
     for number in figures:
         print(out / f"figure_{number.replace('.', '_')}.png")
     return 0
-
-
-def _number(item) -> tuple[int, ...]:
-    """Sort key of a figure number ``"2.10"`` (or of a ``(number, ...)`` pair)."""
-    number = item if isinstance(item, str) else item[0]
-    return tuple(int(part) for part in number.split("."))
 
 
 def build_parser() -> argparse.ArgumentParser:

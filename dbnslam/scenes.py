@@ -17,17 +17,20 @@ import matplotlib.pyplot as plt
 import numpy as np
 from matplotlib.path import Path
 
-from . import spatial
+from . import plotting, spatial
 from .compare.figures import plot_ellipse_on_axes
 from .datasets import Dataset
 from .ekf.stepper import StageView, Stepper
 from .errors import DbnslamError
+from .graph.dbn import STAGE_FIGURES, ekf_stage_graphs
 from .models import sensor_model
 
 __all__ = [
     "SCENE_CAPTIONS",
     "SCENE_FIGURES",
+    "SECTION_CAPTIONS",
     "draw_scene_on_axes",
+    "section_figures",
     "spatial_figures",
     "tail_to_tail",
 ]
@@ -256,3 +259,34 @@ def spatial_figures(data: Dataset, **options) -> dict:
             fontsize="medium",
         )
     return figs
+
+
+#: The captions of all ten figures of section 2.2 (``{n}``: the duration in fig. 2.5's).
+SECTION_CAPTIONS = {**plotting.CAPTIONS, **SCENE_CAPTIONS}
+
+
+def _number(number: str) -> tuple[int, ...]:
+    return tuple(int(part) for part in number.split("."))
+
+
+def section_figures(data: Dataset, **options) -> dict:
+    """All ten figures of section 2.2 for ``data``, ``{"2.4": Figure, ..., "2.13": Figure}``
+    in order: the DBN and its stage graphs (:func:`dbnslam.plotting.dbn_figures`) and the
+    spatial figures (:func:`spatial_figures`), each the first occurrence of its stage.
+
+    Raises
+    ------
+    DbnslamError
+        naming every figure whose stage this world does not have (nothing is drawn then).
+    """
+    stages = {view.stage for view in Stepper(data, **options)}
+    graphs = {s.name for s in ekf_stage_graphs(data)}
+    missing = [(n, st) for st, n in STAGE_FIGURES.items() if st not in graphs]
+    missing += [(n, st) for st, n in SCENE_FIGURES.items() if st not in stages]
+    if missing:
+        what = ", ".join(
+            f"figure {n} (no {st} stage)" for n, st in sorted(missing, key=lambda m: _number(m[0]))
+        )
+        raise DbnslamError(f"{what} in this world")
+    figures = {**plotting.dbn_figures(data), **spatial_figures(data, **options)}
+    return dict(sorted(figures.items(), key=lambda item: _number(item[0])))
