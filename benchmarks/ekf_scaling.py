@@ -89,7 +89,7 @@ def measure(landmarks: int, form: str, rng: np.random.Generator) -> dict[str, fl
 
 def measure_variants(landmarks: int, rng: np.random.Generator) -> dict[str, float]:
     """Median seconds of one single-landmark update of each variant, and the numpy floor."""
-    from dbnslam.ekf.invariant import retract
+    from dbnslam.ekf import invariant
     from dbnslam.ekf.stages import _update
     from dbnslam.ekf.unscented import unscented_update
 
@@ -107,18 +107,13 @@ def measure_variants(landmarks: int, rng: np.random.Generator) -> dict[str, floa
     A = np.array(state.cov)
     U, V = rng.normal(size=(n, 2)), rng.normal(size=(n, 2)) * 1e-12
 
-    def invariant():  # the standard update, then the group retraction and transport
-        prior = state.mean.copy()
-        out = _update(state, sensor, z, R, [j], "cholesky")
-        retract(state, prior, out.K @ out.innovation)
-
     runs = {
         "standard": lambda: _update(state, sensor, z, R, [j], "cholesky"),
         "at points": lambda: _update(state, sensor, z, R, [j], "cholesky", at),
         "projected": lambda: _update(state, sensor, z, R, [j], "cholesky", nullspace=N),
         "iterated x3": lambda: _update(state, sensor, z, R, [j], "cholesky", None, 3, 0.0),
         "unscented": lambda: unscented_update(state, sensor, z, R, [j], "cholesky"),
-        "invariant": invariant,
+        "invariant": lambda: invariant.update(state, sensor, z, R, [j], "cholesky"),
     }
     out = {"n": n, "floor": median_seconds(lambda: A.__isub__(U @ V.T), repeats)}
     for name, fn in runs.items():

@@ -112,11 +112,14 @@ class _Oracle:
         self.ids.append(j)
 
 
+@pytest.mark.parametrize("form", ekf.COVARIANCE_FORMS)
 @pytest.mark.parametrize("sensor", models.PLACING_SENSORS)
-def test_the_invariant_ekf_is_barrau_and_bonnabels_filter_in_global_coordinates(sensor):
+def test_the_invariant_ekf_is_barrau_and_bonnabels_filter_in_global_coordinates(sensor, form):
+    # the Cholesky form updates and transports the covariance in one pass, the Joseph form
+    # runs the standard update and then the retraction: both are the paper's filter
     data = datasets.simulate("loop", sensor=sensor, seed=4, odometry_sigma=(0.05, 0.02, 0.05))
     data = data.prefix(40)
-    run = ekf.run(data, error="right-invariant", joint_every=10)
+    run = ekf.run(data, error="right-invariant", joint_every=10, covariance_form=form)
     oracle = _Oracle(data)
     for k in range(data.num_steps + 1):
         if k:

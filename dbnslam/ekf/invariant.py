@@ -25,11 +25,12 @@ a linear change of variables ``xi = T(x_hat) d`` of the global additive error ``
 Reported in global coordinates (``P = T^-1 P_xi T^-T`` at the current estimate), the
 prediction, the gain, the NIS and the landmark initialization are exactly the standard EKF's
 (``T_{k+1}^-1 T_k`` *is* the compounding Jacobian ``grad1(+)``, eq. 2.22, and ``H_xi T`` is
-``grad h``, eq. 2.26).  What differs is the update's last step, done here by :func:`retract`:
+``grad h``, eq. 2.26).  What differs is the update's last step (:func:`update`, :func:`retract`):
 the mean moves along the group's exponential, and the covariance is carried from the error
 coordinates of the prior estimate to those of the new one, ``P <- A P A^T`` with
 ``A = T(x_plus)^-1 T(x_minus)``: the identity plus a heading column ``J (p_plus - p_minus)`` in
-every position block, a symmetric rank-2 change of ``P`` (``O(n^2)``, like the update).  On
+every position block, a symmetric rank-2 change of ``P`` that :func:`update` folds into the
+update's own in-place pass (``O(n^2)``, at the cost of the standard update).  On
 noise-free data the correction is zero, ``A = I``, and the filter is the smoother of the same
 DBN, as the standard EKF is.
 """
@@ -39,9 +40,10 @@ from __future__ import annotations
 import numpy as np
 
 from .. import spatial
+from .stages import Update, _gain, _update
 from .state import EKFState
 
-__all__ = ["ERRORS", "retract"]
+__all__ = ["ERRORS", "retract", "update"]
 
 #: The error the filter linearizes: ``"additive"`` (the dissertation's EKF, ``x = x_hat + d``)
 #: or ``"right-invariant"`` (Barrau & Bonnabel 2015).
@@ -60,6 +62,24 @@ def _left_jacobian(omega: float) -> np.ndarray:
     return np.array([[s, -c], [c, s]])
 
 
+def _group_step(prior_mean: np.ndarray, correction: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The mean ``exp(T(prior) correction) X(prior)`` ``(n,)`` and the heading column ``c``
+    ``(n,)`` of ``A = T(new)^-1 T(prior) = I + c e_theta^T``."""
+    n = len(prior_mean)
+    positions = np.concatenate([np.arange(2), np.arange(3, n)]).reshape(-1, 2)  # (1 + L, 2)
+    omega = float(correction[2])
+    before = prior_mean[positions]  # (1 + L, 2): robot position, then every landmark
+    v = correction[positions] - omega * before @ _J.T  # xi = T(x_minus) d
+    R, V = spatial.rotation(omega), _left_jacobian(omega)
+    after = before @ R.T + v @ V.T  # exp(xi) applied on the left
+    mean = prior_mean.copy()
+    mean[positions] = after
+    mean[2] = spatial.wrap_angle(prior_mean[2] + omega)
+    c = np.zeros(n)
+    c[positions] = (after - before) @ _J.T
+    return mean, c
+
+
 def retract(state: EKFState, prior_mean: np.ndarray, correction: np.ndarray) -> None:
     """Finish an update of the right-invariant EKF in place (module docstring).
 
@@ -69,18 +89,32 @@ def retract(state: EKFState, prior_mean: np.ndarray, correction: np.ndarray) -> 
     ``exp(T(prior_mean) correction) X(prior_mean)`` and the covariance ``A P A^T`` with
     ``A = T(new)^-1 T(prior_mean)``.
     """
-    n = state.size
-    positions = np.concatenate([np.arange(2), np.arange(3, n)]).reshape(-1, 2)  # (1 + L, 2)
-    omega = float(correction[2])
-    before = prior_mean[positions]  # (1 + L, 2): robot position, then every landmark
-    v = correction[positions] - omega * before @ _J.T  # xi = T(x_minus) d
-    R, V = spatial.rotation(omega), _left_jacobian(omega)
-    after = before @ R.T + v @ V.T  # exp(xi) applied on the left
-    x = state.mean
-    x[positions] = after
-    x[2] = spatial.wrap_angle(prior_mean[2] + omega)
-    c = np.zeros(n)
-    c[positions] = (after - before) @ _J.T  # A = I + c e_theta^T
+    state.mean[:], c = _group_step(prior_mean, correction)
     P = state.cov
     s = P[:, 2] + 0.5 * P[2, 2] * c  # A P A^T = P + c s^T + s c^T
     state.add_symmetric(c, s)
+
+
+def update(state: EKFState, sensor, z, R, landmarks, form: str = "cholesky") -> Update:
+    """The right-invariant EKF's update (eqs. 2.23-2.29 in the error coordinates, module
+    docstring), in place; returns what :func:`~dbnslam.ekf.stages.update` returns.
+
+    In the Cholesky form the covariance update and the transport are one pass over ``P``:
+    ``A (P - V V^T) A^T = P - V V^T + c s^T + s c^T`` with ``s`` the heading column of
+    ``P - V V^T`` (plus ``c`` times half its diagonal entry), known before ``P`` changes.  The
+    Joseph form runs the standard update, then :func:`retract`.
+    """
+    if form != "cholesky":
+        prior = state.mean.copy()
+        out = _update(state, sensor, z, R, landmarks, form)
+        retract(state, prior, out.K @ out.innovation)
+        return out
+    z_hat, cols, H, nu, S, W, L_inv = _gain(state, sensor, z, R, landmarks)
+    y = L_inv @ nu
+    V = W @ L_inv.T  # W L^-T: (2.28) is P - V V^T
+    K = V @ L_inv  # (2.29)
+    state.mean[:], c = _group_step(state.mean, K @ nu)
+    theta = state.cov[:, 2] - V @ V[2]  # heading column of P - V V^T
+    s = theta + 0.5 * theta[2] * c
+    state.add_outer(np.column_stack([-V, c, s]), np.column_stack([V, s, c]))
+    return Update(nu, S, K, float(y @ y), len(nu), z_hat, cols, H)

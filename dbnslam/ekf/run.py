@@ -15,7 +15,8 @@ from ..joint import JointGaussian, select_steps
 from ..progress import progress_bar
 from .association import AssociationOptions, AssociationRecord, Decision, LandmarkIds, associate
 from .delayed import DelayedRanges, insert_landmark
-from .invariant import ERRORS, retract
+from .invariant import ERRORS
+from .invariant import update as invariant_update
 from .linearization import Linearization
 from .result import EKFResult
 from .stages import (
@@ -51,7 +52,7 @@ class _Settings:
     linearization: Linearization | None = None  # where the Jacobians are evaluated
     iterations: int = 1  # of the update (Bell & Cathey's iterated EKF when > 1)
     unscented_update: bool = False  # UKF-SLAM's update (unscented.unscented_update)
-    error: str = "additive"  # or "right-invariant" (invariant.retract after each update)
+    error: str = "additive"  # or "right-invariant" (invariant.update)
     tolerance: float = 1e-10
 
 
@@ -333,8 +334,11 @@ def stages(
                     out = unscented_update(
                         state, sensor, z[g], R[g], landmarks, settings.covariance_form
                     )
+                elif settings.error == "right-invariant":
+                    out = invariant_update(
+                        state, sensor, z[g], R[g], landmarks, settings.covariance_form
+                    )
                 else:
-                    prior = state.mean.copy() if settings.error != "additive" else None
                     out = _update(
                         state,
                         sensor,
@@ -347,8 +351,6 @@ def stages(
                         settings.tolerance,
                         null,
                     )
-                    if prior is not None:
-                        retract(state, prior, out.K @ out.innovation)
                 updates.append(out)
                 total, n = total + out.nis, n + out.dof
                 if method == "known":  # individual compatibility, from S

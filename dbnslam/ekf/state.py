@@ -94,7 +94,7 @@ class EKFState:
     def add_symmetric(self, a: np.ndarray, b: np.ndarray) -> None:
         """``P <- P + a b^T + b a^T`` for ``a``, ``b`` ``(n,)``, in place like
         :meth:`subtract_outer` (a symmetric rank-2 change)."""
-        self._add_product(1.0, np.column_stack([a, b]), np.column_stack([b, a]))
+        self.add_outer(np.column_stack([a, b]), np.column_stack([b, a]))
 
     def subtract_outer(self, V: np.ndarray) -> None:
         """``P <- P - V V^T`` for ``V`` ``(n, k)``, keeping ``P`` exactly symmetric.
@@ -109,10 +109,11 @@ class EKFState:
         copied onto the lower one (:func:`_mirror_upper`).
         """
         V = np.asarray(V, dtype=float)
-        self._add_product(-1.0, V, V)
+        self.add_outer(V, V, -1.0)
 
-    def _add_product(self, alpha: float, V: np.ndarray, W: np.ndarray) -> None:
-        """``P <- P + alpha V W^T`` for a symmetric ``V W^T`` (see :meth:`subtract_outer`)."""
+    def add_outer(self, V: np.ndarray, W: np.ndarray, alpha: float = 1.0) -> None:
+        """``P <- P + alpha V W^T`` for ``V``, ``W`` ``(n, k)`` whose product is symmetric, in
+        one pass and keeping ``P`` exactly symmetric (the paths of :meth:`subtract_outer`)."""
         n = self._size
         if n < _IN_PLACE_FROM:
             M = V @ W.T
