@@ -13,6 +13,7 @@ import sys
 from pathlib import Path
 
 from .errors import DbnslamError
+from .interrupts import ACTIVE, Signals, Terminated, check_signals
 from .outputs import check_target, write_folder
 
 # The heavy modules (numpy, pandas, gtsam, matplotlib) are imported inside the commands, so that
@@ -86,7 +87,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
 
     if args.runs < 0:
         raise compare.CompareError(f"--runs must be >= 0, got {args.runs}")
-    _check_signals()  # the imports are done: a swallowed Ctrl-C ends here
+    check_signals()  # the imports are done: a swallowed Ctrl-C ends here
     check_target(args.out)  # before a minute of work, not after
     data, world, simulated = _load_data(args)
     if args.runs and not simulated:
@@ -135,7 +136,7 @@ def cmd_consistency(args: argparse.Namespace) -> int:
             f"{sorted(datasets.WORLDS)}"
         )
     sweep = parse_sweep(args.sweep) if args.sweep else None
-    _check_signals()  # the imports are done: a swallowed Ctrl-C ends here
+    check_signals()  # the imports are done: a swallowed Ctrl-C ends here
     check_target(args.out)  # before the runs, not after
     options = {} if args.sensor is None else {"sensor": args.sensor}
     if args.measurement_sigma is not None:
@@ -167,7 +168,7 @@ def cmd_estimate(args: argparse.Namespace) -> int:
     from .compare.estimators import EKF_VARIANTS, run_builtin
     from .estimates import save_estimate
 
-    _check_signals()
+    check_signals()
     suffix = Path(args.out).suffix.lower()
     if suffix not in (".npz", ".csv"):
         raise DbnslamError(f"{args.out}: --out must end in .npz or .csv")
@@ -199,7 +200,7 @@ def cmd_dbn(args: argparse.Namespace) -> int:
 
     from . import datasets, scenes
 
-    _check_signals()  # the imports are done: a swallowed Ctrl-C ends here
+    check_signals()  # the imports are done: a swallowed Ctrl-C ends here
     check_target(args.out)
     data = datasets.simulate("dissertation", duration=args.steps, landmarks=args.landmarks)
     try:
@@ -352,60 +353,9 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-class _Terminated(BaseException):
-    """SIGTERM, raised where the program is so that every writer cleans up."""
-
-
-class _Signals:
-    """SIGINT and SIGTERM raised as exceptions while the command runs, and remembered: a C
-    extension interrupted during its import (gtsam, numpy) reports ``ImportError:
-    initialization failed`` instead of the KeyboardInterrupt."""
-
-    def __init__(self):
-        self.received: int | None = None
-        self.previous = {}
-
-    def __enter__(self):
-        for sig in (signal.SIGINT, signal.SIGTERM):
-            try:
-                self.previous[sig] = signal.signal(sig, self._raise)
-            except ValueError:  # not the main thread: leave signals alone
-                pass
-        return self
-
-    def _raise(self, signum, frame):
-        self.received = signum
-        raise _Terminated if signum == signal.SIGTERM else KeyboardInterrupt
-
-    def check(self) -> None:
-        """Raise again a signal that arrived but whose exception was swallowed on its way (a
-        library catching the ``ImportError`` of an interrupted C-extension import as a missing
-        optional dependency, or an exception raised inside a callback or finalizer)."""
-        if self.received is not None:
-            raise _Terminated if self.received == signal.SIGTERM else KeyboardInterrupt
-
-    def __exit__(self, *exc):
-        if self.received is not None:  # ignore a repeated signal while the process exits
-            for sig in self.previous:
-                signal.signal(sig, signal.SIG_IGN)
-        else:
-            for sig, handler in self.previous.items():
-                signal.signal(sig, handler)
-        return False
-
-
-_ACTIVE: list[_Signals] = []  # the handler of the running command, for checks after imports
-
-
-def _check_signals() -> None:
-    """Called by the commands once their heavy imports are done, before they compute or write."""
-    if _ACTIVE:
-        _ACTIVE[-1].check()
-
-
 def main(argv: list[str] | None = None) -> int:
-    with _Signals() as signals:
-        _ACTIVE.append(signals)
+    with Signals() as signals:
+        ACTIVE.append(signals)
         try:
             parser = build_parser()
             args = parser.parse_args(argv)
@@ -422,7 +372,7 @@ def main(argv: list[str] | None = None) -> int:
         except KeyboardInterrupt:
             print("dbnslam: interrupted", file=sys.stderr)
             return 130
-        except _Terminated:
+        except Terminated:
             print("dbnslam: terminated", file=sys.stderr)
             return 143
         except ImportError:
@@ -432,7 +382,7 @@ def main(argv: list[str] | None = None) -> int:
             print(f"dbnslam: {'terminated' if terminated else 'interrupted'}", file=sys.stderr)
             return 143 if terminated else 130
         finally:
-            _ACTIVE.remove(signals)
+            ACTIVE.remove(signals)
 
 
 def run() -> None:

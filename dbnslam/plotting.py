@@ -122,26 +122,18 @@ def draw_dbn_on_axes(ax, g, title: str = "", fill_in=(), pos=None, married=()):
         edge_color="tab:blue",
     )
     nx.draw_networkx_edges(nx.Graph(undirected), pos, ax=ax, edgelist=undirected, node_size=650)
-    nx.draw_networkx_edges(
-        nx.Graph(list(fill)),
-        pos,
-        ax=ax,
-        edgelist=list(fill),
-        node_size=650,
-        style="dashed",
-        edge_color="tab:red",
-        width=1.6,
-    )
-    nx.draw_networkx_edges(
-        nx.Graph(list(wed)),
-        pos,
-        ax=ax,
-        edgelist=list(wed),
-        node_size=650,
-        style="dashdot",
-        edge_color="tab:green",
-        width=1.6,
-    )
+    for edges, style, color in ((fill, "dashed", "tab:red"), (wed, "dashdot", "tab:green")):
+        edges = list(edges)
+        nx.draw_networkx_edges(
+            nx.Graph(edges),
+            pos,
+            ax=ax,
+            edgelist=edges,
+            node_size=650,
+            style=style,
+            edge_color=color,
+            width=1.6,
+        )
     nx.draw_networkx_labels(g, pos, ax=ax, labels={v: _label(v) for v in g.nodes}, font_size=10)
     ax.set_title(title, fontsize="small")
     ax.axis("off")

@@ -220,34 +220,28 @@ def _tail_to_tail_figure(view: StageView):
     return fig
 
 
-def spatial_figures(data: Dataset, **options) -> dict:
-    """``{figure number: Figure}``: fig. 2.4 and the scenes of figs. 2.6, 2.8, 2.10, 2.12 after
-    the first stage of each kind in the EKF over ``data`` (``options``:
-    :func:`dbnslam.ekf.run`'s).  Fig. 2.4 relates the robot and the first object after the
-    first update, with their joint covariance from the filter.
-
-    Raises
-    ------
-    DbnslamError
-        naming the figures whose stage the run does not have.
-    """
-    firsts: dict[str, tuple[StageView, StageView | None]] = {}
+def _first_views(data: Dataset, **options) -> dict[str, tuple[StageView, StageView | None]]:
+    """``{stage: (its first view, the view before it)}`` over one run; before the first stage of
+    a run whose first step sees nothing stands the prior."""
     stepper = Stepper(data, **options)
-    previous = (
-        StageView(  # the prior, before any stage (a run whose first step sees nothing)
-            "prior", 0, None, stepper.run_to(0), data.measurement_slice(0)
-        )
-        if data.measurement_slice(0).stop == data.measurement_slice(0).start
-        else None
-    )
+    rows = data.measurement_slice(0)
+    previous = None
+    if rows.stop == rows.start:
+        previous = StageView("prior", 0, None, stepper.run_to(0), rows)
+    firsts: dict[str, tuple[StageView, StageView | None]] = {}
     for view in stepper:
         firsts.setdefault(view.stage, (view, previous))
         previous = view
-    if missing := [f"{n} (no {s} stage)" for s, n in SCENE_FIGURES.items() if s not in firsts]:
-        raise DbnslamError(f"{data.name}: no figure {', '.join(missing)} in this run")
-    figs = {}
-    source = firsts["update"][0]
-    figs["2.4"] = _tail_to_tail_figure(source)
+    return firsts
+
+
+def _missing(firsts, numbers: dict) -> list[tuple[str, str]]:
+    """``(figure, stage)`` of each figure in ``{stage: figure}`` whose stage never ran."""
+    return [(n, stage) for stage, n in numbers.items() if stage not in firsts]
+
+
+def _draw_scenes(data: Dataset, firsts) -> dict:
+    figs = {"2.4": _tail_to_tail_figure(firsts["update"][0])}
     for stage, number in SCENE_FIGURES.items():
         view, before = firsts[stage]
         fig, ax = plt.subplots(figsize=(6, 5), layout="constrained")
@@ -259,6 +253,24 @@ def spatial_figures(data: Dataset, **options) -> dict:
             fontsize="medium",
         )
     return figs
+
+
+def spatial_figures(data: Dataset, **options) -> dict:
+    """``{figure number: Figure}``: fig. 2.4 and the scenes of figs. 2.6, 2.8, 2.10, 2.12 after
+    the first stage of each kind in the EKF over ``data`` (``options``:
+    :func:`dbnslam.ekf.run`'s).  Fig. 2.4 relates the robot and the first object after the
+    first update, with their joint covariance from the filter.
+
+    Raises
+    ------
+    DbnslamError
+        naming the figures whose stage the run does not have.
+    """
+    firsts = _first_views(data, **options)
+    if missing := _missing(firsts, SCENE_FIGURES):
+        what = ", ".join(f"{n} (no {stage} stage)" for n, stage in missing)
+        raise DbnslamError(f"{data.name}: no figure {what} in this run")
+    return _draw_scenes(data, firsts)
 
 
 #: The captions of all ten figures of section 2.2 (``{n}``: the duration in fig. 2.5's).
@@ -279,14 +291,13 @@ def section_figures(data: Dataset, **options) -> dict:
     DbnslamError
         naming every figure whose stage this world does not have (nothing is drawn then).
     """
-    stages = {view.stage for view in Stepper(data, **options)}
+    firsts = _first_views(data, **options)  # one run of the filter, one of the stage graphs
     graphs = {s.name for s in ekf_stage_graphs(data)}
-    missing = [(n, st) for st, n in STAGE_FIGURES.items() if st not in graphs]
-    missing += [(n, st) for st, n in SCENE_FIGURES.items() if st not in stages]
+    missing = _missing(graphs, STAGE_FIGURES) + _missing(firsts, SCENE_FIGURES)
     if missing:
-        what = ", ".join(
-            f"figure {n} (no {st} stage)" for n, st in sorted(missing, key=lambda m: _number(m[0]))
+        missing.sort(key=lambda m: _number(m[0]))
+        raise DbnslamError(
+            ", ".join(f"figure {n} (no {st} stage)" for n, st in missing) + " in this world"
         )
-        raise DbnslamError(f"{what} in this world")
-    figures = {**plotting.dbn_figures(data), **spatial_figures(data, **options)}
+    figures = {**plotting.dbn_figures(data), **_draw_scenes(data, firsts)}
     return dict(sorted(figures.items(), key=lambda item: _number(item[0])))

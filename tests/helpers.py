@@ -41,3 +41,36 @@ def central_difference(f, x, angles_out=(), step=1e-6):
             d[j] = wrap_angle(d[j])
         cols.append(d / (2 * step))
     return np.stack(cols, axis=-1)
+
+
+def esde_inconsistency_runs(runs: int):
+    """The README's inconsistency preset (esde world, range-bearing sensor, 5 deg bearing and
+    5 deg/step heading noise), seeds ``0 .. runs - 1``."""
+    from dbnslam import datasets
+
+    return [
+        datasets.simulate(
+            "esde",
+            sensor="range-bearing",
+            measurement_sigma=(0.087, 0.05),
+            odometry_sigma=(0.025, 0.01, 0.087),
+            min_range=0.5,
+            max_range=5.0,
+            seed=s,
+        )
+        for s in range(runs)
+    ]
+
+
+def mean_pose_nees(data, **ekf_options) -> np.ndarray:
+    """``(K,)`` per-step pose NEES of ``ekf.run`` averaged over the datasets ``data``, from the
+    truth (the first pose, anchored with zero covariance, left out)."""
+    from dbnslam import ekf
+
+    values = []
+    for d in data:
+        r = ekf.run(d, **ekf_options)
+        e = d.truth.poses - r.pose_mean
+        e[:, 2] = wrap_angle(e[:, 2])
+        values.append(np.einsum("ki,kij,kj->k", e[1:], np.linalg.inv(r.pose_cov[1:]), e[1:]))
+    return np.mean(values, axis=0)

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from helpers import esde_inconsistency_runs, mean_pose_nees
 from scipy.linalg import expm
 
 from dbnslam import compare, datasets, ekf, graph, models, spatial
@@ -161,33 +162,16 @@ def test_on_noise_free_data_the_invariant_ekf_is_the_smoother(sensor):
 
 
 def test_published_direction_the_invariant_ekf_is_consistent_where_the_ekf_is_not():
-    # Barrau & Bonnabel (2015), sec. VI: on the same runs the invariant EKF's average NEES is
+    # Barrau & Bonnabel (2015): on the same runs the invariant EKF's average NEES is
     # near the state dimension (3) while the standard EKF's is not; here against the 99.9 %
     # chi-square band of the 12-run, per-step average
     from scipy import stats
 
     runs = 12
-    data = [
-        datasets.simulate(
-            "esde",
-            sensor="range-bearing",
-            measurement_sigma=(0.087, 0.05),
-            odometry_sigma=(0.025, 0.01, 0.087),
-            min_range=0.5,
-            max_range=5.0,
-            seed=s,
-        )
-        for s in range(runs)
-    ]
+    data = esde_inconsistency_runs(runs)
 
     def nees(**options):
-        values = []
-        for d in data:
-            r = ekf.run(d, **options)
-            e = d.truth.poses - r.pose_mean
-            e[:, 2] = spatial.wrap_angle(e[:, 2])
-            values.append(np.einsum("ki,kij,kj->k", e[1:], np.linalg.inv(r.pose_cov[1:]), e[1:]))
-        return np.mean(values, axis=0)  # (steps,): the Monte Carlo average per step
+        return mean_pose_nees(data, **options)  # (steps,): the Monte Carlo average per step
 
     lo, hi = stats.chi2.ppf([0.0005, 0.9995], 3 * runs) / runs
     standard, invariant = nees(), nees(error="right-invariant")

@@ -6,10 +6,10 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from helpers import central_difference
+from helpers import central_difference, esde_inconsistency_runs, mean_pose_nees
 from scipy import optimize
 
-from dbnslam import compare, datasets, ekf, graph, models, spatial
+from dbnslam import compare, datasets, ekf, graph, models
 from dbnslam.ekf.linearization import _motion_from_positions
 from dbnslam.errors import EKFOptionError
 
@@ -98,28 +98,10 @@ def test_the_iterated_update_is_the_map_of_one_measurement():
 def test_published_direction_ideal_and_fej_are_less_over_confident():
     # Huang, Mourikis & Roumeliotis (IJRR 2010): on the same runs the ideal and FEJ EKFs'
     # average pose NEES is below the standard EKF's, which is over-confident
-    data = [
-        datasets.simulate(
-            "esde",
-            sensor="range-bearing",
-            measurement_sigma=(0.087, 0.05),
-            odometry_sigma=(0.025, 0.01, 0.087),
-            min_range=0.5,
-            max_range=5.0,
-            seed=s,
-        )
-        for s in range(12)
-    ]
+    data = esde_inconsistency_runs(12)
 
     def anees(**options):
-        values = []
-        for d in data:
-            r = ekf.run(d, **options)
-            e = d.truth.poses - r.pose_mean
-            e[:, 2] = spatial.wrap_angle(e[:, 2])
-            P = r.pose_cov[1:]  # the first pose is anchored (covariance zero)
-            values.append(np.einsum("ki,kij,kj->k", e[1:], np.linalg.inv(P), e[1:]))
-        return float(np.mean(values))
+        return float(mean_pose_nees(data, **options).mean())
 
     standard = anees()
     assert anees(linearization="truth") < standard
