@@ -112,7 +112,7 @@ def measure_variants(landmarks: int, rng: np.random.Generator) -> dict[str, floa
         "at points": lambda: _update(state, sensor, z, R, [j], "cholesky", at),
         "projected": lambda: _update(state, sensor, z, R, [j], "cholesky", nullspace=N),
         "iterated x3": lambda: _update(state, sensor, z, R, [j], "cholesky", None, 3, 0.0),
-        "unscented": lambda: unscented_update(state, sensor, z, R, [j], "cholesky"),
+        "unscented": lambda: unscented_update(state, sensor, z, R, [j]),
         "invariant": lambda: invariant.update(state, sensor, z, R, [j], "cholesky"),
     }
     out = {"n": n, "floor": median_seconds(lambda: A.__isub__(U @ V.T), repeats)}

@@ -75,6 +75,24 @@ def _load_data(args: argparse.Namespace):
     return data, world, simulated
 
 
+def _options(args: argparse.Namespace) -> dict:
+    """The estimators' options objects from ``--option NAME.FIELD=VALUE``."""
+    from .compare.builtins import options_from_text
+
+    return options_from_text(args.option or [])
+
+
+def _add_option_argument(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--option",
+        action="append",
+        metavar="NAME.FIELD=VALUE",
+        help="an option of one built-in estimator, e.g. ekf.gate=0.999, "
+        "isam2.relinearize_threshold=0.01, iekf.iterations=3, fixed-lag.lag=20; repeatable "
+        "(the fields of ekf.EKFOptions, graph.ISAM2Params, FixedLagParams, BatchParams)",
+    )
+
+
 def cmd_compare(args: argparse.Namespace) -> int:
     """Run the estimators on a dataset, add the given estimate files, print the summary,
     write the report folder."""
@@ -96,12 +114,17 @@ def cmd_compare(args: argparse.Namespace) -> int:
     if len(external) != len(args.estimate or []):
         raise compare.CompareError("--estimate: two estimates have the same NAME")
     progress = False if args.no_progress else None
-    cmp = compare.compare(data, args.estimators, external=external, progress=progress)
+    options = _options(args)
+    cmp = compare.compare(
+        data, args.estimators, external=external, options=options, progress=progress
+    )
     mc = None
     if args.runs:
         if not args.estimators:
             raise compare.CompareError("--runs needs built-in --estimators to run on each world")
-        mc = compare.monte_carlo(world, runs=args.runs, seed=args.seed, estimators=args.estimators)
+        mc = compare.monte_carlo(
+            world, runs=args.runs, seed=args.seed, estimators=args.estimators, options=options
+        )
     out = compare.write_report(cmp, args.out, monte_carlo=mc)
     with pd.option_context(
         "display.width", 200, "display.max_columns", 30, "display.float_format", "{:.4g}".format
@@ -136,6 +159,7 @@ def cmd_consistency(args: argparse.Namespace) -> int:
             f"{sorted(datasets.WORLDS)}"
         )
     sweep = parse_sweep(args.sweep) if args.sweep else None
+    estimator_options = _options(args)
     check_signals()  # the imports are done: a swallowed Ctrl-C ends here
     check_target(args.out)  # before the runs, not after
     options = {} if args.sensor is None else {"sensor": args.sensor}
@@ -151,7 +175,14 @@ def cmd_consistency(args: argparse.Namespace) -> int:
         executor = Client(args.scheduler)
     try:
         lab = compare.consistency(
-            args.world, args.runs, args.seed, args.estimators, executor, sweep, **options
+            args.world,
+            args.runs,
+            args.seed,
+            args.estimators,
+            executor,
+            sweep,
+            options=estimator_options,
+            **options,
         )
     finally:
         if executor is not None:
@@ -165,26 +196,18 @@ def cmd_consistency(args: argparse.Namespace) -> int:
 
 def cmd_estimate(args: argparse.Namespace) -> int:
     """Run one built-in estimator and write its estimate (.npz or .csv)."""
-    from .compare.estimators import EKF_VARIANTS, run_builtin
+    from .compare.builtins import run_builtins
     from .estimates import save_estimate
 
     check_signals()
     suffix = Path(args.out).suffix.lower()
     if suffix not in (".npz", ".csv"):
         raise DbnslamError(f"{args.out}: --out must end in .npz or .csv")
+    options = _options(args)
     data, _, _ = _load_data(args)
     progress = False if args.no_progress else None
-    association, initial = None, None
-    if (
-        args.estimator not in EKF_VARIANTS
-        and not data.known_association
-        or (args.estimator == "batch")
-    ):
-        _, initial = run_builtin("ekf", data, progress=progress)
-        association = None if data.known_association else initial.association
-    _, estimate = run_builtin(
-        args.estimator, data, progress=progress, association=association, initial_from=initial
-    )
+    runs = run_builtins([args.estimator], data, options, progress, where="estimate")
+    estimate = runs.estimates[args.estimator]
     for path in save_estimate(estimate, args.out):
         print(path)
     return 0
@@ -234,7 +257,7 @@ def cmd_dbn(args: argparse.Namespace) -> int:
 
 def build_parser() -> argparse.ArgumentParser:
     from . import __version__
-    from .compare.estimators import ESTIMATORS
+    from .compare.builtins import ESTIMATORS
 
     parser = _Parser(
         prog="dbnslam",
@@ -275,6 +298,7 @@ def build_parser() -> argparse.ArgumentParser:
         default=0,
         help="also run this many Monte Carlo runs (simulated worlds only)",
     )
+    _add_option_argument(p)
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
     p.set_defaults(func=cmd_compare)
     p = sub.add_parser("estimate", help="run one built-in estimator; write its estimate file")
@@ -292,6 +316,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--out", required=True, help="estimate file, .npz (everything) or .csv")
     p.add_argument("--seed", type=int, default=0, help="seed of simulated datasets (default 0)")
+    _add_option_argument(p)
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
     p.set_defaults(func=cmd_estimate)
     p = sub.add_parser(
@@ -341,6 +366,7 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="ADDRESS",
         help="a Dask scheduler address (tcp://host:8786) to run on; default: local processes",
     )
+    _add_option_argument(p)
     p.add_argument("--out", default="dbnslam-consistency", help="folder (default %(default)s)")
     p.set_defaults(func=cmd_consistency)
     p = sub.add_parser(

@@ -36,7 +36,7 @@ WORLDS = {
 
 class StageExplorer:
     """The EKF over ``world`` (a name of :data:`WORLDS` or a Dataset with known landmark ids),
-    one stage at a time.  ``options`` are :func:`dbnslam.ekf.run`'s.
+    one stage at a time.  ``options`` is an :class:`~dbnslam.ekf.EKFOptions`.
 
     Attributes
     ----------
@@ -45,7 +45,7 @@ class StageExplorer:
         :class:`~dbnslam.ekf.stepper.StageView` (state after that stage, global frame).
     """
 
-    def __init__(self, world: str | Dataset = "dissertation", **options):
+    def __init__(self, world: str | Dataset = "dissertation", options=None):
         if isinstance(world, str):
             if world not in WORLDS:
                 raise InvalidArgument(
@@ -59,7 +59,7 @@ class StageExplorer:
             )
         self.data = world
         self.options = options
-        self._stepper = ekf.Stepper(world, **options)
+        self._stepper = ekf.Stepper(world, options)
         self._stages = graph.ekf_stage_graphs(world)  # the same stages as graph operations
         self.index = 0
         self._views: list = []
@@ -154,7 +154,7 @@ class StageExplorer:
             plt.close(fig)
 
         def pick_world(change):
-            fresh = StageExplorer(change["new"], **explorer.options)
+            fresh = StageExplorer(change["new"], explorer.options)
             explorer.__dict__.update(fresh.__dict__)
             slider.max, slider.value = explorer.num_stages - 1, 0
             show()

@@ -220,10 +220,10 @@ def _tail_to_tail_figure(view: StageView):
     return fig
 
 
-def _first_views(data: Dataset, **options) -> dict[str, tuple[StageView, StageView | None]]:
+def _first_views(data: Dataset, options=None) -> dict[str, tuple[StageView, StageView | None]]:
     """``{stage: (its first view, the view before it)}`` over one run; before the first stage of
     a run whose first step sees nothing stands the prior."""
-    stepper = Stepper(data, **options)
+    stepper = Stepper(data, options)
     rows = data.measurement_slice(0)
     previous = None
     if rows.stop == rows.start:
@@ -255,7 +255,7 @@ def _draw_scenes(data: Dataset, firsts) -> dict:
     return figs
 
 
-def spatial_figures(data: Dataset, **options) -> dict:
+def spatial_figures(data: Dataset, options=None) -> dict:
     """``{figure number: Figure}``: fig. 2.4 and the scenes of figs. 2.6, 2.8, 2.10, 2.12 after
     the first stage of each kind in the EKF over ``data`` (``options``:
     :func:`dbnslam.ekf.run`'s).  Fig. 2.4 relates the robot and the first object after the
@@ -266,7 +266,7 @@ def spatial_figures(data: Dataset, **options) -> dict:
     DbnslamError
         naming the figures whose stage the run does not have.
     """
-    firsts = _first_views(data, **options)
+    firsts = _first_views(data, options)
     if missing := _missing(firsts, SCENE_FIGURES):
         what = ", ".join(f"{n} (no {stage} stage)" for n, stage in missing)
         raise DbnslamError(f"{data.name}: no figure {what} in this run")
@@ -281,7 +281,7 @@ def _number(number: str) -> tuple[int, ...]:
     return tuple(int(part) for part in number.split("."))
 
 
-def section_figures(data: Dataset, **options) -> dict:
+def section_figures(data: Dataset, options=None) -> dict:
     """All ten figures of section 2.2 for ``data``, ``{"2.4": Figure, ..., "2.13": Figure}``
     in order: the DBN and its stage graphs (:func:`dbnslam.plotting.dbn_figures`) and the
     spatial figures (:func:`spatial_figures`), each the first occurrence of its stage.
@@ -291,7 +291,7 @@ def section_figures(data: Dataset, **options) -> dict:
     DbnslamError
         naming every figure whose stage this world does not have (nothing is drawn then).
     """
-    firsts = _first_views(data, **options)  # one run of the filter, one of the stage graphs
+    firsts = _first_views(data, options)  # one run of the filter, one of the stage graphs
     graphs = {s.name for s in ekf_stage_graphs(data)}
     missing = _missing(graphs, STAGE_FIGURES) + _missing(firsts, SCENE_FIGURES)
     if missing:

@@ -62,14 +62,14 @@ def esde_inconsistency_runs(runs: int):
     ]
 
 
-def mean_pose_nees(data, **ekf_options) -> np.ndarray:
-    """``(K,)`` per-step pose NEES of ``ekf.run`` averaged over the datasets ``data``, from the
+def mean_pose_nees(data, options=None) -> np.ndarray:
+    """``(K,)`` per-step pose NEES of ``ekf.run`` (with the ``EKFOptions`` ``options``) averaged over the datasets ``data``, from the
     truth (the first pose, anchored with zero covariance, left out)."""
     from dbnslam import ekf
 
     values = []
     for d in data:
-        r = ekf.run(d, **ekf_options)
+        r = ekf.run(d, options)
         e = d.truth.poses - r.pose_mean
         e[:, 2] = wrap_angle(e[:, 2])
         values.append(np.einsum("ki,kij,kj->k", e[1:], np.linalg.inv(r.pose_cov[1:]), e[1:]))

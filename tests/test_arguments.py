@@ -124,7 +124,7 @@ def test_wrap_angle_treats_nan_and_inf_alike_on_both_paths():
 def test_bad_options_are_value_errors_of_the_part_they_belong_to():
     data = datasets.load("dissertation")
     for call, part in (
-        (lambda: ekf.run(data, association="psychic"), EKFError),
+        (lambda: ekf.EKFOptions(association="psychic"), EKFError),
         (lambda: ekf.run(data, joint_every=0), EKFError),
         (lambda: graph.smooth(data, "magic"), graph.GraphError),
         (lambda: graph.smooth(data, "isam2", joint_steps=[99]), graph.GraphError),
@@ -141,8 +141,8 @@ def test_association_options_ids_and_decisions():
     with pytest.raises(EKFError, match=r"need 0 < gate < new_landmark < 1"):
         ekf.AssociationOptions(method="nn", gate=0.99, new_landmark=0.9)
     state, sensor = _state(), models.sensor_model("relative-position")
-    with pytest.raises(EKFError, match="give options or"):
-        ekf.associate(state, sensor, [[1.0, 2.0]], [R], options=ekf.AssociationOptions(), gate=0.9)
+    with pytest.raises(EKFError, match="options must be an AssociationOptions, not str"):
+        ekf.associate(state, sensor, [[1.0, 2.0]], [R], options="nn")
     ids = ekf.LandmarkIds.after([3, 7])
     records = ekf.associate(
         state,

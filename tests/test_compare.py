@@ -14,7 +14,7 @@ from scipy import stats
 
 matplotlib.use("Agg")
 
-from dbnslam import cli, compare, datasets  # noqa: E402
+from dbnslam import cli, compare, datasets, ekf  # noqa: E402
 from dbnslam.compare import figures  # noqa: E402
 
 
@@ -66,7 +66,9 @@ def test_unknown_association_replays_the_ekf_log():
     data = datasets.simulate("loop", known_association=False, measurement_sigma=(0.05, 0.05))
     known = datasets.simulate("loop", measurement_sigma=(0.05, 0.05))
     np.testing.assert_array_equal(data.measurement_value, known.measurement_value)
-    cmp = compare.compare(data, ("isam2", "batch"), ekf_options={"gate": 0.999})
+    cmp = compare.compare(
+        data, ("isam2", "batch"), options={"ekf": ekf.EKFOptions(gate=0.999)}
+    )
     assert list(cmp.summary.index) == ["isam2", "batch"]
     reference = compare.compare(known, ("isam2", "batch")).summary
     for column in ("ate_rmse", "landmark_rmse", "pose_nees", "landmark_nees"):
@@ -206,7 +208,9 @@ def test_a_saved_comparison_loads_with_the_same_tables(tmp_path, known):
         if known
         else datasets.simulate("loop", known_association=False, measurement_sigma=(0.05, 0.05))
     )
-    cmp = compare.compare(data, ("ekf", "isam2", "batch"), ekf_options={"gate": 0.999})
+    cmp = compare.compare(
+        data, ("ekf", "isam2", "batch"), options={"ekf": ekf.EKFOptions(gate=0.999)}
+    )
     out = cmp.save(tmp_path / "kept")
     back = compare.Comparison.load(out)
     pd.testing.assert_frame_equal(back.summary, cmp.summary)

@@ -46,14 +46,14 @@ def test_noise_free_at_truth_the_mean_never_moves(sensor):
 
 def test_batch_and_sequential_updates_agree_on_noise_free_data():
     data = datasets.simulate("loop", noise=False)
-    a, b = ekf.run(data), ekf.run(data, batch=False)
+    a, b = ekf.run(data), ekf.run(data, ekf.EKFOptions(batch=False))
     assert np.allclose(a.final.cov, b.final.cov, atol=1e-12)
 
 
 def test_joseph_and_cholesky_forms_agree():
     data = datasets.simulate("esde", seed=2)
-    a = ekf.run(data, covariance_form="joseph")
-    b = ekf.run(data, covariance_form="cholesky")
+    a = ekf.run(data, ekf.EKFOptions(covariance_form="joseph"))
+    b = ekf.run(data, ekf.EKFOptions(covariance_form="cholesky"))
     assert np.linalg.norm(a.final.cov - b.final.cov) <= 1e-9 * np.linalg.norm(a.final.cov)
 
 
@@ -105,8 +105,8 @@ def test_jcbb_recovers_the_true_association_on_a_well_separated_world(capsys):
         odometry_sigma=(0.02, 0.01, 0.005),
     )
     # landmarks metres apart, measurement noise 5 cm: a wide gate loses only its 0.1 % tail
-    jcbb = ekf.run(data, association="jcbb", gate=0.999)
-    nn = ekf.run(data, association="nn", gate=0.999)
+    jcbb = ekf.run(data, ekf.EKFOptions(association="jcbb", gate=0.999))
+    nn = ekf.run(data, ekf.EKFOptions(association="nn", gate=0.999))
     acc_jcbb, acc_nn = _association_accuracy(jcbb, data), _association_accuracy(nn, data)
     with capsys.disabled():
         print(
@@ -156,7 +156,7 @@ def test_monte_carlo_pose_nees_inside_the_chi_square_band(capsys):
 def test_known_association_needs_ids():
     data = datasets.simulate("loop", known_association=False)
     with pytest.raises(EKFError, match=r"step 0 \(pose id 0\): .*needs a landmark id"):
-        ekf.run(data, association="known")
+        ekf.run(data, ekf.EKFOptions(association="known"))
 
 
 def test_singular_innovation_names_step_and_landmark():
@@ -189,9 +189,9 @@ def test_range_bearing_at_zero_range_is_an_ekf_error():
 def test_bad_options_are_named():
     data = datasets.load("dissertation")
     with pytest.raises(EKFError, match="unknown propagation 'second-order'"):
-        ekf.run(data, propagation="second-order")
+        ekf.EKFOptions(propagation="second-order")
     with pytest.raises(EKFError, match="unknown association 'magic'"):
-        ekf.run(data, association="magic")
+        ekf.EKFOptions(association="magic")
     with pytest.raises(EKFError, match="joint_every must be a positive"):
         ekf.run(data, joint_every=0)
 

@@ -177,8 +177,9 @@ def test_monte_carlo_factories_must_reach_the_worker_processes():
 
 def test_unknown_association_estimates_keep_their_association_for_the_truth():
     data = datasets.simulate("loop", known_association=False, measurement_sigma=(0.05, 0.05))
-    mine = ekf.run(data, gate=0.999).estimate("mine")
-    cmp = compare.compare(data, ("isam2",), external={"mine": mine}, ekf_options={"gate": 0.999})
+    options = ekf.EKFOptions(gate=0.999)
+    mine = ekf.run(data, options).estimate("mine")
+    cmp = compare.compare(data, ("isam2",), external={"mine": mine}, options={"ekf": options})
     lms = cmp.landmarks
     # the same association and the same truth matching as the toolkit's EKF would get
     truth = {int(j): data.truth.landmark(int(j)) for j in data.truth.landmark_ids}

@@ -128,7 +128,7 @@ def test_exactness_ekf_equals_the_smoothers_on_noise_free_data(sensor):
         assert _rel(filt.pose_cov[k], inc.filter_cov[k]) <= 1e-8, f"step {k}"
     for k, joint in filt.joints.items():
         assert _rel(joint.cov, inc.joints[k].reordered(joint.landmark_ids).cov) <= 1e-8
-    lag = graph.smooth(data, "fixed-lag", lag=10)
+    lag = graph.smooth(data, "fixed-lag", params=graph.FixedLagParams(lag=10))
     assert max(_rel(filt.pose_cov[k], lag.filter_cov[k]) for k in range(data.num_poses)) <= 1e-8
 
 
@@ -175,7 +175,7 @@ def test_isam2_and_batch_agree_on_noisy_data_and_report_gtsam_objects():
 
 def test_fixed_lag_keeps_every_landmark():
     data = datasets.simulate("loop", seed=1)
-    result = graph.smooth(data, "fixed-lag", lag=5)
+    result = graph.smooth(data, "fixed-lag", params=graph.FixedLagParams(lag=5))
     assert len(result.landmark_ids) == 24
     assert np.isnan(result.pose_cov[0]).all() and np.isfinite(result.pose_cov[-1]).all()
     assert np.all(np.isfinite(result.pose_mean))  # each pose recorded as it left the window
@@ -341,18 +341,19 @@ def test_smoother_options_are_typed_and_checked_once():
     from dbnslam.errors import InvalidArgument
 
     data = datasets.load("dissertation")
-    a = graph.smooth(data, "fixed-lag", lag=5)
-    b = graph.smooth(data, "fixed-lag", params=graph.FixedLagParams(lag=5))
-    assert np.array_equal(a.filter_cov, b.filter_cov)
+    a = graph.smooth(data, "fixed-lag", params=graph.FixedLagParams(lag=1))
+    b = graph.smooth(data, "fixed-lag")  # the default lag (50) holds this whole run
+    assert not np.allclose(a.pose_cov, b.pose_cov)  # the lag is used, not ignored
     for bad, message in (
         (lambda: graph.FixedLagParams(lag=-1), "lag must be a positive number"),
         (lambda: graph.ISAM2Params(relinearize_skip=0), "relinearize_skip must be a positive"),
         (lambda: graph.BatchParams(max_iterations=2.5), "max_iterations must be a positive int"),
-        (lambda: graph.smooth(data, "batch", params=graph.ISAM2Params()), "must be a BatchParams"),
-        (
-            lambda: graph.smooth(data, "isam2", params=graph.ISAM2Params(), relinearize_skip=3),
-            "either params or the keyword options",
-        ),
+        (lambda: graph.smooth(data, "batch", params=graph.ISAM2Params()), "must be BatchParams"),
+        # a FixedLagParams is an ISAM2Params, but its lag would not apply to iSAM2
+        (lambda: graph.smooth(data, "isam2", params=graph.FixedLagParams()), "must be ISAM2Par"),
+        # options are never keywords of smooth, and one that does not apply is named
+        (lambda: graph.smooth(data, "batch", lag=5), r"\['lag'\] do not apply to 'batch'"),
+        (lambda: graph.smooth(data, "isam2", relinearize_skip=3), r"params=ISAM2Params\(relin"),
     ):
         with pytest.raises(InvalidArgument, match=message):
             bad()

@@ -120,7 +120,9 @@ def test_the_invariant_ekf_is_barrau_and_bonnabels_filter_in_global_coordinates(
     # runs the standard update and then the retraction: both are the paper's filter
     data = datasets.simulate("loop", sensor=sensor, seed=4, odometry_sigma=(0.05, 0.02, 0.05))
     data = data.prefix(40)
-    run = ekf.run(data, error="right-invariant", joint_every=10, covariance_form=form)
+    run = ekf.run(
+        data, ekf.EKFOptions(update="invariant", covariance_form=form), joint_every=10
+    )
     oracle = _Oracle(data)
     for k in range(data.num_steps + 1):
         if k:
@@ -151,7 +153,7 @@ def test_the_invariant_ekf_is_barrau_and_bonnabels_filter_in_global_coordinates(
 @pytest.mark.parametrize("sensor", models.PLACING_SENSORS)
 def test_on_noise_free_data_the_invariant_ekf_is_the_smoother(sensor):
     data = datasets.simulate("loop", sensor=sensor, noise=False, prior_sigma=(0.05, 0.03, 0.02))
-    filt = ekf.run(data, error="right-invariant", joint_every=25)
+    filt = ekf.run(data, ekf.VARIANTS["invariant-ekf"], joint_every=25)
     batch = graph.smooth(data, "batch")
     final = batch.final.reordered(filt.landmark_ids)
     assert np.linalg.norm(filt.final.cov - final.cov) <= 1e-8 * np.linalg.norm(final.cov)
@@ -170,11 +172,11 @@ def test_published_direction_the_invariant_ekf_is_consistent_where_the_ekf_is_no
     runs = 12
     data = esde_inconsistency_runs(runs)
 
-    def nees(**options):
-        return mean_pose_nees(data, **options)  # (steps,): the Monte Carlo average per step
+    def nees(options=None):
+        return mean_pose_nees(data, options)  # (steps,): the Monte Carlo average per step
 
     lo, hi = stats.chi2.ppf([0.0005, 0.9995], 3 * runs) / runs
-    standard, invariant = nees(), nees(error="right-invariant")
+    standard, invariant = nees(), nees(ekf.VARIANTS["invariant-ekf"])
     assert invariant.mean() < standard.mean()
     assert lo < invariant.mean() < hi < standard.mean()
 
@@ -194,17 +196,26 @@ def test_the_rank_two_change_is_exact_and_symmetric(n):
     assert np.array_equal(state.cov, state.cov.T)
 
 
+def _options(changes: dict) -> ekf.EKFOptions | None:
+    """Options that are valid on their own (the invariant update left out)."""
+    if "iterations" in changes:
+        return ekf.EKFOptions(update="iterated", **changes)
+    return ekf.EKFOptions(**changes)
+
+
 def test_invariant_options_are_checked_and_named():
     loop = datasets.load("loop")
-    with pytest.raises(EKFOptionError, match="unknown error 'left'"):
-        ekf.run(loop, error="left")
-    for bad in (
-        {"propagation": "unscented"},
-        {"linearization": "first-estimates"},
-        {"iterations": 3},
+    with pytest.raises(EKFOptionError, match="unknown update 'left-invariant'"):
+        ekf.EKFOptions(update="left-invariant")
+    for bad, message in (
+        ({"propagation": "unscented"}, "update='invariant' needs propagation='first-order'"),
+        ({"linearization": "first-estimates"}, "needs propagation='first-order' and update="),
+        ({"iterations": 3}, "iterations applies to update='iterated' only"),
     ):
-        with pytest.raises(EKFOptionError, match="error 'right-invariant' needs"):
-            ekf.run(loop, error="right-invariant", **bad)
+        with pytest.raises(EKFOptionError, match=message):
+            ekf.EKFOptions(update="invariant", **bad)
+        with pytest.raises(compare.CompareError, match="is not this variant|applies to|needs prop"):
+            compare.compare(loop, ("invariant-ekf",), options={"invariant-ekf": _options(bad)})
     cmp = compare.compare(loop, ("invariant-ekf",))
-    direct = ekf.run(loop, error="right-invariant")
+    direct = ekf.run(loop, ekf.VARIANTS["invariant-ekf"])
     np.testing.assert_array_equal(cmp.estimates["invariant-ekf"].pose_mean, direct.pose_mean)

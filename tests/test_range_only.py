@@ -93,7 +93,7 @@ def test_noise_free_at_truth_the_range_only_ekf_never_moves():
 
 def test_range_only_needs_known_association(beacons):
     with pytest.raises(EKFOptionError, match="range-only data need known association"):
-        ekf.run(beacons, association="jcbb")
+        ekf.run(beacons, ekf.EKFOptions(association="jcbb"))
 
 
 def test_the_smoothers_reach_gtsams_own_optimum_on_ranges(beacons):
@@ -203,7 +203,7 @@ def test_datasets_lists_plaza_with_ground_truth(capsys):
 def test_fixed_lag_holds_only_the_ranges_of_its_window(beacons):
     # ranges from poses that left the window cannot be added; each beacon is still placed
     # from those inside it, and the last pose stays consistent with the truth
-    lag = graph.smooth(beacons, "fixed-lag", lag=10)
+    lag = graph.smooth(beacons, "fixed-lag", params=graph.FixedLagParams(lag=10))
     assert sorted(lag.landmark_ids) == sorted(beacons.landmark_ids)
     e = beacons.truth.poses[-1] - lag.pose_mean[-1]
     e[2] = spatial.wrap_angle(e[2])

@@ -37,7 +37,7 @@ def test_dbn_edges_from_an_association_log_and_a_clear_error_without():
     data = datasets.simulate("loop", known_association=False, measurement_sigma=(0.05, 0.05))
     with pytest.raises(GraphError, match="no landmark ids"):
         dbn(data)
-    log = ekf.run(data, gate=0.999).association
+    log = ekf.run(data, ekf.EKFOptions(gate=0.999)).association
     g = dbn(data, steps=10, association=log)
     decided = {d["decided_by"] for a, b, d in g.edges(data=True) if a.startswith("m")}
     assert decided == {"association"}

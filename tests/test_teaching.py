@@ -24,22 +24,22 @@ from dbnslam.graph.elimination import elimination_table  # noqa: E402
     [
         (datasets.simulate("loop", seed=3), {}),
         (datasets.simulate("loop", seed=3, known_association=False), {}),
-        (datasets.simulate("loop", seed=5), {"error": "right-invariant", "batch": False}),
+        (datasets.simulate("loop", seed=5), {"update": "invariant", "batch": False}),
         (datasets.simulate("loop", seed=6, sensor="range"), {}),
     ],
     ids=["known", "jcbb", "invariant", "range-only"],
 )
 def test_the_stepper_after_k_steps_is_the_run_of_the_first_k(world, options):
-    data = world.prefix(60)
-    full = ekf.run(data, joint_every=1, **options)
-    stepper = ekf.Stepper(data, **options)
+    data, options = world.prefix(60), ekf.EKFOptions(**options)
+    full = ekf.run(data, options, joint_every=1)
+    stepper = ekf.Stepper(data, options)
     for k in (0, 1, 2, 7, 33, 60):
         joint = stepper.run_to(k)
         ref = full.joints[k]
         assert list(joint.landmark_ids) == list(ref.landmark_ids)
         assert np.abs(joint.mean - ref.mean).max() <= 1e-12
         assert np.abs(joint.cov - ref.cov).max() <= 1e-12
-        prefix = ekf.run(data.prefix(k), **options).final  # and the run of the prefix itself
+        prefix = ekf.run(data.prefix(k), options).final  # and the run of the prefix itself
         assert np.abs(joint.cov - prefix.cov).max() <= 1e-12
 
 
@@ -67,10 +67,10 @@ def test_stage_views_hold_what_each_stage_computed():
 
 def test_stepper_errors_are_named():
     data = datasets.load("dissertation")
-    with pytest.raises(EKFOptionError, match=r"unknown options \['joint_every'\]"):
-        ekf.Stepper(data, joint_every=2)
-    with pytest.raises(EKFOptionError, match="unknown propagation 'second-order'"):
-        ekf.Stepper(data, propagation="second-order")
+    with pytest.raises(EKFOptionError, match="ekf.Stepper: options must be an ekf.EKFOptions"):
+        ekf.Stepper(data, {"propagation": "unscented"})
+    with pytest.raises(EKFOptionError, match="ekf.Stepper: linearization 'truth' .* needs ground"):
+        ekf.Stepper(datasets.load("victoria-park").prefix(5), ekf.VARIANTS["ideal-ekf"])
     stepper = ekf.Stepper(data)
     stepper.run_to(2)
     with pytest.raises(EKFOptionError, match=r"step 2 is done already"):

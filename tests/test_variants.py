@@ -14,10 +14,10 @@ from dbnslam.ekf.linearization import _motion_from_positions
 from dbnslam.errors import EKFOptionError
 
 VARIANTS = {
-    "ideal": {"linearization": "truth"},
-    "fej": {"linearization": "first-estimates"},
-    "oc": {"linearization": "observability-constrained"},
-    "iekf": {"iterations": 5},
+    "ideal": ekf.EKFOptions(linearization="truth"),
+    "fej": ekf.EKFOptions(linearization="first-estimates"),
+    "oc": ekf.EKFOptions(linearization="observability-constrained"),
+    "iekf": ekf.EKFOptions(update="iterated", iterations=5),
 }
 
 
@@ -31,7 +31,7 @@ def test_on_noise_free_data_every_variant_is_the_smoother(variant, sensor):
     # started at the truth, truth = estimate = first estimates: the linearization points of
     # every variant coincide with the smoother's, so the exactness of DESIGN.md extends
     data = datasets.simulate("loop", sensor=sensor, noise=False, prior_sigma=(0.05, 0.03, 0.02))
-    filt = ekf.run(data, joint_every=25, **VARIANTS[variant])
+    filt = ekf.run(data, VARIANTS[variant], joint_every=25)
     batch = graph.smooth(data, "batch")
     assert _rel(filt.final.cov, batch.final.reordered(filt.landmark_ids).cov) <= 1e-8
     inc = graph.smooth(data, "isam2")
@@ -101,7 +101,7 @@ def test_published_direction_ideal_and_fej_are_less_over_confident():
     data = esde_inconsistency_runs(12)
 
     def anees(**options):
-        return float(mean_pose_nees(data, **options).mean())
+        return float(mean_pose_nees(data, ekf.EKFOptions(**options)).mean())
 
     standard = anees()
     assert anees(linearization="truth") < standard
@@ -114,14 +114,25 @@ def test_bad_variant_options_are_named():
     with pytest.raises(
         EKFOptionError, match="'truth' .* needs ground truth; dataset 'victoria-park'"
     ):
-        ekf.run(vp, linearization="truth")
+        ekf.run(vp, ekf.VARIANTS["ideal-ekf"])
     loop = datasets.load("loop")
     with pytest.raises(EKFOptionError, match="unknown linearization 'best'"):
-        ekf.run(loop, linearization="best")
+        ekf.EKFOptions(linearization="best")
     with pytest.raises(EKFOptionError, match="iterations must be a whole number >= 1, got 0"):
-        ekf.run(loop, iterations=0)
+        ekf.EKFOptions(update="iterated", iterations=0)
     with pytest.raises(EKFOptionError, match="needs propagation='first-order'"):
-        ekf.run(loop, linearization="first-estimates", propagation="unscented")
+        ekf.EKFOptions(linearization="first-estimates", propagation="unscented")
+    # an option of one update form is refused with another, never ignored
+    with pytest.raises(EKFOptionError, match="iterations applies to update='iterated' only"):
+        ekf.EKFOptions(iterations=3)
+    with pytest.raises(EKFOptionError, match="needs propagation='first-order' and update="):
+        ekf.EKFOptions(linearization="first-estimates", update="iterated")
+    with pytest.raises(EKFOptionError, match="covariance_form='joseph' does not apply"):
+        ekf.EKFOptions(propagation="unscented", update="unscented", covariance_form="joseph")
+    with pytest.raises(EKFOptionError, match="filter options go in an EKFOptions"):
+        ekf.run(loop, linearization="truth")
+    with pytest.raises(EKFOptionError, match="must be an ekf.EKFOptions, not dict"):
+        ekf.run(loop, {"linearization": "truth"})
 
 
 def test_variants_by_name_in_compare_monte_carlo_and_the_command_line(tmp_path, capsys):
@@ -132,10 +143,11 @@ def test_variants_by_name_in_compare_monte_carlo_and_the_command_line(tmp_path, 
     cmp = compare.compare(data, names)
     assert list(cmp.summary.index) == list(names)
     for name, options in (("ideal-ekf", "truth"), ("fej-ekf", "first-estimates")):
-        direct = ekf.run(data, linearization=options)
+        direct = ekf.run(data, ekf.EKFOptions(linearization=options))
         np.testing.assert_array_equal(cmp.estimates[name].pose_mean, direct.pose_mean)
     np.testing.assert_array_equal(
-        cmp.estimates["iekf"].pose_mean, ekf.run(data, iterations=10).pose_mean
+        cmp.estimates["iekf"].pose_mean,
+        ekf.run(data, ekf.EKFOptions(update="iterated", iterations=10)).pose_mean,
     )
     mc = compare.monte_carlo("loop", runs=2, seed=0, estimators=("fej-ekf", "ideal-ekf"))
     assert set(mc.nees) == {"fej-ekf", "ideal-ekf"}
@@ -191,15 +203,15 @@ def test_the_unscented_update_is_the_ekfs_on_a_measurement_linear_in_the_state()
     z = sensor.predict(a.mean[:3], a.mean[3:5]) + rng.normal(scale=0.1, size=2)
     R = np.array([0.01 * np.eye(2)])
     ekf.stages._update(a, sensor, z[None], R, [0], "cholesky")
-    ekf.unscented.unscented_update(b, sensor, z[None], R, [0], "cholesky")
+    ekf.unscented.unscented_update(b, sensor, z[None], R, [0])
     assert np.allclose(a.mean, b.mean, atol=1e-12)
     assert np.allclose(a.cov, b.cov, atol=1e-12)
 
 
 def test_ukf_options_are_checked():
     loop = datasets.load("loop")
-    with pytest.raises(EKFOptionError, match="unscented_update needs propagation='unscented'"):
-        ekf.run(loop, unscented_update=True)
+    with pytest.raises(EKFOptionError, match="update='unscented' needs propagation='unscented'"):
+        ekf.EKFOptions(update="unscented")
     ukf = compare.compare(loop, ("ukf",)).estimates["ukf"]
-    direct = ekf.run(loop, propagation="unscented", unscented_update=True)
+    direct = ekf.run(loop, ekf.EKFOptions(propagation="unscented", update="unscented"))
     np.testing.assert_array_equal(ukf.pose_mean, direct.pose_mean)

@@ -13,14 +13,14 @@ Dask ``distributed.Client`` or any executor when given), so a sweep runs unchang
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
 import numpy as np
 import pandas as pd
 
 from .. import datasets
-from .estimators import CompareError
+from .builtins import CompareError
 from .montecarlo import MonteCarloResult, _run_mean, monte_carlo
 
 __all__ = ["COLUMNS", "SWEEPS", "ConsistencyResult", "consistency", "parse_sweep"]
@@ -177,10 +177,13 @@ def consistency(
     estimators: Sequence[str] = ("ekf", "isam2"),
     executor=None,
     sweep: tuple[str, Sequence[float]] | str | None = None,
-    **options,
+    *,
+    options: Mapping | None = None,
+    **world_options,
 ) -> ConsistencyResult:
-    """Monte Carlo credibility of ``estimators`` on ``world`` (``options`` go to
-    :func:`dbnslam.datasets.simulate`), at each value of ``sweep`` (``(name, values)`` or
+    """Monte Carlo credibility of ``estimators`` on ``world`` (``world_options`` go to
+    :func:`dbnslam.datasets.simulate`; ``options`` are the estimators' options objects, as in
+    :func:`~dbnslam.compare.monte_carlo`), at each value of ``sweep`` (``(name, values)`` or
     ``"name=v1,v2"``, :data:`SWEEPS`) when given.  Same seeds at every grid point."""
     if isinstance(sweep, str):
         sweep = parse_sweep(sweep)
@@ -191,12 +194,12 @@ def consistency(
         values = list(values)
         if not values:
             raise CompareError("consistency: empty sweep grid")
-        grid = [(v, _options_at(world, options, name, float(v))) for v in values]
+        grid = [(v, _options_at(world, world_options, name, float(v))) for v in values]
     else:
-        name, grid = None, [(None, options)]
+        name, grid = None, [(None, world_options)]
     results, frames = {}, []
     for value, opts in grid:
-        mc = monte_carlo(world, runs, seed, estimators, executor, **opts)
+        mc = monte_carlo(world, runs, seed, estimators, executor, options=options, **opts)
         results[value] = mc
         frame = mc.credibility().reset_index()
         if name is not None:

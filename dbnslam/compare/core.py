@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import json
 import os
-import time
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -25,16 +24,8 @@ from scipy import stats
 from ..datasets import UNKNOWN, Dataset
 from ..estimates import Estimate, align
 from . import metrics
-from .estimators import (
-    EKF_VARIANTS,
-    ESTIMATORS,
-    CompareError,
-    check_dataset,
-    check_names,
-    external_estimate,
-    reference_names,
-    run_builtin,
-)
+from .builtins import ESTIMATORS, CompareError, check_options, plan, run_builtins
+from .estimators import check_dataset, check_names, external_estimate, reference_names
 
 __all__ = ["ESTIMATORS", "Comparison", "CompareError", "compare"]
 
@@ -147,9 +138,9 @@ def compare(
     estimators: Sequence[str] = ("ekf", "isam2", "batch"),
     *,
     external: Mapping | None = None,
-    ekf_options: dict | None = None,
-    smoother_options: dict | None = None,
+    options: Mapping | None = None,
     progress: bool | None = None,
+    **unknown,
 ) -> Comparison:
     """Run the built-in ``estimators`` on ``data``, add the ``external`` estimates, and
     tabulate every one against the reference.
@@ -157,67 +148,53 @@ def compare(
     Parameters
     ----------
     estimators
-        Any of :data:`ESTIMATORS` (``"ekf"``, ``"isam2"``, ``"batch"``, ``"fixed-lag"``); may
-        be empty when ``external`` is given.
+        Any of :data:`ESTIMATORS` (the EKF and its variants, ``"isam2"``, ``"fixed-lag"``,
+        ``"batch"``); may be empty when ``external`` is given.  They run as
+        :func:`~dbnslam.compare.builtins.run_builtins` runs them: the EKF also runs (and is not
+        reported) when the dataset has no landmark ids and smoothers were asked for (its
+        association is replayed), and when batch runs without it (batch starts from the EKF's
+        estimate).
     external
         ``{name: spec}``, each ``spec`` an :class:`~dbnslam.estimates.Estimate`, a path to an
         NPZ/CSV estimate file (:func:`~dbnslam.estimates.load_estimate`), or a callable that
         takes ``data`` and returns an Estimate.  Each is checked against ``data`` (pose ids,
         landmark ids) before anything is computed.
-    ekf_options, smoother_options
-        Keyword options of :func:`dbnslam.ekf.run` and :func:`dbnslam.graph.smooth`.  The EKF
-        also runs (and is not reported) when the dataset has no landmark ids and smoothers were
-        asked for (its association is replayed), and when batch runs without it (batch starts
-        from the EKF's estimate).
+    options
+        ``{estimator: options object}``: an :class:`~dbnslam.ekf.EKFOptions` for the EKF and
+        its variants (merged with the variant's own fields), :class:`~dbnslam.graph.ISAM2Params`,
+        :class:`~dbnslam.graph.FixedLagParams` or :class:`~dbnslam.graph.BatchParams` for the
+        smoothers; an estimator that does not run, or options of the wrong type, are an error.
     progress
         Progress bars on stderr; default: only on a terminal.
     """
+    if unknown:
+        raise CompareError(_misplaced(unknown, "compare"))
     check_dataset(data, "compare")
     estimators, external = check_names(estimators, external, "compare")
+    check_options(plan(estimators, data, "compare"), options, "compare")  # before any run
     estimates: dict[str, Estimate] = {}
     for name, spec in external.items():  # outside estimates first: fail before a long run
         est = external_estimate(name, spec, data)
         align(est, data)
         estimates[name] = est
-    ordered = {}
-    results, seconds = {}, {}
-    smoothers = [e for e in estimators if e not in EKF_VARIANTS]
-    filt = None
-    # the EKF also runs, unreported, to give the smoothers its association (unknown ids) and
-    # batch Levenberg-Marquardt its starting point (from dead reckoning it can take 70+
-    # iterations and stop in a worse minimum on Victoria Park)
-    if "ekf" in estimators or (smoothers and not data.known_association) or "batch" in smoothers:
-        t0 = time.perf_counter()
-        result, filt = run_builtin("ekf", data, ekf_options=ekf_options, progress=progress)
-        seconds["ekf"] = time.perf_counter() - t0
-        if "ekf" in estimators:
-            results["ekf"], ordered["ekf"] = result, filt
-    for name in [e for e in estimators if e in EKF_VARIANTS and e != "ekf"]:
-        t0 = time.perf_counter()
-        results[name], ordered[name] = run_builtin(
-            name, data, ekf_options=ekf_options, progress=progress
-        )
-        seconds[name] = time.perf_counter() - t0
-    association = None if data.known_association or filt is None else filt.association
-    for name in sorted(smoothers, key=("isam2", "fixed-lag", "batch").index):
-        t0 = time.perf_counter()
-        results[name], ordered[name] = run_builtin(
-            name,
-            data,
-            smoother_options=smoother_options,
-            progress=progress,
-            association=association,
-            initial_from=filt,
-        )
-        seconds[name] = time.perf_counter() - t0
-    builtin = set(ordered)
-    ordered = {e: ordered[e] for e in estimators}
-    estimates = {**ordered, **estimates}
+    runs = run_builtins(estimators, data, options, progress, where="compare")
+    seconds = dict(runs.seconds)
+    estimates = {**runs.estimates, **estimates}
     for name, est in estimates.items():
         seconds.setdefault(name, est.runtime_s)
-    return _tabulate(
-        data, estimates, reference_names(estimates, builtin), association, results, seconds
-    )
+    refs = reference_names(estimates, set(runs.estimates))
+    return _tabulate(data, estimates, refs, runs.association, runs.results, seconds)
+
+
+def _misplaced(keywords: dict, where: str) -> str:
+    """The error for the keyword options of earlier versions (``ekf_options=`` ...)."""
+    old = {"ekf_options", "smoother_options"} & set(keywords)
+    if old:
+        return (
+            f"{where}: {sorted(old)} are gone; give one options object per estimator, "
+            f"{where}(..., options={{'ekf': ekf.EKFOptions(...), 'isam2': graph.ISAM2Params(...)}})"
+        )
+    return f"{where}: unexpected keywords {sorted(keywords)}"
 
 
 def _share_outside(values: np.ndarray, lo: float, hi: float) -> float:

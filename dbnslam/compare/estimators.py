@@ -14,41 +14,26 @@ from dataclasses import replace
 
 import numpy as np
 
-from .. import checks, graph
+from .. import checks
 from .. import ekf as ekf_
 from ..datasets import Dataset
-from ..errors import DbnslamError
 from ..estimates import Estimate, load_estimate
+from .builtins import ESTIMATORS, CompareError
 
 __all__ = [
     "EKF_VARIANTS",
     "ESTIMATORS",
+    "REFERENCES",
     "CompareError",
     "check_dataset",
+    "check_names",
     "external_estimate",
-    "run_builtin",
+    "reference_names",
 ]
 
-#: The EKF and its variants (the same filter and stages, :func:`dbnslam.ekf.run`'s options):
-#: ``ideal-ekf`` evaluates every Jacobian at the truth (simulation only; Huang, Mourikis &
-#: Roumeliotis, IJRR 2010), ``fej-ekf`` at the first estimates (the same authors, ICRA 2008),
-#: ``oc-ekf`` projects the measurement Jacobians onto the observability constraint (IJRR
-#: 2010), ``iekf`` iterates each update to convergence (Bell & Cathey 1993), ``ukf`` is the
-#: unscented SLAM of Martinez-Cantin & Castellanos (2005): sigma points over the robot (and the
-#: landmarks involved) in prediction, initialization and update, ``invariant-ekf`` the
-#: right-invariant EKF-SLAM of Barrau & Bonnabel (2015), reported in global coordinates.
-EKF_VARIANTS = {
-    "ekf": {},
-    "ideal-ekf": {"linearization": "truth"},
-    "fej-ekf": {"linearization": "first-estimates"},
-    "oc-ekf": {"linearization": "observability-constrained"},
-    "iekf": {"iterations": 10},
-    "ukf": {"propagation": "unscented", "unscented_update": True},
-    "invariant-ekf": {"error": "right-invariant"},
-}
-
-#: The toolkit's own estimators, by name.
-ESTIMATORS = (*EKF_VARIANTS, "isam2", "batch", "fixed-lag")
+#: The EKF and its variants by name, each an :class:`~dbnslam.ekf.EKFOptions`
+#: (:data:`dbnslam.ekf.VARIANTS`).
+EKF_VARIANTS = ekf_.VARIANTS
 
 #: What stands in for "the smoother" when an estimate is checked against one: for a filtering
 #: estimate, the first of these that ran (its per-step filtering marginal, the distribution a
@@ -61,48 +46,8 @@ REFERENCES = {
 }
 
 
-class CompareError(DbnslamError, ValueError):
-    """Bad options to :func:`compare` or :func:`monte_carlo`."""
-
-
 def check_dataset(data, where: str) -> Dataset:
     return checks.dataset(data, where)
-
-
-def run_builtin(
-    name: str,
-    data: Dataset,
-    *,
-    ekf_options: Mapping | None = None,
-    smoother_options: Mapping | None = None,
-    progress: bool | None = None,
-    association=None,
-    initial_from: Estimate | None = None,
-):
-    """Run the built-in estimator ``name`` on ``data``: ``(native result, Estimate)``.
-
-    Smoothers replay ``association`` (a per-measurement landmark array) when given; batch
-    Levenberg-Marquardt starts from ``initial_from`` (an estimate over every pose) unless
-    ``smoother_options`` says ``initial``.
-    """
-    if name in EKF_VARIANTS:
-        options = {**dict(ekf_options or {}), **EKF_VARIANTS[name]}
-        result = ekf_.run(data, progress=progress, **options)
-        return result, result.estimate(name)
-    options = dict(smoother_options or {})
-    if name == "batch":
-        if initial_from is not None and "initial" not in options:
-            guess = dict(
-                zip(initial_from.landmark_ids.tolist(), initial_from.landmark_mean, strict=True)
-            )
-            options["initial"] = (initial_from.pose_mean, guess)
-    else:
-        options.setdefault("progress", progress)
-    result = graph.smooth(data, name, association=association, **options)
-    estimate = result.estimate()
-    if association is not None:
-        estimate = replace(estimate, association=np.asarray(association))
-    return result, estimate
 
 
 def external_estimate(name: str, spec, data: Dataset) -> Estimate:

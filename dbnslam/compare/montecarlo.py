@@ -20,7 +20,8 @@ import pandas as pd
 from .. import datasets
 from ..estimates import align
 from . import metrics
-from .estimators import EKF_VARIANTS, CompareError, check_names, external_estimate, run_builtin
+from .builtins import CompareError, check_options, plan, run_builtins
+from .estimators import check_names, external_estimate
 
 __all__ = ["MonteCarloResult", "monte_carlo", "run_seeds"]
 
@@ -31,19 +32,22 @@ def run_seeds(seed: int, runs: int) -> list[int]:
 
 
 def one_run(
-    world: str, seed: int, estimators: tuple, options: dict, external: dict | None = None
+    world: str,
+    seed: int,
+    estimators: tuple,
+    world_options: dict,
+    external: dict | None = None,
+    options: dict | None = None,
 ) -> dict[str, np.ndarray]:
     """Per-step pose NEES ``(K + 1,)``, error ``(K + 1, 3)`` (truth - estimate) and claimed
     covariance ``(K + 1, 3, 3)`` of each estimate in one simulated run (NaN at the steps an
     estimate does not cover), and its runtime (s).  Built-in smoothers report their per-step
-    filtering distribution (``batch``: the smoothed one), like :func:`compare`; each of
+    filtering distribution (``batch``: the smoothed one), run as :func:`compare` runs them
+    (:func:`~dbnslam.compare.builtins.run_builtins`, with ``options``); each of
     ``external``'s factories is called once with the simulated
     :class:`~dbnslam.datasets.Dataset`."""
-    data = datasets.simulate(world, seed=seed, **options)
-    estimates = {}
-    for name in estimators:
-        smoother = {} if name in EKF_VARIANTS else {"pose_marginals": name == "batch"}
-        estimates[name] = run_builtin(name, data, smoother_options=smoother, progress=False)[1]
+    data = datasets.simulate(world, seed=seed, **world_options)
+    estimates = dict(run_builtins(estimators, data, options, progress=False).estimates)
     for name, factory in (external or {}).items():
         estimates[name] = external_estimate(name, factory, data)
     out = {}
@@ -213,7 +217,8 @@ def monte_carlo(
     confidence: float = 0.95,
     *,
     external: Mapping[str, Callable] | None = None,
-    **options,
+    options: Mapping | None = None,
+    **world_options,
 ) -> MonteCarloResult:
     """Average pose NEES per step over ``runs`` simulations of ``world``.
 
@@ -221,10 +226,14 @@ def monte_carlo(
     per-step filtering distributions, the one a filter claims to track; ``batch``'s smoothed
     one).  ``external`` maps names to factories: callables that take the simulated
     :class:`~dbnslam.datasets.Dataset` and return an :class:`~dbnslam.estimates.Estimate`,
-    called once per run, so the user's own filter gets the same band.  ``executor`` is ``None``
-    (local processes; factories must then be picklable, e.g. defined at module level),
-    ``"serial"``, any ``concurrent.futures.Executor``, or a Dask ``distributed.Client``.
-    ``options`` go to :func:`dbnslam.datasets.simulate`.
+    called once per run, so the user's own filter gets the same band.  ``options`` are the
+    built-in estimators' options objects, ``{name: EKFOptions | ISAM2Params | ...}``, as in
+    :func:`~dbnslam.compare.compare`; every run runs the estimators exactly as ``compare`` does
+    (batch from the EKF's estimate, the smoothers replaying the EKF's association when the
+    world has no landmark ids).  ``executor`` is ``None`` (local processes; factories must then
+    be picklable, e.g. defined at module level), ``"serial"``, any
+    ``concurrent.futures.Executor``, or a Dask ``distributed.Client``.  ``world_options`` go
+    to :func:`dbnslam.datasets.simulate`.
     """
     estimators, external = check_names(estimators, external, "monte_carlo")
     if not isinstance(runs, int | np.integer) or isinstance(runs, bool) or runs < 1:
@@ -237,8 +246,11 @@ def monte_carlo(
                 f"monte_carlo: external {name!r} must be a callable Dataset -> Estimate "
                 f"(called once per simulated run), not {type(factory).__name__}"
             )
-    datasets.simulate(world, noise=False, **options)  # fail fast on bad world options
-    tasks = [(world, s, estimators, options, external) for s in run_seeds(seed, runs)]
+    sample = datasets.simulate(world, noise=False, **world_options)  # fail fast on bad options
+    options = check_options(plan(estimators, sample, "monte_carlo"), options, "monte_carlo")
+    tasks = [
+        (world, s, estimators, world_options, external, options) for s in run_seeds(seed, runs)
+    ]
     if executor == "serial":
         results = [_star(t) for t in tasks]
     elif executor is None:

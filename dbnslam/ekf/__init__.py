@@ -7,8 +7,11 @@
 
 Stages (each changes the state in place and returns what it computed): :func:`initialize`
 (eqs. 2.16-2.19), :func:`predict` (2.20-2.22), :func:`associate` and :func:`update`
-(2.23-2.29).  :func:`run` applies them over a dataset; :class:`Stepper` steps through the
-same run one stage at a time.
+(2.23-2.29).  :class:`EKFOptions` says how to filter (one frozen object, validated once;
+:data:`VARIANTS` names the ideal, FEJ, OC, iterated, unscented and invariant EKFs as options);
+:func:`run` applies the stages over a dataset through a :class:`Filter`, whose
+:meth:`Filter.step` is one step as a generator of its stages; :class:`Stepper` steps through
+the same run one stage at a time.
 """
 
 from ..errors import EKFError
@@ -21,6 +24,8 @@ from .association import (
     associate,
     individual_compatibility,
 )
+from .filter import Filter
+from .options import UPDATES, VARIANTS, EKFOptions, variant_options
 from .result import EKFResult
 from .run import run
 from .stages import (
@@ -45,13 +50,17 @@ __all__ = [
     "AssociationRecord",
     "Decision",
     "EKFError",
+    "EKFOptions",
     "EKFResult",
+    "Filter",
     "EKFState",
     "Initialization",
     "StageView",
     "Stepper",
     "Prediction",
+    "UPDATES",
     "Update",
+    "VARIANTS",
     "associate",
     "individual_compatibility",
     "initialize",
@@ -59,4 +68,5 @@ __all__ = [
     "predict",
     "run",
     "update",
+    "variant_options",
 ]

@@ -236,28 +236,22 @@ def associate(
     step: int = 0,
     first_measurement: int = 0,
     distances: bool = True,
-    method: str | None = None,
-    gate: float | None = None,
-    new_landmark: float | None = None,
 ) -> list[AssociationRecord]:
     """Associate ``p`` measurements ``z`` ``(p, 2)`` with covariances ``R`` ``(p, 2, 2)``.
 
     ``landmarks`` are the ids for the ``"known"`` method.  ``options`` is an
-    :class:`AssociationOptions` (or give ``method``, ``gate``, ``new_landmark``); new landmarks
+    :class:`AssociationOptions` (default: known ids, gate 0.99, new landmark 0.9999); new landmarks
     get their ids from ``ids`` (a :class:`LandmarkIds`, default starting at 0).  ``step`` and
     ``first_measurement`` only label the records.  With the ``"known"`` method and
     ``distances=False`` the records carry ``d2 = NaN`` (the runner fills them in from the
     update's innovation covariance, which holds the same blocks).
     """
-    given = {
-        k: v
-        for k, v in (("method", method), ("gate", gate), ("new_landmark", new_landmark))
-        if v is not None
-    }
     if options is None:
-        options = AssociationOptions(**given)
-    elif given:
-        raise EKFOptionError(f"associate: give options or {sorted(given)}, not both")
+        options = AssociationOptions()
+    if not isinstance(options, AssociationOptions):
+        raise EKFOptionError(
+            f"associate: options must be an AssociationOptions, not {type(options).__name__}"
+        )
     ids = ids if ids is not None else LandmarkIds()
     d = sensor.dim
     z = np.asarray(z, dtype=float).reshape(-1, d)

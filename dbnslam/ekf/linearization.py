@@ -60,18 +60,18 @@ class Linearization:
     """The linearization points of one run (module docstring); ``mode`` in
     :data:`LINEARIZATIONS`."""
 
-    def __init__(self, mode: str, data):
+    def __init__(self, mode: str, data, where: str = "ekf.run"):
         if mode not in LINEARIZATIONS:
             raise EKFOptionError(f"unknown linearization {mode!r}; choose from {LINEARIZATIONS}")
         if mode == "truth":
             if data.truth is None:
                 raise EKFOptionError(
-                    f"ekf.run: linearization 'truth' (the ideal EKF) needs ground truth; "
+                    f"{where}: linearization 'truth' (the ideal EKF) needs ground truth; "
                     f"dataset {data.name!r} has none"
                 )
             if not data.known_association:
                 raise EKFOptionError(
-                    "ekf.run: linearization 'truth' needs known association (true landmarks by id)"
+                    f"{where}: linearization 'truth' needs known association (true landmarks by id)"
                 )
         self.mode, self.truth = mode, data.truth
         self.first: dict[int, np.ndarray] = {}  # first estimate of every landmark

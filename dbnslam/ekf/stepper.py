@@ -5,41 +5,35 @@
 >>> [(view.stage, view.step) for view in stepper][:4]
 [('initialization', 0), ('prediction', 1), ('data association', 1), ('update', 1)]
 
-The stepper drives the very generator :func:`~dbnslam.ekf.run.stages` that :func:`run` exhausts
-at every step, so after any stage its state is the run's state at that point, bit for bit.
+The stepper drives the very generator :meth:`~dbnslam.ekf.Filter.step` that :func:`run`
+exhausts at every step, so after any stage its state is the run's state at that point, bit for
+bit.
 """
 
 from __future__ import annotations
 
-import inspect
 from collections.abc import Iterator
 from dataclasses import dataclass
 
 import numpy as np
 
-from .. import checks
 from ..datasets import Dataset
 from ..errors import EKFError, EKFOptionError
 from ..joint import JointGaussian
-from .run import _configure, _start, run, stages
+from ..stage import Stage
+from .filter import Filter
+from .options import EKFOptions
 from .state import EKFState
 
 __all__ = ["StageView", "Stepper"]
-
-#: :func:`run`'s filter options and their defaults (the rest are about what it keeps).
-_OPTIONS = {
-    name: p.default
-    for name, p in inspect.signature(run).parameters.items()
-    if p.kind is p.KEYWORD_ONLY and name not in ("joint_every", "joint_steps", "progress")
-}
 
 
 @dataclass(frozen=True, eq=False)
 class StageView:
     """The filter right after one stage.
 
-    ``stage`` is ``"initialization"``, ``"prediction"``, ``"data association"`` or
-    ``"update"``; ``step`` the time step; ``outcome`` what the stage returned
+    ``stage`` is a :class:`~dbnslam.stage.Stage` (initialization, prediction, data
+    association, update; it compares equal to its text); ``step`` the time step; ``outcome`` what the stage returned
     (:class:`~dbnslam.ekf.Prediction`; a list of
     :class:`~dbnslam.ekf.AssociationRecord`, :class:`~dbnslam.ekf.Update` or
     :class:`~dbnslam.ekf.Initialization`); ``joint`` the state's mean ``(n,)`` and covariance
@@ -47,7 +41,7 @@ class StageView:
     ``measurements`` are the rows of the dataset's measurements taken at this step.
     """
 
-    stage: str
+    stage: Stage
     step: int
     outcome: object
     joint: JointGaussian
@@ -61,36 +55,28 @@ class StageView:
 class Stepper:
     """The EKF over ``data``, advanced one stage at a time.
 
-    ``options`` are :func:`dbnslam.ekf.run`'s filter options (``propagation``, ``association``,
-    ``linearization``, ...), checked as it checks them.  Iterating yields a
+    ``options`` is an :class:`~dbnslam.ekf.EKFOptions` (default the dissertation's EKF), as
+    :func:`dbnslam.ekf.run` takes it.  Iterating yields a
     :class:`StageView` after every stage; :meth:`advance` gives the next one (``None`` at the
     end), :meth:`run_to` finishes every stage up to and including step ``k``.
 
     Raises
     ------
     EKFOptionError
-        for an option :func:`run` does not have or refuses.
+        for options that are not an EKFOptions or do not fit ``data``.
     """
 
-    def __init__(self, data: Dataset, **options):
-        checks.dataset(data, "ekf.Stepper")
-        if unknown := sorted(set(options) - set(_OPTIONS)):
-            raise EKFOptionError(
-                f"ekf.Stepper: unknown options {unknown}; accepted: {sorted(_OPTIONS)}"
-            )
+    def __init__(self, data: Dataset, options: EKFOptions | None = None):
         self.data = data
-        self.settings, self.sensor = _configure(data, **{**_OPTIONS, **options})
-        self.state: EKFState
-        self.state, self._record, self._ids = _start(data)
+        self.filter = Filter(data, options, where="ekf.Stepper")
+        self.options = self.filter.options
+        self.state: EKFState = self.filter.state
         self.step = -1  # the last step whose stages have started
         self.history: list[StageView] = []
         self._current: Iterator | None = None
 
-    def _view(self, stage: str, outcome) -> StageView:
-        s = self.state
-        joint = JointGaussian(
-            self.step, s.mean.copy(), s.cov.copy(), np.array(s.landmark_ids, dtype=int)
-        )
+    def _view(self, stage: Stage, outcome) -> StageView:
+        joint = self.filter.joint(self.step)
         view = StageView(stage, self.step, outcome, joint, self.data.measurement_slice(self.step))
         self.history.append(view)
         return view
@@ -108,9 +94,7 @@ class Stepper:
 
     def _begin(self) -> None:
         self.step += 1
-        self._current = stages(
-            self.data, self.step, self.state, self.sensor, self.settings, self._record, self._ids
-        )
+        self._current = self.filter.step(self.step)
 
     def advance(self) -> StageView | None:
         """Run the next stage and return the filter after it; ``None`` when the data end."""
@@ -151,5 +135,4 @@ class Stepper:
                     self._begin()
                 while (item := self._next_or_stop()) is not None:
                     self._view(*item)
-        s = self.state
-        return JointGaussian(k, s.mean.copy(), s.cov.copy(), np.array(s.landmark_ids, dtype=int))
+        return self.filter.joint(k)

@@ -12,7 +12,7 @@ from .stages import Update
 __all__ = ["unscented_update"]
 
 
-def unscented_update(state, sensor, z, R, landmarks, form: str) -> Update:
+def unscented_update(state, sensor, z, R, landmarks) -> Update:
     """The unscented update of UKF-SLAM, keeping the ``O(n^2)`` cost: sigma points over the
     robot and the landmarks involved only (Martinez-Cantin & Castellanos, "Unscented SLAM for
     large-scale outdoor environments", IROS 2005), with the measurement's cross-covariance to

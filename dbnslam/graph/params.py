@@ -71,22 +71,28 @@ class FixedLagParams(ISAM2Params):
 _BY_METHOD = {"batch": BatchParams, "isam2": ISAM2Params, "fixed-lag": FixedLagParams}
 
 
-def params_for(method: str, params, **legacy):
-    """The options object of ``method``: ``params`` itself, or built from the keyword options
-    ``max_iterations``, ``relinearize_threshold``, ``relinearize_skip``, ``lag`` that apply to
-    it (the others are ignored, as before options objects existed)."""
+def params_for(method: str, params, legacy: dict | None = None):
+    """The options object of ``method``: ``params`` itself (exactly the method's type), or
+    the method's defaults.  ``legacy``: keywords given to :func:`~dbnslam.graph.smooth` beside
+    them (``lag=``, ``max_iterations=``, ... of earlier versions), refused with an error saying
+    where they belong and whether they apply to ``method`` at all."""
     cls = _BY_METHOD[method]
-    given = {k: v for k, v in legacy.items() if v is not None}
-    if params is not None:
-        if not isinstance(params, cls):
+    fields = sorted(cls.__dataclass_fields__)
+    if legacy:
+        apply = sorted(k for k in legacy if k in cls.__dataclass_fields__)
+        others = sorted(k for k in legacy if k not in cls.__dataclass_fields__)
+        hint = f"params={cls.__name__}({', '.join(f'{k}={legacy[k]!r}' for k in apply)})"
+        if others:
             raise InvalidArgument(
-                f"smooth(method={method!r}): params must be a {cls.__name__}, "
-                f"not {type(params).__name__}"
+                f"smooth(method={method!r}): {others} do not apply to {method!r} "
+                f"({cls.__name__} has {fields})" + (f"; the others go in {hint}" if apply else "")
             )
-        if given:
-            raise InvalidArgument(
-                f"smooth: give either params or the keyword options {sorted(given)}, not both"
-            )
-        return params
-    fields = cls.__dataclass_fields__
-    return cls(**{k: v for k, v in given.items() if k in fields})
+        raise InvalidArgument(f"smooth(method={method!r}): {apply} go in its options: {hint}")
+    if params is None:
+        return cls()
+    if type(params) is not cls:
+        raise InvalidArgument(
+            f"smooth(method={method!r}): params must be {cls.__name__} (fields {fields}), "
+            f"not {type(params).__name__}"
+        )
+    return params

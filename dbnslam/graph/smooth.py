@@ -39,10 +39,7 @@ def smooth(
     joint_steps: Iterable[int] | None = None,
     pose_marginals: bool = True,
     progress: bool | None = None,
-    max_iterations: int | None = None,
-    relinearize_threshold: float | None = None,
-    relinearize_skip: int | None = None,
-    lag: float | None = None,
+    **unknown,
 ) -> SmootherResult:
     """Smooth the DBN of ``data`` with GTSAM.
 
@@ -57,8 +54,8 @@ def smooth(
     params
         The method's options: :class:`~.params.BatchParams` (``max_iterations``, default 100),
         :class:`~.params.ISAM2Params` (``relinearize_threshold`` 0.1, ``relinearize_skip`` 10)
-        or :class:`~.params.FixedLagParams` (those and ``lag`` 50 steps).  The same fields may
-        be given as keywords instead; those that do not apply to the method are ignored.
+        or :class:`~.params.FixedLagParams` (those and ``lag`` 50 steps); exactly the method's
+        type (a ``FixedLagParams`` is refused for ``isam2``: its ``lag`` would not apply).
     steps, initial, association
         As in :func:`dbnslam.graph.build`.
     joint_every, joint_steps
@@ -72,19 +69,14 @@ def smooth(
     Raises
     ------
     GraphError
-        naming the variable when the problem is under-determined.
+        naming the variable when the problem is under-determined;
+        :class:`~dbnslam.errors.InvalidArgument` for options that are not the method's (a
+        keyword such as ``lag=``: options go in ``params``).
     """
     checks.dataset(data, "graph.smooth")
     if method not in METHODS:
         raise GraphOptionError(f"unknown method {method!r}; choose from {METHODS}")
-    options = params_for(
-        method,
-        params,
-        max_iterations=max_iterations,
-        relinearize_threshold=relinearize_threshold,
-        relinearize_skip=relinearize_skip,
-        lag=lag,
-    )
+    options = params_for(method, params, unknown)
     landmarks = measurement_landmarks(data, association)  # once per call
     if steps is not None:
         landmarks = landmarks[: data.measurement_slice(steps).stop]

@@ -1,0 +1,256 @@
+"""The toolkit's own estimators by name, run the one way every caller runs them.
+
+:func:`run_builtins` is the only place that knows what a built-in estimator needs from another:
+
+* with a dataset that has no landmark ids, the smoothers replay the association of the EKF of
+  the same run (``options["ekf"]``), since a factor graph needs every measurement's landmark;
+* batch Levenberg-Marquardt starts from the EKF's estimate (from dead reckoning it can take 70+
+  iterations and stop in a worse local minimum, as on Victoria Park);
+* each estimator computes what its :class:`~dbnslam.estimates.Estimate` holds: the smoothers
+  their filtering marginals (``isam2``, ``fixed-lag``) or every pose's smoothed marginal
+  (``batch``).
+
+So :func:`~dbnslam.compare.compare`, each run of :func:`~dbnslam.compare.monte_carlo` and
+``dbnslam estimate`` give the same estimate for the same data and options.
+
+>>> import dbnslam as ds
+>>> data = ds.datasets.load("dissertation")
+>>> runs = run_builtins(["batch"], data)
+>>> list(runs.estimates), runs.ran
+(['batch'], ('ekf', 'batch'))
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field, replace
+from dataclasses import fields as dataclass_fields
+
+import numpy as np
+
+from .. import checks, graph
+from .. import ekf as ekf_
+from ..datasets import Dataset
+from ..datasets.textio import parse_float, parse_int
+from ..errors import DbnslamError
+from ..estimates import Estimate
+
+__all__ = [
+    "ESTIMATORS",
+    "OPTION_TYPES",
+    "BuiltinRuns",
+    "CompareError",
+    "check_options",
+    "options_from_text",
+    "plan",
+    "run_builtins",
+]
+
+#: The smoothers, in the order they run, with the type of their options.
+SMOOTHERS = {
+    "isam2": graph.ISAM2Params,
+    "fixed-lag": graph.FixedLagParams,
+    "batch": graph.BatchParams,
+}
+
+#: The toolkit's own estimators, by name: the EKF and its variants (:data:`dbnslam.ekf.VARIANTS`),
+#: then the smoothers.
+ESTIMATORS = (*ekf_.VARIANTS, *SMOOTHERS)
+
+#: The options object each built-in estimator takes.
+OPTION_TYPES = {**{name: ekf_.EKFOptions for name in ekf_.VARIANTS}, **SMOOTHERS}
+
+
+class CompareError(DbnslamError, ValueError):
+    """Bad options to :func:`compare` or :func:`monte_carlo`."""
+
+
+def plan(names: Sequence[str], data: Dataset, where: str = "run_builtins") -> tuple[str, ...]:
+    """The order the built-in estimators ``names`` run in on ``data``: the EKF first when it
+    is asked for or the others need it (module docstring), then the other variants, then the
+    smoothers (iSAM2, fixed-lag, batch).  Raises :class:`CompareError` for an unknown or
+    repeated name."""
+    names = tuple(names)
+    if unknown := [n for n in names if n not in ESTIMATORS]:
+        raise CompareError(f"{where}: unknown estimators {unknown}; choose from {ESTIMATORS}")
+    if len(set(names)) != len(names):
+        raise CompareError(f"{where}: estimators {list(names)} name one twice")
+    smoothers = [n for n in SMOOTHERS if n in names]
+    needs_ekf = "batch" in names or (bool(smoothers) and not data.known_association)
+    filters = [n for n in ekf_.VARIANTS if n in names or (n == "ekf" and needs_ekf)]
+    return (*filters, *smoothers)
+
+
+def check_options(order: Sequence[str], options: Mapping | None, where: str) -> dict:
+    """``options`` checked against the estimators that run (``order``, from :func:`plan`): a
+    mapping ``{name: options object}`` whose names run, each value of its estimator's type
+    (:data:`OPTION_TYPES`), merged with the variant's own fields for the EKF variants
+    (:func:`dbnslam.ekf.variant_options`).  Raises :class:`CompareError` naming the estimator
+    and what is wrong."""
+    if options is None:
+        return {}
+    if not isinstance(options, Mapping):
+        raise CompareError(
+            f"{where}: options must be a mapping {{estimator: options object}}, "
+            f"not {type(options).__name__}"
+        )
+    out = {}
+    for name, value in options.items():
+        if name not in OPTION_TYPES:
+            raise CompareError(
+                f"{where}: options for {name!r}, which is not a built-in estimator "
+                f"(choose from {ESTIMATORS})"
+            )
+        if name not in order:
+            raise CompareError(
+                f"{where}: options for {name!r}, which does not run here (running: {list(order)})"
+            )
+        expected = OPTION_TYPES[name]
+        if not isinstance(value, expected):
+            raise CompareError(
+                f"{where}: options for {name!r} must be a {expected.__module__.split('.')[1]}."
+                f"{expected.__name__}, not {type(value).__name__}"
+            )
+        try:
+            out[name] = ekf_.variant_options(name, value) if name in ekf_.VARIANTS else value
+        except DbnslamError as exc:
+            raise CompareError(f"{where}: {exc}") from None
+    return out
+
+
+@dataclass(frozen=True, eq=False)
+class BuiltinRuns:
+    """What :func:`run_builtins` ran: ``estimates`` and native ``results`` (an
+    :class:`~dbnslam.ekf.EKFResult` or :class:`~dbnslam.graph.SmootherResult`) of the
+    requested estimators in their order, ``seconds`` the wall time of each estimator that ran,
+    ``ran`` the order they ran in (the EKF first when the others need it, even if not
+    requested), and ``association`` ``(M,)`` the landmark of each measurement the smoothers
+    used (the EKF's association when the dataset has no ids, else ``None``)."""
+
+    estimates: dict[str, Estimate]
+    results: dict[str, object]
+    seconds: dict[str, float] = field(default_factory=dict)
+    ran: tuple[str, ...] = ()
+    association: np.ndarray | None = None
+
+
+def run_builtins(
+    names: Sequence[str],
+    data: Dataset,
+    options: Mapping | None = None,
+    progress: bool | None = None,
+    *,
+    where: str = "run_builtins",
+) -> BuiltinRuns:
+    """Run the built-in estimators ``names`` (any of :data:`ESTIMATORS`) on ``data``, each
+    with its options object from ``options`` (``{name: EKFOptions | ISAM2Params |
+    FixedLagParams | BatchParams}``; the defaults where absent), the dependencies first (module
+    docstring).  ``progress``: progress bars on stderr (default: only on a terminal).
+
+    Raises
+    ------
+    CompareError
+        for an unknown or repeated name, or options that do not apply (module
+        :func:`check_options`); the estimators' own errors as they raise them.
+    """
+    checks.dataset(data, where)
+    names = tuple(names)
+    order = plan(names, data, where)
+    options = check_options(order, options, where)
+    results, estimates, seconds = {}, {}, {}
+    filt, association = None, None
+    for name in order:
+        t0 = time.perf_counter()
+        if name in ekf_.VARIANTS:
+            result = ekf_.run(data, options.get(name, ekf_.VARIANTS[name]), progress=progress)
+            estimate = result.estimate(name)
+            if name == "ekf":
+                filt = estimate
+                association = None if data.known_association else filt.association
+        else:
+            result, estimate = _smooth(name, data, options.get(name), association, filt, progress)
+        seconds[name] = time.perf_counter() - t0
+        results[name], estimates[name] = result, estimate
+    return BuiltinRuns(
+        {n: estimates[n] for n in names},
+        {n: results[n] for n in names},
+        seconds,
+        tuple(order),
+        association,
+    )
+
+
+def _smooth(name, data, params, association, start: Estimate | None, progress):
+    """One smoother: batch from the EKF's estimate, every smoother replaying ``association``."""
+    initial = None
+    if name == "batch" and start is not None:
+        guess = dict(zip(start.landmark_ids.tolist(), start.landmark_mean, strict=True))
+        initial = (start.pose_mean, guess)
+    result = graph.smooth(
+        data,
+        name,
+        params=params,
+        initial=initial,
+        association=association,
+        pose_marginals=name == "batch",  # what the estimate holds (module docstring)
+        progress=progress,
+    )
+    estimate = result.estimate()
+    if association is not None:
+        estimate = replace(estimate, association=np.asarray(association))
+    return result, estimate
+
+
+def options_from_text(assignments: Sequence[str], where: str = "--option") -> dict:
+    """Options objects from ``NAME.FIELD=VALUE`` texts (the command line's ``--option``):
+    ``["ekf.gate=0.999", "isam2.relinearize_threshold=0.01"]`` gives ``{"ekf":
+    EKFOptions(gate=0.999), "isam2": ISAM2Params(relinearize_threshold=0.01)}``; an EKF
+    variant starts from its own options (:data:`dbnslam.ekf.VARIANTS`).  Values are read by the
+    field's type (plain numbers only; ``true``/``false``; ``none`` where a field may be
+    unset).  Raises :class:`CompareError` naming the text and what is wrong."""
+    fields_of = {name: {f.name: f for f in dataclass_fields(t)} for name, t in OPTION_TYPES.items()}
+    changes: dict[str, dict] = {}
+    for text in assignments:
+        key, sep, value = str(text).partition("=")
+        name, dot, field_name = key.strip().rpartition(".")
+        if not sep or not dot or not name or not field_name:
+            raise CompareError(f"{where} {text!r}: expected NAME.FIELD=VALUE, e.g. ekf.gate=0.999")
+        if name not in OPTION_TYPES:
+            raise CompareError(f"{where} {text!r}: {name!r} is not one of {ESTIMATORS}")
+        if field_name not in fields_of[name]:
+            raise CompareError(
+                f"{where} {text!r}: {name!r} has no option {field_name!r}; its options: "
+                f"{sorted(fields_of[name])}"
+            )
+        if field_name in changes.setdefault(name, {}):
+            raise CompareError(f"{where} {text!r}: {name}.{field_name} is given twice")
+        changes[name][field_name] = _field_value(fields_of[name][field_name], value.strip(), text, where)
+    out = {}
+    for name, values in changes.items():
+        base = ekf_.VARIANTS[name] if name in ekf_.VARIANTS else OPTION_TYPES[name]()
+        try:
+            out[name] = replace(base, **values)
+        except DbnslamError as exc:
+            raise CompareError(f"{where}: {name}: {exc}") from None
+    return out
+
+
+def _field_value(field, text: str, whole: str, where: str):
+    """``text`` read as the type the options field is annotated with."""
+    kind = str(field.type)
+    if "None" in kind and text.lower() == "none":
+        return None
+    if kind.startswith("bool"):
+        if text.lower() in ("true", "false"):
+            return text.lower() == "true"
+        raise CompareError(f"{where} {whole!r}: {field.name} must be true or false")
+    if kind.startswith("int"):
+        if (value := parse_int(text)) is None:
+            raise CompareError(f"{where} {whole!r}: {field.name} must be a whole number")
+        return value
+    if kind.startswith("float"):
+        if (value := parse_float(text)) is None:
+            raise CompareError(f"{where} {whole!r}: {field.name} must be a plain number")
+        return value
+    return text
