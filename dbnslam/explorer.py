@@ -101,15 +101,15 @@ class StageExplorer:
         previous = self._views[self.index - 1] if self.index else None
         fig, axes = plt.subplots(2, 3, figsize=(17, 9.5), layout="constrained")
         pos = plotting.layout(stage.directed)
-        last = stage.result if stage.name != "data association" else stage.moral
-        plotting.draw_dbn_on_axes(
+        last = stage.result if stage.stage is not Stage.ASSOCIATION else stage.moral
+        plotting.plot_dbn_on_axes(
             axes[0, 0],
             last,
-            f"DBN after {stage.name} (fill-in dashed red)",
+            f"DBN after {stage.stage} (fill-in dashed red)",
             stage.fill_in,
             pos=pos,
         )
-        scenes.draw_scene_on_axes(axes[0, 1], view, self.data, previous)
+        scenes.plot_scene_on_axes(axes[0, 1], view, self.data, previous)
         cov = view.joint.cov
         plotting.plot_state_matrix_on_axes(axes[0, 2], cov, view.landmark_ids, "covariance Σ")
         info = np.linalg.inv(cov) if np.all(np.linalg.eigvalsh(cov) > 0) else None
@@ -122,8 +122,8 @@ class StageExplorer:
                 axes[1, 0], info / np.outer(d, d), view.landmark_ids, "normalized information Σ⁻¹"
             )
         prefix = self.data.prefix(view.step)
-        plotting.draw_factor_graph_on_axes(axes[1, 1], graph.factor_graph(prefix))
-        plotting.draw_bayes_tree_on_axes(axes[1, 2], graph.bayes_tree(prefix, "colamd"))
+        plotting.plot_factor_graph_on_axes(axes[1, 1], graph.factor_graph(prefix))
+        plotting.plot_bayes_tree_on_axes(axes[1, 2], graph.bayes_tree(prefix, "colamd"))
         fig.suptitle(
             f"{self.data.name}: stage {self.index + 1} of {self.num_stages} - {view.stage} at "
             f"step {view.step}; GTSAM's factor graph and Bayes tree of the same prefix",

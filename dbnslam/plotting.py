@@ -1,9 +1,12 @@
-"""Drawings of the dependency structure, all in one place: DBN drawings in the dissertation's
-conventions (:func:`dbn_figures`, figs. 2.5-2.13) and the plot of GTSAM's symbolic elimination by
-ordering (the table is computed by :func:`dbnslam.graph.elimination.elimination_table`) and the
-Bayes tree by ordering (:func:`dbnslam.graph.bayes_tree`).  The
-structure itself lives with the math (:mod:`dbnslam.graph.dbn`, :mod:`dbnslam.graph.elimination`);
-this module only draws it.
+"""The toolkit's drawing primitives, all in one place, each ``plot_*_on_axes(ax, ...)`` drawing
+into a given Axes and returning it: the dependency structure - DBN drawings in the
+dissertation's conventions (:func:`dbn_figures`, figs. 2.5-2.13), GTSAM's symbolic elimination
+by ordering (the table is computed by :func:`dbnslam.graph.elimination.elimination_table`),
+the Bayes tree by ordering (:func:`dbnslam.graph.bayes_tree`), factor graphs - and Gaussians
+and matrices (confidence ellipses, covariance, correlation and information heatmaps, labelled
+state matrices).  The structure itself lives with the math (:mod:`dbnslam.graph.dbn`,
+:mod:`dbnslam.graph.elimination`); the comparison's figures (:mod:`dbnslam.compare.figures`)
+and the spatial scenes (:mod:`dbnslam.scenes`) are assembled from these primitives.
 
 Drawing conventions (Wang 2004, fig. 2.5): hidden continuous nodes are clear circles, observed
 nodes shaded; landmarks are squares; landmark -> measurement edges, which data association
@@ -19,20 +22,28 @@ import matplotlib.pyplot as plt
 import networkx as nx
 import numpy as np
 import pandas as pd
+from matplotlib.patches import Ellipse
+from scipy import stats
 
 from .datasets import Dataset
-from .graph.dbn import Stage, dbn, ekf_stage_graphs
+from .graph.dbn import StageGraph, dbn, ekf_stage_graphs
+from .stage import Stage
 
 __all__ = [
+    "CONFIDENCE",
     "bayes_tree_figure",
-    "draw_bayes_tree_on_axes",
-    "draw_dbn_on_axes",
-    "draw_factor_graph_on_axes",
-    "label_state_axes",
-    "plot_state_matrix_on_axes",
-    "plot_fill_in_on_axes",
     "dbn_figures",
+    "label_state_axes",
     "layout",
+    "plot_bayes_tree_on_axes",
+    "plot_correlation_on_axes",
+    "plot_covariance_on_axes",
+    "plot_dbn_on_axes",
+    "plot_ellipse_on_axes",
+    "plot_factor_graph_on_axes",
+    "plot_fill_in_on_axes",
+    "plot_information_spy_on_axes",
+    "plot_state_matrix_on_axes",
 ]
 
 CAPTIONS = {
@@ -78,7 +89,7 @@ def _label(v: str) -> str:
     return f"${base}_{{{rest}}}$"
 
 
-def draw_dbn_on_axes(ax, g, title: str = "", fill_in=(), pos=None, married=()):
+def plot_dbn_on_axes(ax, g, title: str = "", fill_in=(), pos=None, married=()):
     """Draw a (directed or undirected) DBN fragment in the dissertation's conventions.
 
     ``pos`` fixes node positions (default :func:`layout`), so that panels of one example line up;
@@ -143,13 +154,13 @@ def draw_dbn_on_axes(ax, g, title: str = "", fill_in=(), pos=None, married=()):
 
 #: What the last panel of each stage figure shows (Wang 2004, the text beside each figure).
 _RESULT_TITLES = {
-    "initialization": "3. conditioned on the observed z: robot and objects directly dependent",
-    "prediction": "3. conditioned on u, the past pose eliminated (fill-in dashed red)",
-    "update": "3. conditioned on the observed z: robot and objects fully correlated",
+    Stage.INITIALIZATION: "3. conditioned on the observed z: robot and objects directly dependent",
+    Stage.PREDICTION: "3. conditioned on u, the past pose eliminated (fill-in dashed red)",
+    Stage.UPDATE: "3. conditioned on the observed z: robot and objects fully correlated",
 }
 
 
-def _married(stage: Stage) -> list:
+def _married(stage: StageGraph) -> list:
     """The moral graph's edges that are not edges of the directed model (parents married)."""
     return [
         (a, b)
@@ -158,19 +169,19 @@ def _married(stage: Stage) -> list:
     ]
 
 
-def _stage_figure(stage: Stage, number: str, caption: str, pos: dict):
+def _stage_figure(stage: StageGraph, number: str, caption: str, pos: dict):
     """The steps the text describes, one panel each: the directed model, the moral graph, and
     (except at data association, which eliminates nothing) the graph after conditioning on the
     observed nodes and eliminating."""
-    panels = 2 if stage.name == "data association" else 3
+    panels = 2 if stage.stage is Stage.ASSOCIATION else 3
     fig, axes = plt.subplots(1, panels, figsize=(5 * panels, 4.4), layout="constrained")
-    draw_dbn_on_axes(
+    plot_dbn_on_axes(
         axes[0],
         stage.directed,
-        f"1. {stage.name} at step {stage.step}: the directed model",
+        f"1. {stage.stage} at step {stage.step}: the directed model",
         pos=pos,
     )
-    draw_dbn_on_axes(
+    plot_dbn_on_axes(
         axes[1],
         stage.moral,
         "2. moralized (parents married: dash-dotted green)",
@@ -178,7 +189,7 @@ def _stage_figure(stage: Stage, number: str, caption: str, pos: dict):
         married=_married(stage),
     )
     if panels == 3:
-        draw_dbn_on_axes(axes[2], stage.result, _RESULT_TITLES[stage.name], stage.fill_in, pos=pos)
+        plot_dbn_on_axes(axes[2], stage.result, _RESULT_TITLES[stage.stage], stage.fill_in, pos=pos)
     else:
         axes[1].set_title(
             "2. moralized; association conditions on nothing and eliminates nothing",
@@ -195,7 +206,7 @@ def dbn_figures(data: Dataset) -> dict:
     g = dbn(data)
     pos = layout(g)
     fig, ax = plt.subplots(figsize=(8, 4.8), layout="constrained")
-    draw_dbn_on_axes(ax, g, "hidden: clear; observed: shaded; landmarks: squares", pos=pos)
+    plot_dbn_on_axes(ax, g, "hidden: clear; observed: shaded; landmarks: squares", pos=pos)
     fig.suptitle(
         textwrap.fill("Figure 2.5 (regenerated): " + CAPTIONS["2.5"].format(n=data.num_poses), 80),
         fontsize="medium",
@@ -251,7 +262,7 @@ def _tree_layout(tree: nx.DiGraph) -> dict:
     return pos
 
 
-def draw_bayes_tree_on_axes(
+def plot_bayes_tree_on_axes(
     ax, tree: nx.DiGraph, labels: bool | None = None, vmax: int | None = None
 ):
     """A Bayes tree from :func:`dbnslam.graph.bayes_tree`: one node per clique, area and colour
@@ -308,7 +319,7 @@ def bayes_tree_figure(data: Dataset, association=None):
     top = max(t.graph["largest"] for t in trees)
     fig, axes = plt.subplots(1, 2, figsize=(12, 5), layout="constrained")
     for ax, tree in zip(axes, trees, strict=True):
-        draw_bayes_tree_on_axes(ax, tree, vmax=top)
+        plot_bayes_tree_on_axes(ax, tree, vmax=top)
     fig.suptitle(
         f"{data.name}: the Bayes tree by elimination ordering (node area = clique size)",
         fontsize="medium",
@@ -330,7 +341,7 @@ def label_state_axes(ax, landmark_ids) -> None:
         ax.axvline(edge, color="0.8", lw=0.3)
 
 
-def draw_factor_graph_on_axes(ax, g: nx.Graph, title: str = ""):
+def plot_factor_graph_on_axes(ax, g: nx.Graph, title: str = ""):
     """A factor graph from :func:`dbnslam.graph.factor_graph`: poses circles, landmarks squares,
     factors small black squares, laid out by time like the DBN drawings."""
     pos = {}
@@ -374,4 +385,53 @@ def plot_state_matrix_on_axes(ax, matrix, landmark_ids, title: str):
     label_state_axes(ax, landmark_ids)
     ax.set_title(title, fontsize="small")
     ax.figure.colorbar(im, ax=ax, fraction=0.046)
+    return ax
+
+
+# ------------------------------------------------------------ Gaussians and matrices
+
+#: The confidence of every ellipse the toolkit draws.
+CONFIDENCE = 0.95
+
+
+def plot_ellipse_on_axes(ax, mean, cov, color="black", confidence: float = CONFIDENCE, **style):
+    """The ``confidence`` region of the 2-D Gaussian ``N(mean[:2], cov[:2, :2])`` as an ellipse."""
+    w, V = np.linalg.eigh(np.asarray(cov, dtype=float)[:2, :2])
+    scale = np.sqrt(stats.chi2.ppf(confidence, 2) * np.clip(w, 0, None))
+    angle = np.degrees(np.arctan2(V[1, 1], V[0, 1]))
+    ellipse = Ellipse(
+        np.asarray(mean)[:2],
+        2 * scale[1],
+        2 * scale[0],
+        angle=angle,
+        fill=False,
+        edgecolor=color,
+        **style,
+    )
+    ax.add_patch(ellipse)
+    return ax
+
+
+def plot_covariance_on_axes(ax, cov, title: str, vmax=None):
+    """Heatmap of a covariance matrix (signed, symmetric colour scale)."""
+    vmax = vmax or float(np.max(np.abs(cov)))
+    im = ax.imshow(cov, cmap="RdBu_r", vmin=-vmax, vmax=vmax, interpolation="nearest")
+    ax.set_title(title, fontsize="small")
+    ax.figure.colorbar(im, ax=ax, fraction=0.046)
+    return ax
+
+
+def plot_correlation_on_axes(ax, cov, title: str):
+    """Heatmap of the correlation matrix of ``cov``."""
+    sd = np.sqrt(np.clip(np.diag(cov), 1e-300, None))
+    im = ax.imshow(cov / np.outer(sd, sd), cmap="RdBu_r", vmin=-1, vmax=1, interpolation="nearest")
+    ax.set_title(title, fontsize="small")
+    ax.figure.colorbar(im, ax=ax, fraction=0.046)
+    return ax
+
+
+def plot_information_spy_on_axes(ax, matrix, title: str, threshold: float = 0.0):
+    """Non-zero pattern of an information matrix (entries with ``|a_ij| > threshold``)."""
+    ax.spy(matrix, markersize=0.6, precision=threshold)
+    ax.set_title(title, fontsize="small")
     return ax

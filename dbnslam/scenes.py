@@ -6,7 +6,7 @@ Each scene is one :class:`~dbnslam.ekf.stepper.StageView` of a :class:`~dbnslam.
 so the ellipse of fig. 2.12 is the covariance the update computed.  Conventions of the captions
 (Wang 2004): the robot a black solid circle with its heading, stationary objects solid squares,
 distributions ellipses (95 %), new measurements irregular stars.  Drawing only: the numbers come
-from :mod:`dbnslam.ekf` and :mod:`dbnslam.spatial`.
+from :mod:`dbnslam.ekf` and :mod:`dbnslam.propagation`; the primitives from :mod:`dbnslam.plotting`.
 """
 
 from __future__ import annotations
@@ -18,30 +18,26 @@ import numpy as np
 from matplotlib.path import Path
 
 from . import plotting, spatial
-from .compare.figures import plot_ellipse_on_axes
 from .datasets import Dataset
 from .ekf.stepper import StageView, Stepper
 from .errors import DbnslamError
 from .graph.dbn import STAGE_FIGURES, ekf_stage_graphs
 from .models import sensor_model
+from .plotting import plot_ellipse_on_axes
+from .propagation import propagate_first_order
+from .stage import Stage
 
 __all__ = [
     "SCENE_CAPTIONS",
     "SCENE_FIGURES",
     "SECTION_CAPTIONS",
-    "draw_scene_on_axes",
+    "plot_scene_on_axes",
     "section_figures",
     "spatial_figures",
-    "tail_to_tail",
 ]
 
 #: The dissertation's spatial figure of each stage (the first occurrence of it in a run).
-SCENE_FIGURES = {
-    "initialization": "2.6",
-    "prediction": "2.8",
-    "data association": "2.10",
-    "update": "2.12",
-}
+SCENE_FIGURES = {s: s.scene for s in Stage}
 
 SCENE_CAPTIONS = {
     "2.4": "The tail-to-tail relationship: robot x_ij and object x_ik in the world frame give the "
@@ -70,16 +66,6 @@ _STAR = Path(
 )
 
 
-def tail_to_tail(pose_mean, point_mean, joint_cov) -> tuple[np.ndarray, np.ndarray]:
-    """``x_jk = (-)x_ij (+) x_ik`` for a pose ``x_ij`` ``(3,)`` and a point ``x_ik`` ``(2,)``
-    with joint covariance ``(5, 5)`` (eqs. 2.8-2.10): mean ``(2,)`` and covariance ``(2, 2)``
-    in the frame of ``x_ij``, to first order ``J Sigma J^T`` with ``J`` the relationship's
-    Jacobian (which includes the cross-covariance of the two)."""
-    J_x, J_m = spatial.relative_point_jacobians(pose_mean, point_mean)
-    J = np.hstack([J_x, J_m])
-    return spatial.relative_point(pose_mean, point_mean), J @ joint_cov @ J.T
-
-
 def _landmarks(view: StageView):
     joint = view.joint
     for i, j in enumerate(joint.landmark_ids):
@@ -100,7 +86,7 @@ def _robot(ax, pose, cov, color="black", alpha=1.0, label=None, ellipse_style="-
     )
 
 
-def draw_scene_on_axes(ax, view: StageView, data: Dataset, previous: StageView | None = None):
+def plot_scene_on_axes(ax, view: StageView, data: Dataset, previous: StageView | None = None):
     """The scene after ``view``'s stage: robot, objects and ellipses; for a prediction the
     previous pose faded, for data association the new measurements as stars, for an update the
     predicted ellipses dotted (``previous``: the view before this stage)."""
@@ -111,11 +97,11 @@ def draw_scene_on_axes(ax, view: StageView, data: Dataset, previous: StageView |
         points.append(previous.joint.mean[:2])
     points = np.vstack(points)
     arrow = 0.06 * max(float(np.ptp(points, axis=0).max()), 1.0)  # heading tick, scene-scaled
-    if view.stage == "update" and previous is not None:
+    if view.stage is Stage.UPDATE and previous is not None:
         _robot(ax, previous.joint.mean[:3], previous.joint.cov, "0.45", 0.8, None, ":", arrow)
         for _, m, P in _landmarks(previous):
             plot_ellipse_on_axes(ax, m, P, color="0.45", ls=":")
-    if view.stage == "prediction" and previous is not None:
+    if view.stage is Stage.PREDICTION and previous is not None:
         before = previous.joint.mean[:3]
         _robot(ax, before, previous.joint.cov, "0.55", 0.6, f"x{view.step - 1}", arrow=arrow)
         ax.annotate(
@@ -130,17 +116,17 @@ def draw_scene_on_axes(ax, view: StageView, data: Dataset, previous: StageView |
         ax.plot(*m, "s", color="tab:blue", ms=8, zorder=3)
         ax.annotate(f"m{j}", m, xytext=(6, 6), textcoords="offset points", fontsize="small")
     rows = view.measurements
-    if data.sensor == "range" and view.stage == "data association":
+    if data.sensor == "range" and view.stage is Stage.ASSOCIATION:
         for i, r in enumerate(data.measurement_value[rows, 0]):  # a range: a circle, no point
             circle = plt.Circle(pose[:2], r, fill=False, ls=":", color="darkgoldenrod")
             circle.set_label("new ranges" if i == 0 else None)
             ax.add_patch(circle)
-    elif data.sensor != "range" and view.stage in ("data association", "initialization"):
+    elif data.sensor != "range" and view.stage in (Stage.ASSOCIATION, Stage.INITIALIZATION):
         sensor = sensor_model(data.sensor)
         seen = sensor.inverse(pose, data.measurement_value[rows])
         for p in np.atleast_2d(seen):
             ax.plot([pose[0], p[0]], [pose[1], p[1]], ":", color="0.5", lw=0.8)
-        if view.stage == "data association":
+        if view.stage is Stage.ASSOCIATION:
             ax.plot(
                 *np.atleast_2d(seen).T,
                 ls="none",
@@ -164,7 +150,9 @@ def _tail_to_tail_figure(view: StageView):
     joint = view.joint
     pose = joint.mean[:3]
     point = joint.mean[3:5]
-    rel, rel_cov = tail_to_tail(pose, point, joint.cov[:5, :5])
+    # x_jk = (-)x_ij (+) x_ik with J Sigma J^T, the cross-covariance included (eqs. 2.8-2.10)
+    seen = propagate_first_order("relative_point", joint.mean[:5], joint.cov[:5, :5])
+    rel, rel_cov = seen.mean, seen.cov
     j = int(joint.landmark_ids[0])
     fig, (world, robot) = plt.subplots(1, 2, figsize=(10, 4.6), layout="constrained")
     world.annotate("", xy=pose[:2], xytext=(0, 0), arrowprops=dict(arrowstyle="->", lw=1.4))
@@ -220,7 +208,7 @@ def _tail_to_tail_figure(view: StageView):
     return fig
 
 
-def _first_views(data: Dataset, options=None) -> dict[str, tuple[StageView, StageView | None]]:
+def _first_views(data: Dataset, options=None) -> dict[Stage, tuple[StageView, StageView | None]]:
     """``{stage: (its first view, the view before it)}`` over one run; before the first stage of
     a run whose first step sees nothing stands the prior."""
     stepper = Stepper(data, options)
@@ -228,7 +216,7 @@ def _first_views(data: Dataset, options=None) -> dict[str, tuple[StageView, Stag
     previous = None
     if rows.stop == rows.start:
         previous = StageView("prior", 0, None, stepper.run_to(0), rows)
-    firsts: dict[str, tuple[StageView, StageView | None]] = {}
+    firsts: dict[Stage, tuple[StageView, StageView | None]] = {}
     for view in stepper:
         firsts.setdefault(view.stage, (view, previous))
         previous = view
@@ -241,11 +229,11 @@ def _missing(firsts, numbers: dict) -> list[tuple[str, str]]:
 
 
 def _draw_scenes(data: Dataset, firsts) -> dict:
-    figs = {"2.4": _tail_to_tail_figure(firsts["update"][0])}
+    figs = {"2.4": _tail_to_tail_figure(firsts[Stage.UPDATE][0])}
     for stage, number in SCENE_FIGURES.items():
         view, before = firsts[stage]
         fig, ax = plt.subplots(figsize=(6, 5), layout="constrained")
-        draw_scene_on_axes(ax, view, data, before)
+        plot_scene_on_axes(ax, view, data, before)
         figs[number] = fig
     for number, fig in figs.items():
         fig.suptitle(

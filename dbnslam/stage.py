@@ -30,6 +30,12 @@ class Stage(str, Enum):
         return self.value
 
     @property
+    def key(self) -> str:
+        """A one-word name for columns and files: ``initialization``, ``prediction``,
+        ``association``, ``update``."""
+        return self.value.split()[-1]
+
+    @property
     def figure(self) -> str:
         """The dissertation's figure of this stage's DBN (2.7, 2.9, 2.11, 2.13)."""
         return _FIGURES[self][1]

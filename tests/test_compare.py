@@ -14,7 +14,7 @@ from scipy import stats
 
 matplotlib.use("Agg")
 
-from dbnslam import cli, compare, datasets, ekf  # noqa: E402
+from dbnslam import cli, compare, datasets, ekf, plotting  # noqa: E402
 from dbnslam.compare import figures  # noqa: E402
 
 
@@ -93,7 +93,7 @@ def test_plot_functions_draw_into_the_given_axes(loop_cmp):
         )
         is axes[1]
     )
-    assert figures.plot_covariance_on_axes(axes[2], np.eye(3), "I") is axes[2]
+    assert plotting.plot_covariance_on_axes(axes[2], np.eye(3), "I") is axes[2]
     matplotlib.pyplot.close(fig)
     figs = loop_cmp.figures()
     assert set(figs) == {

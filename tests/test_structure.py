@@ -45,7 +45,7 @@ def test_dbn_edges_from_an_association_log_and_a_clear_error_without():
 
 def test_stages_of_the_dissertation_by_hand():
     stages = ekf_stage_graphs(datasets.load("dissertation"))
-    names = [(s.name, s.step, s.figure) for s in stages[:4]]
+    names = [(s.stage, s.step, s.figure) for s in stages[:4]]
     assert names == [
         ("initialization", 0, "2.7"),
         ("prediction", 1, "2.9"),

@@ -14,7 +14,7 @@ import pytest  # noqa: E402
 from matplotlib.patches import Ellipse  # noqa: E402
 from scipy import stats  # noqa: E402
 
-from dbnslam import datasets, ekf, graph, models, plotting, scenes, spatial  # noqa: E402
+from dbnslam import datasets, ekf, graph, models, plotting, propagation, scenes, spatial  # noqa: E402
 from dbnslam.errors import EKFOptionError, GraphError, InvalidArgument  # noqa: E402
 from dbnslam.graph.elimination import elimination_table  # noqa: E402
 
@@ -50,7 +50,7 @@ def test_the_stepper_walks_the_stages_of_the_dbn():
         datasets.simulate("dissertation", duration=10, landmarks=6),
     ):
         walked = [(v.stage, v.step) for v in ekf.Stepper(data)]
-        assert walked == [(s.name, s.step) for s in graph.ekf_stage_graphs(data)]
+        assert walked == [(s.stage, s.step) for s in graph.ekf_stage_graphs(data)]
 
 
 def test_stage_views_hold_what_each_stage_computed():
@@ -87,7 +87,8 @@ def test_tail_to_tail_covariance_is_the_monte_carlo_one():
     mean = np.array([1.0, -0.5, 0.7, 4.0, 2.0])
     A = rng.normal(size=(5, 5)) * 0.005  # heading std ~0.01 rad: second-order bias ~2e-4 m
     cov = A @ A.T + np.diag([1e-4, 1e-4, 1e-4, 4e-4, 4e-4])
-    rel, rel_cov = scenes.tail_to_tail(mean[:3], mean[3:], cov)
+    seen_first_order = propagation.propagate_first_order("relative_point", mean, cov)
+    rel, rel_cov = seen_first_order.mean, seen_first_order.cov
     samples = rng.multivariate_normal(mean, cov, size=400_000)
     seen = spatial.relative_point(samples[:, :3], samples[:, 3:])
     assert np.allclose(rel, seen.mean(axis=0), atol=5e-4)
@@ -97,7 +98,7 @@ def test_tail_to_tail_covariance_is_the_monte_carlo_one():
     # ignoring the cross-covariance gives another (wrong) answer
     blocks = np.zeros_like(cov)
     blocks[:3, :3], blocks[3:, 3:] = cov[:3, :3], cov[3:, 3:]
-    _, alone = scenes.tail_to_tail(mean[:3], mean[3:], blocks)
+    alone = propagation.propagate_first_order("relative_point", mean, blocks).cov
     assert np.abs(alone - mc).max() > 10 * se.max()
 
 

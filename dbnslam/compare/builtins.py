@@ -107,7 +107,7 @@ def check_options(order: Sequence[str], options: Mapping | None, where: str) -> 
                 f"{where}: options for {name!r}, which does not run here (running: {list(order)})"
             )
         expected = OPTION_TYPES[name]
-        if not isinstance(value, expected):
+        if type(value) is not expected:  # exactly: a FixedLagParams is no ISAM2Params here
             raise CompareError(
                 f"{where}: options for {name!r} must be a {expected.__module__.split('.')[1]}."
                 f"{expected.__name__}, not {type(value).__name__}"

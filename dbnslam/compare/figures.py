@@ -1,4 +1,5 @@
-"""Figures of a comparison; each ``plot_*_on_axes`` draws into a given Axes and returns it.
+"""The figures of a comparison, assembled from the drawing primitives of :mod:`dbnslam.plotting`;
+each ``plot_*_on_axes`` draws into a given Axes and returns it.
 
 The library never calls ``plt.show()``; :func:`comparison_figures` assembles the report's
 figures.  Ellipses are 95 % confidence regions of the 2-D position marginals.
@@ -9,19 +10,20 @@ from __future__ import annotations
 import matplotlib.pyplot as plt
 import numpy as np
 from matplotlib import ticker
-from matplotlib.patches import Ellipse
-from scipy import stats
 
+from .. import plotting
+from ..plotting import (
+    plot_correlation_on_axes,
+    plot_covariance_on_axes,
+    plot_ellipse_on_axes,
+    plot_information_spy_on_axes,
+)
 from . import metrics
 
 __all__ = [
     "FIGURES",
     "comparison_figures",
     "estimate_colors",
-    "plot_correlation_on_axes",
-    "plot_covariance_on_axes",
-    "plot_ellipse_on_axes",
-    "plot_information_spy_on_axes",
     "plot_nees_on_axes",
     "plot_trajectories_on_axes",
 ]
@@ -34,25 +36,6 @@ COLORS = {
     "fixed-lag": "tab:purple",
 }
 _SPARE = ("tab:orange", "tab:cyan", "tab:pink", "tab:olive", "tab:gray", "tab:brown")
-CONFIDENCE = 0.95
-
-
-def plot_ellipse_on_axes(ax, mean, cov, color="black", confidence: float = CONFIDENCE, **style):
-    """The ``confidence`` region of the 2-D Gaussian ``N(mean[:2], cov[:2, :2])`` as an ellipse."""
-    w, V = np.linalg.eigh(np.asarray(cov, dtype=float)[:2, :2])
-    scale = np.sqrt(stats.chi2.ppf(confidence, 2) * np.clip(w, 0, None))
-    angle = np.degrees(np.arctan2(V[1, 1], V[0, 1]))
-    ellipse = Ellipse(
-        np.asarray(mean)[:2],
-        2 * scale[1],
-        2 * scale[0],
-        angle=angle,
-        fill=False,
-        edgecolor=color,
-        **style,
-    )
-    ax.add_patch(ellipse)
-    return ax
 
 
 def estimate_colors(names) -> dict[str, str]:
@@ -102,7 +85,7 @@ def plot_trajectories_on_axes(ax, cmp, estimators=None, ellipses_every: int | No
     ax.set_aspect("equal", adjustable="datalim")
     ax.set_xlabel("x [m]")
     ax.set_ylabel("y [m]")
-    ax.set_title(f"{data.name}: estimates with {CONFIDENCE:.0%} ellipses")
+    ax.set_title(f"{data.name}: estimates with {plotting.CONFIDENCE:.0%} ellipses")
     ax.legend(loc="best", fontsize="small")
     return ax
 
@@ -127,31 +110,6 @@ def plot_nees_on_axes(
     ax.set_xlabel("step")
     ax.set_ylabel("pose NEES")
     ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize="small")
-    return ax
-
-
-def plot_covariance_on_axes(ax, cov, title: str, vmax=None):
-    """Heatmap of a covariance matrix (signed, symmetric colour scale)."""
-    vmax = vmax or float(np.max(np.abs(cov)))
-    im = ax.imshow(cov, cmap="RdBu_r", vmin=-vmax, vmax=vmax, interpolation="nearest")
-    ax.set_title(title, fontsize="small")
-    ax.figure.colorbar(im, ax=ax, fraction=0.046)
-    return ax
-
-
-def plot_correlation_on_axes(ax, cov, title: str):
-    """Heatmap of the correlation matrix of ``cov``."""
-    sd = np.sqrt(np.clip(np.diag(cov), 1e-300, None))
-    im = ax.imshow(cov / np.outer(sd, sd), cmap="RdBu_r", vmin=-1, vmax=1, interpolation="nearest")
-    ax.set_title(title, fontsize="small")
-    ax.figure.colorbar(im, ax=ax, fraction=0.046)
-    return ax
-
-
-def plot_information_spy_on_axes(ax, matrix, title: str, threshold: float = 0.0):
-    """Non-zero pattern of an information matrix (entries with ``|a_ij| > threshold``)."""
-    ax.spy(matrix, markersize=0.6, precision=threshold)
-    ax.set_title(title, fontsize="small")
     return ax
 
 

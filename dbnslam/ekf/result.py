@@ -9,12 +9,11 @@ import pandas as pd
 
 from ..estimates import Estimate
 from ..joint import JointGaussian
+from ..stage import STEP_ORDER
 from ..tables import landmark_table, pose_table
 from .association import AssociationRecord
 
 __all__ = ["EKFResult"]
-
-STAGES = ("predict", "associate", "update", "initialize")
 
 
 @dataclass(frozen=True, eq=False)
@@ -35,7 +34,9 @@ class EKFResult:
     joints
         ``{step: JointGaussian}`` kept with ``joint_every`` / ``joint_steps`` (and the last).
     stage_seconds
-        ``(K + 1, 4)`` wall time of predict, associate, update, initialize per step.
+        ``(K + 1, 4)`` wall time of prediction, data association, update and initialization
+        per step (:data:`dbnslam.stage.STEP_ORDER`; columns ``prediction_s``, ``association_s``,
+        ``update_s``, ``initialization_s`` of :meth:`to_frame`).
     seconds
         Wall time of the whole run.
     """
@@ -113,8 +114,8 @@ class EKFResult:
         """One row per step: pose mean, standard deviations, correlations, NIS, stage times."""
         frame = pose_table("ekf", self.pose_ids, self.pose_mean, self.pose_cov)
         frame["nis"], frame["nis_dof"] = self.nis, self.nis_dof
-        for i, stage in enumerate(STAGES):
-            frame[f"{stage}_s"] = self.stage_seconds[:, i]
+        for i, stage in enumerate(STEP_ORDER):
+            frame[f"{stage.key}_s"] = self.stage_seconds[:, i]
         return frame
 
     def landmarks_frame(self) -> pd.DataFrame:

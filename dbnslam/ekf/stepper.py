@@ -2,7 +2,7 @@
 
 >>> import dbnslam as ds
 >>> stepper = ds.ekf.Stepper(ds.datasets.load("dissertation"))
->>> [(view.stage, view.step) for view in stepper][:4]
+>>> [(str(view.stage), view.step) for view in stepper][:4]
 [('initialization', 0), ('prediction', 1), ('data association', 1), ('update', 1)]
 
 The stepper drives the very generator :meth:`~dbnslam.ekf.Filter.step` that :func:`run`

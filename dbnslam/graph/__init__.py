@@ -9,7 +9,7 @@
 from ..errors import GraphError
 from .bayes_tree import BAYES_TREE_ORDERINGS, bayes_tree, factor_graph
 from .build import build, check_determined, key_name, measurement_landmarks, step_factors
-from .dbn import Stage, dbn, ekf_stage_graphs, eliminate, hidden_moral_graph, moralize
+from .dbn import StageGraph, dbn, ekf_stage_graphs, eliminate, hidden_moral_graph, moralize
 from .elimination import elimination_table
 from .factors import (
     L,
@@ -37,7 +37,7 @@ __all__ = [
     "L",
     "LMResult",
     "SmootherResult",
-    "Stage",
+    "StageGraph",
     "X",
     "bayes_tree",
     "build",

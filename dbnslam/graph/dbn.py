@@ -22,11 +22,12 @@ import networkx as nx
 
 from ..datasets import UNKNOWN, Dataset
 from ..errors import GraphError
+from ..stage import Stage
 from .build import measurement_landmarks
 
 __all__ = [
     "STAGE_FIGURES",
-    "Stage",
+    "StageGraph",
     "dbn",
     "eliminate",
     "ekf_stage_graphs",
@@ -116,16 +117,18 @@ def hidden_moral_graph(g: nx.DiGraph) -> nx.Graph:
 
 
 @dataclass(frozen=True)
-class Stage:
+class StageGraph:
     """One EKF stage as a graph operation (Wang 2004, figs. 2.7, 2.9, 2.11, 2.13).
 
+    ``stage``: which (:class:`~dbnslam.stage.Stage`); ``step``: the time step; ``figure``: the
+    dissertation's figure number on the first stage of each kind, ``"-"`` on later ones;
     ``directed``: the model of this stage, the previous undirected model's edges (attribute
     ``prior``) plus the new directed edges; ``moral``: after moralizing; ``result``: after
     conditioning on observed nodes and eliminating the past pose; ``fill_in``: edges the
     elimination added.
     """
 
-    name: str
+    stage: Stage
     step: int
     figure: str
     directed: nx.DiGraph
@@ -136,17 +139,12 @@ class Stage:
 
 #: The dissertation's figure of each EKF stage; the first occurrence of a stage in a run is
 #: labelled with it, later ones ``"-"``.
-STAGE_FIGURES = {
-    "initialization": "2.7",
-    "prediction": "2.9",
-    "data association": "2.11",
-    "update": "2.13",
-}
+STAGE_FIGURES = {s: s.figure for s in Stage}
 
 
 def _stage(
-    name, step, prior: nx.Graph, full: nx.DiGraph, new_nodes, eliminate_nodes, figure="-"
-) -> Stage:
+    stage: Stage, step, prior: nx.Graph, full: nx.DiGraph, new_nodes, eliminate_nodes, figure="-"
+) -> StageGraph:
     directed = nx.DiGraph()
     directed.add_nodes_from(prior.nodes(data=True))
     for a, b in prior.edges():
@@ -162,22 +160,24 @@ def _stage(
     if new_part.number_of_edges():
         moral.add_edges_from(moralize(new_part).edges())
     result, fill = eliminate(moral, [v for v in eliminate_nodes if v in moral])
-    return Stage(name, step, figure, directed, moral, result, fill)
+    return StageGraph(stage, step, figure, directed, moral, result, fill)
 
 
-def ekf_stage_graphs(data: Dataset, steps: int | None = None, association=None) -> list[Stage]:
+def ekf_stage_graphs(
+    data: Dataset, steps: int | None = None, association=None
+) -> list[StageGraph]:
     """The EKF's stages on the DBN of ``data``, step by step: at ``k = 0`` initialization; at
     every later step prediction (add ``u_k``, ``x_k``; condition on ``u_k``; eliminate
     ``x_{k-1}``), data association (add the sightings and their landmark edges), update
     (condition on the sightings), and initialization of landmarks first seen there."""
     full = dbn(data, steps, association)
     K = max(d["time"] for _, d in full.nodes(data=True) if d["kind"] == "pose")
-    stages: list[Stage] = []
+    stages: list[StageGraph] = []
     current = nx.Graph()
     unlabelled = dict(STAGE_FIGURES)  # each figure goes to the first stage of its kind
 
-    def stage(name, *args):
-        return _stage(name, *args, figure=unlabelled.pop(name, "-"))
+    def stage(which: Stage, *args):
+        return _stage(which, *args, figure=unlabelled.pop(which, "-"))
 
     sightings: dict[int, list[str]] = {}
     first_seen: dict[int, set[str]] = {}
@@ -195,17 +195,18 @@ def ekf_stage_graphs(data: Dataset, steps: int | None = None, association=None) 
         if k == 0:
             current.add_node(_pose(0), **full.nodes[_pose(0)])
         else:
-            s = stage("prediction", k, current, full, [f"u{k}", _pose(k)], [f"u{k}", _pose(k - 1)])
+            new, gone = [f"u{k}", _pose(k)], [f"u{k}", _pose(k - 1)]
+            s = stage(Stage.PREDICTION, k, current, full, new, gone)
             stages.append(s)
             current = s.result
         if old_z:
-            s = stage("data association", k, current, full, old_z, [])
+            s = stage(Stage.ASSOCIATION, k, current, full, old_z, [])
             stages.append(s)
-            s = stage("update", k, s.result, full, [], old_z)
+            s = stage(Stage.UPDATE, k, s.result, full, [], old_z)
             stages.append(s)
             current = s.result
         if new_z:
-            s = stage("initialization", k, current, full, sorted(fresh) + new_z, new_z)
+            s = stage(Stage.INITIALIZATION, k, current, full, sorted(fresh) + new_z, new_z)
             stages.append(s)
             current = s.result
     return stages
