@@ -18,6 +18,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 from . import datasets, ekf, graph, plotting, scenes
+from .stage import Stage
 from .datasets import Dataset
 from .errors import DbnslamError, InvalidArgument
 from .outputs import check_target, write_folder

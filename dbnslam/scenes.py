@@ -280,7 +280,7 @@ def section_figures(data: Dataset, options=None) -> dict:
         naming every figure whose stage this world does not have (nothing is drawn then).
     """
     firsts = _first_views(data, options)  # one run of the filter, one of the stage graphs
-    graphs = {s.name for s in ekf_stage_graphs(data)}
+    graphs = {s.stage for s in ekf_stage_graphs(data)}
     missing = _missing(graphs, STAGE_FIGURES) + _missing(firsts, SCENE_FIGURES)
     if missing:
         missing.sort(key=lambda m: _number(m[0]))
