@@ -122,7 +122,8 @@ def batch(data, skip_gtsam: bool) -> None:
 
 
 def fixed_lag(data) -> None:
-    r, t = timed(lambda: graph.smooth(data, "fixed-lag", params=graph.FixedLagParams(lag=50.0), progress=False))
+    params = graph.FixedLagParams(lag=50.0)
+    r, t = timed(lambda: graph.smooth(data, "fixed-lag", params=params, progress=False))
     print(
         f"fixed-lag (lag 50)                      {t:8.2f} s  "
         f"({1e3 * t / data.num_poses:.2f} ms/step)"

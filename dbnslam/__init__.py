@@ -50,6 +50,7 @@ __all__ = [
     "propagation",
     "scenes",
     "spatial",
+    "stage",
 ]
 
 _SUBMODULES = {
@@ -68,6 +69,7 @@ _SUBMODULES = {
     "propagation",
     "scenes",
     "spatial",
+    "stage",
 }
 _FROM = {"Estimate": "estimates", "load_estimate": "estimates"}
 

@@ -2,7 +2,9 @@
 
 A covariance passed where a matrix is expected is checked for its shape (a vector of variances
 ``np.diag(Q)`` is refused, not broadcast into a wrong answer), finiteness, symmetry and positive
-semi-definiteness; a dataset argument must be a :class:`~dbnslam.datasets.Dataset`.
+semi-definiteness by the toolkit's one covariance check
+(:func:`dbnslam.numerics.covariance_problem`).  A dataset argument is checked by
+:func:`dbnslam.datasets.check_dataset`, beside the Dataset it checks for.
 """
 
 from __future__ import annotations
@@ -10,8 +12,9 @@ from __future__ import annotations
 import numpy as np
 
 from .errors import InvalidArgument, InvalidType
+from .numerics import covariance_problem
 
-__all__ = ["covariance", "covariances", "dataset", "vector"]
+__all__ = ["covariance", "covariances", "vector"]
 
 
 def vector(value, dim: int, name: str, where: str) -> np.ndarray:
@@ -27,17 +30,6 @@ def vector(value, dim: int, name: str, where: str) -> np.ndarray:
     return out
 
 
-def _problem(M: np.ndarray) -> str | None:
-    if not np.all(np.isfinite(M)):
-        return "is not finite"
-    scale = max(float(np.max(np.abs(M))), 1e-300)
-    if np.max(np.abs(M - M.T)) > 1e-9 * scale:
-        return "is not symmetric"
-    if np.linalg.eigvalsh(0.5 * (M + M.T))[0] < -1e-9 * max(float(np.trace(M)), 1e-300):
-        return "is not positive semi-definite"
-    return None
-
-
 def covariance(value, dim: int, name: str, where: str) -> np.ndarray:
     """``value`` as a symmetric positive semi-definite ``(dim, dim)`` covariance."""
     try:
@@ -49,7 +41,7 @@ def covariance(value, dim: int, name: str, where: str) -> np.ndarray:
         raise InvalidArgument(
             f"{where}: {name} must be a ({dim}, {dim}) covariance, got shape {M.shape}{hint}"
         )
-    if (why := _problem(M)) is not None:
+    if (why := covariance_problem(M)) is not None:
         raise InvalidArgument(f"{where}: {name} {why}")
     return M
 
@@ -66,18 +58,6 @@ def covariances(value, dim: int, name: str, where: str) -> np.ndarray:
     if M.ndim != 3 or M.shape[1:] != (dim, dim):
         raise InvalidArgument(f"{where}: {name} must have shape (n, {dim}, {dim}), got {M.shape}")
     for i, Mi in enumerate(M):
-        if (why := _problem(Mi)) is not None:
+        if (why := covariance_problem(Mi)) is not None:
             raise InvalidArgument(f"{where}: {name}[{i}] {why}")
     return M
-
-
-def dataset(data, where: str):
-    """``data`` if it is a :class:`~dbnslam.datasets.Dataset`."""
-    from .datasets import Dataset
-
-    if not isinstance(data, Dataset):
-        raise InvalidType(
-            f"{where}: data must be a dbnslam Dataset (datasets.load or datasets.simulate), "
-            f"not {type(data).__name__}"
-        )
-    return data

@@ -18,10 +18,10 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 from . import datasets, ekf, graph, plotting, scenes
-from .stage import Stage
 from .datasets import Dataset
 from .errors import DbnslamError, InvalidArgument
 from .outputs import check_target, write_folder
+from .stage import Stage
 
 __all__ = ["WORLDS", "StageExplorer", "main"]
 

@@ -4,7 +4,12 @@
 * :func:`mahalanobis2`: ``e^T S^-1 e`` for stacks, by Cholesky (closed form for 2 x 2), with a
   chosen value where ``S`` is not positive definite (no pseudo-inverse: a zero prior covariance
   has no finite NEES);
-* :func:`congruence`: ``J S J^T`` for stacks (frame changes of covariances).
+* :func:`congruence`: ``J S J^T`` for stacks (frame changes of covariances);
+* :func:`covariance_problem` / :func:`first_bad_covariance`: whether a matrix (a stack) is a
+  covariance - finite, symmetric and positive semi-definite, each *relative* to the matrix's
+  own scale (:data:`COVARIANCE_TOLERANCE`), so that ``1e-12`` variances are held to the same
+  standard as ``1e+4`` ones.  Every check of a covariance in the toolkit (argument checks,
+  datasets, estimates) is this one.
 """
 
 from __future__ import annotations
@@ -13,7 +18,18 @@ import numpy as np
 
 from .spatial import wrap_angle
 
-__all__ = ["congruence", "mahalanobis2", "wrapped_difference"]
+__all__ = [
+    "COVARIANCE_TOLERANCE",
+    "congruence",
+    "covariance_problem",
+    "first_bad_covariance",
+    "mahalanobis2",
+    "wrapped_difference",
+]
+
+#: Relative tolerance of :func:`covariance_problem`: ``|M - M^T| <= tol * max|M|`` and the
+#: smallest eigenvalue ``>= -tol * trace(M)``.
+COVARIANCE_TOLERANCE = 1e-9
 
 
 def wrapped_difference(a, b, angles=(2,)) -> np.ndarray:
@@ -64,3 +80,41 @@ def congruence(J, S) -> np.ndarray:
     """``J S J^T`` for stacks ``(..., m, n)`` and ``(..., n, n)``."""
     J = np.asarray(J, dtype=float)
     return J @ np.asarray(S, dtype=float) @ np.swapaxes(J, -1, -2)
+
+
+def covariance_problem(cov) -> str | None:
+    """Why ``cov`` ``(d, d)`` is not a covariance (``"is not finite"``, ``"is not symmetric"``,
+    ``"is not positive semi-definite"``), or ``None`` if it is one; tolerances relative to the
+    matrix's own scale (:data:`COVARIANCE_TOLERANCE`)."""
+    M = np.asarray(cov, dtype=float)
+    if not np.all(np.isfinite(M)):
+        return "is not finite"
+    if not M.size:
+        return None
+    tol = COVARIANCE_TOLERANCE
+    if np.max(np.abs(M - M.T)) > tol * max(float(np.max(np.abs(M))), 1e-300):
+        return "is not symmetric"
+    if np.linalg.eigvalsh(0.5 * (M + M.T))[0] < -tol * max(float(np.trace(M)), 1e-300):
+        return "is not positive semi-definite"
+    return None
+
+
+def first_bad_covariance(stack) -> tuple[int, str] | None:
+    """Index and reason (:func:`covariance_problem`'s) of the first matrix of a ``(n, d, d)``
+    stack that is not a covariance, or ``None``; vectorized, the same rule."""
+    stack = np.asarray(stack, dtype=float)
+    if stack.shape[0] == 0 or stack.shape[1] == 0:
+        return None
+    tol = COVARIANCE_TOLERANCE
+    finite = np.all(np.isfinite(stack), axis=(1, 2))
+    clean = np.where(finite[:, None, None], stack, 0.0)
+    scale = np.maximum(np.max(np.abs(clean), axis=(1, 2)), 1e-300)
+    asymmetry = np.max(np.abs(clean - np.swapaxes(clean, 1, 2)), axis=(1, 2))
+    ok = finite & (asymmetry <= tol * scale)
+    eig_min = np.full(stack.shape[0], -np.inf)
+    eig_min[ok] = np.linalg.eigvalsh(0.5 * (clean[ok] + np.swapaxes(clean[ok], 1, 2)))[:, 0]
+    ok &= eig_min >= -tol * np.maximum(np.trace(clean, axis1=1, axis2=2), 1e-300)
+    if np.all(ok):
+        return None
+    i = int(np.argmin(ok))
+    return i, covariance_problem(stack[i]) or "is not a covariance"

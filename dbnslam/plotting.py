@@ -26,6 +26,7 @@ from matplotlib.patches import Ellipse
 from scipy import stats
 
 from .datasets import Dataset
+from .graph.bayes_tree import bayes_tree
 from .graph.dbn import StageGraph, dbn, ekf_stage_graphs
 from .stage import Stage
 
@@ -313,8 +314,6 @@ def bayes_tree_figure(data: Dataset, association=None):
     """GTSAM's Bayes tree of ``data``'s factor graph for the filter's order (past poses first,
     landmarks last) beside COLAMD's: the filter's order ends in one dense root clique (the
     EKF's full covariance), COLAMD's cliques stay small."""
-    from .graph.bayes_tree import bayes_tree
-
     trees = [bayes_tree(data, ordering, association) for ordering in ("filter", "colamd")]
     top = max(t.graph["largest"] for t in trees)
     fig, axes = plt.subplots(1, 2, figsize=(12, 5), layout="constrained")

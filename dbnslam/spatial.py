@@ -18,7 +18,7 @@ point in the robot frame   :func:`relative_point`          :func:`relative_point
 =========================  ==============================  ==================================
 
 Propagation of a joint Gaussian over the inputs through a relationship (first order, eq.
-2.10; unscented; Monte Carlo) is in :mod:`dbnslam.propagation`, re-exported here.
+2.10; unscented; Monte Carlo) is in :mod:`dbnslam.propagation`, which builds on these.
 """
 
 from __future__ import annotations
@@ -306,23 +306,3 @@ RELATIVE_POINT = Relationship(
 RELATIONSHIPS = {
     r.name: r for r in (COMPOUND, INVERSE, TAIL_TO_TAIL, COMPOUND_POINT, RELATIVE_POINT)
 }
-
-
-# The propagation functions live in their own module, which builds on the relationships above;
-# spatial re-exports them on first use (PEP 562), so neither module imports the other while it
-# is being imported and either can be imported first.
-_PROPAGATION = (
-    "Propagated",
-    "propagate",
-    "propagate_first_order",
-    "propagate_monte_carlo",
-    "propagate_unscented",
-)
-
-
-def __getattr__(name: str):
-    if name in _PROPAGATION:
-        from . import propagation
-
-        return getattr(propagation, name)
-    raise AttributeError(f"module 'dbnslam.spatial' has no attribute {name!r}")

@@ -63,8 +63,9 @@ def esde_inconsistency_runs(runs: int):
 
 
 def mean_pose_nees(data, options=None) -> np.ndarray:
-    """``(K,)`` per-step pose NEES of ``ekf.run`` (with the ``EKFOptions`` ``options``) averaged over the datasets ``data``, from the
-    truth (the first pose, anchored with zero covariance, left out)."""
+    """``(K,)`` per-step pose NEES of ``ekf.run`` (with the ``EKFOptions`` ``options``)
+    averaged over the datasets ``data``, from the truth (the first pose, anchored with zero
+    covariance, left out)."""
     from dbnslam import ekf
 
     values = []

@@ -68,41 +68,132 @@ def _module_name(path: Path) -> str:
     return ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
 
 
-def _load_time_imports(path: Path, modules: set[str]) -> set[str]:
-    """The dbnslam modules ``path`` imports while it is itself being imported: statements at
-    module level (imports inside functions run later and cannot form a cycle).  ``from P import
-    name`` needs the module ``P.name`` when there is one, else ``P`` itself."""
+def _type_checking_blocks(tree: ast.AST) -> set[int]:
+    """Ids of the nodes under ``if TYPE_CHECKING:`` (imports there never run)."""
+    skip = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.If) and "TYPE_CHECKING" in ast.unparse(node.test):
+            skip |= {id(n) for n in ast.walk(node)}
+    return skip
+
+
+def _all_imports(path: Path, modules: set[str]) -> dict[str, int]:
+    """The dbnslam modules ``path`` imports anywhere - at module level or inside a function,
+    whenever it runs (``if TYPE_CHECKING:`` blocks excepted) - with the line of each.  ``from P
+    import name`` needs the module ``P.name`` when there is one, else ``P`` itself."""
     tree = ast.parse(path.read_text(encoding="utf-8"))
-    here = path.relative_to(PACKAGE.parent).with_suffix("").parts
+    skip = _type_checking_blocks(tree)
+    here = path.relative_to(root().parent).with_suffix("").parts
     package = here[:-1]  # the package relative imports start from (for __init__ too)
-    found = set()
-    for node in tree.body:
+    found: dict[str, int] = {}
+    for node in ast.walk(tree):
+        if id(node) in skip:
+            continue
         if isinstance(node, ast.Import):
-            found |= {a.name for a in node.names}
+            for a in node.names:
+                found.setdefault(a.name, node.lineno)
         elif isinstance(node, ast.ImportFrom):
             base = package[: len(package) - node.level + 1] if node.level else ()
             mod = ".".join(base + ((node.module,) if node.module else ()))
             for a in node.names:
-                found.add(f"{mod}.{a.name}" if f"{mod}.{a.name}" in modules else mod)
-    return {m for m in found if m in modules}
+                target = f"{mod}.{a.name}" if f"{mod}.{a.name}" in modules else mod
+                found.setdefault(target, node.lineno)
+    return {m: line for m, line in found.items() if m in modules}
 
 
-def test_no_import_cycles():
+def root() -> Path:
+    """The package checked (a test plants a copy here to show the check can fail)."""
+    return _ROOT[0]
+
+
+_ROOT = [PACKAGE]
+
+
+def _module_names() -> dict[str, Path]:
+    base = root()
+    out = {}
+    for p in sorted(base.rglob("*.py")):
+        parts = p.relative_to(base.parent).with_suffix("").parts
+        out[".".join(parts[:-1] if parts[-1] == "__init__" else parts)] = p
+    return out
+
+
+def _cycles() -> list[list[str]]:
     import networkx as nx
 
-    paths = sorted(PACKAGE.rglob("*.py"))
-    modules = {_module_name(p): p for p in paths}
+    modules = _module_names()
     g = nx.DiGraph()
     for name, path in modules.items():
         g.add_node(name)
-        for target in _load_time_imports(path, set(modules)):
+        for target in _all_imports(path, set(modules)):
             if target != name:
                 g.add_edge(name, target)
-    cycles = list(nx.simple_cycles(g))
-    assert not cycles, f"import cycles: {cycles[:3]}"
+    return list(nx.simple_cycles(g))
 
 
-@pytest.mark.parametrize("module", ["dbnslam.propagation", "dbnslam.estimates.files"])
+def test_no_import_cycles_function_level_imports_included():
+    # a module that imports another inside a function still depends on it: no circle at all
+    cycles = _cycles()
+    shown = [" -> ".join([*c, c[0]]) for c in cycles[:3]]
+    assert not cycles, f"import cycles: {shown}"
+
+
+def test_the_cycle_check_sees_function_level_imports(tmp_path):
+    # the check can fail: a planted function-level import back into a low module is a cycle
+    import shutil
+
+    copy = tmp_path / "dbnslam"
+    shutil.copytree(PACKAGE, copy, ignore=shutil.ignore_patterns("__pycache__", "data"))
+    numerics = copy / "numerics.py"
+    late = "\n\ndef _late():\n    from . import models\n\n    return models\n"
+    numerics.write_text(numerics.read_text(encoding="utf-8") + late, encoding="utf-8")
+    _ROOT[0] = copy
+    try:
+        cycles = _cycles()
+    finally:
+        _ROOT[0] = PACKAGE
+    assert any({"dbnslam.numerics", "dbnslam.models"} <= set(c) for c in cycles)
+
+
+#: The only module that imports dbnslam modules inside functions: the command line imports the
+#: heavy parts (numpy, pandas, gtsam, matplotlib) inside its commands, so that ``--help`` is
+#: quick and a Ctrl-C during start-up is handled like one at any other moment.
+LATE_IMPORTS_ALLOWED = {"dbnslam.cli"}
+
+
+def test_late_imports_only_where_allowed():
+    late = []
+    for name, path in _module_names().items():
+        tree = ast.parse(path.read_text(encoding="utf-8"))
+        skip = _type_checking_blocks(tree)
+        for fn in ast.walk(tree):
+            if not isinstance(fn, ast.FunctionDef | ast.AsyncFunctionDef):
+                continue
+            for node in ast.walk(fn):
+                if id(node) in skip or not isinstance(node, ast.Import | ast.ImportFrom):
+                    continue
+                relative = isinstance(node, ast.ImportFrom) and node.level > 0
+                mod = node.module if isinstance(node, ast.ImportFrom) else node.names[0].name
+                if (relative or (mod or "").startswith("dbnslam")) and (
+                    name not in LATE_IMPORTS_ALLOWED
+                ):
+                    late.append(f"{name}:{node.lineno} in {fn.name}()")
+    assert not late, f"function-level imports of dbnslam modules outside the CLI: {late}"
+
+
+@pytest.mark.parametrize(
+    "module",
+    [
+        "dbnslam.propagation",
+        "dbnslam.spatial",
+        "dbnslam.checks",
+        "dbnslam.estimates.files",
+        "dbnslam.estimates.estimate",
+        "dbnslam.datasets.validation",
+        "dbnslam.ekf.filter",
+        "dbnslam.scenes",
+    ],
+)
 def test_any_module_can_be_imported_first(module):
     import subprocess
     import sys

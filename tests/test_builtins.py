@@ -49,7 +49,7 @@ def test_batch_starts_from_the_ekf_everywhere():
     assert plan(["isam2", "ukf"], blind) == ("ekf", "ukf", "isam2")
     # batch's start is the EKF's estimate, poses and landmarks
     filt = ekf.run(data).estimate()
-    start = (filt.pose_mean, dict(zip(filt.landmark_ids.tolist(), filt.landmark_mean)))
+    start = (filt.pose_mean, dict(zip(filt.landmark_ids.tolist(), filt.landmark_mean, strict=True)))
     by_hand = graph.smooth(data, "batch", initial=start)
     np.testing.assert_array_equal(runs.results["batch"].pose_cov, by_hand.pose_cov)
     np.testing.assert_array_equal(runs.results["batch"].pose_mean, by_hand.pose_mean)
@@ -82,12 +82,19 @@ def test_a_variant_keeps_its_own_fields_and_takes_the_users_others():
         data, ekf.EKFOptions(linearization="first-estimates", covariance_form="joseph", batch=False)
     )
     np.testing.assert_array_equal(cmp.estimates["fej-ekf"].pose_cov, direct.pose_cov)
-    assert ekf.variant_options("iekf", ekf.EKFOptions(update="iterated", iterations=3)).iterations == 3
+    assert (
+        ekf.variant_options("iekf", ekf.EKFOptions(update="iterated", iterations=3)).iterations == 3
+    )
 
 
 def test_options_from_the_command_line():
     parsed = options_from_text(
-        ["ekf.gate=0.999", "isam2.relinearize_threshold=0.01", "iekf.iterations=3", "ekf.batch=false"]
+        [
+            "ekf.gate=0.999",
+            "isam2.relinearize_threshold=0.01",
+            "iekf.iterations=3",
+            "ekf.batch=false",
+        ]
     )
     assert parsed["ekf"] == ekf.EKFOptions(gate=0.999, batch=False)
     assert parsed["isam2"] == graph.ISAM2Params(relinearize_threshold=0.01)

@@ -21,6 +21,7 @@ def city():
     return datasets.load("city-trees-10k")
 
 
+@pytest.mark.slow
 def test_sizes_are_those_the_data_readme_publishes(city):
     # iSAM's data README: 10000 poses, 100 landmarks, 4443 landmark measurements, 9999 odometry
     assert (city.num_poses, city.num_landmarks, city.num_measurements, city.num_steps) == (
@@ -81,6 +82,7 @@ def test_the_reduced_g2o_file_gets_the_same_truth(city):
     np.testing.assert_array_equal(small.odometry, city.odometry[:999])
 
 
+@pytest.mark.slow
 def test_a_twin_that_disagrees_is_refused(tmp_path):
     lines = gzip.decompress(TWIN.read_bytes()).decode().splitlines()
     i = next(k for k, line in enumerate(lines) if line.startswith("LANDMARK 5 11 "))
@@ -132,6 +134,7 @@ def test_a_gzipped_isam_file_loads_by_path_like_the_named_set(city):
     assert data.truth is None  # the truth comes with the name, from the twin
 
 
+@pytest.mark.slow
 def test_datasets_lists_the_city_sets_with_ground_truth(capsys):
     assert cli.main(["datasets"]) == 0
     out = capsys.readouterr().out

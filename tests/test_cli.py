@@ -12,6 +12,7 @@ import dbnslam
 from dbnslam import cli, datasets
 
 
+@pytest.mark.slow
 def test_datasets_lists_every_dataset_with_victoria_park_counts(capsys):
     assert cli.main(["datasets"]) == 0
     out = capsys.readouterr().out
@@ -50,6 +51,7 @@ def test_bad_arguments_exit_non_zero(capsys):
     assert err.startswith("usage: dbnslam") and "a command is required" in err
 
 
+@pytest.mark.slow
 def test_installed_console_script_runs():
     exe = shutil.which("dbnslam")
     cmd = [exe, "--version"] if exe else [sys.executable, "-m", "dbnslam", "--version"]

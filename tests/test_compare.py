@@ -66,9 +66,7 @@ def test_unknown_association_replays_the_ekf_log():
     data = datasets.simulate("loop", known_association=False, measurement_sigma=(0.05, 0.05))
     known = datasets.simulate("loop", measurement_sigma=(0.05, 0.05))
     np.testing.assert_array_equal(data.measurement_value, known.measurement_value)
-    cmp = compare.compare(
-        data, ("isam2", "batch"), options={"ekf": ekf.EKFOptions(gate=0.999)}
-    )
+    cmp = compare.compare(data, ("isam2", "batch"), options={"ekf": ekf.EKFOptions(gate=0.999)})
     assert list(cmp.summary.index) == ["isam2", "batch"]
     reference = compare.compare(known, ("isam2", "batch")).summary
     for column in ("ate_rmse", "landmark_rmse", "pose_nees", "landmark_nees"):
@@ -108,6 +106,7 @@ def test_plot_functions_draw_into_the_given_axes(loop_cmp):
         matplotlib.pyplot.close(f)
 
 
+@pytest.mark.slow
 def test_report_is_written_atomically(loop_cmp, tmp_path, monkeypatch):
     out = tmp_path / "report"
     compare.write_report(loop_cmp, out)
@@ -137,6 +136,7 @@ def test_report_is_written_atomically(loop_cmp, tmp_path, monkeypatch):
 MC = {"world": "loop", "runs": 4, "seed": 7, "steps": 40, "laps": 1}
 
 
+@pytest.mark.slow
 def test_monte_carlo_same_seed_same_numbers_whatever_the_executor():
     serial = compare.monte_carlo(**MC, executor="serial")
     with ThreadPoolExecutor(2) as pool:
@@ -150,6 +150,7 @@ def test_monte_carlo_same_seed_same_numbers_whatever_the_executor():
     assert not np.allclose(different.nees["ekf"], serial.nees["ekf"])
 
 
+@pytest.mark.slow
 def test_monte_carlo_on_a_local_dask_cluster():
     import distributed  # in the test extra
 
@@ -181,6 +182,7 @@ def test_monte_carlo_rejects_bad_options():
 # -------------------------------------------------------------------------------- CLI
 
 
+@pytest.mark.slow
 def test_cli_compare_prints_the_summary_and_writes_the_report(tmp_path, capsys):
     assert cli.main(["compare", "--out", str(tmp_path / "r"), "--no-progress"]) == 0
     out = capsys.readouterr().out

@@ -66,6 +66,7 @@ def test_a_range_sweep_on_a_world_without_range_is_refused():
         compare.consistency("loop", runs=4, sweep="range-sigma=0.1")
 
 
+@pytest.mark.slow
 def test_the_command_writes_the_lab_folder_and_refuses_bad_input(tmp_path, capsys):
     out = tmp_path / "lab"
     argv = ["consistency", "--world", "loop", "--runs", "4", "--estimators", "ekf", "iekf"]

@@ -57,6 +57,7 @@ def test_joseph_and_cholesky_forms_agree():
     assert np.linalg.norm(a.final.cov - b.final.cov) <= 1e-9 * np.linalg.norm(a.final.cov)
 
 
+@pytest.mark.slow
 def test_full_victoria_park_run_stays_healthy():
     data = datasets.load("victoria-park")
     result = ekf.run(data, joint_every=250)
@@ -68,6 +69,7 @@ def test_full_victoria_park_run_stays_healthy():
     assert counts["new"] == 151 and counts["known"] == 3640 - 151
 
 
+@pytest.mark.slow
 def test_ten_thousand_steps_circling_with_heading_wrapping():
     data = datasets.simulate("loop", laps=100, seed=4)  # 10,000 steps, 100 turns through +-pi
     assert data.num_steps == 10_000
@@ -116,6 +118,7 @@ def test_jcbb_recovers_the_true_association_on_a_well_separated_world(capsys):
     assert len(jcbb.landmark_ids) == 24
 
 
+@pytest.mark.slow
 def test_monte_carlo_pose_nees_inside_the_chi_square_band(capsys):
     # Short, low-noise runs: the regime where the EKF's linearization is accurate.
     runs, steps = 50, 50

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from helpers import central_difference
 
-from dbnslam import ekf, models, spatial
+from dbnslam import ekf, models, propagation
 from dbnslam.errors import EKFError
 
 # The duration-three example (Wang 2004, figs. 2.5-2.13): robot at the origin facing +x,
@@ -71,7 +71,7 @@ def test_predicted_covariance_is_the_first_order_propagation_of_spatial():
     ekf.predict(state, u, Q)
     joint = np.zeros((6, 6))
     joint[:3, :3], joint[3:, 3:] = P_rr, Q
-    ref = spatial.propagate_first_order("compound", np.concatenate([x_r, u]), joint)
+    ref = propagation.propagate_first_order("compound", np.concatenate([x_r, u]), joint)
     assert np.allclose(state.cov[:3, :3], ref.cov) and np.allclose(state.mean[:3], ref.mean)
 
 

@@ -143,6 +143,7 @@ def test_an_over_confident_estimate_is_flagged_in_one_run(loop):
         cmp.figures(["nees_plot"])
 
 
+@pytest.mark.slow
 def test_monte_carlo_detects_the_over_confident_filter():
     runs = 20
     mc = compare.monte_carlo(
@@ -214,6 +215,7 @@ def test_cli_estimate_then_compare_with_it(tmp_path, capsys):
     assert (out / "trajectories.png").is_file() and (out / "nees.png").is_file()
 
 
+@pytest.mark.slow
 def test_cli_compare_victoria_park_with_another_programs_csv(tmp_path, capsys):
     # an EKF estimate in the CSV format, written with pandas rather than the toolkit's writer
     data = datasets.load("victoria-park-1k")

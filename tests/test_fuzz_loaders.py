@@ -9,6 +9,7 @@ import re
 import tempfile
 from pathlib import Path
 
+import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
@@ -62,6 +63,7 @@ def corrupted(draw):
 
 @settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(corrupted())
+@pytest.mark.slow
 def test_a_corrupted_line_loads_or_is_named(case):
     name, lines, lineno = case
     _, options = SOURCES[name]

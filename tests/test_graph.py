@@ -142,6 +142,7 @@ def test_zero_prior_covariance_is_a_hard_anchor():
 # ------------------------------------------------------------------------------ solvers
 
 
+@pytest.mark.slow
 def test_batch_errors_are_consistent_with_its_marginals():
     # average NEES of the final pose and landmarks over seeds inside the chi-square band
     nees = []
@@ -247,6 +248,7 @@ def _max_difference(a: gtsam.Values, b: gtsam.Values) -> float:
         ("victoria-park-1k", "ekf"),
     ],
 )
+@pytest.mark.slow
 def test_python_driven_levenberg_marquardt_reaches_gtsams_optimum(name, start):
     if name == "esde-range-bearing":
         data = datasets.simulate("esde", sensor="range-bearing", seed=3)
@@ -375,6 +377,7 @@ def test_smoother_options_are_typed_and_checked_once():
         module.measurement_landmarks = original
 
 
+@pytest.mark.slow
 def test_the_batch_optimum_test_counts_residuals_minus_variables_and_holds_in_monte_carlo():
     # by hand: 3 per odometry step + 2 per sighting + 3 for the prior, minus 3 per pose and 2
     # per landmark

@@ -120,9 +120,7 @@ def test_the_invariant_ekf_is_barrau_and_bonnabels_filter_in_global_coordinates(
     # runs the standard update and then the retraction: both are the paper's filter
     data = datasets.simulate("loop", sensor=sensor, seed=4, odometry_sigma=(0.05, 0.02, 0.05))
     data = data.prefix(40)
-    run = ekf.run(
-        data, ekf.EKFOptions(update="invariant", covariance_form=form), joint_every=10
-    )
+    run = ekf.run(data, ekf.EKFOptions(update="invariant", covariance_form=form), joint_every=10)
     oracle = _Oracle(data)
     for k in range(data.num_steps + 1):
         if k:
@@ -163,6 +161,7 @@ def test_on_noise_free_data_the_invariant_ekf_is_the_smoother(sensor):
         assert gap <= 1e-8 * np.linalg.norm(inc.filter_cov[k]), f"step {k}"
 
 
+@pytest.mark.slow
 def test_published_direction_the_invariant_ekf_is_consistent_where_the_ekf_is_not():
     # Barrau & Bonnabel (2015): on the same runs the invariant EKF's average NEES is
     # near the state dimension (3) while the standard EKF's is not; here against the 99.9 %

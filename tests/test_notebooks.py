@@ -29,6 +29,7 @@ def test_notebook_is_committed_without_outputs(path):
 
 
 @pytest.mark.parametrize("path", NOTEBOOKS, ids=lambda p: p.stem)
+@pytest.mark.slow
 def test_notebook_runs_top_to_bottom(path, tmp_path, monkeypatch):
     monkeypatch.setenv("MPLBACKEND", "module://matplotlib_inline.backend_inline")  # headless
     monkeypatch.setenv("JUPYTER_PLATFORM_DIRS", "1")
@@ -55,6 +56,7 @@ def test_notebook_runs_top_to_bottom(path, tmp_path, monkeypatch):
                 assert not stray.match(text), f"{path.name}: stray output {text[:60]!r}"
 
 
+@pytest.mark.slow
 def test_the_explorer_notebook_runs_as_a_plain_script(tmp_path):
     # its code cells, concatenated, run in a Python without a notebook front end
     book = nbformat.read(NOTEBOOKS[-1], as_version=4)

@@ -51,3 +51,55 @@ def test_congruence_of_stacks():
     rng = np.random.default_rng(1)
     J, S = rng.standard_normal((4, 2, 3)), rng.standard_normal((4, 3, 3))
     assert np.allclose(numerics.congruence(J, S), [j @ s @ j.T for j, s in zip(J, S, strict=True)])
+
+
+def _dataset_with_R(R):
+    """A one-sighting dataset whose measurement covariance is ``R``."""
+    from dataclasses import replace
+
+    from dbnslam import datasets
+
+    base = datasets.load("dissertation")
+    cov = base.measurement_cov.copy()
+    cov[0] = R
+    return replace(base, measurement_cov=cov)
+
+
+@pytest.mark.parametrize(
+    ("R", "why"),
+    [
+        (np.array([[1e-12, 1e-20], [0.0, 1e-12]]), "is not symmetric"),  # 1e-8 relative
+        (np.array([[1e-12, 9e-10], [9e-10, 1e-12]]), "is not positive semi-definite"),
+        (np.array([[1e-12, 9e-10], [0.0, 1e-12]]), "is not symmetric"),
+        (np.array([[4.0, 0.0], [0.0, -1e-6]]), "is not positive semi-definite"),
+        (np.array([[np.nan, 0.0], [0.0, 1.0]]), "is not finite"),
+    ],
+)
+def test_one_covariance_check_everywhere(R, why):
+    # the same relative rule in the argument checks, the datasets, the estimates and numerics:
+    # 1e-12 variances are held to the standard of 1e+4 ones
+    from dbnslam import checks, ekf, models
+    from dbnslam.errors import DbnslamError
+
+    assert numerics.covariance_problem(R) == why
+    assert numerics.first_bad_covariance(np.stack([np.eye(2), R]))[0] == 1
+    with pytest.raises(DbnslamError, match=why):
+        checks.covariance(R, 2, "R", "here")
+    with pytest.raises(DbnslamError, match=why):
+        _dataset_with_R(R)
+    state = ekf.EKFState(np.zeros(3), np.eye(3) * 0.01)
+    sensor = models.sensor_model("relative-position")
+    ekf.initialize(state, sensor, np.array([1.0, 0.0]), np.eye(2) * 0.01, 0)
+    with pytest.raises(DbnslamError, match=why):
+        ekf.update(state, sensor, np.array([[1.0, 0.0]]), R[None], [0])
+
+
+def test_the_covariance_check_is_relative_not_absolute():
+    tiny = 1e-12 * np.array([[2.0, 1.0], [1.0, 2.0]])
+    assert numerics.covariance_problem(tiny) is None
+    assert numerics.covariance_problem(1e16 * tiny) is None  # scale-free
+    asymmetric = tiny.copy()
+    asymmetric[0, 1] *= 1 + 1e-6
+    assert numerics.covariance_problem(asymmetric) == "is not symmetric"
+    assert numerics.covariance_problem(1e16 * asymmetric) == "is not symmetric"
+    assert numerics.first_bad_covariance(np.stack([tiny, 1e16 * tiny])) is None

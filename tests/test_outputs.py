@@ -44,6 +44,7 @@ def test_a_users_file_or_folder_is_never_replaced(tmp_path, small_cmp):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["data", "notes.txt"]
 
 
+@pytest.mark.slow
 def test_a_report_replaces_only_a_report_it_wrote(tmp_path, small_cmp):
     out = tmp_path / "report"
     compare.write_report(small_cmp, out)
@@ -56,6 +57,7 @@ def test_a_report_replaces_only_a_report_it_wrote(tmp_path, small_cmp):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["report"]
 
 
+@pytest.mark.slow
 def test_folders_and_files_get_the_modes_of_plain_mkdir_and_open(tmp_path, small_cmp):
     old = os.umask(0o022)
     try:
@@ -72,13 +74,9 @@ def test_folders_and_files_get_the_modes_of_plain_mkdir_and_open(tmp_path, small
 
 def test_stale_temporaries_of_a_killed_run_are_swept_and_live_ones_kept(tmp_path, small_cmp):
     out = tmp_path / "report"
-    dead = subprocess.run(
-        [sys.executable, "-c", "import os; print(os.getpid())"],
-        capture_output=True,
-        text=True,
-        check=True,
-    )
-    stale = tmp_path / f".report.dbnslam-tmp-new-{int(dead.stdout)}-abc"
+    dead = subprocess.Popen(["true"])  # a process that has ended: its pid is free
+    dead.wait()
+    stale = tmp_path / f".report.dbnslam-tmp-new-{dead.pid}-abc"
     live = tmp_path / f".report.dbnslam-tmp-new-{os.getpid()}-def"
     stale.mkdir()
     live.mkdir()
@@ -121,6 +119,7 @@ def _report_dataset(out: Path) -> str:
     return text.splitlines()[0].removeprefix("# dbnslam report: ")
 
 
+@pytest.mark.slow
 def test_a_killed_write_leaves_the_old_report_or_the_new_one_and_nothing_else(tmp_path):
     out = tmp_path / "report"
     compare.write_report(compare.compare(datasets.load("loop"), progress=False), out)
@@ -150,6 +149,7 @@ def test_a_killed_write_leaves_the_old_report_or_the_new_one_and_nothing_else(tm
     assert interrupted >= 1  # some kills did land inside the write
 
 
+@pytest.mark.slow
 def test_sigterm_cleans_up_and_exits_143(tmp_path):
     out = tmp_path / "report"
     compare.write_report(compare.compare(datasets.load("dissertation"), progress=False), out)

@@ -50,6 +50,7 @@ def test_a_straight_path_leaves_the_mirror_image_undecided():
     assert trilaterate(p[:2], np.hypot(*(BEACON - p[:2]).T), np.full(2, 0.01)) is None
 
 
+@pytest.mark.slow
 def test_the_fit_covariance_is_the_monte_carlo_spread():
     rng = np.random.default_rng(0)
     p, sigma = _arc(), 0.2
@@ -96,6 +97,7 @@ def test_range_only_needs_known_association(beacons):
         ekf.run(beacons, ekf.EKFOptions(association="jcbb"))
 
 
+@pytest.mark.slow
 def test_the_smoothers_reach_gtsams_own_optimum_on_ranges(beacons):
     batch = graph.smooth(beacons, "batch")
     fg, start = graph.build(beacons)
@@ -192,6 +194,7 @@ def test_plaza_variables_are_named_when_missing_or_misshapen(tmp_path):
         datasets.load(tmp_path / "text.mat")
 
 
+@pytest.mark.slow
 def test_datasets_lists_plaza_with_ground_truth(capsys):
     assert cli.main(["datasets"]) == 0
     out = capsys.readouterr().out
@@ -200,6 +203,7 @@ def test_datasets_lists_plaza_with_ground_truth(capsys):
         assert " range " in line and " yes " in line
 
 
+@pytest.mark.slow
 def test_fixed_lag_holds_only_the_ranges_of_its_window(beacons):
     # ranges from poses that left the window cannot be added; each beacon is still placed
     # from those inside it, and the last pose stays consistent with the truth

@@ -81,6 +81,7 @@ def test_dissertation_world_is_duration_three_with_two_landmarks():
     assert np.all(np.diag(data.prior_cov) > 0)  # so that (2.19)'s cross terms are non-zero
 
 
+@pytest.mark.slow
 def test_loop_closes_and_grid_scales():
     loop = datasets.simulate("loop", noise=False)
     assert np.allclose(loop.truth.poses[-1][:2], loop.truth.poses[0][:2], atol=1e-9)

@@ -11,7 +11,7 @@ from helpers import central_difference, point, pose, pose_close
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from dbnslam import spatial
+from dbnslam import propagation, spatial
 from dbnslam.errors import SpatialError
 
 IDENTITY = np.zeros(3)
@@ -192,7 +192,7 @@ def test_first_order_is_eq_2_10_with_its_cross_covariances():
     Saa = np.diag([0.04, 0.09, 0.01])
     Sbb = np.diag([0.01, 0.02, 0.005])
     Sab = np.array([[0.01, 0.0, 0.0], [0.0, 0.005, 0.0], [0.0, 0.0, 0.001]])
-    out = spatial.propagate_first_order(
+    out = propagation.propagate_first_order(
         "tail_to_tail", np.concatenate([a, b]), _joint(Saa, Sbb, Sab)
     )
     # (2.10) written out: grad(+) [[grad(-) Saa grad(-)^T, grad(-) Sab], [., Sbb]] grad(+)^T
@@ -211,9 +211,9 @@ def test_three_methods_agree_when_nearly_linear(name):
     rng = np.random.default_rng(7)
     mean = rng.normal(size=rel.input_dim)
     cov = np.diag(np.full(rel.input_dim, 1e-6))
-    fo = spatial.propagate(rel, mean, cov, "first-order")
-    ut = spatial.propagate(rel, mean, cov, "unscented")
-    mc = spatial.propagate(rel, mean, cov, "monte-carlo", samples=200_000, rng=3)
+    fo = propagation.propagate(rel, mean, cov, "first-order")
+    ut = propagation.propagate(rel, mean, cov, "unscented")
+    mc = propagation.propagate(rel, mean, cov, "monte-carlo", samples=200_000, rng=3)
     for other, tol in ((ut, 1e-3), (mc, 2e-2)):
         assert np.allclose(other.mean, fo.mean, atol=1e-5)
         assert np.linalg.norm(other.cov - fo.cov) <= tol * np.linalg.norm(fo.cov)
@@ -226,9 +226,9 @@ def test_unscented_beats_first_order_under_large_heading_variance():
     x, m = np.array([0.0, 0.0, 0.3]), np.array([5.0, 0.0])
     cov = _joint(np.diag([0.01, 0.01, 0.8**2]), np.diag([0.01, 0.01]))
     mean = np.concatenate([x, m])
-    fo = spatial.propagate_first_order("compound_point", mean, cov)
-    ut = spatial.propagate_unscented("compound_point", mean, cov)
-    mc = spatial.propagate_monte_carlo("compound_point", mean, cov, samples=400_000, rng=11)
+    fo = propagation.propagate_first_order("compound_point", mean, cov)
+    ut = propagation.propagate_unscented("compound_point", mean, cov)
+    mc = propagation.propagate_monte_carlo("compound_point", mean, cov, samples=400_000, rng=11)
     # the Monte Carlo reference is itself right: E[x] = 5 cos(0.3) exp(-0.32) by hand
     assert mc.mean[0] == pytest.approx(5 * math.cos(0.3) * math.exp(-0.32), abs=0.02)
     err = {
@@ -242,20 +242,20 @@ def test_unscented_beats_first_order_under_large_heading_variance():
 def test_unscented_handles_singular_covariance_and_wraps_angles():
     # zero covariance: every sigma point is the mean; heading near pi must not average to 0
     a, b = np.array([0.0, 0.0, math.pi - 0.01]), np.array([1.0, 0.0, 0.02])
-    out = spatial.propagate_unscented("compound", np.concatenate([a, b]), np.zeros((6, 6)))
+    out = propagation.propagate_unscented("compound", np.concatenate([a, b]), np.zeros((6, 6)))
     assert pose_close(out.mean, spatial.compound(a, b))
     assert np.allclose(out.cov, 0.0)
     cov = _joint(np.diag([0.0, 0.0, 0.05**2]), np.zeros((3, 3)))
-    out = spatial.propagate_unscented("compound", np.concatenate([a, b]), cov)
+    out = propagation.propagate_unscented("compound", np.concatenate([a, b]), cov)
     assert abs(out.mean[2]) > 3.0 and out.cov[2, 2] == pytest.approx(0.05**2, rel=1e-6)
 
 
 def test_propagation_rejects_bad_input():
     with pytest.raises(SpatialError, match=r"mean must be \(6,\)"):
-        spatial.propagate_first_order("compound", np.zeros(5), np.eye(5))
+        propagation.propagate_first_order("compound", np.zeros(5), np.eye(5))
     with pytest.raises(SpatialError, match="unknown relationship"):
-        spatial.propagate("nope", np.zeros(6), np.eye(6))
+        propagation.propagate("nope", np.zeros(6), np.eye(6))
     with pytest.raises(SpatialError, match="unknown propagation method"):
-        spatial.propagate("compound", np.zeros(6), np.eye(6), method="magic")
+        propagation.propagate("compound", np.zeros(6), np.eye(6), method="magic")
     with pytest.raises(SpatialError, match="not finite"):
-        spatial.propagate_unscented("compound", np.full(6, np.nan), np.eye(6))
+        propagation.propagate_unscented("compound", np.full(6, np.nan), np.eye(6))

@@ -97,6 +97,7 @@ def _gtsam_information_pattern(data) -> tuple[np.ndarray, list[str]]:
 
 
 @pytest.mark.parametrize("name", ["dissertation", "loop", "victoria-park"])
+@pytest.mark.slow
 def test_gtsam_information_pattern_is_the_moral_graph_on_hidden_nodes(name):
     data = datasets.load(name)
     pattern, names = _gtsam_information_pattern(data)
@@ -154,6 +155,7 @@ def test_ekf_covariance_is_fully_correlated_after_the_first_update():
 
 
 @pytest.mark.parametrize("name", ["dissertation", "loop", "victoria-park"])
+@pytest.mark.slow
 def test_ekf_information_pattern_is_inside_the_graph_with_the_past_eliminated(name):
     data = datasets.load(name)
     result = ekf.run(data)
@@ -173,6 +175,7 @@ def test_ekf_information_pattern_is_inside_the_graph_with_the_past_eliminated(na
 
 
 @pytest.mark.parametrize("name", ["loop", "victoria-park"])
+@pytest.mark.slow
 def test_fill_in_by_ordering(name):
     data = datasets.load(name)
     table = elimination_table(data).set_index("ordering")
@@ -193,6 +196,7 @@ def test_information_sparsity_of_the_two_estimators():
     assert 0.0 < joint.information_sparsity(info, 1e-2) < 1.0
 
 
+@pytest.mark.slow
 def test_cli_regenerates_the_duration_three_figures(tmp_path, capsys):
     out = tmp_path / "figures"
     assert cli.main(["dbn", "--steps", "3", "--landmarks", "2", "--out", str(out)]) == 0
@@ -203,6 +207,7 @@ def test_cli_regenerates_the_duration_three_figures(tmp_path, capsys):
     assert "(figure 2.4)" in readme and "tail-to-tail" in readme
 
 
+@pytest.mark.slow
 def test_cli_draws_every_stage_figure_for_a_longer_world_or_says_why_not(tmp_path, capsys):
     # a world whose first step sees nothing: each figure is the first occurrence of its stage
     out = tmp_path / "ten"

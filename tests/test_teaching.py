@@ -29,6 +29,7 @@ from dbnslam.graph.elimination import elimination_table  # noqa: E402
     ],
     ids=["known", "jcbb", "invariant", "range-only"],
 )
+@pytest.mark.slow
 def test_the_stepper_after_k_steps_is_the_run_of_the_first_k(world, options):
     data, options = world.prefix(60), ekf.EKFOptions(**options)
     full = ekf.run(data, options, joint_every=1)
@@ -172,6 +173,7 @@ def test_range_only_scenes_draw_the_beacons_once_placed():
     plt.close("all")
 
 
+@pytest.mark.slow
 def test_the_explorer_driven_headless_shows_the_run_of_each_prefix(tmp_path):
     from dbnslam import explorer as ex
 
@@ -204,6 +206,7 @@ def test_the_explorer_driven_headless_shows_the_run_of_each_prefix(tmp_path):
     plt.close("all")
 
 
+@pytest.mark.slow
 def test_the_explorer_writes_every_stage_without_a_notebook(tmp_path, capsys):
     from dbnslam import explorer as ex
 

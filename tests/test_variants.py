@@ -27,6 +27,7 @@ def _rel(a, b):
 
 @pytest.mark.parametrize("sensor", models.PLACING_SENSORS)
 @pytest.mark.parametrize("variant", sorted(VARIANTS))
+@pytest.mark.slow
 def test_on_noise_free_data_every_variant_is_the_smoother(variant, sensor):
     # started at the truth, truth = estimate = first estimates: the linearization points of
     # every variant coincide with the smoother's, so the exactness of DESIGN.md extends
@@ -95,6 +96,7 @@ def test_the_iterated_update_is_the_map_of_one_measurement():
     assert not np.allclose(run(1), best, atol=1e-3)  # the single update stops short
 
 
+@pytest.mark.slow
 def test_published_direction_ideal_and_fej_are_less_over_confident():
     # Huang, Mourikis & Roumeliotis (IJRR 2010): on the same runs the ideal and FEJ EKFs'
     # average pose NEES is below the standard EKF's, which is over-confident
@@ -135,6 +137,7 @@ def test_bad_variant_options_are_named():
         ekf.run(loop, {"linearization": "truth"})
 
 
+@pytest.mark.slow
 def test_variants_by_name_in_compare_monte_carlo_and_the_command_line(tmp_path, capsys):
     from dbnslam import cli
 
@@ -158,6 +161,7 @@ def test_variants_by_name_in_compare_monte_carlo_and_the_command_line(tmp_path, 
     assert "needs ground truth" in capsys.readouterr().err
 
 
+@pytest.mark.slow
 def test_monte_carlo_credibility_ranks_the_standard_ekf_over_confident():
     # Li & Zhao's inclination: positive = over-confident; the ideal EKF is less so (Huang et
     # al. 2010), on the README's esde range-bearing preset

@@ -29,9 +29,9 @@ from dataclasses import fields as dataclass_fields
 
 import numpy as np
 
-from .. import checks, graph
 from .. import ekf as ekf_
-from ..datasets import Dataset
+from .. import graph
+from ..datasets import Dataset, check_dataset
 from ..datasets.textio import parse_float, parse_int
 from ..errors import DbnslamError
 from ..estimates import Estimate
@@ -154,7 +154,7 @@ def run_builtins(
         for an unknown or repeated name, or options that do not apply (module
         :func:`check_options`); the estimators' own errors as they raise them.
     """
-    checks.dataset(data, where)
+    check_dataset(data, where)
     names = tuple(names)
     order = plan(names, data, where)
     options = check_options(order, options, where)
@@ -225,7 +225,8 @@ def options_from_text(assignments: Sequence[str], where: str = "--option") -> di
             )
         if field_name in changes.setdefault(name, {}):
             raise CompareError(f"{where} {text!r}: {name}.{field_name} is given twice")
-        changes[name][field_name] = _field_value(fields_of[name][field_name], value.strip(), text, where)
+        field = fields_of[name][field_name]
+        changes[name][field_name] = _field_value(field, value.strip(), text, where)
     out = {}
     for name, values in changes.items():
         base = ekf_.VARIANTS[name] if name in ekf_.VARIANTS else OPTION_TYPES[name]()

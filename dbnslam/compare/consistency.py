@@ -16,11 +16,13 @@ import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
+import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
 
 from .. import datasets
 from .builtins import CompareError
+from .figures import estimate_colors, plot_nees_on_axes
 from .montecarlo import MonteCarloResult, _run_mean, monte_carlo
 
 __all__ = ["COLUMNS", "SWEEPS", "ConsistencyResult", "consistency", "parse_sweep"]
@@ -131,10 +133,6 @@ class ConsistencyResult:
 
     def figures(self) -> dict:
         """``{"nees": ..., "phase_diagram": ...}`` (the second only with a sweep)."""
-        import matplotlib.pyplot as plt
-
-        from .figures import estimate_colors, plot_nees_on_axes
-
         first = next(iter(self.results))
         mc: MonteCarloResult = self.results[first]
         fig, ax = plt.subplots(figsize=(8, 4), layout="constrained")

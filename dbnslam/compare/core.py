@@ -21,11 +21,13 @@ import numpy as np
 import pandas as pd
 from scipy import stats
 
-from ..datasets import UNKNOWN, Dataset
-from ..estimates import Estimate, align
+from ..datasets import UNKNOWN, Dataset, check_dataset, read_csv_dataset, write_csv_dataset
+from ..estimates import Estimate, align, read_estimate_npz, write_estimate_npz
+from ..outputs import MANIFEST, write_folder
 from . import metrics
 from .builtins import ESTIMATORS, CompareError, check_options, plan, run_builtins
-from .estimators import check_dataset, check_names, external_estimate, reference_names
+from .estimators import check_names, external_estimate, reference_names
+from .figures import comparison_figures
 
 __all__ = ["ESTIMATORS", "Comparison", "CompareError", "compare"]
 
@@ -77,9 +79,6 @@ class Comparison:
         never over a folder the toolkit did not write): the dataset in the CSV dataset format,
         each estimate as NPZ, the tables as CSV and ``comparison.json``.  The native result
         objects (``results``) are not kept; :meth:`load` rebuilds everything else."""
-        from ..datasets import write_csv_dataset
-        from ..estimates import write_estimate_npz
-        from ..outputs import write_folder
 
         def fill(tmp: Path) -> None:
             write_csv_dataset(self.data, tmp / "dataset.csv")
@@ -103,10 +102,6 @@ class Comparison:
     @classmethod
     def load(cls, path: str | os.PathLike) -> Comparison:
         """A comparison kept by :meth:`save`, with the same tables (``results`` is empty)."""
-        from ..datasets import read_csv_dataset
-        from ..estimates import read_estimate_npz
-        from ..outputs import MANIFEST
-
         folder = Path(path)
         try:
             manifest = json.loads((folder / MANIFEST).read_text(encoding="utf-8"))
@@ -128,8 +123,6 @@ class Comparison:
         """The report's figures, ``{name: matplotlib Figure}`` (see :mod:`.figures`); ``names``
         picks some of ``trajectories``, ``nees``, ``covariances``, ``information``, ``fill_in``,
         ``bayes_tree``."""
-        from .figures import comparison_figures
-
         return comparison_figures(self, names)
 
 

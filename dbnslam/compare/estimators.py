@@ -14,9 +14,8 @@ from dataclasses import replace
 
 import numpy as np
 
-from .. import checks
 from .. import ekf as ekf_
-from ..datasets import Dataset
+from ..datasets import Dataset, check_dataset  # noqa: F401 - re-exported
 from ..estimates import Estimate, load_estimate
 from .builtins import ESTIMATORS, CompareError
 
@@ -25,7 +24,6 @@ __all__ = [
     "ESTIMATORS",
     "REFERENCES",
     "CompareError",
-    "check_dataset",
     "check_names",
     "external_estimate",
     "reference_names",
@@ -44,10 +42,6 @@ REFERENCES = {
     "smoothed": ("batch",),
     "joint": ("batch", "isam2", "fixed-lag"),
 }
-
-
-def check_dataset(data, where: str) -> Dataset:
-    return checks.dataset(data, where)
 
 
 def external_estimate(name: str, spec, data: Dataset) -> Estimate:

@@ -11,14 +11,18 @@ import matplotlib.pyplot as plt
 import numpy as np
 from matplotlib import ticker
 
-from .. import plotting
+from .. import graph, plotting
+from ..joint import information_sparsity
 from ..plotting import (
+    bayes_tree_figure,
     plot_correlation_on_axes,
     plot_covariance_on_axes,
     plot_ellipse_on_axes,
+    plot_fill_in_on_axes,
     plot_information_spy_on_axes,
 )
 from . import metrics
+from .builtins import CompareError
 
 __all__ = [
     "FIGURES",
@@ -117,8 +121,6 @@ def comparison_figures(cmp, names=None) -> dict:
     """``{name: Figure}``: trajectories, per-step NEES (with truth), covariance and
     correlation heatmaps of every final joint beside the reference smoother's, information
     matrices; ``names`` picks some (an unknown name raises :class:`CompareError`)."""
-    from .estimators import CompareError
-
     if names is not None:
         names = [names] if isinstance(names, str) else list(names)
         if unknown := [n for n in names if n not in FIGURES]:
@@ -154,16 +156,11 @@ def comparison_figures(cmp, names=None) -> dict:
     if want("information") and tested:
         figs["information"] = _information_figure(cmp, ref_name, tested)
     if want("fill_in") and ref is not None:
-        from ..graph.elimination import elimination_table
-        from ..plotting import plot_fill_in_on_axes
-
-        table = elimination_table(cmp.data, cmp.association)
+        table = graph.elimination_table(cmp.data, cmp.association)
         fig, ax = plt.subplots(figsize=(7, 4.5), layout="constrained")
         plot_fill_in_on_axes(ax, table)
         figs["fill_in"] = fig
     if want("bayes_tree") and ref is not None:
-        from ..plotting import bayes_tree_figure
-
         figs["bayes_tree"] = bayes_tree_figure(cmp.data, cmp.association)
     return figs
 
@@ -197,9 +194,6 @@ def _covariance_figure(cmp, ref_name: str, ref, tested: list[str]):
 def _information_figure(cmp, ref_name: str | None, tested: list[str]):
     """Each tested estimate's normalized information over (pose, landmarks), and the
     smoother's exactly sparse information over every pose and landmark."""
-    from .. import graph
-    from ..joint import information_sparsity
-
     cols = len(tested) + (ref_name is not None)
     fig, axes = plt.subplots(1, cols, figsize=(5 * cols, 5), layout="constrained", squeeze=False)
     for ax, n in zip(axes[0], tested, strict=False):

@@ -15,6 +15,7 @@ import matplotlib.pyplot as plt
 
 from ..outputs import write_folder
 from .core import Comparison
+from .figures import plot_nees_on_axes
 
 __all__ = ["write_consistency_report", "write_report"]
 
@@ -85,8 +86,6 @@ def write_report(cmp: Comparison, out: str | os.PathLike, monte_carlo=None) -> P
         figs = cmp.figures()
         try:
             if monte_carlo is not None:
-                from .figures import plot_nees_on_axes
-
                 fig, ax = plt.subplots(figsize=(8, 4), layout="constrained")
                 figs["monte_carlo"] = fig
                 frame = monte_carlo.average

@@ -31,7 +31,7 @@ from .csvdata import read_csv_dataset, write_csv_dataset
 from .g2o import INFORMATION_KINDS, read_g2o, write_g2o
 from .isam import is_isam_file, read_isam
 from .plaza import noise_from_truth, read_plaza
-from .schema import UNKNOWN, Dataset, GroundTruth, Measurement, Step
+from .schema import UNKNOWN, Dataset, GroundTruth, Measurement, Step, check_dataset
 from .simulate import WORLDS, simulate
 from .truth import truth_from_noise_free
 from .victoria import read_victoria_park, write_victoria_park
@@ -44,6 +44,7 @@ __all__ = [
     "GroundTruth",
     "Measurement",
     "Step",
+    "check_dataset",
     "available",
     "describe",
     "gtsam_data_file",

@@ -20,7 +20,7 @@ from types import MappingProxyType
 import numpy as np
 import pandas as pd
 
-from ..errors import DatasetError
+from ..errors import DatasetError, InvalidType
 from ..spatial import compound
 from .validation import UNKNOWN, covariance_problem, first_bad_covariance, validate
 
@@ -30,6 +30,7 @@ __all__ = [
     "GroundTruth",
     "Measurement",
     "Step",
+    "check_dataset",
     "covariance_problem",
     "first_bad_covariance",
 ]
@@ -321,3 +322,14 @@ class Dataset:
             f"landmarks={s['landmarks']}, measurements={s['measurements']}, "
             f"truth={s['ground truth']})"
         )
+
+
+def check_dataset(data, where: str) -> Dataset:
+    """``data`` if it is a :class:`Dataset`, else the error naming ``where`` (every function
+    that takes a dataset starts with this)."""
+    if not isinstance(data, Dataset):
+        raise InvalidType(
+            f"{where}: data must be a dbnslam Dataset (datasets.load or datasets.simulate), "
+            f"not {type(data).__name__}"
+        )
+    return data

@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import DatasetError
-from .schema import first_bad_covariance
+from ..numerics import first_bad_covariance
 
 __all__ = [
     "LineParser",

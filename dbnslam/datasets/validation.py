@@ -1,6 +1,6 @@
-"""Validation of a :class:`~dbnslam.datasets.schema.Dataset`, kept apart from the schema: the
-covariance checks every reader shares, and the one pass that normalises and checks a dataset's
-fields when it is built."""
+"""Validation of a :class:`~dbnslam.datasets.schema.Dataset`, kept apart from the schema: the one
+pass that normalises and checks a dataset's fields when it is built (covariances by the
+toolkit's one check, :func:`dbnslam.numerics.covariance_problem`)."""
 
 from __future__ import annotations
 
@@ -11,41 +11,12 @@ import numpy as np
 
 from ..errors import DatasetError
 from ..models import SENSOR_KINDS, sensor_model
+from ..numerics import covariance_problem, first_bad_covariance
 
 __all__ = ["covariance_problem", "first_bad_covariance", "validate"]
 
 #: Landmark id stored for a measurement whose association is unknown.
 UNKNOWN = -1
-
-
-def covariance_problem(cov: np.ndarray) -> str | None:
-    """Why ``cov`` (``(d, d)``) is not a symmetric PSD covariance, or ``None`` if it is."""
-    if not np.all(np.isfinite(cov)):
-        return "is not finite"
-    scale = max(1.0, float(np.max(np.abs(cov)))) if cov.size else 1.0
-    if np.max(np.abs(cov - cov.T), initial=0.0) > 1e-9 * scale:
-        return "is not symmetric"
-    if cov.size and np.linalg.eigvalsh(cov)[0] < -1e-9 * max(float(np.trace(cov)), 1e-300):
-        return "is not positive semi-definite"
-    return None
-
-
-def first_bad_covariance(stack: np.ndarray) -> tuple[int, str] | None:
-    """Index and reason of the first non-PSD matrix in a ``(n, d, d)`` stack (vectorized)."""
-    if stack.shape[0] == 0:
-        return None
-    finite = np.all(np.isfinite(stack), axis=(1, 2))
-    scale = np.maximum(1.0, np.max(np.abs(np.where(np.isfinite(stack), stack, 0.0)), axis=(1, 2)))
-    sym = np.max(np.abs(stack - np.swapaxes(stack, 1, 2)), axis=(1, 2)) <= 1e-9 * scale
-    ok = finite & sym
-    eig_min = np.full(stack.shape[0], -np.inf)
-    eig_min[ok] = np.linalg.eigvalsh(stack[ok])[:, 0]
-    trace = np.trace(stack, axis1=1, axis2=2)
-    ok &= eig_min >= -1e-9 * np.maximum(np.where(np.isfinite(trace), trace, 0.0), 1e-300)
-    if np.all(ok):
-        return None
-    i = int(np.argmin(ok))
-    return i, covariance_problem(stack[i]) or "is not a covariance"
 
 
 def _first_false(mask: np.ndarray) -> int:

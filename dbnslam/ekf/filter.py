@@ -16,8 +16,8 @@ from dataclasses import replace
 
 import numpy as np
 
-from .. import checks, models
-from ..datasets import UNKNOWN, Dataset
+from .. import models
+from ..datasets import UNKNOWN, Dataset, check_dataset
 from ..errors import EKFError, EKFOptionError
 from ..joint import JointGaussian
 from ..stage import Stage
@@ -61,7 +61,7 @@ class Filter:
     """
 
     def __init__(self, data: Dataset, options: EKFOptions | None = None, *, where: str = "ekf"):
-        checks.dataset(data, where)
+        check_dataset(data, where)
         if options is None:
             options = EKFOptions()
         if not isinstance(options, EKFOptions):
@@ -163,7 +163,8 @@ class Filter:
         updates, total, dof = [], 0.0, 0
         for g in groups:
             landmarks = [records[i].landmark for i in g]
-            out = self._update(self.state, self.sensor, z[g], R[g], landmarks, self._linearization, k)
+            lin = self._linearization
+            out = self._update(self.state, self.sensor, z[g], R[g], landmarks, lin, k)
             updates.append(out)
             total, dof = total + out.nis, dof + out.dof
             if self._association.method == "known":  # individual compatibility, from S

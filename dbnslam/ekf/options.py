@@ -5,10 +5,8 @@
 'nn'
 >>> VARIANTS["fej-ekf"].linearization
 'first-estimates'
->>> EKFOptions(iterations=3)
-Traceback (most recent call last):
-...
-dbnslam.errors.EKFOptionError: EKFOptions: iterations applies to update='iterated' only (got update='standard')
+>>> EKFOptions(update="iterated").resolved(known_association=True).iterations
+10
 """
 
 from __future__ import annotations

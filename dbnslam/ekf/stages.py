@@ -26,6 +26,7 @@ from ..errors import (
     ModelError,
 )
 from ..numerics import mahalanobis2, wrapped_difference
+from ..propagation import propagate_unscented
 from .state import ROBOT, EKFState
 
 __all__ = [
@@ -101,7 +102,7 @@ def _predict(state: EKFState, u, Q, propagation: str, jacobians=None) -> Predict
         P_rr = F @ P[ROBOT, ROBOT] @ F.T + G @ Q @ G.T  # (2.22), top-left block
     else:
         joint = linalg.block_diag(P[ROBOT, ROBOT], Q)
-        out = spatial.propagate_unscented(spatial.COMPOUND, np.concatenate([x_r, u]), joint)
+        out = propagate_unscented(spatial.COMPOUND, np.concatenate([x_r, u]), joint)
         F, G = _regression(out.cross[:, :3], P[ROBOT, ROBOT]), None
         x[ROBOT], P_rr = out.mean, out.cov
     P[ROBOT, 3:] = F @ P[ROBOT, 3:]  # (2.22): Sigma_{x1 m} = grad1(+) Sigma_{x0 m}
@@ -176,7 +177,7 @@ def _initialize(
             P_mm = G_x @ P_rr @ G_x.T + G_z @ R @ G_z.T  # (2.19), diagonal block
         else:
             joint = linalg.block_diag(P_rr, R)
-            out = spatial.propagate_unscented(
+            out = propagate_unscented(
                 _inverse_relationship(sensor), np.concatenate([x_r, z]), joint
             )
             m, P_mm = out.mean, out.cov

@@ -33,8 +33,8 @@ class StageView:
     """The filter right after one stage.
 
     ``stage`` is a :class:`~dbnslam.stage.Stage` (initialization, prediction, data
-    association, update; it compares equal to its text); ``step`` the time step; ``outcome`` what the stage returned
-    (:class:`~dbnslam.ekf.Prediction`; a list of
+    association, update; it compares equal to its text); ``step`` the time step; ``outcome``
+    what the stage returned (:class:`~dbnslam.ekf.Prediction`; a list of
     :class:`~dbnslam.ekf.AssociationRecord`, :class:`~dbnslam.ekf.Update` or
     :class:`~dbnslam.ekf.Initialization`); ``joint`` the state's mean ``(n,)`` and covariance
     ``(n, n)`` after it (global frame; robot, then landmarks in order of first sighting).

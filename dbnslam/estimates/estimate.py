@@ -23,18 +23,18 @@ import numpy as np
 import pandas as pd
 
 from ..datasets import UNKNOWN
-from ..datasets.schema import covariance_problem, first_bad_covariance
 from ..errors import EstimateError
 from ..joint import JointGaussian
+from ..numerics import covariance_problem, first_bad_covariance
 from ..tables import landmark_table, pose_table
+from .formats import DISTRIBUTIONS, POSE_COV_NAMES
+from .writers import save_estimate
 
 __all__ = ["DISTRIBUTIONS", "Estimate", "align"]
 
 #: What the per-step poses are: the filtering distribution ``p(x_k | z_1..k)`` (what a filter
 #: claims after step ``k``) or the smoothed one ``p(x_k | z_1..K)``.
-DISTRIBUTIONS = ("filtering", "smoothed")
 
-_COV_NAMES = ("cov_xx", "cov_xy", "cov_xtheta", "cov_yy", "cov_ytheta", "cov_thetatheta")
 # the ids that name the rows of each per-row field, for error messages
 _ROWS_OF = {
     "pose_mean": "pose_ids",
@@ -274,7 +274,7 @@ class Estimate:
         entries (the CSV estimate format's columns) and, when present, NIS."""
         frame = pose_table(self.name, self.pose_ids, self.pose_mean, self.pose_cov)
         frame.insert(1, "distribution", self.distribution)
-        for name, (i, j) in zip(_COV_NAMES, zip(*np.triu_indices(3), strict=True), strict=True):
+        for name, (i, j) in zip(POSE_COV_NAMES, zip(*np.triu_indices(3), strict=True), strict=True):
             frame[name] = self.pose_cov[:, i, j]
         if self.nis is not None:
             frame["nis"], frame["nis_dof"] = self.nis, self.nis_dof
@@ -314,8 +314,6 @@ class Estimate:
     def save(self, path) -> None:
         """Write to ``path``: ``.npz`` (everything) or ``.csv`` (poses, and the landmarks beside
         it as ``<stem>.landmarks.csv``); see :mod:`dbnslam.estimates.files`."""
-        from .files import save_estimate
-
         save_estimate(self, path)
 
     def __repr__(self) -> str:

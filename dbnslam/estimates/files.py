@@ -1,45 +1,14 @@
-"""Estimates in files: NPZ (everything) and CSV (poses, optionally landmarks).
-
-NPZ keys (arrays; shapes with ``P`` poses and ``n`` landmarks, global frame, metres/radians):
-
-=====================  ===================  ==============================================
-key                    shape                meaning
-=====================  ===================  ==============================================
-``pose_ids``           ``(P,)`` int         the dataset's pose ids, in the dataset's order
-``pose_mean``          ``(P, 3)``           ``[x, y, theta]``
-``pose_cov``           ``(P, 3, 3)``        covariance of each pose
-``landmark_ids``       ``(n,)`` int         landmark ids
-``landmark_mean``      ``(n, 2)``           ``[mx, my]`` at the end
-``landmark_cov``       ``(n, 2, 2)``        covariance of each landmark
-``final_cov``          ``(3+2n, 3+2n)``     optional: joint over (last pose, landmarks)
-``nis``, ``nis_dof``   ``(P,)``, ``(P,)``   optional: NIS of each step and its dof
-``association``        ``(M,)`` int         optional: landmark of each measurement, -1 none
-``joint_steps``        ``(J,)`` int         optional: rows with a joint; for each row ``s``
-``joint_mean_<s>``     ``(3+2m,)``          ... its mean,
-``joint_cov_<s>``      ``(3+2m, 3+2m)``     ... covariance
-``joint_landmark_ids_<s>``  ``(m,)`` int    ... and landmarks
-``metadata``           0-d string           JSON: ``name``, ``distribution``, ``runtime_s``, ...
-=====================  ===================  ==============================================
-
-CSV, for estimators that log poses: a header and one row per pose,
-``pose_id,x,y,theta,cov_xx,cov_xy,cov_xtheta,cov_yy,cov_ytheta,cov_thetatheta`` and optionally
-``nis,nis_dof`` (``nis`` may be empty where ``nis_dof`` is 0); landmarks in a second file
-``landmark,x,y,cov_xx,cov_xy,cov_yy``, by default the one beside it named
-``<stem>.landmarks.csv``.  Lines starting with ``#`` before the header may carry
-``# name: ...`` and ``# distribution: filtering|smoothed``.  Numbers are plain decimal or
-scientific (``1.5``, ``-2e-3``); ids are integers.
+"""Reading estimates from files (the formats of :mod:`dbnslam.estimates.formats`, documented
+there), and :func:`load_estimate` / :func:`save_estimate` choosing the format by suffix.
 
 Readers check everything before returning and name the file and the key or line of the first
-problem; writers go through a temporary file, so a file is never half-written.
+problem.
 """
 
 from __future__ import annotations
 
-import csv
-import io
 import json
 import os
-import re
 import zipfile
 from pathlib import Path
 
@@ -49,7 +18,19 @@ from ..datasets.csvtable import CsvTable
 from ..datasets.textio import upper_triangle_to_matrix
 from ..errors import DbnslamError, EstimateError
 from ..joint import JointGaussian
-from .estimate import _COV_NAMES, DISTRIBUTIONS, Estimate
+from .estimate import Estimate
+from .formats import (
+    CSV_LANDMARK_COLUMNS,
+    CSV_NIS_COLUMNS,
+    CSV_POSE_COLUMNS,
+    DISTRIBUTIONS,
+    NPZ_JOINT_KEY,
+    NPZ_KEYS,
+    NPZ_REQUIRED,
+    POSE_COV_NAMES,
+    landmarks_path,
+)
+from .writers import save_estimate, write_estimate_csv, write_estimate_npz
 
 __all__ = [
     "CSV_LANDMARK_COLUMNS",
@@ -64,67 +45,7 @@ __all__ = [
     "write_estimate_npz",
 ]
 
-_REQUIRED = ("pose_ids", "pose_mean", "pose_cov", "landmark_ids", "landmark_mean", "landmark_cov")
-_OPTIONAL = ("final_cov", "nis", "nis_dof", "association", "joint_steps", "metadata")
-NPZ_KEYS = _REQUIRED + _OPTIONAL
-_JOINT_KEY = re.compile(r"joint_(mean|cov|landmark_ids)_(\d+)")
-
-CSV_POSE_COLUMNS = ("pose_id", "x", "y", "theta", *_COV_NAMES)
-CSV_NIS_COLUMNS = ("nis", "nis_dof")
-CSV_LANDMARK_COLUMNS = ("landmark", "x", "y", "cov_xx", "cov_xy", "cov_yy")
-
-
-def landmarks_path(path: str | os.PathLike) -> Path:
-    """Where the landmarks of the CSV estimate ``path`` live: ``<stem>.landmarks.csv``."""
-    path = Path(path)
-    return path.with_name(f"{path.stem}.landmarks.csv")
-
-
 # ---------------------------------------------------------------------------------- NPZ
-
-
-def write_estimate_npz(estimate: Estimate, path: str | os.PathLike) -> Path:
-    """Write every field of ``estimate`` to ``path`` (compressed NPZ), atomically."""
-    from ..datasets.textio import atomic_write_bytes
-
-    arrays = {
-        "pose_ids": estimate.pose_ids,
-        "pose_mean": estimate.pose_mean,
-        "pose_cov": estimate.pose_cov,
-        "landmark_ids": estimate.landmark_ids,
-        "landmark_mean": estimate.landmark_mean,
-        "landmark_cov": estimate.landmark_cov,
-    }
-    if estimate.final_cov is not None:
-        arrays["final_cov"] = estimate.final_cov
-    if estimate.nis is not None:
-        arrays["nis"], arrays["nis_dof"] = estimate.nis, estimate.nis_dof
-    if estimate.association is not None:
-        arrays["association"] = estimate.association
-    if estimate.joints:
-        arrays["joint_steps"] = np.array(list(estimate.joints), dtype=np.int64)
-        for row, joint in estimate.joints.items():
-            arrays[f"joint_mean_{row}"] = joint.mean
-            arrays[f"joint_cov_{row}"] = joint.cov
-            arrays[f"joint_landmark_ids_{row}"] = joint.landmark_ids
-    meta = {
-        "name": estimate.name,
-        "distribution": estimate.distribution,
-        "runtime_s": None if np.isnan(estimate.runtime_s) else estimate.runtime_s,
-        "written_by": "dbnslam",
-        **{"metadata": _jsonable(estimate.metadata)},
-    }
-    arrays["metadata"] = np.array(json.dumps(meta))
-    buffer = io.BytesIO()
-    np.savez_compressed(buffer, **arrays)
-    return atomic_write_bytes(path, buffer.getvalue())
-
-
-def _jsonable(value):
-    """``value`` with numpy scalars and arrays turned into JSON types (others as text)."""
-    return json.loads(
-        json.dumps(value, default=lambda v: v.tolist() if hasattr(v, "tolist") else str(v))
-    )
 
 
 def read_estimate_npz(
@@ -146,13 +67,13 @@ def read_estimate_npz(
         raise EstimateError(f"{path}: not a readable NPZ file ({exc})") from None
     if strict:
         _no_nan(path, "pose_cov", arrays.get("pose_cov", np.zeros(0)))
-    joint_keys = {k for k in arrays if _JOINT_KEY.fullmatch(k)}
+    joint_keys = {k for k in arrays if NPZ_JOINT_KEY.fullmatch(k)}
     if unknown := sorted(set(arrays) - set(NPZ_KEYS) - joint_keys):
         raise EstimateError(
             f"{path}: unexpected key {unknown[0]!r}; the keys are {', '.join(NPZ_KEYS)} "
             "and joint_mean_/joint_cov_/joint_landmark_ids_<row>"
         )
-    if missing := [k for k in _REQUIRED if k not in arrays]:
+    if missing := [k for k in NPZ_REQUIRED if k not in arrays]:
         raise EstimateError(f"{path}: missing key {missing[0]!r}")
     meta = _npz_metadata(path, arrays.get("metadata"))
     joints = _npz_joints(path, arrays, joint_keys)
@@ -248,56 +169,6 @@ def _npz_joints(path: Path, arrays: dict, joint_keys: set[str]) -> dict:
 # ---------------------------------------------------------------------------------- CSV
 
 
-def _format(value: float) -> str:
-    text = repr(float(value))
-    return text[:-2] if text.endswith(".0") else text
-
-
-def write_estimate_csv(
-    estimate: Estimate,
-    path: str | os.PathLike,
-    landmarks: str | os.PathLike | None = None,
-) -> list[Path]:
-    """Write the poses of ``estimate`` to ``path`` and its landmarks to ``landmarks`` (default
-    :func:`landmarks_path`; not written when there are none), atomically; returns the paths.
-
-    The CSV format carries no joint covariance: ``final_cov`` and ``joints`` are not kept."""
-    from ..datasets.textio import atomic_write_text
-
-    path = Path(path)
-    if np.any(np.isnan(estimate.pose_cov)):
-        i = int(np.argmax(np.any(np.isnan(estimate.pose_cov), axis=(1, 2))))
-        raise EstimateError(
-            f"{path}: pose covariance of pose {estimate.pose_ids[i]} was not computed; "
-            "a CSV estimate needs all of them"
-        )
-    header = list(CSV_POSE_COLUMNS) + (list(CSV_NIS_COLUMNS) if estimate.nis is not None else [])
-    out = io.StringIO()
-    out.write(f"# name: {estimate.name}\n# distribution: {estimate.distribution}\n")
-    writer = csv.writer(out, lineterminator="\n")
-    writer.writerow(header)
-    iu = np.triu_indices(3)
-    for i in range(estimate.num_poses):
-        row = [str(int(estimate.pose_ids[i]))]
-        row += [_format(v) for v in estimate.pose_mean[i]]
-        row += [_format(v) for v in estimate.pose_cov[i][iu]]
-        if estimate.nis is not None:
-            dof = int(estimate.nis_dof[i])
-            row += ["" if dof == 0 else _format(estimate.nis[i]), str(dof)]
-        writer.writerow(row)
-    written = [atomic_write_text(path, out.getvalue())]
-    if len(estimate.landmark_ids):
-        out = io.StringIO()
-        writer = csv.writer(out, lineterminator="\n")
-        writer.writerow(CSV_LANDMARK_COLUMNS)
-        for j, m, c in zip(
-            estimate.landmark_ids, estimate.landmark_mean, estimate.landmark_cov, strict=True
-        ):
-            writer.writerow([str(int(j)), *map(_format, m), *map(_format, c[np.triu_indices(2)])])
-        written.append(atomic_write_text(landmarks or landmarks_path(path), out.getvalue()))
-    return written
-
-
 def read_estimate_csv(
     path: str | os.PathLike,
     landmarks: str | os.PathLike | None = None,
@@ -319,7 +190,9 @@ def read_estimate_csv(
         lines.append(lineno)
         ids.append(poses.integer(lineno, row, "pose_id"))
         means.append([poses.number(lineno, row, c) for c in ("x", "y", "theta")])
-        covs.append(upper_triangle_to_matrix([poses.number(lineno, row, c) for c in _COV_NAMES], 3))
+        covs.append(
+            upper_triangle_to_matrix([poses.number(lineno, row, c) for c in POSE_COV_NAMES], 3)
+        )
         if has_nis:
             dof.append(poses.integer(lineno, row, "nis_dof"))
             nis.append(poses.number(lineno, row, "nis", empty_ok=dof[-1] == 0))
@@ -353,16 +226,6 @@ def read_estimate_csv(
 
 
 # ---------------------------------------------------------------------------------- both
-
-
-def save_estimate(estimate: Estimate, path: str | os.PathLike) -> list[Path]:
-    """Write ``estimate`` as NPZ or CSV, chosen by the suffix of ``path``."""
-    suffix = Path(path).suffix.lower()
-    if suffix == ".npz":
-        return [write_estimate_npz(estimate, path)]
-    if suffix == ".csv":
-        return write_estimate_csv(estimate, path)
-    raise EstimateError(f"{path}: unknown estimate format {suffix!r}; expected .npz or .csv")
 
 
 def load_estimate(

@@ -163,9 +163,7 @@ def _stage(
     return StageGraph(stage, step, figure, directed, moral, result, fill)
 
 
-def ekf_stage_graphs(
-    data: Dataset, steps: int | None = None, association=None
-) -> list[StageGraph]:
+def ekf_stage_graphs(data: Dataset, steps: int | None = None, association=None) -> list[StageGraph]:
     """The EKF's stages on the DBN of ``data``, step by step: at ``k = 0`` initialization; at
     every later step prediction (add ``u_k``, ``x_k``; condition on ``u_k``; eliminate
     ``x_{k-1}``), data association (add the sightings and their landmark edges), update

@@ -11,8 +11,7 @@ import time
 from collections.abc import Iterable
 from dataclasses import replace
 
-from .. import checks
-from ..datasets import Dataset
+from ..datasets import Dataset, check_dataset
 from ..errors import GraphOptionError, InvalidArgument
 from ..joint import select_steps
 from .batch import smooth_batch
@@ -73,7 +72,7 @@ def smooth(
         :class:`~dbnslam.errors.InvalidArgument` for options that are not the method's (a
         keyword such as ``lag=``: options go in ``params``).
     """
-    checks.dataset(data, "graph.smooth")
+    check_dataset(data, "graph.smooth")
     if method not in METHODS:
         raise GraphOptionError(f"unknown method {method!r}; choose from {METHODS}")
     options = params_for(method, params, unknown)
