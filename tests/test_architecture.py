@@ -212,3 +212,22 @@ def test_gtsam_is_used_only_in_graph():
         names = {a.name for n in ast.walk(tree) if isinstance(n, ast.Import) for a in n.names}
         names |= {n.module or "" for n in ast.walk(tree) if isinstance(n, ast.ImportFrom)}
         assert not any(m == "gtsam" or m.startswith("gtsam.") for m in names), path
+
+
+def test_the_ekf_step_reads_in_short_functions():
+    # the run and its step read top to bottom like sec. 2.2: no function over 60 lines
+    for name in ("run.py", "filter.py", "updates.py", "options.py"):
+        tree = ast.parse((PACKAGE / "ekf" / name).read_text(encoding="utf-8"))
+        for node in ast.walk(tree):
+            if isinstance(node, ast.FunctionDef):
+                lines = node.end_lineno - node.lineno + 1
+                assert lines <= 60, f"ekf/{name}: {node.name} is {lines} lines"
+
+
+def test_the_stepper_uses_no_private_name_of_the_run():
+    tree = ast.parse((PACKAGE / "ekf" / "stepper.py").read_text(encoding="utf-8"))
+    imported = [a.name for n in ast.walk(tree) if isinstance(n, ast.ImportFrom) for a in n.names]
+    assert not [n for n in imported if n.startswith("_")], imported
+    assert "inspect" not in {
+        a.name for n in ast.walk(tree) if isinstance(n, ast.Import) for a in n.names
+    }

@@ -60,11 +60,16 @@ def run(
     if unknown:
         raise EKFOptionError(_misplaced(unknown, "ekf.run"))
     filt = Filter(data, options, where="ekf.run")
-    K = data.num_steps
     try:
-        keep = select_steps(K, joint_every, joint_steps)
+        keep = select_steps(data.num_steps, joint_every, joint_steps)
     except InvalidArgument as exc:
         raise EKFOptionError(f"ekf.run: {exc}") from None
+    return _run(filt, keep, progress)
+
+
+def _run(filt: Filter, keep: set[int], progress: bool | None) -> EKFResult:
+    """Every step of ``filt``, keeping the pose after each and the joints at ``keep``."""
+    data, K = filt.data, filt.data.num_steps
     pose_mean, pose_cov = np.empty((K + 1, 3)), np.empty((K + 1, 3, 3))
     joints: dict[int, JointGaussian] = {}
     bar = progress_bar(K + 1, f"EKF {data.name}", progress)
