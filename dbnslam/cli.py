@@ -10,9 +10,10 @@ import argparse
 import os
 import signal
 import sys
+import warnings
 from pathlib import Path
 
-from .errors import DbnslamError
+from .errors import DbnslamError, ReferenceWarning
 from .interrupts import ACTIVE, Signals, Terminated, check_signals
 from .outputs import check_target, write_folder
 
@@ -389,7 +390,14 @@ def main(argv: list[str] | None = None) -> int:
                 parser.print_usage(sys.stderr)
                 print(f"{parser.prog}: error: a command is required", file=sys.stderr)
                 return 2
-            code = args.func(args)
+            with warnings.catch_warnings(record=True) as caught:
+                warnings.simplefilter("always", ReferenceWarning)
+                code = args.func(args)
+            for w in caught:  # the toolkit's warnings as one line each, others as Python's
+                if issubclass(w.category, ReferenceWarning):
+                    print(f"dbnslam: warning: {w.message}", file=sys.stderr)
+                else:
+                    warnings.showwarning(w.message, w.category, w.filename, w.lineno)
             signals.check()  # a signal swallowed on its way still ends the command
             return code
         except DbnslamError as exc:

@@ -53,3 +53,9 @@ class EKFOptionError(EKFError, InvalidArgument):
 
 class GraphOptionError(GraphError, InvalidArgument):
     """A bad option of the smoothers: a :class:`GraphError` and a ``ValueError``."""
+
+
+class ReferenceWarning(UserWarning):
+    """A reference the tables rest on failed its own check (a batch optimum that stopped on its
+    iteration limit or lies far above its chi-square bound): the numbers measured against it
+    are printed, and this warning says not to trust them."""

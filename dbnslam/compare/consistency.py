@@ -40,6 +40,7 @@ COLUMNS = (
     "pos_rmse",
     "heading_rmse",
     "runtime_s",
+    "failed_runs",
 )
 
 #: Sweepable parameters: name -> (unit, what it sets).
@@ -103,6 +104,18 @@ class ConsistencyResult:
         frames = []
         for value, mc in self.results.items():
             frame = mc.map_credibility().reset_index()
+            if self.sweep is not None:
+                frame.insert(0, self.sweep, value)
+            frames.append(frame)
+        return pd.concat(frames, ignore_index=True)
+
+    @property
+    def run_table(self) -> pd.DataFrame:
+        """Per estimator (and sweep value): the distribution of the runs' average NEES
+        (quantiles, and the seeds of the worst runs; :meth:`MonteCarloResult.run_quantiles`)."""
+        frames = []
+        for value, mc in self.results.items():
+            frame = mc.run_quantiles().reset_index()
             if self.sweep is not None:
                 frame.insert(0, self.sweep, value)
             frames.append(frame)

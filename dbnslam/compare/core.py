@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import json
 import os
+import warnings
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -22,6 +23,7 @@ import pandas as pd
 from scipy import stats
 
 from ..datasets import UNKNOWN, Dataset, check_dataset, read_csv_dataset, write_csv_dataset
+from ..errors import ReferenceWarning
 from ..estimates import Estimate, align, read_estimate_npz, write_estimate_npz
 from ..outputs import MANIFEST, write_folder
 from . import metrics
@@ -119,6 +121,18 @@ class Comparison:
         seconds = {k: (np.nan if v is None else v) for k, v in meta["seconds"].items()}
         return _tabulate(data, estimates, meta["references"], association, {}, seconds)
 
+    @property
+    def reference_problems(self) -> dict[str, str]:
+        """``{estimator: why}`` for every built-in batch estimate whose optimum failed its check
+        (:meth:`dbnslam.graph.SmootherResult.reference_check`); empty when all passed.  The
+        summary's ``reference_ok`` column holds the same verdict."""
+        out = {}
+        for name, est in self.estimates.items():
+            check = est.metadata.get("reference_check")
+            if check is not None and not check["ok"]:
+                out[name] = f"the batch optimum failed its check: {check['reason']}"
+        return out
+
     def figures(self, names=None) -> dict:
         """The report's figures, ``{name: matplotlib Figure}`` (see :mod:`.figures`); ``names``
         picks some of ``trajectories``, ``nees``, ``covariances``, ``information``, ``fill_in``,
@@ -176,7 +190,10 @@ def compare(
     for name, est in estimates.items():
         seconds.setdefault(name, est.runtime_s)
     refs = reference_names(estimates, set(runs.estimates))
-    return _tabulate(data, estimates, refs, runs.association, runs.results, seconds)
+    cmp = _tabulate(data, estimates, refs, runs.association, runs.results, seconds)
+    for name, reason in cmp.reference_problems.items():
+        warnings.warn(f"compare: {name}: {reason}", ReferenceWarning, stacklevel=2)
+    return cmp
 
 
 def _misplaced(keywords: dict, where: str) -> str:
@@ -338,6 +355,8 @@ def _summary(data, estimates, steps, per_step, landmarks, seconds, reference, re
                 white = metrics.nis_whiteness(est.nis, est.nis_dof, lags=1)
                 row["nis_autocorr"] = float(white["autocorrelation"][0])
                 row["nis_autocorr_band"] = white["band"]
+        if (check := est.metadata.get("reference_check")) is not None:
+            row["reference_ok"] = bool(check["ok"])
         row.update(_against_reference(est, steps, estimates, refs))
         rows.append(row)
     return pd.DataFrame(rows).set_index("estimator")

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import os
 import pickle
+import warnings
 from collections.abc import Callable, Mapping, Sequence
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
@@ -18,6 +19,7 @@ import numpy as np
 import pandas as pd
 
 from .. import datasets
+from ..errors import ReferenceWarning
 from ..estimates import align
 from . import metrics
 from .builtins import CompareError, check_options, plan, run_builtins
@@ -59,7 +61,9 @@ def one_run(
         error[steps] = metrics.pose_error(data.truth.poses[steps], est.pose_mean)
         cov[steps] = est.pose_cov
         nees[steps] = metrics.nees(data.truth.poses[steps], est.pose_mean, est.pose_cov)
-        out[name] = (nees, error, cov, float(est.runtime_s), _map_nees(data, est))
+        check = est.metadata.get("reference_check")
+        ok = np.nan if check is None else float(bool(check["ok"]))
+        out[name] = (nees, error, cov, float(est.runtime_s), _map_nees(data, est), ok)
     return out
 
 
@@ -111,6 +115,69 @@ class MonteCarloResult:
     covs: dict | None = None
     seconds: dict | None = None  # {estimator: (runs,)} runtime of each run
     maps: dict | None = None  # {estimator: (runs, 3)} landmark NEES, map-block NEES, its dof
+    # {estimator: (runs,)} 1 / 0 whether a batch run's optimum passed its check, NaN otherwise
+    reference_ok: dict | None = None
+
+    def failed_runs(self) -> pd.DataFrame:
+        """One row per run whose batch optimum failed its check
+        (:meth:`dbnslam.graph.SmootherResult.reference_check`): ``estimator``, ``run``, ``seed``
+        (of :func:`dbnslam.datasets.simulate`, to rerun it) and that run's average NEES.  Such
+        runs are counted in :meth:`credibility` (``failed_runs``), never averaged silently."""
+        rows = []
+        seeds = run_seeds(self.seed, self.runs)
+        for name, ok in (self.reference_ok or {}).items():
+            for i in np.flatnonzero(ok == 0):
+                anees = float(np.nanmean(self.nees[name][i, 1:]))
+                rows.append({"estimator": name, "run": int(i), "seed": seeds[i], "anees": anees})
+        return pd.DataFrame(rows, columns=["estimator", "run", "seed", "anees"])
+
+    def per_run(self, skip_first: bool = True) -> pd.DataFrame:
+        """One row per estimator and run: ``run``, ``seed``, the run's average pose NEES over
+        its steps (``anees``) and the share of its steps whose NEES is outside the one-step
+        chi-square band (3 dof) - the distribution behind the average, heavy-tailed when a few
+        runs diverge."""
+        lo, hi = metrics.chi2_band(3, 1, self.confidence)
+        seeds, first = run_seeds(self.seed, self.runs), 1 if skip_first else 0
+        frames = []
+        for name, values in self.nees.items():
+            v = values[:, first:]
+            with np.errstate(invalid="ignore"):
+                outside = np.nanmean((v < lo) | (v > hi), axis=1)
+            frames.append(
+                pd.DataFrame(
+                    {
+                        "estimator": name,
+                        "run": np.arange(self.runs),
+                        "seed": seeds,
+                        "anees": np.nanmean(v, axis=1),
+                        "share_outside": outside,
+                    }
+                )
+            )
+        return pd.concat(frames, ignore_index=True)
+
+    def run_quantiles(self, worst: int = 3) -> pd.DataFrame:
+        """Per estimator: the runs' average NEES at quantiles 0, 0.25, 0.5, 0.75, 0.95, 1 and
+        the seeds of the ``worst`` runs (highest average NEES), so a heavy tail is seen."""
+        runs = self.per_run()
+        rows = []
+        for name, g in runs.groupby("estimator", sort=False):
+            q = g["anees"].quantile([0.0, 0.25, 0.5, 0.75, 0.95, 1.0]).to_numpy()
+            top = g.nlargest(worst, "anees")
+            rows.append(
+                {
+                    "estimator": name,
+                    "runs": len(g),
+                    "min": q[0],
+                    "q25": q[1],
+                    "median": q[2],
+                    "q75": q[3],
+                    "q95": q[4],
+                    "max": q[5],
+                    "worst_seeds": " ".join(str(s) for s in top["seed"]),
+                }
+            )
+        return pd.DataFrame(rows).set_index("estimator")
 
     def map_credibility(self) -> pd.DataFrame:
         """Per estimator, over the runs: the average landmark NEES (2 dof each) and the average
@@ -173,6 +240,9 @@ class MonteCarloResult:
                     "runtime_s": float(np.mean(self.seconds[name]))
                     if self.seconds is not None
                     else np.nan,
+                    "failed_runs": int(np.sum(self.reference_ok[name] == 0))
+                    if self.reference_ok is not None
+                    else 0,
                 }
             )
         return pd.DataFrame(rows).set_index("estimator")
@@ -267,11 +337,23 @@ def monte_carlo(
             f"not {type(executor).__name__}"
         )
     names = (*estimators, *external)
-    nees, errors, covs, seconds, maps = (
-        {name: np.stack([r[name][i] for r in results]) for name in names} for i in range(5)
+    nees, errors, covs, seconds, maps, ok = (
+        {name: np.stack([r[name][i] for r in results]) for name in names} for i in range(6)
     )
     band = metrics.chi2_band(3, runs, confidence)
-    return MonteCarloResult(world, runs, seed, confidence, nees, band, errors, covs, seconds, maps)
+    mc = MonteCarloResult(
+        world, runs, seed, confidence, nees, band, errors, covs, seconds, maps, ok
+    )
+    failed = mc.failed_runs()
+    for name, g in failed.groupby("estimator", sort=False):
+        warnings.warn(
+            f"monte_carlo: {name}: the batch optimum failed its check in {len(g)} of {runs} "
+            f"runs (seeds {', '.join(map(str, g['seed']))}); counted in failed_runs, and its "
+            "averages include them",
+            ReferenceWarning,
+            stacklevel=2,
+        )
+    return mc
 
 
 def _check_picklable(external: dict) -> None:

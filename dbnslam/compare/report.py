@@ -47,6 +47,11 @@ def _markdown(cmp: Comparison, names: list[str], mc) -> str:
         f"{cmp.data.summary()['poses']} poses, {cmp.data.num_measurements} measurements, "
         f"sensor {cmp.data.sensor}. Reference for errors: **{cmp.reference}**.",
         "",
+        *[
+            f"**Warning**: {name}: {why}; the columns measured against it are not to be trusted."
+            for name, why in cmp.reference_problems.items()
+        ],
+        *([""] if cmp.reference_problems else []),
         "## Summary",
         "",
         "One column per estimator; the same numbers as `summary.csv`.",
@@ -139,7 +144,8 @@ def write_consistency_report(lab, out: str | os.PathLike) -> Path:
             "runs; `frac_outside` the share of steps whose average NEES leaves the band; `nci` "
             "and `inclination` Li & Zhao's non-credibility index and inclination indicator "
             "(dB; above 0: over-confident); `pos_rmse` (m), `heading_rmse` (rad), `runtime_s` "
-            "per run.",
+            "per run; `failed_runs` the runs whose batch optimum failed its check (counted, not "
+            "left out of the averages).",
             "",
             "```",
             lab.table.to_string(index=False, float_format=lambda v: f"{v:.4g}"),
@@ -159,6 +165,21 @@ def write_consistency_report(lab, out: str | os.PathLike) -> Path:
             "",
         ]
         lab.map_table.to_csv(tmp / "map.csv", index=False)
+        runs = lab.run_table
+        lines += [
+            "## The runs",
+            "",
+            f"The average NEES of each run, over its steps: quantiles over the {first.runs} "
+            "runs and the seeds of the three worst (rerun one with `datasets.simulate(world, "
+            "seed=...)`). A heavy upper tail means a few runs carry the average; also "
+            "`runs.csv`.",
+            "",
+            "```",
+            runs.to_string(index=False, float_format=lambda v: f"{v:.4g}"),
+            "```",
+            "",
+        ]
+        runs.to_csv(tmp / "runs.csv", index=False)
         for name in figs:
             lines += [f"## {name}", "", f"![{name}]({name}.png)", "", _LAB_GUIDE[name], ""]
         (tmp / "report.md").write_text("\n".join(lines), encoding="utf-8")

@@ -72,6 +72,7 @@ def smooth_batch(
         final=final,
         joints={K: final},
         iterations=lm.iterations,
+        converged=lm.converged,
         error=lm.error,
         dof=sum(graph.at(i).dim() for i in range(graph.size())) - estimate.dim(),
         marginal_seconds=time.perf_counter() - t0,

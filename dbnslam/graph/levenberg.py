@@ -38,13 +38,16 @@ MIN_MODEL_FIDELITY = 1e-3
 @dataclass(frozen=True)
 class LMResult:
     """The optimum and how it was reached: ``values`` (Python-held), ``error`` (``0.5 sum
-    ||r||^2``), outer ``iterations``, ``inner_iterations`` (linear solves) and ``lambda_``."""
+    ||r||^2``), outer ``iterations``, ``inner_iterations`` (linear solves), ``lambda_``, and
+    ``converged``: whether GTSAM's ``checkConvergence`` ended the run (``False`` when it stopped
+    on its iteration limit or a non-finite error instead)."""
 
     values: gtsam.Values
     error: float
     iterations: int
     inner_iterations: int
     lambda_: float
+    converged: bool = True
 
 
 class _Damping:
@@ -155,12 +158,11 @@ def levenberg_marquardt(
             inner += 1
             if lam >= upper:
                 break
-        if (
-            iterations >= max_iterations
-            or not math.isfinite(current)
-            or gtsam.checkConvergence(rel_tol, abs_tol, err_tol, current, error)
-        ):
-            return LMResult(values, error, iterations, inner, lam)
+        converged = math.isfinite(current) and gtsam.checkConvergence(
+            rel_tol, abs_tol, err_tol, current, error
+        )
+        if converged or iterations >= max_iterations or not math.isfinite(current):
+            return LMResult(values, error, iterations, inner, lam, bool(converged))
 
 
 def _zero_delta(values: gtsam.Values) -> gtsam.VectorValues:

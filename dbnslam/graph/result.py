@@ -14,7 +14,11 @@ from ..estimates import Estimate
 from ..joint import JointGaussian
 from ..tables import landmark_table, pose_table
 
-__all__ = ["SmootherResult"]
+__all__ = ["OPTIMUM_FALSE_ALARM", "SmootherResult"]
+
+#: How often :meth:`SmootherResult.reference_check` refuses a correct batch optimum: the
+#: one-sided tail of the chi-square distribution of ``2 x error`` beyond its bound.
+OPTIMUM_FALSE_ALARM = 1e-6
 
 
 @dataclass(frozen=True, eq=False)
@@ -45,6 +49,9 @@ class SmootherResult:
     dof
         (batch) degrees of freedom of the optimum's residual: residual dimensions ``m`` of all
         factors minus variable dimensions ``n``; see :meth:`optimum_test`.
+    converged
+        (batch) whether Levenberg-Marquardt stopped by converging, not on its iteration limit;
+        see :meth:`reference_check`.
     seconds, marginal_seconds
         Wall time of the whole run and of recovering the marginals.
     step_seconds, filter_seconds
@@ -70,6 +77,7 @@ class SmootherResult:
     filter_cov: np.ndarray | None = None
     joints: dict[int, JointGaussian] = field(default_factory=dict)
     iterations: int | None = None
+    converged: bool | None = None
     error: float | None = None
     dof: int | None = None
     seconds: float = 0.0
@@ -123,6 +131,35 @@ class SmootherResult:
             "verdict": verdict,
         }
 
+    def reference_check(self) -> dict:
+        """Whether this batch optimum is one a comparison can rest on, as ``{"ok": bool,
+        "reason": str, "statistic": 2 x error, "dof", "bound"}``: it fails when
+        Levenberg-Marquardt stopped on its iteration limit, or when ``2 x error`` exceeds the
+        chi-square quantile of ``dof`` degrees of freedom at ``1 -`` :data:`OPTIMUM_FALSE_ALARM`
+        (a local minimum whose residuals exceed what the covariances allow by a margin no
+        noise explains: a wrong minimum - from a poor start - or a noise model far too small).
+        On a correct model near its optimum it fails with probability
+        :data:`OPTIMUM_FALSE_ALARM`."""
+        if self.dof is None or self.error is None:
+            raise GraphError(f"reference_check needs a batch result, not {self.method!r}")
+        statistic = 2.0 * float(self.error)
+        bound = float(stats.chi2.isf(OPTIMUM_FALSE_ALARM, max(self.dof, 1)))
+        out = {"statistic": statistic, "dof": int(self.dof), "bound": bound}
+        if self.converged is False:
+            reason = (
+                f"Levenberg-Marquardt stopped on its iteration limit ({self.iterations} "
+                "iterations) before converging"
+            )
+            return {"ok": False, "reason": reason, **out}
+        if statistic > bound:
+            reason = (
+                f"2 x error = {statistic:.6g} is far above its {self.dof} degrees of freedom "
+                f"(bound {bound:.6g} at false-alarm rate {OPTIMUM_FALSE_ALARM:g}): a wrong local "
+                "minimum or a noise model far too small"
+            )
+            return {"ok": False, "reason": reason, **out}
+        return {"ok": True, "reason": "converged, 2 x error within its chi-square bound", **out}
+
     def estimate(self, name: str | None = None, distribution: str | None = None) -> Estimate:
         """This run as an :class:`~dbnslam.estimates.Estimate` named ``name`` (default the
         method).  ``distribution``: ``"filtering"`` (the default for ``isam2`` and
@@ -150,6 +187,7 @@ class SmootherResult:
             metadata={
                 "estimator": f"dbnslam.graph.smooth(method={self.method!r})",
                 "dataset": self.dataset,
+                **({"reference_check": self.reference_check()} if self.dof is not None else {}),
             },
         )
 
