@@ -65,6 +65,14 @@ def _parse_estimate(text: str) -> tuple[str, str]:
     return name.strip(), path
 
 
+def _parse_factory(text: str) -> tuple[str, str]:
+    """``NAME=MODULE:FUNCTION`` of ``consistency --estimate``."""
+    name, sep, spec = text.partition("=")
+    if not sep or not name.strip() or ":" not in spec:
+        raise argparse.ArgumentTypeError(f"expected NAME=MODULE:FUNCTION, got {text!r}")
+    return name.strip(), spec
+
+
 def _load_data(args: argparse.Namespace):
     from . import datasets
 
@@ -151,6 +159,7 @@ def cmd_consistency(args: argparse.Namespace) -> int:
 
     from . import compare, datasets
     from .compare.consistency import parse_sweep
+    from .compare.estimators import import_factory
 
     if args.runs < 4:
         raise compare.CompareError(f"--runs must be at least 4 (credibility), got {args.runs}")
@@ -161,6 +170,11 @@ def cmd_consistency(args: argparse.Namespace) -> int:
         )
     sweep = parse_sweep(args.sweep) if args.sweep else None
     estimator_options = _options(args)
+    external = {}
+    for name, spec in args.estimate or []:
+        if name in external:
+            raise compare.CompareError(f"--estimate: two estimates are named {name!r}")
+        external[name] = import_factory(spec, name)
     check_signals()  # the imports are done: a swallowed Ctrl-C ends here
     check_target(args.out)  # before the runs, not after
     options = {} if args.sensor is None else {"sensor": args.sensor}
@@ -183,6 +197,7 @@ def cmd_consistency(args: argparse.Namespace) -> int:
             executor,
             sweep,
             options=estimator_options,
+            external=external,
             **options,
         )
     finally:
@@ -359,7 +374,17 @@ def build_parser() -> argparse.ArgumentParser:
         "--sweep",
         default=None,
         metavar="NAME=V1,V2,...",
-        help="sweep a noise parameter: heading-sigma (deg per step) or range-sigma (m)",
+        help="sweep a noise parameter, heading-sigma (deg per step) or range-sigma (m), or one "
+        "estimator's option, e.g. isam2.relinearize_threshold=0.1,0.01,0.001 or "
+        "isam2.converge=false,true",
+    )
+    p.add_argument(
+        "--estimate",
+        action="append",
+        type=_parse_factory,
+        metavar="NAME=MODULE:FUNCTION",
+        help="add your own estimator: a function Dataset -> dbnslam.Estimate, imported from "
+        "MODULE (the current folder included) and called on every simulated run; repeatable",
     )
     p.add_argument(
         "--scheduler",

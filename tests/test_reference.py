@@ -100,3 +100,123 @@ def test_the_command_line_prints_the_reference_warning_as_one_line(tmp_path, cap
     err = capsys.readouterr().err
     assert code == 0
     assert err.count("dbnslam: warning: compare: batch: the batch optimum failed its check") == 1
+
+
+def test_prefix_batch_is_the_batch_optimum_of_each_prefix():
+    # the exact MAP filtering estimate, checked against batch run on each prefix by hand
+    data = datasets.simulate("loop", seed=2, steps=40)
+    prefix = graph.smooth(data, "prefix-batch", params=graph.PrefixBatchParams(every=10))
+    covered = np.flatnonzero(np.isfinite(prefix.step_error))
+    assert list(covered) == [0, 10, 20, 30, 40]
+    for k in (10, 30, 40):
+        by_hand = graph.smooth(data, "batch", steps=k)
+        assert abs(prefix.step_error[k] - by_hand.error) <= 1e-6 * by_hand.error
+        assert np.abs(prefix.filter_mean[k] - by_hand.pose_mean[k]).max() <= 1e-6
+        assert np.abs(prefix.filter_cov[k] - by_hand.pose_cov[k]).max() <= 1e-8
+    est = prefix.estimate()
+    assert est.distribution == "filtering" and list(est.pose_ids) == list(data.pose_ids[covered])
+
+
+def test_on_noise_free_data_prefix_batch_is_the_ekf_and_isam2():
+    data = datasets.simulate("loop", noise=False, steps=30, prior_sigma=(0.05, 0.03, 0.02))
+    prefix = graph.smooth(data, "prefix-batch")
+    inc = graph.smooth(data, "isam2")
+    from dbnslam import ekf
+
+    filt = ekf.run(data)
+    assert np.abs(prefix.filter_cov - inc.filter_cov).max() <= 1e-10
+    assert np.abs(prefix.filter_cov - filt.pose_cov).max() <= 1e-10
+
+
+@pytest.mark.slow
+def test_converged_isam2_reaches_the_optimum_of_the_data_so_far():
+    # iSAM2's one update per step leaves it above the prefix optimum at 10 deg/step; updates
+    # that relinearize until the error settles bring it there (to the tolerance)
+    data = datasets.simulate("esde", seed=WRONG_MINIMUM_SEED, **PRESET).prefix(150)
+    every = graph.PrefixBatchParams(every=25)
+    prefix = graph.smooth(data, "prefix-batch", params=every, pose_marginals=False)
+    plain = graph.smooth(data, "isam2", params=graph.ISAM2Params(error_every=25))
+    converged = graph.smooth(
+        data,
+        "isam2",
+        params=graph.ISAM2Params(converge=True, relinearize_threshold=1e-3, relinearize_skip=1),
+    )
+    steps = np.flatnonzero(np.isfinite(prefix.step_error))
+    gap_plain = plain.step_error[steps] - prefix.step_error[steps]
+    gap_converged = converged.step_error[steps] - prefix.step_error[steps]
+    assert np.all(gap_plain > -1e-6) and gap_plain.max() > 0.05  # above the optimum
+    assert np.all(np.abs(gap_converged) < 1e-2)
+    assert converged.extra_updates.max() <= 10 and converged.extra_updates.min() >= 1
+
+
+def test_the_gap_of_the_per_step_reference_is_in_the_summary():
+    data = datasets.simulate("loop", seed=1, steps=40)
+    options = {
+        "isam2": graph.ISAM2Params(error_every=10),
+        "prefix-batch": graph.PrefixBatchParams(every=10),
+    }
+    cmp = compare.compare(data, ("ekf", "isam2", "prefix-batch"), options=options, progress=False)
+    row = cmp.summary.loc["isam2"]
+    assert row["per_step_reference"] == "prefix-batch"  # the exact one, when it runs
+    prefix = cmp.results["prefix-batch"].step_error
+    mine = cmp.results["isam2"].step_error
+    gap = (mine - prefix)[np.isfinite(prefix) & np.isfinite(mine)]
+    assert row["error_gap_max"] == pytest.approx(gap.max(), rel=1e-12)
+    assert row["error_gap_max"] >= -1e-9  # never below the optimum
+
+
+@pytest.mark.parametrize(
+    ("make", "message"),
+    [
+        (lambda: graph.ISAM2Params(converge=True, converge_tolerance=0.0), "converge_tolerance"),
+        (lambda: graph.ISAM2Params(converge=True, max_updates=0), "max_updates must be a pos"),
+        (lambda: graph.ISAM2Params(max_updates=3), "max_updates applies to converge=True only"),
+        (lambda: graph.ISAM2Params(converge="yes"), "converge must be True or False"),
+        (lambda: graph.FixedLagParams(converge=True), "apply to iSAM2"),
+        (lambda: graph.PrefixBatchParams(every=0), "every must be a positive integer"),
+        (
+            lambda: compare.consistency("loop", 4, estimators=("ekf",), sweep="isam2.converge=0,1"),
+            "converge must be true or false",
+        ),
+        (
+            lambda: compare.consistency("loop", 4, estimators=("ekf",), sweep="iekf.iterations=2"),
+            "'iekf' is not among the estimators",
+        ),
+        (
+            lambda: compare.consistency(
+                "loop", 4, estimators=("iekf",), sweep="iekf.iterations=2,2"
+            ),
+            "a value is given twice",
+        ),
+    ],
+)
+def test_bad_reference_options_are_named(make, message):
+    from dbnslam.errors import DbnslamError
+
+    with pytest.raises(DbnslamError, match=message):
+        make()
+
+
+@pytest.mark.slow
+def test_the_lab_sweeps_an_estimators_option_with_an_outside_factory(tmp_path, monkeypatch):
+    # the command line: a sweep over iSAM2's relinearization threshold, the user's own filter
+    # imported as module:function, and a runtime per grid point
+    (tmp_path / "myfilter.py").write_text(
+        "import dbnslam as ds\n\n\ndef overconfident(data):\n"
+        "    return ds.ekf.run(data).estimate('mine').scaled(0.3)\n",
+        encoding="utf-8",
+    )
+    monkeypatch.chdir(tmp_path)
+    args = ["consistency", "--world", "loop", "--runs", "4", "--estimators", "ekf", "isam2"]
+    args += ["--estimate", "mine=myfilter:overconfident", "--out", "lab"]
+    args += ["--sweep", "isam2.relinearize_threshold=0.1,0.001"]
+    assert cli.main(args) == 0
+    table = __import__("pandas").read_csv(tmp_path / "lab" / "consistency.csv")
+    assert set(table["isam2.relinearize_threshold"]) == {0.1, 0.001}
+    assert set(table["estimator"]) == {"ekf", "isam2", "mine"}
+    assert table["runtime_s"].notna().all()
+    mine = table[table.estimator == "mine"]["anees"]
+    assert (mine > 3 * table[table.estimator == "ekf"]["anees"].max()).all()  # 1/0.3 x
+    assert (tmp_path / "lab" / "runs.csv").is_file()
+    assert cli.main(["consistency", "--world", "loop", "--runs", "4", "--estimate",
+                     "bad=nomodule:f", "--out", "x"]) == 1  # fmt: skip

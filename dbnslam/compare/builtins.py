@@ -7,8 +7,8 @@
 * batch Levenberg-Marquardt starts from the EKF's estimate (from dead reckoning it can take 70+
   iterations and stop in a worse local minimum, as on Victoria Park);
 * each estimator computes what its :class:`~dbnslam.estimates.Estimate` holds: the smoothers
-  their filtering marginals (``isam2``, ``fixed-lag``) or every pose's smoothed marginal
-  (``batch``).
+  their filtering marginals (``isam2``, ``fixed-lag``, ``prefix-batch``) or every pose's
+  smoothed marginal (``batch``).
 
 So :func:`~dbnslam.compare.compare`, each run of :func:`~dbnslam.compare.monte_carlo` and
 ``dbnslam estimate`` give the same estimate for the same data and options.
@@ -51,6 +51,7 @@ __all__ = [
 SMOOTHERS = {
     "isam2": graph.ISAM2Params,
     "fixed-lag": graph.FixedLagParams,
+    "prefix-batch": graph.PrefixBatchParams,
     "batch": graph.BatchParams,
 }
 

@@ -14,14 +14,17 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
 
 from .. import datasets
-from .builtins import CompareError
+from ..datasets.textio import parse_float
+from ..ekf import VARIANTS
+from ..errors import DbnslamError
+from .builtins import OPTION_TYPES, CompareError, options_from_text
 from .figures import estimate_colors, plot_nees_on_axes
 from .montecarlo import MonteCarloResult, _run_mean, monte_carlo
 
@@ -50,23 +53,52 @@ SWEEPS = {
 }
 
 
-def parse_sweep(text: str) -> tuple[str, list[float]]:
-    """``"heading-sigma=1,2,5"`` as ``("heading-sigma", [1.0, 2.0, 5.0])``."""
+def parse_sweep(text: str) -> tuple[str, list]:
+    """``"heading-sigma=1,2,5"`` as ``("heading-sigma", [1.0, 2.0, 5.0])``; an estimator's
+    option, ``"isam2.relinearize_threshold=0.1,0.01"``, as ``("isam2.relinearize_threshold",
+    [0.1, 0.01])``, each value read by the option's type (``isam2.converge=false,true``)."""
     name, sep, values = text.partition("=")
     name = name.strip()
-    if not sep or name not in SWEEPS:
+    texts = [v.strip() for v in values.split(",") if v.strip()]
+    if not sep or (name not in SWEEPS and "." not in name):
         raise CompareError(
-            f"sweep {text!r}: expected NAME=V1,V2,... with NAME one of {', '.join(SWEEPS)}"
+            f"sweep {text!r}: expected NAME=V1,V2,... with NAME one of {', '.join(SWEEPS)} or "
+            "an estimator's option ESTIMATOR.FIELD (e.g. isam2.relinearize_threshold)"
         )
-    try:
-        grid = [float(v) for v in values.split(",") if v.strip()]
-    except ValueError:
-        raise CompareError(f"sweep {text!r}: the values must be numbers") from None
-    if not grid:
+    if not texts:
         raise CompareError(f"sweep {text!r}: empty grid")
-    if any(not math.isfinite(v) or v <= 0 for v in grid):
+    if len(set(texts)) != len(texts):
+        raise CompareError(f"sweep {text!r}: a value is given twice")
+    if "." in name:  # an estimator's option: typed and checked by its options object
+        return name, [_option_value(name, v, text) for v in texts]
+    grid = [parse_float(v) for v in texts]
+    if any(v is None for v in grid):
+        raise CompareError(f"sweep {text!r}: the values must be plain numbers")
+    if any(v <= 0 for v in grid):
         raise CompareError(f"sweep {text!r}: the values must be positive")
     return name, grid
+
+
+def _option_value(path: str, value: str, whole: str):
+    """``value`` as the option ``path`` (``ESTIMATOR.FIELD``) reads it."""
+    estimator, _, field = path.rpartition(".")
+    options = options_from_text([f"{path}={value}"], where=f"sweep {whole!r}")
+    return getattr(options[estimator], field)
+
+
+def options_with(options: Mapping | None, path: str, value) -> dict:
+    """``options`` with the option ``path`` (``ESTIMATOR.FIELD``) set to ``value``: the
+    estimator's given options object (else its default) with that field replaced."""
+    estimator, _, field = path.rpartition(".")
+    out = dict(options or {})
+    base = out.get(estimator)
+    if base is None:
+        base = VARIANTS[estimator] if estimator in VARIANTS else OPTION_TYPES[estimator]()
+    try:
+        out[estimator] = replace(base, **{field: value})
+    except DbnslamError as exc:
+        raise CompareError(f"sweep {path}={value!r}: {exc}") from None
+    return out
 
 
 def _options_at(world: str, options: dict, name: str, value: float) -> dict:
@@ -151,16 +183,22 @@ class ConsistencyResult:
         fig, ax = plt.subplots(figsize=(8, 4), layout="constrained")
         avg = {n: _run_mean(v) for n, v in mc.nees.items()}
         plot_nees_on_axes(ax, np.arange(mc.nees[next(iter(mc.nees))].shape[1]), avg, runs=mc.runs)
-        at = "" if self.sweep is None else f", {self.sweep} = {first:g} {SWEEPS[self.sweep][0]}"
+        unit = SWEEPS[self.sweep][0] if self.sweep in SWEEPS else ""
+        at = "" if self.sweep is None else f", {self.sweep} = {first} {unit}".rstrip()
         ax.set_title(f"{self.world}: average pose NEES over {mc.runs} runs{at}", fontsize="small")
         figs = {"nees": fig}
         if self.sweep is not None:
             phase = self.phase_diagram()
             fig, ax = plt.subplots(figsize=(7, 4), layout="constrained")
             colors = estimate_colors(dict.fromkeys(phase["estimator"]))
+            numeric = all(
+                isinstance(v, int | float) and not isinstance(v, bool) for v in self.results
+            )
+            where = {v: i for i, v in enumerate(self.results)}  # categories: in grid order
             for name, rows in phase.groupby("estimator", sort=False):
+                x = rows[self.sweep] if numeric else rows[self.sweep].map(where)
                 ax.errorbar(
-                    rows[self.sweep],
+                    x,
                     rows["frac_outside"],
                     yerr=rows["frac_outside_se"],
                     marker="o",
@@ -168,12 +206,16 @@ class ConsistencyResult:
                     color=colors[name],
                     label=name,
                 )
-            ax.set_xscale("log")
-            ax.set_xlabel(f"{self.sweep} [{SWEEPS[self.sweep][0]}]")
+            if numeric and all(v > 0 for v in self.results):
+                ax.set_xscale("log")
+            if not numeric:
+                ax.set_xticks(range(len(where)), [str(v) for v in where])
+            ax.set_xlabel(f"{self.sweep} [{unit}]" if unit else self.sweep)
             ax.set_ylabel("share of steps outside the band")
             ax.set_ylim(-0.03, 1.03)
             ax.set_title(
-                f"{self.world}: consistency against {self.sweep} ({mc.runs} runs per point)",
+                f"{self.world}: consistency against {self.sweep} ({mc.runs} runs per point, "
+                f"{len(self.results)} points)",
                 fontsize="small",
             )
             ax.legend(fontsize="small")
@@ -187,30 +229,58 @@ def consistency(
     seed: int = 0,
     estimators: Sequence[str] = ("ekf", "isam2"),
     executor=None,
-    sweep: tuple[str, Sequence[float]] | str | None = None,
+    sweep: tuple[str, Sequence] | str | None = None,
     *,
     options: Mapping | None = None,
+    external: Mapping | None = None,
     **world_options,
 ) -> ConsistencyResult:
-    """Monte Carlo credibility of ``estimators`` on ``world`` (``world_options`` go to
-    :func:`dbnslam.datasets.simulate`; ``options`` are the estimators' options objects, as in
-    :func:`~dbnslam.compare.monte_carlo`), at each value of ``sweep`` (``(name, values)`` or
-    ``"name=v1,v2"``, :data:`SWEEPS`) when given.  Same seeds at every grid point."""
+    """Monte Carlo credibility of ``estimators`` on ``world``, at each value of ``sweep`` when
+    given; the same seeds at every grid point.
+
+    ``world_options`` go to :func:`dbnslam.datasets.simulate`; ``options`` are the built-in
+    estimators' options objects and ``external`` the user's own factories (``Dataset ->
+    Estimate``), as in :func:`~dbnslam.compare.monte_carlo`.  ``sweep`` is ``(name, values)``
+    or ``"name=v1,v2"``: a noise of the world (:data:`SWEEPS`) or one estimator's option,
+    ``"ESTIMATOR.FIELD"`` (``"isam2.relinearize_threshold=0.1,0.01,0.001"``,
+    ``"iekf.iterations=2,5"``), whose values replace that field of the estimator's options.
+    The table's ``runtime_s`` is each estimator's mean time per run at each grid point."""
     if isinstance(sweep, str):
         sweep = parse_sweep(sweep)
     if sweep is not None:
         name, values = sweep
-        if name not in SWEEPS:
-            raise CompareError(f"consistency: unknown sweep {name!r}; choose from {list(SWEEPS)}")
         values = list(values)
         if not values:
             raise CompareError("consistency: empty sweep grid")
-        grid = [(v, _options_at(world, world_options, name, float(v))) for v in values]
+        if "." in name:
+            estimator = name.rpartition(".")[0]
+            if estimator not in estimators:
+                raise CompareError(
+                    f"consistency: sweep over {name!r}, but {estimator!r} is not among the "
+                    f"estimators {list(estimators)}"
+                )
+            grid = [(v, world_options, options_with(options, name, v)) for v in values]
+        elif name in SWEEPS:
+            grid = [(v, _options_at(world, world_options, name, float(v)), options) for v in values]
+        else:
+            raise CompareError(
+                f"consistency: unknown sweep {name!r}; choose from {list(SWEEPS)} or an "
+                "estimator's option ESTIMATOR.FIELD"
+            )
     else:
-        name, grid = None, [(None, world_options)]
+        name, grid = None, [(None, world_options, options)]
     results, frames = {}, []
-    for value, opts in grid:
-        mc = monte_carlo(world, runs, seed, estimators, executor, options=options, **opts)
+    for value, opts, estimator_options in grid:
+        mc = monte_carlo(
+            world,
+            runs,
+            seed,
+            estimators,
+            executor,
+            options=estimator_options,
+            external=external,
+            **opts,
+        )
         results[value] = mc
         frame = mc.credibility().reset_index()
         if name is not None:

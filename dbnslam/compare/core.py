@@ -381,6 +381,10 @@ def _against_reference(est: Estimate, steps, estimates, refs) -> dict:
         out["per_step_reference"] = ref_name
         if d.size:
             out["mahalanobis_mean"], out["mahalanobis_max"] = float(d.mean()), float(d.max())
+        mine_errors, ref_errors = est.metadata.get("step_error"), ref.metadata.get("step_error")
+        if mine_errors and ref_errors and (shared := sorted(set(mine_errors) & set(ref_errors))):
+            gap = np.array([mine_errors[k] - ref_errors[k] for k in shared])
+            out["error_gap_mean"], out["error_gap_max"] = float(gap.mean()), float(gap.max())
     joint_name = refs.get("joint")
     mine, theirs = est.final, None if joint_name is None else estimates[joint_name].final
     same_pose = (

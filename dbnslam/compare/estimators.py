@@ -7,7 +7,9 @@ only :class:`~dbnslam.estimates.Estimate` objects.
 
 from __future__ import annotations
 
+import importlib
 import os
+import sys
 import time
 from collections.abc import Callable, Mapping
 from dataclasses import replace
@@ -26,6 +28,7 @@ __all__ = [
     "CompareError",
     "check_names",
     "external_estimate",
+    "import_factory",
     "reference_names",
 ]
 
@@ -35,10 +38,11 @@ EKF_VARIANTS = ekf_.VARIANTS
 
 #: What stands in for "the smoother" when an estimate is checked against one: for a filtering
 #: estimate, the first of these that ran (its per-step filtering marginal, the distribution a
-#: filter claims to track); for a smoothed one, the batch smoother; for the final joint, the
-#: first of these that ran.
+#: filter claims to track: ``prefix-batch``'s is the exact one, iSAM2's the fast
+#: approximation); for a smoothed one, the batch smoother; for the final joint, the first of
+#: these that ran.
 REFERENCES = {
-    "filtering": ("isam2", "fixed-lag"),
+    "filtering": ("prefix-batch", "isam2", "fixed-lag"),
     "smoothed": ("batch",),
     "joint": ("batch", "isam2", "fixed-lag"),
 }
@@ -69,6 +73,38 @@ def external_estimate(name: str, spec, data: Dataset) -> Estimate:
             f"callable taking the Dataset, not {type(spec).__name__}"
         )
     return estimate if estimate.name == name else estimate.renamed(name)
+
+
+def import_factory(spec: str, name: str = "estimate") -> Callable:
+    """The factory ``Dataset -> Estimate`` named by ``"module:function"`` (``module`` importable,
+    the current folder included; ``function`` may be dotted), for the command line's
+    ``--estimate NAME=module:function``.  Raises :class:`CompareError` naming what cannot be
+    imported or is not callable; what it returns is checked when it is called."""
+    module_name, sep, attribute = str(spec).partition(":")
+    if not sep or not module_name or not attribute:
+        raise CompareError(f"--estimate {name}={spec}: expected module:function")
+    added = os.getcwd() not in sys.path
+    if added:
+        sys.path.insert(0, os.getcwd())
+    try:
+        obj = importlib.import_module(module_name)
+    except Exception as exc:  # noqa: BLE001 - whatever the module raises, it cannot be used
+        raise CompareError(
+            f"--estimate {name}={spec}: cannot import {module_name!r} ({type(exc).__name__}: {exc})"
+        ) from None
+    finally:
+        if added:
+            sys.path.remove(os.getcwd())
+    for part in attribute.split("."):
+        if not hasattr(obj, part):
+            raise CompareError(f"--estimate {name}={spec}: {module_name!r} has no {attribute!r}")
+        obj = getattr(obj, part)
+    if not callable(obj):
+        raise CompareError(
+            f"--estimate {name}={spec}: {attribute!r} is a {type(obj).__name__}, not a callable "
+            "Dataset -> Estimate"
+        )
+    return obj
 
 
 def check_names(estimators, external: Mapping | None, where: str) -> tuple[tuple, dict]:

@@ -23,7 +23,7 @@ from .factors import (
 from .frames import global_to_tangent, tangent_to_global
 from .information import information_pattern
 from .levenberg import LMResult, levenberg_marquardt
-from .params import BatchParams, FixedLagParams, ISAM2Params
+from .params import BatchParams, FixedLagParams, ISAM2Params, PrefixBatchParams
 from .result import SmootherResult
 from .smooth import METHODS, smooth
 
@@ -33,6 +33,7 @@ __all__ = [
     "BatchParams",
     "FixedLagParams",
     "ISAM2Params",
+    "PrefixBatchParams",
     "GraphError",
     "L",
     "LMResult",

@@ -59,9 +59,39 @@ class ISAM2Solver:
     def __init__(self, params: ISAM2Params):
         self.solver = gtsam.ISAM2(params.gtsam())
         self.isam2 = self.solver
+        self.params = params
+        self.extra_updates: list[int] = []  # per step, with converge
+        self.last_error: float | None = None
 
     def update(self, k: int, graph, values, stamps: dict, seen: list[int]) -> None:
         self.solver.update(graph, values)
+        self.last_error = None
+        if self.params.converge:
+            self.extra_updates.append(self._converge())
+
+    def _converge(self) -> int:
+        """Updates without new factors, relinearizing every variable whose update exceeds the
+        threshold, until the graph error changes by less than the tolerance (or the cap)."""
+        factors = self.solver.getFactorsUnsafe()
+        forced = gtsam.ISAM2UpdateParams()
+        forced.force_relinearize = True
+        before = factors.error(self.solver.calculateEstimate())
+        made = 0
+        while made < self.params.updates_cap:
+            self.solver.update(gtsam.NonlinearFactorGraph(), gtsam.Values(), forced)
+            made += 1
+            after = factors.error(self.solver.calculateEstimate())
+            change, before = abs(before - after), after
+            if change < self.params.tolerance:
+                break
+        self.last_error = before
+        return made
+
+    def error(self) -> float:
+        """The graph error of the current estimate (already known after converging)."""
+        if self.last_error is None:
+            self.last_error = self.solver.getFactorsUnsafe().error(self.solver.calculateEstimate())
+        return self.last_error
 
     def pose_leaving(self, k: int) -> int | None:
         return None
@@ -223,6 +253,9 @@ def smooth_incremental(
     filt_mean, filt_cov = np.empty((K + 1, 3)), np.empty((K + 1, 3, 3))
     step_seconds, filter_seconds = np.zeros(K + 1), np.zeros(K + 1)
     left = np.full((K + 1, 3), np.nan)
+    step_error = np.full(K + 1, np.nan)
+    params = getattr(solver, "params", None)
+    every = None if params is None else (1 if params.converge else params.error_every)
     joints: dict[int, JointGaussian] = {}
     seen: list[int] = []  # landmarks in order of first sighting
     in_map: set[int] = set()
@@ -269,6 +302,8 @@ def smooth_incremental(
                 left[old] = pose_vector(solver.solver.calculateEstimatePose2(X(old)))
             t_filter = time.perf_counter()
             step_seconds[k] = t_filter - t_step
+            if every is not None and (k % every == 0 or k == K):
+                step_error[k] = solver.error()
             pose_k = pose_vector(solver.solver.calculateEstimatePose2(X(k)))
             filt_mean[k] = pose_k
             cov = solver.solver.marginalCovariance(X(k))
@@ -300,5 +335,9 @@ def smooth_incremental(
         marginal_seconds=out.marginal_seconds,
         step_seconds=step_seconds,
         filter_seconds=filter_seconds,
+        step_error=None if every is None else step_error,
+        extra_updates=None
+        if not getattr(params, "converge", False)
+        else np.array(solver.extra_updates),
         gtsam=out.objects,
     )

@@ -9,7 +9,7 @@ import gtsam
 
 from ..errors import InvalidArgument
 
-__all__ = ["BatchParams", "FixedLagParams", "ISAM2Params", "params_for"]
+__all__ = ["BatchParams", "FixedLagParams", "ISAM2Params", "PrefixBatchParams", "params_for"]
 
 
 def _positive(value, name: str, where: str, integer: bool = False) -> None:
@@ -40,14 +40,56 @@ class BatchParams:
 @dataclass(frozen=True)
 class ISAM2Params:
     """iSAM2 (``gtsam.ISAM2Params``): relinearize variables whose update exceeds
-    ``relinearize_threshold`` (tangent-space norm), checked every ``relinearize_skip`` steps."""
+    ``relinearize_threshold`` (tangent-space norm), checked every ``relinearize_skip`` steps.
+
+    ``converge=True``: after each step's update, further updates without new factors, each
+    forcing the relinearization of every variable whose update exceeds
+    ``relinearize_threshold``, until the graph error changes by less than
+    ``converge_tolerance`` (default 1e-3, in units of ``0.5 chi^2``) or ``max_updates``
+    (default 10) were made - Gauss-Newton to the optimum of the data so far, the exact MAP
+    filtering estimate, when the threshold is small (measured on the esde range-bearing preset
+    at 10 deg/step: with threshold 0.001 the estimate is the prefix batch optimum to 1e-3 at
+    every checked step; with 0.1 the gap barely shrinks).  It costs one evaluation of the
+    whole graph's error per extra update.
+
+    ``error_every=N``: record the graph error of the estimate after every ``N``-th step (and the
+    last) in :attr:`SmootherResult.step_error <dbnslam.graph.SmootherResult>`, to measure how
+    far iSAM2's per-step estimate is from the optimum of the same data (``prefix-batch``); one
+    evaluation of the whole graph's error each.
+    """
 
     relinearize_threshold: float = 0.1
     relinearize_skip: int = 10
+    converge: bool = False
+    converge_tolerance: float | None = None
+    max_updates: int | None = None
+    error_every: int | None = None
 
     def __post_init__(self) -> None:
-        _positive(self.relinearize_threshold, "relinearize_threshold", type(self).__name__)
-        _positive(self.relinearize_skip, "relinearize_skip", type(self).__name__, integer=True)
+        where = type(self).__name__
+        _positive(self.relinearize_threshold, "relinearize_threshold", where)
+        _positive(self.relinearize_skip, "relinearize_skip", where, integer=True)
+        if not isinstance(self.converge, bool):
+            raise InvalidArgument(f"{where}: converge must be True or False, got {self.converge!r}")
+        for name in ("converge_tolerance", "max_updates"):
+            if getattr(self, name) is not None and not self.converge:
+                raise InvalidArgument(f"{where}: {name} applies to converge=True only")
+        if self.converge_tolerance is not None:
+            _positive(self.converge_tolerance, "converge_tolerance", where)
+        if self.max_updates is not None:
+            _positive(self.max_updates, "max_updates", where, integer=True)
+        if self.error_every is not None:
+            _positive(self.error_every, "error_every", where, integer=True)
+
+    @property
+    def updates_cap(self) -> int:
+        """The most extra updates per step (``converge``)."""
+        return 0 if not self.converge else int(self.max_updates or 10)
+
+    @property
+    def tolerance(self) -> float:
+        """The error change that ends the extra updates (``converge``)."""
+        return float(self.converge_tolerance or 1e-3)
 
     def gtsam(self) -> gtsam.ISAM2Params:
         params = gtsam.ISAM2Params()
@@ -66,9 +108,37 @@ class FixedLagParams(ISAM2Params):
     def __post_init__(self) -> None:
         super().__post_init__()
         _positive(self.lag, "lag", "FixedLagParams")
+        if self.converge or self.error_every is not None:
+            raise InvalidArgument(
+                "FixedLagParams: converge and error_every apply to iSAM2 (ISAM2Params) only"
+            )
 
 
-_BY_METHOD = {"batch": BatchParams, "isam2": ISAM2Params, "fixed-lag": FixedLagParams}
+@dataclass(frozen=True)
+class PrefixBatchParams:
+    """The exact MAP filtering estimate (``method="prefix-batch"``): batch Levenberg-Marquardt
+    on the data up to step ``k`` (at most ``max_iterations`` iterations, started from the
+    previous step's optimum), and ``gtsam.Marginals`` of ``x_k`` on that graph, at every
+    ``every``-th step and the last.  Its cost grows with the square of the run's length (one
+    whole-graph solve and marginal per covered step): the reference iSAM2 approximates."""
+
+    every: int = 1
+    max_iterations: int = 100
+
+    def __post_init__(self) -> None:
+        _positive(self.every, "every", "PrefixBatchParams", integer=True)
+        _positive(self.max_iterations, "max_iterations", "PrefixBatchParams", integer=True)
+
+    def batch(self) -> BatchParams:
+        return BatchParams(max_iterations=int(self.max_iterations))
+
+
+_BY_METHOD = {
+    "batch": BatchParams,
+    "isam2": ISAM2Params,
+    "fixed-lag": FixedLagParams,
+    "prefix-batch": PrefixBatchParams,
+}
 
 
 def params_for(method: str, params, legacy: dict | None = None):

@@ -58,6 +58,15 @@ class SmootherResult:
         ``(K + 1,)`` wall time of each step's update, and of reading that step's filtering
         estimate and pose marginal (``filter_mean``, ``filter_cov``) after it (incremental
         methods), else ``None``.
+    step_error
+        ``(K + 1,)`` graph error (``0.5 sum ||r||^2``) of the estimate of the data up to step
+        ``k`` after that step, at the steps it was recorded (NaN elsewhere): ``prefix-batch``
+        (the optimum), ``isam2`` with ``converge`` (every step) or ``error_every``; else
+        ``None``.  iSAM2's minus prefix batch's is how far the per-step reference is from the
+        optimum of the same data.
+    extra_updates
+        ``(K + 1,)`` the updates without new factors iSAM2 made after each step to converge
+        (``ISAM2Params(converge=True)``), else ``None``.
     gtsam
         The GTSAM objects: ``graph``, ``values`` (the estimate), and ``marginals`` or
         ``isam2`` / ``smoother``, for users who want to go further (not kept by pickling or
@@ -84,6 +93,8 @@ class SmootherResult:
     marginal_seconds: float = 0.0
     step_seconds: np.ndarray | None = None
     filter_seconds: np.ndarray | None = None
+    step_error: np.ndarray | None = None
+    extra_updates: np.ndarray | None = None
     gtsam: dict[str, Any] = field(default_factory=dict)
 
     def __getstate__(self) -> dict:
@@ -170,26 +181,42 @@ class SmootherResult:
         if distribution == "filtering" and self.filter_mean is None:
             raise InvalidArgument(f"a {self.method} run has no per-step filtering distribution")
         filtering = distribution == "filtering"
+        rows = slice(None)
+        if filtering:  # the steps it covers (prefix-batch may cover every N-th)
+            rows = np.flatnonzero(np.all(np.isfinite(self.filter_mean), axis=1))
         return Estimate(
             name=name or self.method,
             distribution=distribution,
-            pose_ids=self.pose_ids,
-            pose_mean=self.filter_mean if filtering else self.pose_mean,
-            pose_cov=self.filter_cov if filtering else self.pose_cov,
+            pose_ids=self.pose_ids[rows],
+            pose_mean=(self.filter_mean if filtering else self.pose_mean)[rows],
+            pose_cov=(self.filter_cov if filtering else self.pose_cov)[rows],
             landmark_ids=self.landmark_ids,
             landmark_mean=self.landmark_mean,
             landmark_cov=self.landmark_cov,
             final_cov=self.final.cov,
-            joints={
-                k: j for k, j in self.joints.items() if filtering or k == len(self.pose_ids) - 1
-            },
+            joints=self._joints_by_row(filtering, rows),
             runtime_s=self.seconds,
             metadata={
                 "estimator": f"dbnslam.graph.smooth(method={self.method!r})",
                 "dataset": self.dataset,
                 **({"reference_check": self.reference_check()} if self.dof is not None else {}),
+                **({"step_error": self._recorded_errors()} if self.step_error is not None else {}),
             },
         )
+
+    def _recorded_errors(self) -> dict[str, float]:
+        """``{step: graph error}`` where :attr:`step_error` was recorded (JSON-ready keys)."""
+        steps = np.flatnonzero(np.isfinite(self.step_error))
+        return {str(int(k)): float(self.step_error[k]) for k in steps}
+
+    def _joints_by_row(self, filtering: bool, rows) -> dict:
+        """The joints keyed by the estimate's rows (a filtering estimate may cover a subset of
+        the steps; a smoothed one keeps the final joint only)."""
+        K = len(self.pose_ids) - 1
+        if not filtering:
+            return {k: j for k, j in self.joints.items() if k == K}
+        row_of = {int(step): i for i, step in enumerate(np.arange(K + 1)[rows])}
+        return {row_of[k]: j for k, j in self.joints.items() if k in row_of}
 
     def landmarks_frame(self) -> pd.DataFrame:
         """One row per landmark: mean and marginal covariance entries."""

@@ -17,12 +17,13 @@ from ..joint import select_steps
 from .batch import smooth_batch
 from .build import explain_indeterminant, measurement_landmarks
 from .incremental import FixedLagSolver, ISAM2Solver, smooth_incremental
-from .params import BatchParams, FixedLagParams, ISAM2Params, params_for
+from .params import BatchParams, FixedLagParams, ISAM2Params, PrefixBatchParams, params_for
+from .prefix import smooth_prefix_batch
 from .result import SmootherResult
 
 __all__ = ["METHODS", "smooth"]
 
-METHODS = ("batch", "isam2", "fixed-lag")
+METHODS = ("batch", "isam2", "fixed-lag", "prefix-batch")
 _SOLVERS = {"isam2": ISAM2Solver, "fixed-lag": FixedLagSolver}
 
 
@@ -30,7 +31,7 @@ def smooth(
     data: Dataset,
     method: str = "batch",
     *,
-    params: BatchParams | ISAM2Params | FixedLagParams | None = None,
+    params: BatchParams | ISAM2Params | FixedLagParams | PrefixBatchParams | None = None,
     steps: int | None = None,
     initial=None,
     association=None,
@@ -49,7 +50,9 @@ def smooth(
         ``"isam2"`` (one update per step; records the filtering marginal of ``x_k`` after every
         step) or ``"fixed-lag"`` (``gtsam.IncrementalFixedLagSmoother`` with a window of ``lag``
         steps; every landmark is re-stamped at every step, so the map is never marginalized
-        away and only poses older than the window leave it).
+        away and only poses older than the window leave it), or ``"prefix-batch"`` (batch on
+        the data up to each step: the exact MAP filtering marginal of ``x_k``, the reference
+        iSAM2 approximates; quadratic in the run's length, :mod:`.prefix`).
     params
         The method's options: :class:`~.params.BatchParams` (``max_iterations``, default 100),
         :class:`~.params.ISAM2Params` (``relinearize_threshold`` 0.1, ``relinearize_skip`` 10)
@@ -88,6 +91,13 @@ def smooth(
     try:
         if method == "batch":
             result = smooth_batch(data, landmarks, initial, options, pose_marginals)
+        elif method == "prefix-batch":
+            if initial is not None:
+                raise GraphOptionError(
+                    "smooth(method='prefix-batch'): initial does not apply (each prefix starts "
+                    "from the previous one's optimum)"
+                )
+            result = smooth_prefix_batch(data, landmarks, options, pose_marginals, progress)
         else:
             solver = _SOLVERS[method](options)
             result = smooth_incremental(

@@ -1,0 +1,111 @@
+"""The exact MAP filtering estimate: the batch optimum of the data up to each step.
+
+iSAM2 gives the filtering marginal of ``x_k`` after one update per step; when its linearization
+points lag behind, its estimate stays above the optimum of the same data and its marginal is
+not the exact one.  ``method="prefix-batch"`` (:func:`smooth_prefix_batch`) computes what it
+approximates: at every covered step ``k``, GTSAM's Levenberg-Marquardt on the factor graph of
+steps ``0..k`` (started from the previous covered step's optimum, the new poses by odometry and
+the new landmarks from their first sighting), then ``gtsam.Marginals`` of ``x_k`` on that
+graph.  Its cost grows with the square of the run's length.
+"""
+
+from __future__ import annotations
+
+import gtsam
+import numpy as np
+
+from .. import models
+from ..datasets import UNKNOWN, Dataset
+from ..errors import GraphOptionError
+from ..progress import progress_bar
+from ..spatial import compound
+from .batch import solve_batch
+from .build import check_determined, step_factors
+from .factors import L, X
+from .marginal_tables import joint, landmark_order, marginal_tables, pose_vector
+from .params import PrefixBatchParams
+from .result import SmootherResult
+
+__all__ = ["smooth_prefix_batch"]
+
+
+def _extend(values: gtsam.Values, data: Dataset, landmarks, k: int, sensor) -> None:
+    """Add ``x_k`` (by odometry from ``x_{k-1}``, or the prior) and the landmarks first seen at
+    step ``k`` (from that first sighting) to ``values``, in place."""
+    if k == 0:
+        pose = np.asarray(data.prior_mean, dtype=float)
+    else:
+        pose = compound(pose_vector(values.atPose2(X(k - 1))), data.odometry[k - 1])
+    values.insert(X(k), gtsam.Pose2(*pose))
+    rows = data.measurement_slice(k)
+    for i in range(rows.start, rows.stop):
+        j = int(landmarks[i])
+        if j != UNKNOWN and not values.exists(L(j)):
+            values.insert(L(j), np.asarray(sensor.inverse(pose, data.measurement_value[i])))
+
+
+def smooth_prefix_batch(
+    data: Dataset,
+    landmarks: np.ndarray,
+    params: PrefixBatchParams,
+    pose_marginals: bool,
+    progress: bool | None,
+) -> SmootherResult:
+    """Batch on every covered prefix (module docstring): ``filter_mean`` / ``filter_cov`` of
+    ``x_k`` and ``step_error`` (the prefix optimum's error) at the steps ``0, every, 2 every,
+    ..., K`` (NaN elsewhere); the rest of the result is the batch solution of all the data."""
+    if data.sensor == "range":
+        raise GraphOptionError(
+            "smooth(method='prefix-batch'): range-only data leave a beacon undetermined until "
+            "enough ranges place it; use 'isam2'"
+        )
+    sensor = models.sensor_model(data.sensor)
+    K = data.num_steps
+    covered = sorted(set(range(0, K + 1, int(params.every))) | {K})
+    filt_mean, filt_cov = np.full((K + 1, 3), np.nan), np.full((K + 1, 3, 3), np.nan)
+    step_error = np.full(K + 1, np.nan)
+    graph, values = gtsam.NonlinearFactorGraph(), gtsam.Values()
+    lm_params, iterations, k_built = params.batch(), 0, -1
+    bar = progress_bar(len(covered), f"prefix-batch {data.name}", progress)
+    with bar:
+        for k in covered:
+            while k_built < k:  # the graph and the starting point grow to step k
+                k_built += 1
+                for f in step_factors(data, k_built, landmarks):
+                    graph.add(f)
+                _extend(values, data, landmarks, k_built, sensor)
+            prefix = data.prefix(k)
+            used = landmarks[: data.measurement_slice(k).stop]
+            check_determined(graph, values)
+            lm = solve_batch(prefix, used, graph, values, lm_params)
+            values, iterations = lm.values, lm.iterations
+            marginals = gtsam.Marginals(graph, values)
+            filt_mean[k] = pose_vector(values.atPose2(X(k)))
+            step_error[k] = lm.error
+            ids = landmark_order(used)
+            final = joint(marginals, k, filt_mean[k], ids, values.atPoint2)
+            filt_cov[k] = final.cov[:3, :3]
+            bar.update()
+    poses, pose_cov, lm_mean, lm_cov = marginal_tables(
+        data.num_poses, marginals, values, ids, pose_marginals
+    )
+    return SmootherResult(
+        dataset=data.name,
+        method="prefix-batch",
+        pose_ids=data.pose_ids.copy(),
+        pose_mean=poses,
+        pose_cov=pose_cov,
+        landmark_ids=np.array(ids, dtype=int),
+        landmark_mean=lm_mean,
+        landmark_cov=lm_cov,
+        final=final,
+        filter_mean=filt_mean,
+        filter_cov=filt_cov,
+        joints={K: final},
+        iterations=iterations,
+        converged=lm.converged,
+        error=lm.error,
+        dof=sum(graph.at(i).dim() for i in range(graph.size())) - values.dim(),
+        step_error=step_error,
+        gtsam={"graph": graph, "values": values, "marginals": marginals},
+    )
