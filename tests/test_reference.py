@@ -220,3 +220,25 @@ def test_the_lab_sweeps_an_estimators_option_with_an_outside_factory(tmp_path, m
     assert (tmp_path / "lab" / "runs.csv").is_file()
     assert cli.main(["consistency", "--world", "loop", "--runs", "4", "--estimate",
                      "bad=nomodule:f", "--out", "x"]) == 1  # fmt: skip
+
+
+def test_compare_reports_how_far_isam2_is_from_the_optimum_by_default():
+    data = datasets.simulate("loop", seed=6, steps=48)
+    cmp = compare.compare(data, ("ekf", "isam2", "batch"), progress=False)
+    row = cmp.summary.loc["isam2"]
+    assert row["error_gap_max"] >= row["error_gap_mean"] >= -1e-9
+    sampled = cmp.estimates["isam2"].metadata["reference_gap"]
+    assert sorted(map(int, sampled)) == [0, 12, 24, 36, 48]  # about 4 steps, and the last
+    # at the last step the exact filtering marginal is the batch smoother's of all the data
+    K = data.num_steps
+    batch = cmp.results["batch"]
+    e = cmp.results["isam2"].filter_mean[K] - batch.pose_mean[K]
+    e[2] = (e[2] + np.pi) % (2 * np.pi) - np.pi
+    d = float(np.sqrt(e @ np.linalg.solve(batch.pose_cov[K], e)))
+    # both are optima to LM's tolerance (relative error 1e-5): means within ~1e-7 m
+    assert sampled[str(K)]["mahalanobis"] == pytest.approx(d, abs=1e-3)
+    full_error = cmp.results["isam2"].step_error[K]
+    assert sampled[str(K)]["error_gap"] == pytest.approx(full_error - batch.error, abs=1e-6)
+    off = compare.compare(data, ("ekf", "isam2"), progress=False, reference_gap_steps=0)
+    assert "error_gap_max" not in off.summary
+    np.testing.assert_array_equal(off.estimates["isam2"].pose_cov, cmp.estimates["isam2"].pose_cov)

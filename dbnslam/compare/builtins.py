@@ -35,6 +35,7 @@ from ..datasets import Dataset, check_dataset
 from ..datasets.textio import parse_float, parse_int
 from ..errors import DbnslamError
 from ..estimates import Estimate
+from ..numerics import mahalanobis2, wrapped_difference
 
 __all__ = [
     "ESTIMATORS",
@@ -142,12 +143,21 @@ def run_builtins(
     options: Mapping | None = None,
     progress: bool | None = None,
     *,
+    gap_steps: int = 0,
     where: str = "run_builtins",
 ) -> BuiltinRuns:
     """Run the built-in estimators ``names`` (any of :data:`ESTIMATORS`) on ``data``, each
     with its options object from ``options`` (``{name: EKFOptions | ISAM2Params |
-    FixedLagParams | BatchParams}``; the defaults where absent), the dependencies first (module
-    docstring).  ``progress``: progress bars on stderr (default: only on a terminal).
+    FixedLagParams | PrefixBatchParams | BatchParams}``; the defaults where absent), the
+    dependencies first (module docstring).  ``progress``: progress bars on stderr (default:
+    only on a terminal).
+
+    ``gap_steps > 0``: when ``isam2`` runs without ``prefix-batch``, also measure how far its
+    per-step estimate is from the optimum of the same data at about ``gap_steps`` evenly spaced
+    steps (and the last): iSAM2 records its graph error there (``error_every``, which changes
+    no estimate), ``prefix-batch`` solves those prefixes (started from batch's estimate, else
+    the EKF's), and the iSAM2 estimate's metadata ``reference_gap`` holds, per step, the error
+    gap and the Mahalanobis distance of iSAM2's filtering mean under the exact marginal.
 
     Raises
     ------
@@ -159,6 +169,12 @@ def run_builtins(
     names = tuple(names)
     order = plan(names, data, where)
     options = check_options(order, options, where)
+    every = None
+    if gap_steps and "isam2" in order and "prefix-batch" not in order:
+        every = max(1, -(-data.num_steps // int(gap_steps)))  # ceil: about gap_steps steps
+        isam2 = options.get("isam2", graph.ISAM2Params())
+        if isam2.error_every is None and not isam2.converge:
+            options["isam2"] = replace(isam2, error_every=every)
     results, estimates, seconds = {}, {}, {}
     filt, association = None, None
     for name in order:
@@ -173,6 +189,9 @@ def run_builtins(
             result, estimate = _smooth(name, data, options.get(name), association, filt, progress)
         seconds[name] = time.perf_counter() - t0
         results[name], estimates[name] = result, estimate
+    if every is not None:
+        start = estimates.get("batch", filt)
+        estimates["isam2"] = _with_gap(data, estimates["isam2"], every, association, start)
     return BuiltinRuns(
         {n: estimates[n] for n in names},
         {n: results[n] for n in names},
@@ -182,12 +201,42 @@ def run_builtins(
     )
 
 
+def _with_gap(data, isam2: Estimate, every: int, association, start: Estimate | None):
+    """``isam2`` with metadata ``reference_gap``: at the prefix-batch steps ``0, every, ...,
+    K``, iSAM2's graph error minus the optimum's, and the Mahalanobis distance of iSAM2's
+    filtering mean under the exact filtering marginal (:func:`run_builtins`)."""
+    initial = None if start is None else _start(start)
+    exact = graph.smooth(
+        data,
+        "prefix-batch",
+        params=graph.PrefixBatchParams(every=every),
+        association=association,
+        initial=initial,
+        pose_marginals=False,
+        progress=False,
+    )
+    mine = {int(k): v for k, v in isam2.metadata.get("step_error", {}).items()}
+    steps = [k for k in np.flatnonzero(np.isfinite(exact.step_error)).tolist() if k in mine]
+    rows = {int(s): i for i, s in enumerate(np.searchsorted(data.pose_ids, isam2.pose_ids))}
+    gap = {}
+    for k in steps:
+        e = wrapped_difference(isam2.pose_mean[rows[k]], exact.filter_mean[k])
+        d2 = float(mahalanobis2(e, exact.filter_cov[k]))  # NaN where anchored (covariance 0)
+        gap[str(k)] = {"error_gap": mine[k] - float(exact.step_error[k]), "mahalanobis": d2**0.5}
+    return replace(isam2, metadata={**isam2.metadata, "reference_gap": gap})
+
+
+def _start(estimate: Estimate) -> tuple:
+    """``(poses (K + 1, 3), {landmark id: xy})`` of an estimate over every pose (a start)."""
+    guess = dict(zip(estimate.landmark_ids.tolist(), estimate.landmark_mean, strict=True))
+    return estimate.pose_mean, guess
+
+
 def _smooth(name, data, params, association, start: Estimate | None, progress):
     """One smoother: batch from the EKF's estimate, every smoother replaying ``association``."""
     initial = None
     if name == "batch" and start is not None:
-        guess = dict(zip(start.landmark_ids.tolist(), start.landmark_mean, strict=True))
-        initial = (start.pose_mean, guess)
+        initial = _start(start)
     result = graph.smooth(
         data,
         name,

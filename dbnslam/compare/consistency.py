@@ -73,7 +73,9 @@ def parse_sweep(text: str) -> tuple[str, list]:
         return name, [_option_value(name, v, text) for v in texts]
     grid = [parse_float(v) for v in texts]
     if any(v is None for v in grid):
-        raise CompareError(f"sweep {text!r}: the values must be plain numbers")
+        raise CompareError(
+            f"sweep {text!r}: the values must be numbers (plain decimal or scientific)"
+        )
     if any(v <= 0 for v in grid):
         raise CompareError(f"sweep {text!r}: the values must be positive")
     return name, grid

@@ -147,6 +147,7 @@ def compare(
     external: Mapping | None = None,
     options: Mapping | None = None,
     progress: bool | None = None,
+    reference_gap_steps: int = 4,
     **unknown,
 ) -> Comparison:
     """Run the built-in ``estimators`` on ``data``, add the ``external`` estimates, and
@@ -173,9 +174,22 @@ def compare(
         smoothers; an estimator that does not run, or options of the wrong type, are an error.
     progress
         Progress bars on stderr; default: only on a terminal.
+    reference_gap_steps
+        When iSAM2 is the per-step reference (``prefix-batch`` not asked for), also solve the
+        data up to about this many evenly spaced steps exactly and report how far iSAM2's
+        estimate is from that optimum (summary columns ``error_gap_mean`` / ``_max`` and
+        ``exact_mahalanobis_max``); 0 leaves it out.
     """
     if unknown:
         raise CompareError(_misplaced(unknown, "compare"))
+    if (
+        isinstance(reference_gap_steps, bool)
+        or not isinstance(reference_gap_steps, int)
+        or reference_gap_steps < 0
+    ):
+        raise CompareError(
+            f"compare: reference_gap_steps must be a whole number >= 0, got {reference_gap_steps!r}"
+        )
     check_dataset(data, "compare")
     estimators, external = check_names(estimators, external, "compare")
     check_options(plan(estimators, data, "compare"), options, "compare")  # before any run
@@ -184,7 +198,9 @@ def compare(
         est = external_estimate(name, spec, data)
         align(est, data)
         estimates[name] = est
-    runs = run_builtins(estimators, data, options, progress, where="compare")
+    runs = run_builtins(
+        estimators, data, options, progress, gap_steps=reference_gap_steps, where="compare"
+    )
     seconds = dict(runs.seconds)
     estimates = {**runs.estimates, **estimates}
     for name, est in estimates.items():
@@ -385,6 +401,11 @@ def _against_reference(est: Estimate, steps, estimates, refs) -> dict:
         if mine_errors and ref_errors and (shared := sorted(set(mine_errors) & set(ref_errors))):
             gap = np.array([mine_errors[k] - ref_errors[k] for k in shared])
             out["error_gap_mean"], out["error_gap_max"] = float(gap.mean()), float(gap.max())
+    if sampled := est.metadata.get("reference_gap"):  # iSAM2 against the exact, sampled
+        gap = np.array([g["error_gap"] for g in sampled.values()])
+        d = np.array([g["mahalanobis"] for g in sampled.values()])
+        out["error_gap_mean"], out["error_gap_max"] = float(gap.mean()), float(gap.max())
+        out["exact_mahalanobis_max"] = float(np.nanmax(d)) if np.any(np.isfinite(d)) else np.nan
     joint_name = refs.get("joint")
     mine, theirs = est.final, None if joint_name is None else estimates[joint_name].final
     same_pose = (

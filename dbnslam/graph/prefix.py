@@ -5,8 +5,9 @@ points lag behind, its estimate stays above the optimum of the same data and its
 not the exact one.  ``method="prefix-batch"`` (:func:`smooth_prefix_batch`) computes what it
 approximates: at every covered step ``k``, GTSAM's Levenberg-Marquardt on the factor graph of
 steps ``0..k`` (started from the previous covered step's optimum, the new poses by odometry and
-the new landmarks from their first sighting), then ``gtsam.Marginals`` of ``x_k`` on that
-graph.  Its cost grows with the square of the run's length.
+the new landmarks from their first sighting - or from ``initial`` where it is given, e.g. the
+batch smoother's estimate), then ``gtsam.Marginals`` of ``x_k`` on that graph.  Its cost grows
+with the square of the run's length.
 """
 
 from __future__ import annotations
@@ -20,7 +21,7 @@ from ..errors import GraphOptionError
 from ..progress import progress_bar
 from ..spatial import compound
 from .batch import solve_batch
-from .build import check_determined, step_factors
+from .build import check_determined, initial_values, step_factors
 from .factors import L, X
 from .marginal_tables import joint, landmark_order, marginal_tables, pose_vector
 from .params import PrefixBatchParams
@@ -29,10 +30,13 @@ from .result import SmootherResult
 __all__ = ["smooth_prefix_batch"]
 
 
-def _extend(values: gtsam.Values, data: Dataset, landmarks, k: int, sensor) -> None:
-    """Add ``x_k`` (by odometry from ``x_{k-1}``, or the prior) and the landmarks first seen at
-    step ``k`` (from that first sighting) to ``values``, in place."""
-    if k == 0:
+def _extend(values: gtsam.Values, data: Dataset, landmarks, k: int, sensor, start) -> None:
+    """Add ``x_k`` and the landmarks first seen at step ``k`` to ``values``, in place: from
+    ``start`` (``(poses, {id: xy})``) when given, else by odometry from ``x_{k-1}`` (or the
+    prior) and from that first sighting."""
+    if start is not None:
+        pose = np.asarray(start[0][k], dtype=float)
+    elif k == 0:
         pose = np.asarray(data.prior_mean, dtype=float)
     else:
         pose = compound(pose_vector(values.atPose2(X(k - 1))), data.odometry[k - 1])
@@ -41,7 +45,11 @@ def _extend(values: gtsam.Values, data: Dataset, landmarks, k: int, sensor) -> N
     for i in range(rows.start, rows.stop):
         j = int(landmarks[i])
         if j != UNKNOWN and not values.exists(L(j)):
-            values.insert(L(j), np.asarray(sensor.inverse(pose, data.measurement_value[i])))
+            if start is not None and j in start[1]:
+                guess = start[1][j]
+            else:
+                guess = sensor.inverse(pose, data.measurement_value[i])
+            values.insert(L(j), np.asarray(guess, dtype=float))
 
 
 def smooth_prefix_batch(
@@ -50,6 +58,7 @@ def smooth_prefix_batch(
     params: PrefixBatchParams,
     pose_marginals: bool,
     progress: bool | None,
+    initial=None,
 ) -> SmootherResult:
     """Batch on every covered prefix (module docstring): ``filter_mean`` / ``filter_cov`` of
     ``x_k`` and ``step_error`` (the prefix optimum's error) at the steps ``0, every, 2 every,
@@ -61,6 +70,7 @@ def smooth_prefix_batch(
         )
     sensor = models.sensor_model(data.sensor)
     K = data.num_steps
+    start = None if initial is None else initial_values(data, landmarks, initial)
     covered = sorted(set(range(0, K + 1, int(params.every))) | {K})
     filt_mean, filt_cov = np.full((K + 1, 3), np.nan), np.full((K + 1, 3, 3), np.nan)
     step_error = np.full(K + 1, np.nan)
@@ -73,7 +83,7 @@ def smooth_prefix_batch(
                 k_built += 1
                 for f in step_factors(data, k_built, landmarks):
                     graph.add(f)
-                _extend(values, data, landmarks, k_built, sensor)
+                _extend(values, data, landmarks, k_built, sensor, start)
             prefix = data.prefix(k)
             used = landmarks[: data.measurement_slice(k).stop]
             check_determined(graph, values)

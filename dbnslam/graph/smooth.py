@@ -92,12 +92,9 @@ def smooth(
         if method == "batch":
             result = smooth_batch(data, landmarks, initial, options, pose_marginals)
         elif method == "prefix-batch":
-            if initial is not None:
-                raise GraphOptionError(
-                    "smooth(method='prefix-batch'): initial does not apply (each prefix starts "
-                    "from the previous one's optimum)"
-                )
-            result = smooth_prefix_batch(data, landmarks, options, pose_marginals, progress)
+            result = smooth_prefix_batch(
+                data, landmarks, options, pose_marginals, progress, initial
+            )
         else:
             solver = _SOLVERS[method](options)
             result = smooth_incremental(
