@@ -76,6 +76,10 @@ def main() -> None:
     fig, ax = plt.subplots(figsize=(9, 4.5), layout="constrained")
     steps = np.arange(len(next(iter(averages.values()))))
     plot_nees_on_axes(ax, steps, averages, runs=runs)
+    for line in ax.get_lines():  # the exact one under converged iSAM2: draw it so it shows
+        if line.get_label() == "prefix batch (exact)":
+            line.set(linestyle=(0, (4, 3)), linewidth=2.2, zorder=5)
+    ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize="small")
     ax.set_title(
         f"esde, range-bearing, 10 deg/step heading noise: average pose NEES over {runs} runs",
         fontsize="small",
