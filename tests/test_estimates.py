@@ -204,41 +204,42 @@ def _csv(tmp_path, est, line: int, new: str | None, landmarks: bool = False):
     return path, target
 
 
-# poses file: line 1-2 comments, 3 the header, 4 pose 0, 5 pose 1, ...
+# poses file: lines 1-5 comments (name, distribution, runtime_s, landmarks, run), 6 the
+# header, 7 pose 0, 8 pose 1, ...; landmarks file: 1-2 comments (poses, run), 3 the header
 @pytest.mark.parametrize(
     ("line", "new", "landmarks", "message"),
     [
         (
-            3,
+            6,
             "pose_id,x,y,theta,cov_xx,cov_xy,cov_xtheta,cov_yy,cov_ytheta",
             False,
-            r"mine.csv:3: missing column 'cov_thetatheta'",
+            r"mine.csv:6: missing column 'cov_thetatheta'",
         ),
         (
-            3,
+            6,
             "pose_id,x,y,z,theta,cov_xx,cov_xy,cov_xtheta,cov_yy,cov_ytheta,cov_thetatheta",
             False,
-            r"mine.csv:3: unknown column 'z'",
+            r"mine.csv:6: unknown column 'z'",
         ),
-        (6, "2,1_0,0,0,1,0,0,1,0,1,,0", False, r"mine.csv:6: column x is '1_0', expected a number"),
-        (6, "2,nan,0,0,1,0,0,1,0,1,,0", False, r"mine.csv:6: column x is 'nan', expected a number"),
-        (6, "2,1e999,0,0,1,0,0,1,0,1,,0", False, r"mine.csv:6: column x is 1e999, out of range"),
-        (6, "2,1,0,0,1,0,0,1,0", False, r"mine.csv:6: 9 fields, the header has 12"),
-        (6, "2,1,0,0,1,2,0,1,0,1,,0", False, r"mine.csv:6: pose_cov is not positive semi"),
-        (6, "2,1,0,0,-1,0,0,1,0,1,,0", False, r"mine.csv:6: pose_cov is not positive semi"),
-        (6, "２,1,0,0,1,0,0,1,0,1,,0", False, r"mine.csv:6: column pose_id is '２', expected an"),
-        (6, "2,1,0,0,1,0,0,1,0,1,1,-2", False, r"mine.csv:6: nis_dof is -2, expected >= 0"),
-        (6, "1,1,0,0,1,0,0,1,0,1,,0", False, r"mine.csv:6: pose_ids = 1 appears twice"),
-        (4, "landmark,x,y,cov_xx,cov_xy,cov_yy,cov_zz", True, r"mine.landmarks.csv:1: unknown"),
-        (2, "16,1,2,1,3,1", True, r"mine.landmarks.csv:2: landmark_cov is not positive semi"),
-        (3, "17,1,2,1,0", True, r"mine.landmarks.csv:3: 5 fields, the header has 6"),
+        (9, "2,1_0,0,0,1,0,0,1,0,1,,0", False, r"mine.csv:9: column x is '1_0', expected a number"),
+        (9, "2,nan,0,0,1,0,0,1,0,1,,0", False, r"mine.csv:9: column x is 'nan', expected a number"),
+        (9, "2,1e999,0,0,1,0,0,1,0,1,,0", False, r"mine.csv:9: column x is 1e999, out of range"),
+        (9, "2,1,0,0,1,0,0,1,0", False, r"mine.csv:9: 9 fields, the header has 12"),
+        (9, "2,1,0,0,1,2,0,1,0,1,,0", False, r"mine.csv:9: pose_cov is not positive semi"),
+        (9, "2,1,0,0,-1,0,0,1,0,1,,0", False, r"mine.csv:9: pose_cov is not positive semi"),
+        (9, "２,1,0,0,1,0,0,1,0,1,,0", False, r"mine.csv:9: column pose_id is '２', expected an"),
+        (9, "2,1,0,0,1,0,0,1,0,1,1,-2", False, r"mine.csv:9: nis_dof is -2, expected >= 0"),
+        (9, "1,1,0,0,1,0,0,1,0,1,,0", False, r"mine.csv:9: pose_ids = 1 appears twice"),
+        (6, "landmark,x,y,cov_xx,cov_xy,cov_yy,cov_zz", True, r"mine.landmarks.csv:3: unknown"),
+        (4, "16,1,2,1,3,1", True, r"mine.landmarks.csv:4: landmark_cov is not positive semi"),
+        (5, "17,1,2,1,0", True, r"mine.landmarks.csv:5: 5 fields, the header has 6"),
     ],
 )
 def test_bad_csv_files_name_the_file_and_line(
     tmp_path, ekf_estimate, line, new, landmarks, message
 ):
-    if landmarks and line == 4 and new.startswith("landmark,"):
-        line = 1
+    if landmarks and new.startswith("landmark,"):
+        line = 3
     path, _ = _csv(tmp_path, ekf_estimate, line, new, landmarks)
     with pytest.raises(EstimateError, match=message) as info:
         load_estimate(path)
@@ -282,3 +283,43 @@ def test_in_memory_estimates_are_validated_too(ekf_estimate):
         replace(ekf_estimate, pose_ids=[], pose_mean=np.zeros((0, 3)), pose_cov=np.zeros((0, 3, 3)))
     with pytest.raises(EstimateError, match=r"scaled: factor must be"):
         ekf_estimate.scaled(-1.0)
+
+
+def test_a_csv_estimate_is_one_unit_with_its_landmarks_file(tmp_path, loop, ekf_estimate):
+    # saving an estimate without landmarks over an earlier pair removes the stale companion
+    path = tmp_path / "x.csv"
+    ekf_estimate.save(path)
+    assert len(load_estimate(path).landmark_ids) == len(ekf_estimate.landmark_ids)
+    poses_only = ds.Estimate(
+        name="poses",
+        distribution="filtering",
+        pose_ids=ekf_estimate.pose_ids,
+        pose_mean=ekf_estimate.pose_mean,
+        pose_cov=ekf_estimate.pose_cov,
+        landmark_ids=np.zeros(0, dtype=int),
+        landmark_mean=np.zeros((0, 2)),
+        landmark_cov=np.zeros((0, 2, 2)),
+    )
+    poses_only.save(path)
+    assert not landmarks_path(path).exists()
+    assert len(load_estimate(path).landmark_ids) == 0
+    # a landmarks file of another save is refused, not mixed in
+    ekf_estimate.save(path)
+    stale = landmarks_path(path).read_text()
+    ekf.run(loop.prefix(50)).estimate().save(tmp_path / "other.csv")
+    ekf_estimate.save(path)
+    landmarks_path(path).write_text(stale)
+    with pytest.raises(EstimateError, match=r"x.landmarks.csv: belongs to another save than"):
+        load_estimate(path)
+    # a user's own file of that name is never touched, nor read as the estimate's
+    mine = "landmark,x,y,cov_xx,cov_xy,cov_yy\n1,0,0,1,0,1\n"
+    landmarks_path(path).write_text(mine)
+    poses_only.save(path)
+    assert landmarks_path(path).read_text() == mine
+    assert len(load_estimate(path).landmark_ids) == 0
+
+
+def test_a_csv_estimate_keeps_its_runtime(tmp_path, ekf_estimate):
+    path = tmp_path / "x.csv"
+    ekf_estimate.save(path)
+    assert load_estimate(path).runtime_s == pytest.approx(ekf_estimate.runtime_s, rel=1e-12)

@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from ..datasets.csvtable import CsvTable
-from ..datasets.textio import upper_triangle_to_matrix
+from ..datasets.textio import parse_float, upper_triangle_to_matrix
 from ..errors import DbnslamError, EstimateError
 from ..joint import JointGaussian
 from .estimate import Estimate
@@ -196,10 +196,11 @@ def read_estimate_csv(
         if has_nis:
             dof.append(poses.integer(lineno, row, "nis_dof"))
             nis.append(poses.number(lineno, row, "nis", empty_ok=dof[-1] == 0))
-    lm_path = Path(landmarks) if landmarks is not None else landmarks_path(path)
+    lm_path = _landmarks_file(path, poses.comments, landmarks)
     lm_ids, lm_mean, lm_cov, lm_lines = [], [], [], []
-    if landmarks is not None or lm_path.exists():
+    if lm_path is not None:
         rows = CsvTable(lm_path, CSV_LANDMARK_COLUMNS, (), EstimateError)
+        _check_pair(path, poses.comments, lm_path, rows.comments)
         for lineno, row in rows.rows:
             lm_lines.append(lineno)
             lm_ids.append(rows.integer(lineno, row, "landmark"))
@@ -220,9 +221,58 @@ def read_estimate_csv(
         landmark_cov=np.array(lm_cov).reshape(-1, 2, 2),
         nis=np.array(nis) if has_nis else None,
         nis_dof=np.array(dof, dtype=np.int64) if has_nis else None,
+        runtime_s=_runtime(path, poses.comments),
         source=str(path),
         lines={"pose_ids": (str(path), lines), "landmark_ids": (str(lm_path), lm_lines)},
     )
+
+
+def _landmarks_file(path: Path, comments: dict, given) -> Path | None:
+    """The landmarks file of the CSV estimate ``path``: ``given``, else the one its
+    ``# landmarks:`` comment names (``none``: no landmarks, whatever lies beside it), else - a
+    file another program wrote - ``<stem>.landmarks.csv`` when it exists."""
+    if given is not None:
+        return Path(given)
+    named = comments.get("landmarks")
+    if named is None:
+        beside = landmarks_path(path)
+        return beside if beside.exists() else None
+    if named == "none":
+        return None
+    if named == "given":
+        raise EstimateError(
+            f"{path}: its landmarks were written to another folder; pass landmarks= their file"
+        )
+    if Path(named).is_absolute() or ".." in Path(named).parts:
+        raise EstimateError(f"{path}: '# landmarks: {named}' must name a file beside it")
+    target = path.parent / named
+    if not target.exists():
+        raise EstimateError(f"{path}: its landmarks file {target} is missing")
+    return target
+
+
+def _check_pair(path: Path, comments: dict, lm_path: Path, lm_comments: dict) -> None:
+    """The poses and the landmarks of a CSV estimate must be of one save (the same ``# run:``
+    token when the toolkit wrote either)."""
+    mine, theirs = comments.get("run"), lm_comments.get("run")
+    if mine == theirs:
+        return
+    raise EstimateError(
+        f"{lm_path}: belongs to another save than {path} (run {theirs or 'none'} against "
+        f"{mine or 'none'}): a landmarks file left from an earlier run, or a write that was "
+        "interrupted; save the estimate again"
+    )
+
+
+def _runtime(path: Path, comments: dict) -> float:
+    """``# runtime_s:`` of a CSV estimate (NaN without it)."""
+    text = comments.get("runtime_s")
+    if text is None:
+        return float("nan")
+    value = parse_float(text)
+    if value is None or value < 0:
+        raise EstimateError(f"{path}: '# runtime_s: {text}' is not a duration in seconds")
+    return value
 
 
 # ---------------------------------------------------------------------------------- both

@@ -26,8 +26,10 @@ CSV, for estimators that log poses: a header and one row per pose,
 ``nis,nis_dof`` (``nis`` may be empty where ``nis_dof`` is 0); landmarks in a second file
 ``landmark,x,y,cov_xx,cov_xy,cov_yy``, by default the one beside it named
 ``<stem>.landmarks.csv``.  Lines starting with ``#`` before the header may carry
-``# name: ...`` and ``# distribution: filtering|smoothed``.  Numbers are plain decimal or
-scientific (``1.5``, ``-2e-3``); ids are integers.
+``# name: ...``, ``# distribution: filtering|smoothed`` and ``# runtime_s: ...``.  The toolkit
+also writes ``# landmarks: NAME`` (or ``none``) and ``# run: TOKEN`` in the poses file and
+``# run: TOKEN`` in the landmarks file: the two are one save, and a pair whose tokens differ
+is refused.  Numbers are plain decimal or scientific (``1.5``, ``-2e-3``); ids are integers.
 
 Readers check everything before returning and name the file and the key or line of the first
 problem; writers go through a temporary file, so a file is never half-written.

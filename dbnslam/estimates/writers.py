@@ -7,6 +7,7 @@ import csv
 import io
 import json
 import os
+import secrets
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -77,8 +78,17 @@ def write_estimate_csv(
     """Write the poses of ``estimate`` to ``path`` and its landmarks to ``landmarks`` (default
     :func:`landmarks_path`; not written when there are none), atomically; returns the paths.
 
+    The two files are one unit: both carry the same random ``# run:`` token, and the poses file
+    names its landmarks file (``# landmarks: NAME``, or ``none``), so a landmarks file left from
+    another run is refused when read, never mixed in.  The landmarks file is written first, so a
+    write interrupted between the two leaves a pair whose tokens differ (refused too).  Saving
+    an estimate without landmarks removes the companion ``<stem>.landmarks.csv`` when this
+    toolkit wrote it (it carries a ``# run:`` token) and never touches one it did not write.
+
     The CSV format carries no joint covariance: ``final_cov`` and ``joints`` are not kept."""
     path = Path(path)
+    token = secrets.token_hex(8)
+    lm_path = Path(landmarks) if landmarks is not None else landmarks_path(path)
     if np.any(np.isnan(estimate.pose_cov)):
         i = int(np.argmax(np.any(np.isnan(estimate.pose_cov), axis=(1, 2))))
         raise EstimateError(
@@ -88,6 +98,11 @@ def write_estimate_csv(
     header = list(CSV_POSE_COLUMNS) + (list(CSV_NIS_COLUMNS) if estimate.nis is not None else [])
     out = io.StringIO()
     out.write(f"# name: {estimate.name}\n# distribution: {estimate.distribution}\n")
+    if estimate.runtime_s == estimate.runtime_s:  # not NaN
+        out.write(f"# runtime_s: {_format(estimate.runtime_s)}\n")
+    beside = lm_path.parent.resolve() == path.parent.resolve()
+    named = "none" if not len(estimate.landmark_ids) else (lm_path.name if beside else "given")
+    out.write(f"# landmarks: {named}\n# run: {token}\n")
     writer = csv.writer(out, lineterminator="\n")
     writer.writerow(header)
     iu = np.triu_indices(3)
@@ -99,17 +114,32 @@ def write_estimate_csv(
             dof = int(estimate.nis_dof[i])
             row += ["" if dof == 0 else _format(estimate.nis[i]), str(dof)]
         writer.writerow(row)
-    written = [atomic_write_text(path, out.getvalue())]
-    if len(estimate.landmark_ids):
+    poses_text = out.getvalue()
+    written = []
+    if len(estimate.landmark_ids):  # first: a crash before the poses leaves mismatched tokens
         out = io.StringIO()
+        out.write(f"# poses: {path.name}\n# run: {token}\n")
         writer = csv.writer(out, lineterminator="\n")
         writer.writerow(CSV_LANDMARK_COLUMNS)
         for j, m, c in zip(
             estimate.landmark_ids, estimate.landmark_mean, estimate.landmark_cov, strict=True
         ):
             writer.writerow([str(int(j)), *map(_format, m), *map(_format, c[np.triu_indices(2)])])
-        written.append(atomic_write_text(landmarks or landmarks_path(path), out.getvalue()))
+        written.append(atomic_write_text(lm_path, out.getvalue()))
+    written.insert(0, atomic_write_text(path, poses_text))
+    if not len(estimate.landmark_ids) and _written_by_us(lm_path):
+        lm_path.unlink()  # a stale companion of an earlier save, never a user's file
     return written
+
+
+def _written_by_us(path: Path) -> bool:
+    """Whether ``path`` is a landmarks file this toolkit wrote (its ``# run:`` comment)."""
+    try:
+        with open(path, encoding="utf-8") as f:
+            head = [f.readline() for _ in range(3)]
+    except (OSError, UnicodeDecodeError):
+        return False
+    return path.is_file() and any(line.startswith("# run: ") for line in head)
 
 
 def save_estimate(estimate: Estimate, path: str | os.PathLike) -> list[Path]:
