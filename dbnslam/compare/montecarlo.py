@@ -8,11 +8,9 @@ local processes, in one process, or on a Dask cluster (``executor=`` a
 
 from __future__ import annotations
 
-import os
 import pickle
 import warnings
 from collections.abc import Callable, Mapping, Sequence
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 
 import numpy as np
@@ -21,6 +19,7 @@ import pandas as pd
 from .. import datasets
 from ..errors import ReferenceWarning
 from ..estimates import align
+from ..parallel import run_tasks
 from . import metrics
 from .builtins import CompareError, check_options, plan, run_builtins
 from .estimators import check_names, external_estimate
@@ -321,21 +320,16 @@ def monte_carlo(
     tasks = [
         (world, s, estimators, world_options, external, options) for s in run_seeds(seed, runs)
     ]
-    if executor == "serial":
-        results = [_star(t) for t in tasks]
-    elif executor is None:
-        _check_picklable(external)
-        with ProcessPoolExecutor(max_workers=min(runs, os.cpu_count() or 1)) as pool:
-            results = list(pool.map(_star, tasks))
-    elif hasattr(executor, "gather") and hasattr(executor, "map"):  # dask.distributed.Client
-        results = executor.gather(executor.map(_star, tasks, pure=False))
-    elif hasattr(executor, "map"):
-        results = list(executor.map(_star, tasks))
-    else:
+    dask = hasattr(executor, "gather") and hasattr(executor, "map")
+    if executor not in (None, "serial") and not dask and not hasattr(executor, "submit"):
         raise CompareError(
             f"executor must be None, 'serial', an Executor or a Dask Client, "
             f"not {type(executor).__name__}"
         )
+    if executor is None:
+        _check_picklable(external)
+    # interrupted (Ctrl-C, SIGTERM), the runs stop at once and no worker is left behind
+    results = run_tasks(_star, tasks, executor)
     names = (*estimators, *external)
     nees, errors, covs, seconds, maps, ok = (
         {name: np.stack([r[name][i] for r in results]) for name in names} for i in range(6)
