@@ -18,6 +18,7 @@ from ..errors import GraphError
 from .build import build
 from .elimination import _orderings, _symbolic_graph
 from .factors import is_pose, key_dim
+from .stack import deep_stack
 
 __all__ = ["BAYES_TREE_ORDERINGS", "bayes_tree", "factor_graph"]
 
@@ -32,6 +33,7 @@ def _name(key: int) -> str:
     return f"{'x' if is_pose(key) else 'm'}{sym.index()}"
 
 
+@deep_stack  # symbolic elimination recurses over the tree too (.stack)
 def bayes_tree(data: Dataset, ordering: str = "colamd", association=None) -> nx.DiGraph:
     """The Bayes tree of ``data``'s factor graph eliminated in ``ordering`` (GTSAM's symbolic
     multifrontal elimination), as a tree of cliques, edges from parent to child.

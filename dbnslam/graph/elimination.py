@@ -8,6 +8,7 @@ import pandas as pd
 from ..datasets import Dataset
 from .build import build
 from .factors import X, is_pose, key_dim
+from .stack import deep_stack
 
 __all__ = ["elimination_table"]
 
@@ -37,6 +38,7 @@ def _orderings(data: Dataset, sfg, keys) -> dict:
     return out
 
 
+@deep_stack  # symbolic elimination recurses over the tree too (.stack)
 def elimination_table(data: Dataset, association=None) -> pd.DataFrame:
     """Fill-in of GTSAM's symbolic elimination for the filter's order, COLAMD and METIS.
 

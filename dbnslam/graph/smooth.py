@@ -11,7 +11,7 @@ import time
 from collections.abc import Iterable
 from dataclasses import replace
 
-from ..datasets import Dataset, check_dataset
+from ..datasets import UNKNOWN, Dataset, check_dataset
 from ..errors import GraphOptionError, InvalidArgument
 from ..joint import select_steps
 from .batch import smooth_batch
@@ -20,6 +20,7 @@ from .incremental import FixedLagSolver, ISAM2Solver, smooth_incremental
 from .params import BatchParams, FixedLagParams, ISAM2Params, PrefixBatchParams, params_for
 from .prefix import smooth_prefix_batch
 from .result import SmootherResult
+from .stack import check_size, deep_stack
 
 __all__ = ["METHODS", "smooth"]
 
@@ -87,21 +88,23 @@ def smooth(
         keep = select_steps(data.num_steps, joint_every, joint_steps)
     except InvalidArgument as exc:
         raise GraphOptionError(f"smooth: {exc}") from None
+    check_size(data.num_poses + len(set(landmarks.tolist()) - {UNKNOWN}), "graph.smooth")
     started = time.perf_counter()
+    result = _solve(method, data, landmarks, initial, options, keep, pose_marginals, progress)
+    return replace(result, seconds=time.perf_counter() - started)
+
+
+@deep_stack  # GTSAM's recursion over a long chain's Bayes tree needs a deep stack (.stack)
+def _solve(method, data, landmarks, initial, options, keep, pose_marginals, progress):
+    """The method's solve, GTSAM's indeterminacy explained by variable."""
     try:
         if method == "batch":
-            result = smooth_batch(data, landmarks, initial, options, pose_marginals)
-        elif method == "prefix-batch":
-            result = smooth_prefix_batch(
-                data, landmarks, options, pose_marginals, progress, initial
-            )
-        else:
-            solver = _SOLVERS[method](options)
-            result = smooth_incremental(
-                data, solver, landmarks, initial, keep, pose_marginals, progress
-            )
+            return smooth_batch(data, landmarks, initial, options, pose_marginals)
+        if method == "prefix-batch":
+            return smooth_prefix_batch(data, landmarks, options, pose_marginals, progress, initial)
+        solver = _SOLVERS[method](options)
+        return smooth_incremental(data, solver, landmarks, initial, keep, pose_marginals, progress)
     except RuntimeError as exc:
         if "ndetermina" in str(exc):  # GTSAM's IndeterminantLinearSystemException
             raise explain_indeterminant(exc) from None
         raise
-    return replace(result, seconds=time.perf_counter() - started)
