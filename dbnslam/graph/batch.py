@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import time
+from dataclasses import replace
 
 import gtsam
 import numpy as np
@@ -15,7 +16,7 @@ from .params import BatchParams
 from .result import SmootherResult
 from .sightings import RelativePositionSightings
 
-__all__ = ["smooth_batch", "solve_batch"]
+__all__ = ["batch_result", "smooth_batch", "solve_batch"]
 
 
 def solve_batch(data, landmarks, graph, values, params: BatchParams) -> LMResult:
@@ -51,9 +52,20 @@ def smooth_batch(
     its marginals and the joint over the last pose and every landmark."""
     graph, values = graph_and_values(data, landmarks, initial)
     lm = solve_batch(data, landmarks, graph, values, params)
-    estimate = lm.values
     t0 = time.perf_counter()
-    marginals = gtsam.Marginals(graph, estimate)
+    marginals = gtsam.Marginals(graph, lm.values)
+    result = batch_result(data, landmarks, graph, lm, marginals, pose_marginals)
+    gtsam_objects = {**result.gtsam, "initial": values}
+    return replace(result, marginal_seconds=time.perf_counter() - t0, gtsam=gtsam_objects)
+
+
+def batch_result(
+    data: Dataset, landmarks, graph, lm: LMResult, marginals, pose_marginals: bool, **fields
+) -> SmootherResult:
+    """The :class:`SmootherResult` of a batch optimum ``lm`` of ``graph`` (the DBN of ``data``)
+    with its ``marginals``: every pose and landmark, the final joint, the optimum's error, its
+    degrees of freedom and how LM stopped; ``fields`` set the rest (``method``, ...)."""
+    estimate = lm.values
     ids = landmark_order(landmarks)
     poses, pose_cov, lm_mean, lm_cov = marginal_tables(
         data.num_poses, marginals, estimate, ids, pose_marginals
@@ -61,8 +73,8 @@ def smooth_batch(
     K = data.num_steps
     final = joint(marginals, K, poses[K], ids, estimate.atPoint2)
     return SmootherResult(
+        **{"method": "batch", **fields},
         dataset=data.name,
-        method="batch",
         pose_ids=data.pose_ids.copy(),
         pose_mean=poses,
         pose_cov=pose_cov,
@@ -75,6 +87,5 @@ def smooth_batch(
         converged=lm.converged,
         error=lm.error,
         dof=sum(graph.at(i).dim() for i in range(graph.size())) - estimate.dim(),
-        marginal_seconds=time.perf_counter() - t0,
-        gtsam={"graph": graph, "values": estimate, "initial": values, "marginals": marginals},
+        gtsam={"graph": graph, "values": estimate, "marginals": marginals},
     )

@@ -20,10 +20,10 @@ from ..datasets import UNKNOWN, Dataset
 from ..errors import GraphOptionError
 from ..progress import progress_bar
 from ..spatial import compound
-from .batch import solve_batch
+from .batch import batch_result, solve_batch
 from .build import check_determined, initial_values, step_factors
 from .factors import L, X
-from .marginal_tables import joint, landmark_order, marginal_tables, pose_vector
+from .marginal_tables import joint, landmark_order, pose_vector
 from .params import PrefixBatchParams
 from .result import SmootherResult
 
@@ -75,7 +75,7 @@ def smooth_prefix_batch(
     filt_mean, filt_cov = np.full((K + 1, 3), np.nan), np.full((K + 1, 3, 3), np.nan)
     step_error = np.full(K + 1, np.nan)
     graph, values = gtsam.NonlinearFactorGraph(), gtsam.Values()
-    lm_params, iterations, k_built = params.batch(), 0, -1
+    lm_params, k_built = params.batch(), -1
     bar = progress_bar(len(covered), f"prefix-batch {data.name}", progress)
     with bar:
         for k in covered:
@@ -88,7 +88,7 @@ def smooth_prefix_batch(
             used = landmarks[: data.measurement_slice(k).stop]
             check_determined(graph, values)
             lm = solve_batch(prefix, used, graph, values, lm_params)
-            values, iterations = lm.values, lm.iterations
+            values = lm.values
             marginals = gtsam.Marginals(graph, values)
             filt_mean[k] = pose_vector(values.atPose2(X(k)))
             step_error[k] = lm.error
@@ -96,26 +96,16 @@ def smooth_prefix_batch(
             final = joint(marginals, k, filt_mean[k], ids, values.atPoint2)
             filt_cov[k] = final.cov[:3, :3]
             bar.update()
-    poses, pose_cov, lm_mean, lm_cov = marginal_tables(
-        data.num_poses, marginals, values, ids, pose_marginals
-    )
-    return SmootherResult(
-        dataset=data.name,
+    # the last covered step is K: its solve is the batch solution of all the data
+    return batch_result(
+        data,
+        landmarks,
+        graph,
+        lm,
+        marginals,
+        pose_marginals,
         method="prefix-batch",
-        pose_ids=data.pose_ids.copy(),
-        pose_mean=poses,
-        pose_cov=pose_cov,
-        landmark_ids=np.array(ids, dtype=int),
-        landmark_mean=lm_mean,
-        landmark_cov=lm_cov,
-        final=final,
         filter_mean=filt_mean,
         filter_cov=filt_cov,
-        joints={K: final},
-        iterations=iterations,
-        converged=lm.converged,
-        error=lm.error,
-        dof=sum(graph.at(i).dim() for i in range(graph.size())) - values.dim(),
         step_error=step_error,
-        gtsam={"graph": graph, "values": values, "marginals": marginals},
     )
