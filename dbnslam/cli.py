@@ -14,7 +14,7 @@ import warnings
 from pathlib import Path
 
 from .errors import DbnslamError, ReferenceWarning
-from .interrupts import ACTIVE, Signals, Terminated, check_signals
+from .interrupts import ACTIVE, EXIT_CODES, HungUp, Signals, Terminated, check_signals
 from .outputs import check_target, write_folder
 
 # The heavy modules (numpy, pandas, gtsam, matplotlib) are imported inside the commands, so that
@@ -429,30 +429,43 @@ def main(argv: list[str] | None = None) -> int:
             print(f"dbnslam: error: {exc}", file=sys.stderr)
             return 1
         except KeyboardInterrupt:
-            print("dbnslam: interrupted", file=sys.stderr)
-            return 130
+            return _ended_by(signal.SIGINT)
+        except HungUp:
+            return _ended_by(signal.SIGHUP)
         except Terminated:
-            print("dbnslam: terminated", file=sys.stderr)
-            return 143
+            return _ended_by(signal.SIGTERM)
         except ImportError:
             if signals.received is None:
                 raise
-            terminated = signals.received == signal.SIGTERM
-            print(f"dbnslam: {'terminated' if terminated else 'interrupted'}", file=sys.stderr)
-            return 143 if terminated else 130
+            return _ended_by(signals.received)
         finally:
             ACTIVE.remove(signals)
 
 
+_ENDED = {signal.SIGINT: "interrupted", signal.SIGTERM: "terminated", signal.SIGHUP: "hung up"}
+
+
+def _ended_by(signum: int) -> int:
+    """One line on stderr for a signal that ended the command, and its exit code."""
+    try:
+        print(f"dbnslam: {_ENDED[signum]}", file=sys.stderr)
+    except OSError:  # the terminal that was closed (SIGHUP) may take no more output
+        pass
+    return EXIT_CODES[signum]
+
+
 def run() -> None:
-    """The console script: :func:`main`, then exit with its code.  After Ctrl-C or SIGTERM the
-    process leaves at once (``os._exit``): an interpreter interrupted inside an import can
-    otherwise re-raise the signal while it shuts down and die by it instead of exit code
-    130 / 143."""
+    """The console script: :func:`main`, then exit with its code.  After Ctrl-C, SIGTERM or
+    SIGHUP the process leaves at once (``os._exit``): an interpreter interrupted inside an
+    import can otherwise re-raise the signal while it shuts down and die by it instead of exit
+    code 130 / 143 / 129."""
     code = main()
-    if code in (130, 143):
-        sys.stdout.flush()
-        sys.stderr.flush()
+    if code in EXIT_CODES.values():
+        for stream in (sys.stdout, sys.stderr):
+            try:
+                stream.flush()
+            except OSError:
+                pass
         os._exit(code)
     sys.exit(code)
 

@@ -1,17 +1,27 @@
-"""Ctrl-C and SIGTERM for the command line: raised as exceptions wherever the program is, so
-that every writer cleans up, and remembered, so that a signal whose exception a library
-swallowed on its way still ends the command (:mod:`dbnslam.cli` turns them into exit codes 130
-and 143)."""
+"""Ctrl-C, SIGTERM and SIGHUP (the terminal closed) for the command line: raised as exceptions
+wherever the program is, so that every writer cleans up, and remembered, so that a signal whose
+exception a library swallowed on its way still ends the command (:mod:`dbnslam.cli` turns them
+into exit codes 130, 143 and 129)."""
 
 from __future__ import annotations
 
 import signal
 
-__all__ = ["ACTIVE", "Signals", "Terminated", "check_signals"]
+__all__ = ["ACTIVE", "EXIT_CODES", "HungUp", "Signals", "Terminated", "check_signals"]
 
 
 class Terminated(BaseException):
     """SIGTERM, raised where the program is so that every writer cleans up."""
+
+
+class HungUp(Terminated):
+    """SIGHUP (the terminal was closed), handled like SIGTERM."""
+
+
+#: The exit code of each signal: 128 + its number, as a shell reports it.
+EXIT_CODES = {signal.SIGINT: 130, signal.SIGTERM: 143, signal.SIGHUP: 129}
+
+_RAISED = {signal.SIGTERM: Terminated, signal.SIGHUP: HungUp}
 
 
 class Signals:
@@ -24,7 +34,7 @@ class Signals:
         self.previous = {}
 
     def __enter__(self):
-        for sig in (signal.SIGINT, signal.SIGTERM):
+        for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
             try:
                 self.previous[sig] = signal.signal(sig, self._raise)
             except ValueError:  # not the main thread: leave signals alone
@@ -33,14 +43,14 @@ class Signals:
 
     def _raise(self, signum, frame):
         self.received = signum
-        raise Terminated if signum == signal.SIGTERM else KeyboardInterrupt
+        raise _RAISED.get(signum, KeyboardInterrupt)
 
     def check(self) -> None:
         """Raise again a signal that arrived but whose exception was swallowed on its way (a
         library catching the ``ImportError`` of an interrupted C-extension import as a missing
         optional dependency, or an exception raised inside a callback or finalizer)."""
         if self.received is not None:
-            raise Terminated if self.received == signal.SIGTERM else KeyboardInterrupt
+            raise _RAISED.get(self.received, KeyboardInterrupt)
 
     def __exit__(self, *exc):
         if self.received is not None:  # ignore a repeated signal while the process exits

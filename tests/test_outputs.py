@@ -150,7 +150,13 @@ def test_a_killed_write_leaves_the_old_report_or_the_new_one_and_nothing_else(tm
 
 
 @pytest.mark.slow
-def test_sigterm_cleans_up_and_exits_143(tmp_path):
+@pytest.mark.parametrize(
+    ("sig", "code", "line"),
+    [(signal.SIGTERM, 143, "dbnslam: terminated"), (signal.SIGHUP, 129, "dbnslam: hung up")],
+    ids=["sigterm", "sighup"],
+)
+def test_sigterm_and_sighup_clean_up_and_exit_143_and_129(tmp_path, sig, code, line):
+    # SIGHUP: the terminal was closed; nothing is left beside the target either
     out = tmp_path / "report"
     compare.write_report(compare.compare(datasets.load("dissertation"), progress=False), out)
     before = (out / "summary.csv").read_text()
@@ -171,9 +177,9 @@ def test_sigterm_cleans_up_and_exits_143(tmp_path):
         text=True,
     )
     time.sleep(4.0)  # past start-up, inside the estimators
-    proc.send_signal(signal.SIGTERM)
+    proc.send_signal(sig)
     _, err = proc.communicate(timeout=60)
-    assert proc.returncode == 143
-    assert err.strip().splitlines()[-1] == "dbnslam: terminated"
+    assert proc.returncode == code
+    assert err.strip().splitlines()[-1] == line
     assert (out / "summary.csv").read_text() == before
     assert sorted(p.name for p in tmp_path.iterdir()) == ["report"]
