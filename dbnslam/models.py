@@ -25,7 +25,7 @@ from __future__ import annotations
 import numpy as np
 
 from . import checks, spatial
-from .errors import ModelError
+from .errors import InvalidArgument, InvalidType, ModelError
 from .numerics import congruence, wrapped_difference
 
 __all__ = [
@@ -90,8 +90,16 @@ def motion_jacobians(x_prev, u) -> tuple[np.ndarray, np.ndarray]:
 
 
 def sample_motion(x_prev, u, Q, rng: np.random.Generator) -> np.ndarray:
-    """One draw of ``x_k = x_{k-1} (+) (u_k + v_k)``, ``v_k ~ N(0, Q)``."""
-    return spatial.compound(x_prev, np.asarray(u, dtype=float) + sample_gaussian(Q, rng))
+    """One draw of ``x_k = x_{k-1} (+) (u_k + v_k)``, ``v_k ~ N(0, Q)``: ``x_prev``, ``u``
+    ``(3,)``, ``Q`` ``(3, 3)``, ``rng`` a ``numpy.random.Generator``."""
+    Q = checks.covariance(Q, 3, "Q", "models.sample_motion")
+    u = checks.vector(u, 3, "u", "models.sample_motion")
+    if not isinstance(rng, np.random.Generator):
+        raise InvalidType(
+            f"models.sample_motion: rng must be a numpy.random.Generator "
+            f"(np.random.default_rng(seed)), not {type(rng).__name__}"
+        )
+    return spatial.compound(x_prev, u + sample_gaussian(Q, rng))
 
 
 # -------------------------------------------------------------------- noise conversions
@@ -107,6 +115,13 @@ def odometry_cov_to_tangent(u, Q) -> np.ndarray:
     first-order value is ``J v``.  ``u`` is ``(3,)`` or ``(..., 3)``, ``Q`` ``(..., 3, 3)``.
     """
     u = np.asarray(u, dtype=float)
+    where = "models.odometry_cov_to_tangent"
+    if u.ndim == 0 or u.shape[-1] != 3:
+        raise InvalidArgument(f"{where}: u must have shape (..., 3), got {u.shape}")
+    Q = np.asarray(Q, dtype=float)
+    if Q.ndim < 2 or Q.shape[-2:] != (3, 3):
+        raise InvalidArgument(f"{where}: Q must have shape (..., 3, 3), got {Q.shape}")
+    checks.covariances(Q.reshape(-1, 3, 3), 3, "Q", where)  # symmetric PSD, each of them
     J = np.swapaxes(spatial.global_from_tangent_jacobian(u[..., 2]), -1, -2)
     return congruence(J, Q)
 

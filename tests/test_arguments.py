@@ -155,3 +155,50 @@ def test_association_options_ids_and_decisions():
     assert [r.landmark for r in records] == [8, 9] and ids.next_id == 10  # one owner of ids
     assert all(r.decision is ekf.Decision.NEW and r.decision == "new" for r in records)
     assert str(records[0].decision) == "new"
+
+
+@pytest.mark.parametrize(
+    ("call", "message"),
+    [
+        (lambda: datasets.simulate("loop", steps=10.5), r"simulate\('loop'\): steps must be a who"),
+        (lambda: datasets.simulate("loop", steps="10"), r"simulate\('loop'\): steps must be a pos"),
+        (lambda: datasets.simulate("loop", seed=-1), r"simulate\('loop'\): seed must be a whole"),
+        (
+            lambda: compare.monte_carlo("loop", runs=2, seed=-1, executor="serial"),
+            r"monte_carlo: seed must be a whole number >= 0, got -1",
+        ),
+        (
+            lambda: models.sample_motion(
+                np.zeros(3), np.zeros(3), np.eye(2), np.random.default_rng(0)
+            ),
+            r"models.sample_motion: Q must be a \(3, 3\) covariance",
+        ),
+        (
+            lambda: models.odometry_cov_to_tangent(np.zeros(3), -np.eye(3)),
+            r"models.odometry_cov_to_tangent: Q\[0\] is not positive semi-definite",
+        ),
+        (
+            lambda: models.odometry_cov_to_tangent(np.zeros(3), np.eye(2)),
+            r"models.odometry_cov_to_tangent: Q must have shape \(\.\.\., 3, 3\)",
+        ),
+    ],
+)
+def test_public_functions_name_themselves_and_the_parameter(call, message):
+    with pytest.raises(DbnslamError, match=message):
+        call()
+
+
+def test_a_dataset_built_in_python_holds_only_ids_a_gtsam_key_can_hold():
+    from dataclasses import replace
+
+    data = datasets.load("dissertation")
+    ids = data.measurement_landmark.copy()
+    ids[0] = 2**56
+    with pytest.raises(DbnslamError, match=r"measurement_landmark\[0\] is 72057594037927936"):
+        replace(data, measurement_landmark=ids, truth=None)
+    ids[0] = 2**56 - 1  # the largest one is fine
+    replace(data, measurement_landmark=ids, truth=None)
+
+
+def test_whole_number_options_given_as_floats_are_taken():
+    assert datasets.simulate("loop", steps=10.0).num_steps == 10

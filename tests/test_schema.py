@@ -104,3 +104,12 @@ def test_summary_counts(loop):
     s = loop.summary()
     assert (s["poses"], s["landmarks"], s["measurements"]) == (101, 24, loop.num_measurements)
     assert s["ground truth"] == "yes" and s["association"] == "known"
+
+
+def test_the_measurement_table_follows_the_sensors_dimension():
+    # a range is one number with one variance: no z_1, r_01, r_11 columns (and no IndexError)
+    ranges = datasets.simulate("loop", sensor="range", steps=20)
+    table = ranges.to_frame("measurements")
+    assert list(table.columns) == ["step", "pose_id", "landmark", "z_0", "r_00"]
+    assert np.array_equal(table["z_0"], ranges.measurement_value[:, 0])
+    assert np.array_equal(table["r_00"], ranges.measurement_cov[:, 0, 0])

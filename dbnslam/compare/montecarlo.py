@@ -305,6 +305,8 @@ def monte_carlo(
     to :func:`dbnslam.datasets.simulate`.
     """
     estimators, external = check_names(estimators, external, "monte_carlo")
+    if isinstance(seed, bool) or not isinstance(seed, int | np.integer) or seed < 0:
+        raise CompareError(f"monte_carlo: seed must be a whole number >= 0, got {seed!r}")
     if not isinstance(runs, int | np.integer) or isinstance(runs, bool) or runs < 1:
         raise CompareError(f"monte_carlo: runs must be an integer >= 1, got {runs!r}")
     if not (isinstance(confidence, float | int) and 0.0 < confidence < 1.0):

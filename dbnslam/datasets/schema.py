@@ -289,18 +289,15 @@ class Dataset:
                 dtype="Int64",
             )
             lm[self.measurement_landmark == UNKNOWN] = pd.NA
-            return pd.DataFrame(
-                {
-                    "step": self.measurement_step,
-                    "pose_id": self.pose_ids[self.measurement_step],
-                    "landmark": lm,
-                    "z_0": z[:, 0],
-                    "z_1": z[:, 1],
-                    "r_00": r[:, 0, 0],
-                    "r_01": r[:, 0, 1],
-                    "r_11": r[:, 1, 1],
-                }
-            )
+            columns = {
+                "step": self.measurement_step,
+                "pose_id": self.pose_ids[self.measurement_step],
+                "landmark": lm,
+            }
+            d = z.shape[1]  # the sensor's dimension: 2, or 1 for ranges
+            columns.update({f"z_{i}": z[:, i] for i in range(d)})
+            columns.update({f"r_{i}{j}": r[:, i, j] for i in range(d) for j in range(i, d)})
+            return pd.DataFrame(columns)
         if table == "landmarks":
             if self.truth is None:
                 return pd.DataFrame(columns=["landmark", "true_x", "true_y"])

@@ -37,6 +37,7 @@ commands open loop).
 
 from __future__ import annotations
 
+import inspect
 import math
 from dataclasses import dataclass, field
 
@@ -168,6 +169,37 @@ def _grid(landmarks: int = 1000, spacing: float = 4.0, step_length: float = 1.0)
 
 
 WORLDS = {"loop": _loop, "dissertation": _dissertation, "esde": _esde, "grid": _grid}
+
+
+def check_seed(seed, where: str) -> None:
+    """A seed is ``None`` or a whole number >= 0 (numpy's ``SeedSequence``)."""
+    whole = isinstance(seed, int | np.integer) and not isinstance(seed, bool)
+    if seed is not None and not (whole and seed >= 0):
+        raise DatasetError(f"{where}: seed must be a whole number >= 0 (or None), got {seed!r}")
+
+
+def _check_geometry(world: str, options: dict) -> dict:
+    """The world's own options (``steps``, ``landmarks``, ``radius``, ...) checked by their
+    defaults' types - whole numbers >= 1 where the default is one (then made ``int``),
+    positive numbers otherwise - and returned."""
+    defaults = inspect.signature(WORLDS[world]).parameters
+    options = dict(options)
+    for name in _WORLD_OPTIONS[world]:
+        if name not in options:
+            continue
+        value, default = options[name], defaults[name].default
+        number = isinstance(value, int | float | np.integer | np.floating)
+        if isinstance(value, bool) or not number or not np.isfinite(value) or value <= 0:
+            raise DatasetError(
+                f"simulate({world!r}): {name} must be a positive number, got {value!r}"
+            )
+        if isinstance(default, int):
+            if not float(value).is_integer():
+                raise DatasetError(
+                    f"simulate({world!r}): {name} must be a whole number >= 1, got {value!r}"
+                )
+            options[name] = int(value)
+    return options
 _WORLD_OPTIONS = {
     "loop": ("landmarks", "radius", "steps", "laps"),
     "dissertation": ("duration", "landmarks"),
@@ -195,6 +227,8 @@ def simulate(
         raise DatasetError(
             f"simulate({world!r}): unknown options {unknown}; accepted: {sorted(allowed)}"
         )
+    check_seed(seed, f"simulate({world!r})")
+    options = _check_geometry(world, options)
     geometry = WORLDS[world](**{k: v for k, v in options.items() if k in _WORLD_OPTIONS[world]})
     cfg = {**_COMMON, **geometry.defaults, **{k: v for k, v in options.items() if k in _COMMON}}
     sensor = models.sensor_model(cfg["sensor"])

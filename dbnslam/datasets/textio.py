@@ -19,6 +19,7 @@ import numpy as np
 
 from ..errors import DatasetError
 from ..numerics import first_bad_covariance
+from .validation import MAX_ID  # the one definition, beside the Dataset checks
 
 __all__ = [
     "LineParser",
@@ -38,8 +39,6 @@ __all__ = [
 PLAIN_FLOAT = re.compile(r"[+-]?(?:[0-9]+\.?[0-9]*|\.[0-9]+)(?:[eE][+-]?[0-9]+)?", re.ASCII)
 PLAIN_INT = re.compile(r"[+-]?[0-9]+", re.ASCII)
 INT64_MAX = 2**63 - 1
-#: The largest id a ``gtsam.Symbol`` key holds (56 bits of index beside the 8-bit character).
-MAX_ID = 2**56 - 1
 
 
 def parse_float(text: str) -> float | None:

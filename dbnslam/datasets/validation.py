@@ -13,6 +13,10 @@ from ..errors import DatasetError
 from ..models import SENSOR_KINDS, sensor_model
 from ..numerics import covariance_problem, first_bad_covariance
 
+#: The largest id a ``gtsam.Symbol`` key holds (56 bits of index beside the 8-bit character);
+#: the loaders refuse larger ids at their line, a Dataset built in Python here.
+MAX_ID = 2**56 - 1
+
 __all__ = ["covariance_problem", "first_bad_covariance", "validate"]
 
 #: Landmark id stored for a measurement whose association is unknown.
@@ -111,6 +115,12 @@ def validate(data) -> None:  # noqa: C901 - one validation pass, in reading orde
             fail(f"measurement_cov[{bad[0]}] {bad[1]}")
         if data.measurement_landmark.min() < UNKNOWN:
             fail("landmark ids must be >= 0 (or -1 for unknown association)")
+        if data.measurement_landmark.max() > MAX_ID:
+            i = int(np.argmax(data.measurement_landmark))
+            fail(
+                f"measurement_landmark[{i}] is {int(data.measurement_landmark[i])}, above the "
+                f"largest id a GTSAM key holds ({MAX_ID})"
+            )
     if data.truth is not None:
         _validate_truth(data, fail, K, M)
 
