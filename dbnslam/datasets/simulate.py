@@ -200,6 +200,8 @@ def _check_geometry(world: str, options: dict) -> dict:
                 )
             options[name] = int(value)
     return options
+
+
 _WORLD_OPTIONS = {
     "loop": ("landmarks", "radius", "steps", "laps"),
     "dissertation": ("duration", "landmarks"),
