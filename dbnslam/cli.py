@@ -146,6 +146,11 @@ def cmd_compare(args: argparse.Namespace) -> int:
             f"Monte Carlo, {mc.runs} runs: steps with average NEES outside "
             f"[{mc.band[0]:.2f}, {mc.band[1]:.2f}]: {share}"
         )
+        if external:
+            print(
+                f"not in the Monte Carlo: {', '.join(external)} (an estimate file is of one "
+                "dataset and cannot be rerun on each simulated world)"
+            )
     print(f"report written to {out}/report.md")
     return 0
 
@@ -287,7 +292,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--dataset",
         default=DEFAULT_DATASET,
-        help=f"a name from 'dbnslam datasets' or a .g2o/.txt path (default {DEFAULT_DATASET})",
+        help="a name from 'dbnslam datasets' or a path: .g2o, .txt / .txt.gz (Victoria Park or "
+        f"iSAM's format), .csv (the toolkit's), .mat (Plaza) (default {DEFAULT_DATASET})",
     )
     p.add_argument(
         "--estimators",

@@ -122,3 +122,15 @@ def test_cli_estimate_runs_as_compare_runs(tmp_path, capsys):
     assert np.abs(load_estimate(out).pose_cov - cmp.estimates["batch"].pose_cov).max() <= 1e-12
     assert cli.main([*args, "--option", "isam2.lag=3", "--out", str(out)]) == 1
     assert "'isam2' has no option 'lag'" in capsys.readouterr().err
+
+
+def test_a_monte_carlo_result_shows_a_summary_and_names_what_it_left_out(tmp_path):
+    mc = compare.monte_carlo("loop", runs=4, executor="serial", steps=20)
+    text = repr(mc)
+    assert len(text) < 200 and "runs=4" in text and "ekf, isam2" in text
+    assert "anees" in mc._repr_html_()  # the credibility table in a notebook
+    data = datasets.simulate("loop", steps=20)
+    mine = ekf.run(data).estimate("mine")
+    cmp = compare.compare(data, ("ekf", "isam2"), external={"mine": mine}, progress=False)
+    report = (compare.write_report(cmp, tmp_path / "r", monte_carlo=mc) / "report.md").read_text()
+    assert "Not in the Monte Carlo: mine" in report

@@ -17,7 +17,7 @@ import numpy as np
 import pandas as pd
 
 from .. import datasets
-from ..errors import ReferenceWarning
+from ..errors import DbnslamError, ReferenceWarning
 from ..estimates import align
 from ..parallel import run_tasks
 from . import metrics
@@ -116,6 +116,23 @@ class MonteCarloResult:
     maps: dict | None = None  # {estimator: (runs, 3)} landmark NEES, map-block NEES, its dof
     # {estimator: (runs,)} 1 / 0 whether a batch run's optimum passed its check, NaN otherwise
     reference_ok: dict | None = None
+
+    def __repr__(self) -> str:
+        names = ", ".join(self.nees)
+        steps = next(iter(self.nees.values())).shape[1] if self.nees else 0
+        return (
+            f"MonteCarloResult({self.world!r}, runs={self.runs}, seed={self.seed}, "
+            f"steps={steps}, estimators=[{names}], band=[{self.band[0]:.3g}, "
+            f"{self.band[1]:.3g}])"
+        )
+
+    def _repr_html_(self) -> str:
+        """In a notebook: the credibility table (or the average NEES when runs are too few)."""
+        try:
+            table = self.credibility()
+        except DbnslamError:
+            table = self.average.groupby("estimator", sort=False)["nees"].mean().to_frame()
+        return f"<p>{self!r}</p>" + table.to_html(float_format=lambda v: f"{v:.4g}")
 
     def failed_runs(self) -> pd.DataFrame:
         """One row per run whose batch optimum failed its check

@@ -71,6 +71,13 @@ def _markdown(cmp: Comparison, names: list[str], mc) -> str:
             "outside: " + ", ".join(f"{k} {v:.0%}" for k, v in out.items()) + ".",
             "",
         ]
+        if left := [n for n in cmp.estimates if n not in mc.nees]:
+            lines += [
+                f"Not in the Monte Carlo: {', '.join(left)} - an estimate of this one dataset "
+                "cannot be rerun on each simulated world; pass a factory (a function Dataset "
+                "-> Estimate) to `monte_carlo(external=...)` to replay it per run.",
+                "",
+            ]
     lines += ["## How to read the figures", ""]
     for name in names:
         lines += [f"### {name}", "", f"![{name}]({name}.png)", "", _GUIDE.get(name, ""), ""]
