@@ -23,15 +23,24 @@ from .errors import DbnslamError, InvalidArgument
 from .outputs import check_target, write_folder
 from .stage import Stage
 
-__all__ = ["WORLDS", "StageExplorer", "main"]
+__all__ = ["LABELS", "WORLDS", "StageExplorer", "main"]
 
-#: Worlds the explorer offers by name (any Dataset can be passed instead).
+#: Worlds the explorer offers by short name (any Dataset can be passed instead).
 WORLDS = {
     "dissertation": lambda: datasets.load("dissertation"),
-    "dissertation, 8 steps, 5 landmarks": lambda: datasets.simulate(
-        "dissertation", duration=8, landmarks=5
-    ),
-    "loop (first 30 steps)": lambda: datasets.simulate("loop", seed=0).prefix(30),
+    "dissertation-8": lambda: datasets.simulate("dissertation", duration=8, landmarks=5),
+    "loop": lambda: datasets.simulate("loop", seed=0).prefix(30),
+}
+
+#: What each world is, for menus and help.
+LABELS = {
+    "dissertation": "dissertation (duration 3, 2 landmarks: figs. 2.5-2.13)",
+    "dissertation-8": "dissertation, 8 steps, 5 landmarks",
+    "loop": "loop (its first 30 steps)",
+}
+_ALIASES = {  # the labels of earlier versions
+    "dissertation, 8 steps, 5 landmarks": "dissertation-8",
+    "loop (first 30 steps)": "loop",
 }
 
 
@@ -48,11 +57,15 @@ class StageExplorer:
 
     def __init__(self, world: str | Dataset = "dissertation", options=None):
         if isinstance(world, str):
+            world = _ALIASES.get(world, world)
             if world not in WORLDS:
                 raise InvalidArgument(
                     f"StageExplorer: unknown world {world!r}; choose from {sorted(WORLDS)}"
                 )
+            self.world = world
             world = WORLDS[world]()
+        else:
+            self.world = None
         if not world.known_association:
             raise InvalidArgument(
                 f"StageExplorer: dataset {world.name!r} has no landmark ids; the DBN of each "
@@ -136,10 +149,9 @@ class StageExplorer:
         """ipywidgets controls (world, stage slider, previous / next) and the figure."""
         import ipywidgets as widgets
 
-        names = list(WORLDS)
-        world = widgets.Dropdown(options=names, description="world")
-        if self.data.name in names:
-            world.value = self.data.name
+        world = widgets.Dropdown(options=[(LABELS[k], k) for k in WORLDS], description="world")
+        if self.world in WORLDS:
+            world.value = self.world
         slider = widgets.IntSlider(0, 0, self.num_stages - 1, description="stage")
         back, forward = widgets.Button(description="previous"), widgets.Button(description="next")
         out = widgets.Output()
@@ -172,9 +184,24 @@ class StageExplorer:
 
 def main(argv: list[str] | None = None) -> int:
     """Without a notebook: every stage of a world as ``stage_NN.png`` in ``--out``."""
-    parser = argparse.ArgumentParser(prog="python -m dbnslam.explorer", description=__doc__)
-    parser.add_argument("--world", default="dissertation", choices=sorted(WORLDS))
-    parser.add_argument("--out", default="stage-explorer")
+    parser = argparse.ArgumentParser(
+        prog="python -m dbnslam.explorer",
+        description="The stage explorer without a notebook: draws every stage of the EKF on a "
+        "world (its DBN, the scene, the covariance and information, GTSAM's factor graph and "
+        "Bayes tree of the same prefix) as stage_NN.png in a folder, all or nothing.",
+        epilog="worlds: " + "; ".join(f"{k}: {v}" for k, v in LABELS.items()),
+    )
+    parser.add_argument(
+        "--world",
+        default="dissertation",
+        choices=list(WORLDS),
+        help="the world to step through (default %(default)s)",
+    )
+    parser.add_argument(
+        "--out",
+        default="stage-explorer",
+        help="the folder for the PNGs, written whole or not at all (default %(default)s)",
+    )
     args = parser.parse_args(argv)
     check_target(args.out)
     explorer = StageExplorer(args.world)

@@ -215,3 +215,15 @@ def test_the_explorer_writes_every_stage_without_a_notebook(tmp_path, capsys):
     names = sorted(p.name for p in out.glob("stage_*.png"))
     assert names == [f"stage_{i:02d}.png" for i in range(1, 8)]  # 2 steps: 1 + 3 + 3 stages
     assert "update 2" in capsys.readouterr().out
+
+
+def test_the_explorer_takes_the_short_world_names_its_help_shows(capsys):
+    from dbnslam import explorer as ex
+
+    assert ex.StageExplorer("loop").data.num_steps == 30  # as the README writes it
+    assert ex.StageExplorer("loop (first 30 steps)").world == "loop"  # the earlier label
+    with pytest.raises(SystemExit):
+        ex.main(["--help"])
+    text = capsys.readouterr().out
+    assert "{dissertation,dissertation-8,loop}" in text and "--out OUT" in text
+    assert "``" not in text and ":class:" not in text and ":meth:" not in text
