@@ -11,7 +11,7 @@ from hypothesis import assume, given
 from scipy import stats
 from scipy.io import savemat
 
-from dbnslam import cli, datasets, ekf, graph, models, spatial
+from dbnslam import cli, compare, datasets, ekf, graph, models, spatial
 from dbnslam.errors import DatasetError, EKFOptionError, ModelError
 from dbnslam.trilateration import trilaterate
 
@@ -212,3 +212,27 @@ def test_fixed_lag_holds_only_the_ranges_of_its_window(beacons):
     e = beacons.truth.poses[-1] - lag.pose_mean[-1]
     e[2] = spatial.wrap_angle(e[2])
     assert e @ np.linalg.solve(lag.pose_cov[-1], e) < stats.chi2.ppf(0.999, 3)
+
+
+@pytest.mark.parametrize("known", [True, False], ids=["known-ids", "true-association-only"])
+def test_range_only_data_round_trip_through_the_csv_dataset_format(tmp_path, known):
+    data = datasets.simulate("loop", sensor="range", steps=30, known_association=known)
+    path = datasets.write_csv_dataset(data, tmp_path / "ranges.csv")
+    back = datasets.read_csv_dataset(path)
+    assert back.sensor == "range" and back.measurement_value.shape == (data.num_measurements, 1)
+    for field in ("measurement_value", "measurement_cov", "measurement_landmark", "odometry"):
+        assert np.array_equal(getattr(back, field), getattr(data, field)), field
+    assert np.array_equal(back.truth.association, data.truth.association)
+    text = path.read_text().splitlines()
+    row = next(line for line in text if line.startswith("measurement,"))
+    assert row.split(",")[7:12] == ["", "", "", "", ""]  # v1 and c11 only
+
+
+def test_a_plaza_comparison_is_saved_and_loaded_with_the_same_tables(tmp_path):
+    data = datasets.load("plaza2").prefix(300)
+    cmp = compare.compare(data, progress=False)  # no exact-reference gap on ranges: skipped
+    assert "error_gap_max" not in cmp.summary
+    back = compare.Comparison.load(cmp.save(tmp_path / "plaza"))
+    numbers = cmp.summary.select_dtypes("number").columns
+    np.testing.assert_array_equal(back.summary[numbers], cmp.summary[numbers])
+    assert back.data.sensor == "range" and len(back.per_step) == len(cmp.per_step)

@@ -113,3 +113,15 @@ def test_the_measurement_table_follows_the_sensors_dimension():
     assert list(table.columns) == ["step", "pose_id", "landmark", "z_0", "r_00"]
     assert np.array_equal(table["z_0"], ranges.measurement_value[:, 0])
     assert np.array_equal(table["r_00"], ranges.measurement_cov[:, 0, 0])
+
+
+def test_the_readmes_csv_dataset_example_loads(tmp_path):
+    from pathlib import Path
+
+    readme = (Path(__file__).resolve().parents[1] / "README.md").read_text(encoding="utf-8")
+    section = readme.split("## Your own data: the CSV dataset format", 1)[1]
+    example = section.split("```", 2)[1].strip("\n")
+    (tmp_path / "my-run.csv").write_text(example + "\n", encoding="utf-8")
+    data = datasets.load(tmp_path / "my-run.csv")
+    assert data.name == "my-run" and data.num_poses == 2 and data.num_measurements == 2
+    assert data.truth is not None and list(data.truth.landmark_ids) == [7]

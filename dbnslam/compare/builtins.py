@@ -152,7 +152,8 @@ def run_builtins(
     dependencies first (module docstring).  ``progress``: progress bars on stderr (default:
     only on a terminal).
 
-    ``gap_steps > 0``: when ``isam2`` runs without ``prefix-batch``, also measure how far its
+    ``gap_steps > 0``: when ``isam2`` runs without ``prefix-batch`` (and the sensor places a
+    landmark from one measurement: not range-only data), also measure how far its
     per-step estimate is from the optimum of the same data at about ``gap_steps`` evenly spaced
     steps (and the last): iSAM2 records its graph error there (``error_every``, which changes
     no estimate), ``prefix-batch`` solves those prefixes (started from batch's estimate, else
@@ -170,7 +171,8 @@ def run_builtins(
     order = plan(names, data, where)
     options = check_options(order, options, where)
     every = None
-    if gap_steps and "isam2" in order and "prefix-batch" not in order:
+    exact_possible = data.sensor != "range"  # a beacon waits for its ranges (graph/prefix.py)
+    if gap_steps and "isam2" in order and "prefix-batch" not in order and exact_possible:
         every = max(1, -(-data.num_steps // int(gap_steps)))  # ceil: about gap_steps steps
         isam2 = options.get("isam2", graph.ISAM2Params())
         if isam2.error_every is None and not isam2.converge:

@@ -2,7 +2,7 @@
 
 One row per record, one header for all (cells a record does not use stay empty)::
 
-    # sensor: relative-position              (or range-bearing; default relative-position)
+    # sensor: relative-position              (or range-bearing, range; default relative-position)
     # name: my-run                           (optional; default: the file's stem)
     record,pose_id,landmark,v1,v2,v3,c11,c12,c13,c22,c23,c33[,true_landmark]
     prior,0,,0,0,0,1e-4,0,0,1e-4,0,1e-6
@@ -20,7 +20,9 @@ record             pose_id    landmark   values ``v`` and covariance ``c`` (uppe
                                          previous pose (the row before), ``Q_k`` 3x3
 ``measurement``    its pose   id/empty   ``z``: ``[forward, left]`` (relative-position) or
                                          ``[bearing, range]`` (range-bearing), ``v1, v2``;
-                                         ``R`` in ``c11, c12, c22``; empty landmark: unknown
+                                         ``R`` in ``c11, c12, c22``; empty landmark: unknown.
+                                         Range-only (``# sensor: range``): the range in
+                                         ``v1``, its variance in ``c11``, the rest empty
 ``true_pose``      pose       empty      true ``[x, y, theta]`` (all poses or none)
 ``true_landmark``  empty      id         true ``[x, y]`` in ``v1, v2``
 =================  =========  =========  ================================================
@@ -33,6 +35,7 @@ whose association is unknown).  Units: metres, radians; covariances in the same 
 
 from __future__ import annotations
 
+import csv
 import io
 import os
 from pathlib import Path
@@ -40,7 +43,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import DatasetError
-from ..models import PLACING_SENSORS
+from ..models import SENSOR_KINDS
 from .csvtable import CsvTable
 from .schema import UNKNOWN, Dataset, GroundTruth
 from .textio import (
@@ -65,6 +68,8 @@ RECORDS = {
     "true_landmark": ("landmark", "v1", "v2"),
 }
 _OPTIONAL_CELLS = {("measurement", "landmark"), ("measurement", "true_landmark")}
+#: The cells of a range-only measurement (``# sensor: range``): one value, one variance.
+_RANGE_CELLS = ("pose_id", "landmark", "v1", "c11", "true_landmark")
 
 
 def read_csv_dataset(path: str | os.PathLike, name: str | None = None) -> Dataset:
@@ -74,8 +79,9 @@ def read_csv_dataset(path: str | os.PathLike, name: str | None = None) -> Datase
     path = Path(path)
     table = CsvTable(path, CSV_COLUMNS, ("true_landmark",), DatasetError)
     sensor = table.comments.get("sensor", "relative-position")
-    if sensor not in PLACING_SENSORS:
-        raise DatasetError(f"{path}: '# sensor: {sensor}' is not one of {PLACING_SENSORS}")
+    if sensor not in SENSOR_KINDS:
+        raise DatasetError(f"{path}: '# sensor: {sensor}' is not one of {SENSOR_KINDS}")
+    d = 1 if sensor == "range" else 2  # the measurement's dimension
     prior, odometry, sightings, true_poses, true_lms = None, [], [], {}, {}
     for lineno, row in table.rows:
         kind = row["record"]
@@ -84,7 +90,7 @@ def read_csv_dataset(path: str | os.PathLike, name: str | None = None) -> Datase
             raise DatasetError(
                 f"{path}:{lineno}: unknown record {kind!r}, expected one of {', '.join(RECORDS)}"
             )
-        used = RECORDS[kind]
+        used = _RANGE_CELLS if kind == "measurement" and d == 1 else RECORDS[kind]
         for column in table.header[1:]:
             if column not in used and row[column] != "":
                 raise DatasetError(f"{where}: column {column} must be empty for this record")
@@ -118,13 +124,15 @@ def read_csv_dataset(path: str | os.PathLike, name: str | None = None) -> Datase
         elif kind == "measurement":
             lm = UNKNOWN if row["landmark"] == "" else ident("landmark")
             true = row.get("true_landmark", "")
+            value = [num("v1")] if d == 1 else [num("v1"), num("v2")]
+            cov = [[num("c11")]] if d == 1 else upper_triangle_to_matrix([num(c) for c in _COV2], 2)
             sightings.append(
                 (
                     lineno,
                     ident("pose_id"),
                     lm,
-                    [num("v1"), num("v2")],
-                    upper_triangle_to_matrix([num(c) for c in _COV2], 2),
+                    value,
+                    np.asarray(cov, dtype=float),
                     None if true == "" else ident("true_landmark"),
                 )
             )
@@ -148,7 +156,7 @@ def read_csv_dataset(path: str | os.PathLike, name: str | None = None) -> Datase
     check_covariances(path, np.array([prior[3]]), [prior[0]], "prior")
     q = np.array([o[3] for o in odometry]).reshape(-1, 3, 3)
     check_covariances(path, q, [o[0] for o in odometry], "odometry")
-    r = np.array([s[4] for s in sightings]).reshape(-1, 2, 2)
+    r = np.array([s[4] for s in sightings]).reshape(-1, d, d)
     check_covariances(path, r, [s[0] for s in sightings], "measurement")
     for lineno, pid, *_ in sightings:
         if pid not in step_of:
@@ -172,7 +180,7 @@ def read_csv_dataset(path: str | os.PathLike, name: str | None = None) -> Datase
             odometry=np.array([o[2] for o in odometry]).reshape(-1, 3),
             odometry_cov=q,
             measurement_step=steps[order],
-            measurement_value=np.array([s[3] for s in sightings]).reshape(-1, 2)[order],
+            measurement_value=np.array([s[3] for s in sightings]).reshape(-1, d)[order],
             measurement_cov=r[order],
             measurement_landmark=np.array([s[2] for s in sightings], dtype=int)[order],
             pose_ids=np.array(list(step_of)),
@@ -222,14 +230,8 @@ def _fmt(values) -> list[str]:
 
 def write_csv_dataset(data: Dataset, path: str | os.PathLike) -> Path:
     """Write ``data`` in the CSV dataset format, atomically; reading it back gives the same
-    arrays, bit for bit."""
-    import csv
-
+    arrays, bit for bit (every sensor: range-only measurements in ``v1`` and ``c11``)."""
     path = Path(path)
-    if data.sensor not in PLACING_SENSORS:
-        raise DatasetError(
-            f"{path}: the CSV dataset format holds 2-D measurements, not {data.sensor} ones"
-        )
     with_truth_assoc = data.truth is not None and data.truth.association is not None
     header = list(CSV_COLUMNS) + (["true_landmark"] if with_truth_assoc else [])
     out = io.StringIO()
@@ -240,7 +242,9 @@ def write_csv_dataset(data: Dataset, path: str | os.PathLike) -> Path:
     def row(record, pose="", landmark="", values=(), cov=(), true=""):
         cells = [record, str(pose), str(landmark), *_fmt(values)]
         cells += [""] * (6 - len(cells))
-        if len(cov) == 3:  # c11, c12, c22 of a 2x2
+        if len(cov) == 1:  # the variance of a range
+            cov_cells = [_fmt(cov)[0], "", "", "", "", ""]
+        elif len(cov) == 3:  # c11, c12, c22 of a 2x2
             cov_cells = [_fmt([cov[0]])[0], _fmt([cov[1]])[0], "", _fmt([cov[2]])[0], "", ""]
         else:
             cov_cells = _fmt(cov) + [""] * (6 - len(cov))
