@@ -183,6 +183,7 @@ def test_monte_carlo_credibility_ranks_the_standard_ekf_over_confident():
         "pos_rmse",
         "heading_rmse",
         "runtime_s",
+        "failed_runs",
     ]
     assert table.loc["ekf", "inclination"] > table.loc["ideal-ekf", "inclination"]
     assert table.loc["ekf", "anees"] == pytest.approx(np.nanmean(mc.nees["ekf"][:, 1:]))
