@@ -13,6 +13,7 @@ import sys
 import warnings
 from pathlib import Path
 
+from .catalogue import ESTIMATORS, datasets_table
 from .errors import DbnslamError, ReferenceWarning
 from .interrupts import ACTIVE, EXIT_CODES, HungUp, Signals, Terminated, check_signals
 from .outputs import check_target, write_folder
@@ -24,28 +25,10 @@ DEFAULT_DATASET = "loop"
 DEFAULT_ESTIMATORS = ("ekf", "isam2", "batch")
 
 
-def _datasets_table():
-    import pandas as pd
-
-    from . import datasets
-
-    rows = []
-    for name in datasets.available():
-        row = datasets.load(name).summary()
-        row["dataset"] = name
-        row["description"] = datasets.describe(name)
-        rows.append(row)
-    return pd.DataFrame(rows).set_index("dataset")
-
-
 def cmd_datasets(args: argparse.Namespace) -> int:
-    """Print the named datasets with their sizes."""
-    import pandas as pd
-
-    with pd.option_context(
-        "display.width", 200, "display.max_colwidth", 70, "display.max_columns", 20
-    ):
-        print(_datasets_table().to_string())
+    """Print the named datasets with their sizes (from :mod:`dbnslam.catalogue`, without loading
+    them; ``--long`` adds the descriptions)."""
+    print(datasets_table(long=args.long))
     return 0
 
 
@@ -278,7 +261,6 @@ def cmd_dbn(args: argparse.Namespace) -> int:
 
 def build_parser() -> argparse.ArgumentParser:
     from . import __version__
-    from .compare.builtins import ESTIMATORS
 
     parser = _Parser(
         prog="dbnslam",
@@ -287,6 +269,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--version", action="version", version=f"dbnslam {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     p = sub.add_parser("datasets", help="list the named datasets with their sizes")
+    p.add_argument("--long", action="store_true", help="also describe each dataset")
     p.set_defaults(func=cmd_datasets)
     p = sub.add_parser("compare", help="EKF beside the smoothers on one dataset; writes a report")
     p.add_argument(
@@ -465,7 +448,11 @@ def run() -> None:
     SIGHUP the process leaves at once (``os._exit``): an interpreter interrupted inside an
     import can otherwise re-raise the signal while it shuts down and die by it instead of exit
     code 130 / 143 / 129."""
-    code = main()
+    try:
+        code = main()
+    except BrokenPipeError:  # `dbnslam datasets | head`: the reader left; no traceback
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        code = 1
     if code in EXIT_CODES.values():
         for stream in (sys.stdout, sys.stderr):
             try:

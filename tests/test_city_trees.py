@@ -140,6 +140,6 @@ def test_datasets_lists_the_city_sets_with_ground_truth(capsys):
     out = capsys.readouterr().out
     for name, size in (("city-trees-10k", ["10000", "100", "4443"]), ("city-trees-1k", None)):
         line = next(row for row in out.splitlines() if row.startswith(name + " "))
-        assert " yes " in line, line
+        assert line.split()[-1] == "yes", line  # the ground truth column
         if size:
             assert line.split()[1:4] == size

@@ -20,6 +20,39 @@ def test_datasets_lists_every_dataset_with_victoria_park_counts(capsys):
         assert name in out
     vp = next(line for line in out.splitlines() if line.startswith("victoria-park "))
     assert vp.split()[1:4] == ["6969", "151", "3640"]
+    assert max(map(len, out.splitlines())) <= 100  # no description column unless --long
+    assert cli.main(["datasets", "--long"]) == 0
+    assert datasets.describe("plaza1") in capsys.readouterr().out
+
+
+@pytest.mark.slow
+def test_the_static_catalogue_is_what_loading_finds():
+    # dbnslam datasets and --help answer from dbnslam.catalogue without loading anything
+    from dbnslam import catalogue
+    from dbnslam.compare.builtins import ESTIMATORS
+
+    assert catalogue.ESTIMATORS == ESTIMATORS
+    assert list(catalogue.DATASETS) == datasets.available()
+    for name, (sizes, _) in catalogue.DATASETS.items():
+        summary = datasets.load(name).summary()
+        assert tuple(summary[c] for c in catalogue.COLUMNS) == sizes, name
+
+
+def test_help_and_datasets_import_nothing_heavy():
+    import subprocess
+    import sys
+
+    probe = (
+        "import sys; from dbnslam import cli\n"
+        "for argv in (['--help'], ['--version'], ['datasets']):\n"
+        "    try: cli.main(argv)\n"
+        "    except SystemExit: pass\n"
+        "names = ('gtsam', 'numpy', 'pandas', 'matplotlib', 'scipy')\n"
+        "heavy = [m for m in names if m in sys.modules]\n"
+        "print('heavy:', heavy, file=sys.stderr)\n"
+    )
+    out = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True)
+    assert out.stderr.strip().splitlines()[-1] == "heavy: []", out.stderr[-500:]
 
 
 def test_version(capsys):
@@ -29,12 +62,13 @@ def test_version(capsys):
     assert capsys.readouterr().out.strip() == f"dbnslam {dbnslam.__version__}"
 
 
-def test_library_errors_become_one_line_and_exit_code_1(monkeypatch, capsys):
-    def broken(name):
+def test_library_errors_become_one_line_and_exit_code_1(monkeypatch, capsys, tmp_path):
+    def broken(name, **options):
         raise datasets.DatasetError("x.txt:3: ODOMETRY: field dx is 'a', expected a number")
 
     monkeypatch.setattr(datasets, "load", broken)
-    assert cli.main(["datasets"]) == 1
+    out = str(tmp_path / "e.npz")
+    assert cli.main(["estimate", "--dataset", "x.txt", "--estimator", "ekf", "--out", out]) == 1
     err = capsys.readouterr().err
     assert err == "dbnslam: error: x.txt:3: ODOMETRY: field dx is 'a', expected a number\n"
 

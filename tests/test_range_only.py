@@ -200,7 +200,7 @@ def test_datasets_lists_plaza_with_ground_truth(capsys):
     out = capsys.readouterr().out
     for name in ("plaza1", "plaza2"):
         line = next(row for row in out.splitlines() if row.startswith(name + " "))
-        assert " range " in line and " yes " in line
+        assert " range " in line and line.split()[-1] == "yes"
 
 
 @pytest.mark.slow

@@ -26,6 +26,7 @@ from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
 
+from ..catalogue import DATASETS
 from ..errors import DatasetError
 from .csvdata import read_csv_dataset, write_csv_dataset
 from .g2o import INFORMATION_KINDS, read_g2o, write_g2o
@@ -74,47 +75,49 @@ class _Entry:
 
 
 _CITY_TRUTH = "isam/cityTrees10000_groundtruth.txt.gz"
+
+
+def _about(name: str) -> str:
+    """The one-line description of a named dataset (kept with its sizes in
+    :mod:`dbnslam.catalogue`)."""
+    return DATASETS[name][1]
+
+
 _REGISTRY = {
-    "dissertation": _Entry(
-        "Wang (2004) duration-three example, two landmarks", "simulated", "dissertation"
-    ),
-    "loop": _Entry("simulated closed loop among 24 landmarks (the default)", "simulated", "loop"),
-    "esde": _Entry(
-        "simulated circle, 15 landmarks, 400 steps (EKF consistency)", "simulated", "esde"
-    ),
-    "grid": _Entry(
-        "simulated grid of 1000 landmarks, lawnmower path (scaling)", "simulated", "grid"
-    ),
+    "dissertation": _Entry(_about("dissertation"), "simulated", "dissertation"),
+    "loop": _Entry(_about("loop"), "simulated", "loop"),
+    "esde": _Entry(_about("esde"), "simulated", "esde"),
+    "grid": _Entry(_about("grid"), "simulated", "grid"),
     "victoria-park": _Entry(
-        "Victoria Park, Sydney: real trees seen by a laser (gtsam data)",
+        _about("victoria-park"),
         "gtsam-data",
         "victoria_park.txt",
     ),
     "victoria-park-1k": _Entry(
-        "first 1000 poses of Victoria Park, g2o (gtsam data)",
+        _about("victoria-park-1k"),
         "gtsam-data",
         "victoriaPark_reduced_1k.g2o",
         (("information", "sqrt-information"),),
     ),
     "city-trees-1k": _Entry(
-        "first 1000 poses of city-trees-10k, g2o (gtsam data; truth from iSAM's twin)",
+        _about("city-trees-1k"),
         "gtsam-data",
         "cityTrees_reduced_1k.g2o",
         (("information", "sqrt-information"),),
         _CITY_TRUTH,
     ),
     "plaza1": _Entry(
-        "Plaza1, CMU: real robot, ranges to 4 radio beacons, RTK GPS truth (gtsam data)",
+        _about("plaza1"),
         "gtsam-data",
         "Plaza1_.mat",
     ),
     "plaza2": _Entry(
-        "Plaza2, CMU: real robot, ranges to 4 radio beacons, RTK GPS truth (gtsam data)",
+        _about("plaza2"),
         "gtsam-data",
         "Plaza2_.mat",
     ),
     "city-trees-10k": _Entry(
-        "iSAM's simulated city with trees, 10000 poses, 100 landmarks (Johannsson & Kaess)",
+        _about("city-trees-10k"),
         "package-data",
         "isam/cityTrees10000.txt.gz",
         (),
