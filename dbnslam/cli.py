@@ -115,9 +115,14 @@ def cmd_compare(args: argparse.Namespace) -> int:
         if not args.estimators:
             raise compare.CompareError("--runs needs built-in --estimators to run on each world")
         mc = compare.monte_carlo(
-            world, runs=args.runs, seed=args.seed, estimators=args.estimators, options=options
+            world,
+            runs=args.runs,
+            seed=args.seed,
+            estimators=args.estimators,
+            options=options,
+            progress=progress,
         )
-    out = compare.write_report(cmp, args.out, monte_carlo=mc)
+    out = compare.write_report(cmp, args.out, monte_carlo=mc, progress=progress)
     with pd.option_context(
         "display.width", 200, "display.max_columns", 30, "display.float_format", "{:.4g}".format
     ):
@@ -186,6 +191,7 @@ def cmd_consistency(args: argparse.Namespace) -> int:
             sweep,
             options=estimator_options,
             external=external,
+            progress=False if args.no_progress else None,
             **options,
         )
     finally:
@@ -382,6 +388,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="a Dask scheduler address (tcp://host:8786) to run on; default: local processes",
     )
     _add_option_argument(p)
+    p.add_argument("--no-progress", action="store_true", help="no progress bars")
     p.add_argument("--out", default="dbnslam-consistency", help="folder (default %(default)s)")
     p.set_defaults(func=cmd_consistency)
     p = sub.add_parser(

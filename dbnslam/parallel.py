@@ -16,6 +16,8 @@ import signal
 import threading
 from collections.abc import Callable, Sequence
 
+from .progress import progress_bar
+
 __all__ = ["run_tasks"]
 
 
@@ -41,10 +43,13 @@ class _Shielded:
         return False
 
 
-def _local(fn: Callable, tasks: Sequence, workers: int) -> list:
+def _local(fn: Callable, tasks: Sequence, workers: int, bar) -> list:
     pool = multiprocessing.get_context().Pool(workers, initializer=_worker_signals)
     try:
-        results = pool.map_async(fn, tasks, chunksize=1).get()
+        results = []
+        for result in pool.imap(fn, tasks, chunksize=1):  # in order, as they finish
+            results.append(result)
+            bar.update()
         pool.close()
         return results
     except BaseException:
@@ -56,15 +61,19 @@ def _local(fn: Callable, tasks: Sequence, workers: int) -> list:
         pool.join()
 
 
-def _futures(executor, fn: Callable, tasks: Sequence, dask: bool) -> list:
+def _futures(executor, fn: Callable, tasks: Sequence, dask: bool, bar) -> list:
     if dask:
         futures = executor.map(fn, tasks, pure=False)
     else:
         futures = [executor.submit(fn, t) for t in tasks]
     try:
         if dask:
-            return executor.gather(futures)
-        return [f.result() for f in futures]
+            from distributed import as_completed  # dask is optional: imported only to use it
+        else:
+            from concurrent.futures import as_completed
+        for _ in as_completed(futures):
+            bar.update()
+        return executor.gather(futures) if dask else [f.result() for f in futures]
     except BaseException:
         with _Shielded():
             if dask:
@@ -75,17 +84,29 @@ def _futures(executor, fn: Callable, tasks: Sequence, dask: bool) -> list:
         raise
 
 
-def run_tasks(fn: Callable, tasks: Sequence, executor=None) -> list:
+def run_tasks(
+    fn: Callable,
+    tasks: Sequence,
+    executor=None,
+    progress: bool | None = None,
+    description: str = "runs",
+) -> list:
     """``[fn(t) for t in tasks]``, in order, on ``executor``: ``None`` (local processes, as
     many as cores or tasks), ``"serial"`` (this process), a ``concurrent.futures`` executor
     (anything with ``submit``), or a Dask ``distributed.Client``.  ``fn`` and the tasks must be
-    picklable except in serial.  Interrupted, it stops the work (module docstring) and
-    re-raises."""
-    if executor == "serial":
-        return [fn(t) for t in tasks]
-    if executor is None:
-        return _local(fn, tasks, max(1, min(len(tasks), os.cpu_count() or 1)))
+    picklable except in serial.  ``progress``: one bar over the tasks, counting each as it
+    finishes, wherever it runs (default: only on a terminal).  Interrupted, it stops the work
+    (module docstring) and re-raises."""
     dask = hasattr(executor, "gather") and hasattr(executor, "map")
-    if dask or hasattr(executor, "submit"):
-        return _futures(executor, fn, tasks, dask)
-    raise TypeError(f"not an executor: {type(executor).__name__}")
+    if executor not in (None, "serial") and not dask and not hasattr(executor, "submit"):
+        raise TypeError(f"not an executor: {type(executor).__name__}")
+    with progress_bar(len(tasks), description, progress, unit="run") as bar:
+        if executor == "serial":
+            results = []
+            for t in tasks:
+                results.append(fn(t))
+                bar.update()
+            return results
+        if executor is None:
+            return _local(fn, tasks, max(1, min(len(tasks), os.cpu_count() or 1)), bar)
+        return _futures(executor, fn, tasks, dask, bar)

@@ -134,3 +134,20 @@ def test_a_monte_carlo_result_shows_a_summary_and_names_what_it_left_out(tmp_pat
     cmp = compare.compare(data, ("ekf", "isam2"), external={"mine": mine}, progress=False)
     report = (compare.write_report(cmp, tmp_path / "r", monte_carlo=mc) / "report.md").read_text()
     assert "Not in the Monte Carlo: mine" in report
+
+
+def test_long_jobs_show_one_bar_that_stays_with_its_count(capsys, tmp_path):
+    compare.monte_carlo("loop", runs=3, executor="serial", steps=10, progress=True)
+    err = capsys.readouterr().err
+    assert "monte_carlo loop: 3 runs of 2 estimators" in err and "3/3" in err
+    compare.consistency(
+        "loop", 4, estimators=("ekf",), sweep="heading-sigma=1,2", executor="serial",
+        progress=True, steps=10,
+    )  # fmt: skip
+    err = capsys.readouterr().err
+    assert "heading-sigma=1.0 (1/2)" in err and "heading-sigma=2.0 (2/2)" in err
+    cmp = compare.compare(datasets.load("dissertation"), progress=False)
+    compare.write_report(cmp, tmp_path / "r", progress=True)
+    assert "report dissertation" in capsys.readouterr().err
+    compare.monte_carlo("loop", runs=2, executor="serial", steps=10, progress=False)
+    assert capsys.readouterr().err == ""  # and quiet when asked

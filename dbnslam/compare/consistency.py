@@ -235,6 +235,7 @@ def consistency(
     *,
     options: Mapping | None = None,
     external: Mapping | None = None,
+    progress: bool | None = None,
     **world_options,
 ) -> ConsistencyResult:
     """Monte Carlo credibility of ``estimators`` on ``world``, at each value of ``sweep`` when
@@ -246,7 +247,9 @@ def consistency(
     or ``"name=v1,v2"``: a noise of the world (:data:`SWEEPS`) or one estimator's option,
     ``"ESTIMATOR.FIELD"`` (``"isam2.relinearize_threshold=0.1,0.01,0.001"``,
     ``"iekf.iterations=2,5"``), whose values replace that field of the estimator's options.
-    The table's ``runtime_s`` is each estimator's mean time per run at each grid point."""
+    The table's ``runtime_s`` is each estimator's mean time per run at each grid point.
+    ``progress``: a bar over the runs of each grid point, labelled with the point (default:
+    only on a terminal)."""
     if isinstance(sweep, str):
         sweep = parse_sweep(sweep)
     if sweep is not None:
@@ -272,7 +275,8 @@ def consistency(
     else:
         name, grid = None, [(None, world_options, options)]
     results, frames = {}, []
-    for value, opts, estimator_options in grid:
+    for i, (value, opts, estimator_options) in enumerate(grid):
+        point = "" if name is None else f", {name}={value} ({i + 1}/{len(grid)})"
         mc = monte_carlo(
             world,
             runs,
@@ -281,6 +285,8 @@ def consistency(
             executor,
             options=estimator_options,
             external=external,
+            progress=progress,
+            description=f"consistency {world}{point}",
             **opts,
         )
         results[value] = mc

@@ -304,6 +304,8 @@ def monte_carlo(
     *,
     external: Mapping[str, Callable] | None = None,
     options: Mapping | None = None,
+    progress: bool | None = None,
+    description: str | None = None,
     **world_options,
 ) -> MonteCarloResult:
     """Average pose NEES per step over ``runs`` simulations of ``world``.
@@ -319,7 +321,9 @@ def monte_carlo(
     world has no landmark ids).  ``executor`` is ``None`` (local processes; factories must then
     be picklable, e.g. defined at module level), ``"serial"``, any
     ``concurrent.futures.Executor``, or a Dask ``distributed.Client``.  ``world_options`` go
-    to :func:`dbnslam.datasets.simulate`.
+    to :func:`dbnslam.datasets.simulate`.  ``progress``: one bar over the runs on stderr,
+    counting each as it finishes (default: only on a terminal); ``description`` its label.
+    Interrupted (Ctrl-C, SIGTERM), it stops every worker at once and re-raises.
     """
     estimators, external = check_names(estimators, external, "monte_carlo")
     if isinstance(seed, bool) or not isinstance(seed, int | np.integer) or seed < 0:
@@ -347,8 +351,11 @@ def monte_carlo(
         )
     if executor is None:
         _check_picklable(external)
+    label = description or (
+        f"monte_carlo {world}: {runs} runs of {len(estimators) + len(external)} estimators"
+    )
     # interrupted (Ctrl-C, SIGTERM), the runs stop at once and no worker is left behind
-    results = run_tasks(_star, tasks, executor)
+    results = run_tasks(_star, tasks, executor, progress, label)
     names = (*estimators, *external)
     nees, errors, covs, seconds, maps, ok = (
         {name: np.stack([r[name][i] for r in results]) for name in names} for i in range(6)

@@ -14,8 +14,9 @@ from pathlib import Path
 import matplotlib.pyplot as plt
 
 from ..outputs import write_folder
+from ..progress import progress_bar
 from .core import Comparison
-from .figures import plot_nees_on_axes
+from .figures import FIGURES, plot_nees_on_axes
 
 __all__ = ["write_consistency_report", "write_report"]
 
@@ -85,37 +86,53 @@ def _markdown(cmp: Comparison, names: list[str], mc) -> str:
     return "\n".join(lines)
 
 
-def write_report(cmp: Comparison, out: str | os.PathLike, monte_carlo=None) -> Path:
-    """Write the report of ``cmp`` (and a Monte Carlo result) to the folder ``out``.
+def write_report(
+    cmp: Comparison, out: str | os.PathLike, monte_carlo=None, progress: bool | None = None
+) -> Path:
+    """Write the report of ``cmp`` (and a Monte Carlo result) to the folder ``out``;
+    ``progress``: a bar over the tables and figures as each is written (default: only on a
+    terminal).
 
     Raises :class:`~dbnslam.outputs.OutputError` (before writing anything) when ``out`` exists
     and is not a report folder the toolkit wrote, or cannot be written."""
+    names = [*FIGURES, *(["monte_carlo"] if monte_carlo is not None else [])]
 
     def fill(tmp: Path) -> None:
-        cmp.summary.to_csv(tmp / "summary.csv")
-        cmp.per_step.to_csv(tmp / "per_step.csv", index=False)
-        cmp.landmarks.to_csv(tmp / "landmarks.csv", index=False)
-        figs = cmp.figures()
-        try:
-            if monte_carlo is not None:
-                fig, ax = plt.subplots(figsize=(8, 4), layout="constrained")
-                figs["monte_carlo"] = fig
-                frame = monte_carlo.average
-                avg = {n: g["nees"].to_numpy() for n, g in frame.groupby("estimator", sort=False)}
-                steps = range(len(next(iter(avg.values()))))
-                plot_nees_on_axes(
-                    ax, steps, avg, runs=monte_carlo.runs, confidence=monte_carlo.confidence
-                )
-                ax.set_title(f"{monte_carlo.world}: average pose NEES over {monte_carlo.runs} runs")
-                frame.to_csv(tmp / "monte_carlo.csv", index=False)
-            for name, fig in figs.items():
-                fig.savefig(tmp / f"{name}.png", dpi=110)
-        finally:
-            for fig in figs.values():
-                plt.close(fig)
-        (tmp / "report.md").write_text(_markdown(cmp, list(figs), monte_carlo), encoding="utf-8")
+        written = []
+        with progress_bar(1 + len(names), f"report {cmp.data.name}", progress, "file") as bar:
+            cmp.summary.to_csv(tmp / "summary.csv")
+            cmp.per_step.to_csv(tmp / "per_step.csv", index=False)
+            cmp.landmarks.to_csv(tmp / "landmarks.csv", index=False)
+            bar.update()
+            for name in names:  # one figure at a time: drawn, saved, closed
+                bar.set_postfix_str(name)
+                if name == "monte_carlo":
+                    figs = {name: _monte_carlo_figure(monte_carlo)}
+                    monte_carlo.average.to_csv(tmp / "monte_carlo.csv", index=False)
+                else:
+                    figs = cmp.figures([name])
+                try:
+                    for shown, fig in figs.items():
+                        fig.savefig(tmp / f"{shown}.png", dpi=110)
+                        written.append(shown)
+                finally:
+                    for fig in figs.values():
+                        plt.close(fig)
+                bar.update()
+        (tmp / "report.md").write_text(_markdown(cmp, written, monte_carlo), encoding="utf-8")
 
     return write_folder(out, fill, "report")
+
+
+def _monte_carlo_figure(monte_carlo):
+    """The average pose NEES per step over the Monte Carlo runs, with the band for them."""
+    fig, ax = plt.subplots(figsize=(8, 4), layout="constrained")
+    frame = monte_carlo.average
+    avg = {n: g["nees"].to_numpy() for n, g in frame.groupby("estimator", sort=False)}
+    steps = range(len(next(iter(avg.values()))))
+    plot_nees_on_axes(ax, steps, avg, runs=monte_carlo.runs, confidence=monte_carlo.confidence)
+    ax.set_title(f"{monte_carlo.world}: average pose NEES over {monte_carlo.runs} runs")
+    return fig
 
 
 _LAB_GUIDE = {
