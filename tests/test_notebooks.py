@@ -54,6 +54,10 @@ def test_notebook_runs_top_to_bottom(path, tmp_path, monkeypatch):
             text = out.get("data", {}).get("text/plain", "")
             if "image/png" not in out.get("data", {}):
                 assert not stray.match(text), f"{path.name}: stray output {text[:60]!r}"
+            # nor numpy scalar reprs or raw dataclass reprs in printed text
+            printed = text + out.get("text", "")
+            for raw in ("np.float64(", "np.int64(", "AssociationRecord(step=", "<Decision."):
+                assert raw not in printed, f"{path.name}: raw repr {raw!r} in {printed[:80]!r}"
 
 
 @pytest.mark.slow

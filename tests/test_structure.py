@@ -225,3 +225,15 @@ def test_cli_draws_every_stage_figure_for_a_longer_world_or_says_why_not(tmp_pat
     err = capsys.readouterr().err
     assert "figure 2.9 (no prediction stage)" in err and not (tmp_path / "one").exists()
     assert "figure 2.8 (no prediction stage)" in err and "figure 2.12 (no update stage)" in err
+
+
+def test_the_update_stage_shows_the_sightings_arrows_before_moralizing():
+    # fig. 2.13's first panel is the update's own directed model, x_k -> z <- m, not a copy
+    # of the moral graph: its panels differ
+    stages = ekf_stage_graphs(datasets.load("dissertation"))
+    update = next(s for s in stages if s.stage == "update")
+    arrows = {(a, b) for a, b, d in update.directed.edges(data=True) if not d.get("prior")}
+    assert arrows == {("x1", "z1^1"), ("x1", "z1^2"), ("m1", "z1^1"), ("m2", "z1^2")}
+    association = next(s for s in stages if s.stage == "data association")
+    assert sorted(update.moral.edges()) == sorted(association.result.edges())  # nothing new
+    assert not any(v.startswith("z") for v in update.result)  # conditioned on the sightings

@@ -23,6 +23,7 @@ from .association import (
     LandmarkIds,
     associate,
     individual_compatibility,
+    records_frame,
 )
 from .filter import Filter
 from .options import UPDATES, VARIANTS, EKFOptions, variant_options
@@ -66,6 +67,7 @@ __all__ = [
     "initialize",
     "LandmarkIds",
     "predict",
+    "records_frame",
     "run",
     "update",
     "variant_options",

@@ -26,6 +26,7 @@ from dataclasses import dataclass
 from enum import Enum
 
 import numpy as np
+import pandas as pd
 from scipy import linalg, stats
 
 from .. import models
@@ -43,6 +44,7 @@ __all__ = [
     "associate",
     "individual_compatibility",
     "pair_compatibility",
+    "records_frame",
 ]
 
 ASSOCIATION_METHODS = ("known", "nn", "jcbb")
@@ -113,6 +115,24 @@ class AssociationRecord:
     landmark: int | None
     d2: float
     decision: Decision
+
+    def __repr__(self) -> str:
+        target = "none" if self.landmark is None else f"m{self.landmark}"
+        return (
+            f"AssociationRecord(step {self.step}, measurement {self.measurement} -> {target}, "
+            f"{self.decision.value}, d2 {self.d2:.4g})"
+        )
+
+
+def records_frame(records) -> pd.DataFrame:
+    """Association records as a table: one row per measurement, ``step``, ``measurement``,
+    ``landmark`` (empty when rejected), ``d2``, ``decision``."""
+    frame = pd.DataFrame(
+        [(r.step, r.measurement, r.landmark, r.d2, r.decision.value) for r in records],
+        columns=["step", "measurement", "landmark", "d2", "decision"],
+    )
+    frame["landmark"] = frame["landmark"].astype("Int64")
+    return frame
 
 
 def _predicted_blocks(state: EKFState, sensor: models.Sensor, columns: np.ndarray):

@@ -11,7 +11,7 @@ from ..estimates import Estimate
 from ..joint import JointGaussian
 from ..stage import STEP_ORDER
 from ..tables import landmark_table, pose_table
-from .association import AssociationRecord
+from .association import AssociationRecord, records_frame
 
 __all__ = ["EKFResult"]
 
@@ -103,12 +103,7 @@ class EKFResult:
 
     def association_frame(self) -> pd.DataFrame:
         """One row per measurement: step, measurement index, landmark, d2, decision."""
-        frame = pd.DataFrame(
-            [r.__dict__ for r in self.association],
-            columns=["step", "measurement", "landmark", "d2", "decision"],
-        )
-        frame["landmark"] = frame["landmark"].astype("Int64")
-        return frame
+        return records_frame(self.association)
 
     def to_frame(self) -> pd.DataFrame:
         """One row per step: pose mean, standard deviations, correlations, NIS, stage times."""

@@ -152,6 +152,9 @@ def _stage(
     directed.add_nodes_from((v, full.nodes[v]) for v in new_nodes)
     for a, b, d in full.edges(data=True):
         if (a in new_nodes or b in new_nodes) and a in directed and b in directed:
+            for e in ((a, b), (b, a)):  # the model's own arrow, not the undirected copy
+                if directed.has_edge(*e) and directed.edges[e].get("prior"):
+                    directed.remove_edge(*e)
             directed.add_edge(a, b, **d)
     # moralize the new directed part, keep the prior's undirected edges
     new_part = nx.DiGraph((a, b) for a, b, d in directed.edges(data=True) if not d.get("prior"))
@@ -200,7 +203,9 @@ def ekf_stage_graphs(data: Dataset, steps: int | None = None, association=None) 
         if old_z:
             s = stage(Stage.ASSOCIATION, k, current, full, old_z, [])
             stages.append(s)
-            s = stage(Stage.UPDATE, k, s.result, full, [], old_z)
+            # the update's own model: the sightings' arrows x_k -> z <- m (fig. 2.13's first
+            # panel), moralized into what association left, then conditioned on z
+            s = stage(Stage.UPDATE, k, s.result, full, old_z, old_z)
             stages.append(s)
             current = s.result
         if new_z:
