@@ -72,3 +72,20 @@ def test_the_explorer_notebook_runs_as_a_plain_script(tmp_path):
     )
     assert done.returncode == 0, done.stderr[-2000:]
     assert "largest gap to ekf.run of the prefix: 0.0" in done.stdout
+
+
+def test_the_notebooks_prose_states_no_number_of_a_run():
+    # what a run measured is printed by the run (true in the quick mode and at full length
+    # alike); the prose keeps to what holds either way: no measured values, bands or ranges
+    import json
+
+    measured = re.compile(
+        r"about \d+\.\d+|\[\d+\.\d+, \d+\.\d+\]|\d+(\.\d+)?\s*[–-]\s*\d+(\.\d+)?\s*%"
+        r"|slope of \d|\d+(\.\d+)?\s*times (cheaper|faster|slower)"
+    )
+    for path in NOTEBOOKS:
+        for cell in json.loads(path.read_text(encoding="utf-8"))["cells"]:
+            if cell["cell_type"] == "markdown":
+                text = "".join(cell["source"])
+                found = measured.search(text)
+                assert found is None, f"{path.name}: {text[max(0, found.start() - 60) :][:120]!r}"
