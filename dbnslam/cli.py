@@ -232,6 +232,7 @@ def cmd_dbn(args: argparse.Namespace) -> int:
     import matplotlib.pyplot as plt
 
     from . import datasets, scenes
+    from .progress import progress_bar
 
     check_signals()  # the imports are done: a swallowed Ctrl-C ends here
     check_target(args.out)
@@ -247,16 +248,18 @@ def cmd_dbn(args: argparse.Namespace) -> int:
     def fill(tmp: Path) -> None:
         title = f"# Section 2.2's figures, duration {args.steps}, {args.landmarks} landmark(s)"
         lines = [title, ""]
-        for number, fig in figures.items():
-            name = f"figure_{number.replace('.', '_')}.png"
-            fig.savefig(tmp / name, dpi=110)
-            plt.close(fig)
-            lines += [
-                f"![Figure {number}]({name})",
-                "",
-                captions[number].format(n=args.steps) + f" (figure {number}).",
-                "",
-            ]
+        with progress_bar(len(figures), "figures of section 2.2", None, "figure") as bar:
+            for number, fig in figures.items():
+                name = f"figure_{number.replace('.', '_')}.png"
+                fig.savefig(tmp / name, dpi=110)
+                plt.close(fig)
+                lines += [
+                    f"![Figure {number}]({name})",
+                    "",
+                    captions[number].format(n=args.steps) + f" (figure {number}).",
+                    "",
+                ]
+                bar.update()
         (tmp / "README.md").write_text("\n".join(lines), encoding="utf-8")
 
     out = write_folder(args.out, fill, "dbn-figures")

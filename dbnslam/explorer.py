@@ -21,9 +21,17 @@ from . import datasets, ekf, graph, plotting, scenes
 from .datasets import Dataset
 from .errors import DbnslamError, InvalidArgument
 from .outputs import check_target, write_folder
+from .progress import progress_bar
 from .stage import Stage
 
-__all__ = ["LABELS", "WORLDS", "StageExplorer", "main"]
+__all__ = [
+    "LABELS",
+    "WORLDS",
+    "StageExplorer",
+    "main",
+    "readable_dbn",
+    "readable_factor_graph",
+]
 
 #: Worlds the explorer offers by short name (any Dataset can be passed instead).
 WORLDS = {
@@ -42,6 +50,46 @@ _ALIASES = {  # the labels of earlier versions
     "dissertation, 8 steps, 5 landmarks": "dissertation-8",
     "loop (first 30 steps)": "loop",
 }
+
+
+#: The most landmarks a DBN panel draws, and the most poses a factor-graph panel draws, before
+#: it summarizes (and says so on the panel): beyond them the boxes overlap.
+READABLE_LANDMARKS = 6
+READABLE_POSES = 6
+
+
+def readable_dbn(g, directed, most: int = READABLE_LANDMARKS):
+    """``(graph, note)``: ``g`` itself when it has at most ``most`` landmarks, else the subgraph
+    with the landmarks the stage's own edges touch (its new part) first, then the most recently
+    seen, ``most`` in all, and a note saying how many are left out."""
+    landmarks = [v for v, d in g.nodes(data=True) if d.get("kind") == "landmark"]
+    if len(landmarks) <= most:
+        return g, ""
+    touched = {v for e in directed.edges if not directed.edges[e].get("prior") for v in e}
+    ranked = sorted(landmarks, key=lambda v: (v not in touched, -g.nodes[v].get("time", 0), v))
+    keep = set(ranked[:most]) | {v for v in g if v not in landmarks}
+    left = len(landmarks) - most
+    return g.subgraph(keep).copy(), f"\n({left} more landmarks, connected alike, not drawn)"
+
+
+def readable_factor_graph(g, most: int = READABLE_POSES):
+    """``(graph, note)``: the factor graph itself when it has at most ``most`` poses, else the
+    window of the last ``most`` poses, the landmarks their factors involve and those factors
+    only, and a note saying what was left out."""
+    poses = sorted(
+        (v for v, d in g.nodes(data=True) if d.get("kind") == "pose"),
+        key=lambda v: g.nodes[v]["time"],
+    )
+    if len(poses) <= most:
+        return g, ""
+    window = set(poses[-most:])
+    factors = [f for f, d in g.nodes(data=True) if d.get("kind") == "factor"]
+    kept = [f for f in factors if any(v in window for v in g[f])]
+    variables = {v for f in kept for v in g[f]}
+    kept = [f for f in kept if all(v in variables for v in g[f])]
+    sub = g.subgraph(set(kept) | variables).copy()
+    left = len(factors) - len(kept)
+    return sub, f"\n(the last {most} of {len(poses)} poses; {left} older factors not drawn)"
 
 
 class StageExplorer:
@@ -114,13 +162,14 @@ class StageExplorer:
         view, stage = self.view, self._stages[self.index]
         previous = self._views[self.index - 1] if self.index else None
         fig, axes = plt.subplots(2, 3, figsize=(17, 9.5), layout="constrained")
-        pos = plotting.layout(stage.directed)
         last = stage.result if stage.stage is not Stage.ASSOCIATION else stage.moral
+        shown, note = readable_dbn(last, stage.directed)
+        pos = plotting.layout(stage.directed.subgraph(shown.nodes))
         plotting.plot_dbn_on_axes(
             axes[0, 0],
-            last,
-            f"DBN after {stage.stage} (fill-in dashed red)",
-            stage.fill_in,
+            shown,
+            f"DBN after {stage.stage} (fill-in dashed red){note}",
+            [e for e in stage.fill_in if e[0] in shown and e[1] in shown],
             pos=pos,
         )
         scenes.plot_scene_on_axes(axes[0, 1], view, self.data, previous)
@@ -136,7 +185,10 @@ class StageExplorer:
                 axes[1, 0], info / np.outer(d, d), view.landmark_ids, "normalized information Σ⁻¹"
             )
         prefix = self.data.prefix(view.step)
-        plotting.plot_factor_graph_on_axes(axes[1, 1], graph.factor_graph(prefix))
+        factors, note = readable_factor_graph(graph.factor_graph(prefix))
+        plotting.plot_factor_graph_on_axes(axes[1, 1], factors)
+        if note:
+            axes[1, 1].set_title(axes[1, 1].get_title() + note, fontsize="small")
         plotting.plot_bayes_tree_on_axes(axes[1, 2], graph.bayes_tree(prefix, "colamd"))
         fig.suptitle(
             f"{self.data.name}: stage {self.index + 1} of {self.num_stages} - {view.stage} at "
@@ -202,20 +254,56 @@ def main(argv: list[str] | None = None) -> int:
         default="stage-explorer",
         help="the folder for the PNGs, written whole or not at all (default %(default)s)",
     )
+    parser.add_argument(
+        "--stages",
+        default=None,
+        metavar="A-B",
+        help="only stages A to B (1-based, inclusive; e.g. 1-10); default: every stage",
+    )
+    parser.add_argument(
+        "--every", type=int, default=1, metavar="N", help="every N-th of those stages"
+    )
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     args = parser.parse_args(argv)
-    check_target(args.out)
     explorer = StageExplorer(args.world)
+    try:
+        chosen = stage_selection(explorer.num_stages, args.stages, args.every)
+    except InvalidArgument as exc:
+        parser.error(str(exc))
+    check_target(args.out)
+    show = False if args.no_progress else None
 
     def fill(tmp: Path) -> None:
-        for i in range(explorer.num_stages):
-            fig = explorer.figure(i)
-            fig.savefig(tmp / f"stage_{i + 1:02d}.png", dpi=80)
-            plt.close(fig)
+        with progress_bar(len(chosen), f"stages of {args.world}", show, "figure") as bar:
+            for i in chosen:
+                fig = explorer.figure(i)
+                fig.savefig(tmp / f"stage_{i + 1:02d}.png", dpi=80)
+                plt.close(fig)
+                bar.update()
 
-    out = write_folder(args.out, fill, "stage-explorer")  # all stages or nothing
-    for i, view in enumerate(explorer._views):
+    out = write_folder(args.out, fill, "stage-explorer")  # all chosen stages or nothing
+    for i in chosen:
+        view = explorer._views[i]
         print(out / f"stage_{i + 1:02d}.png", view.stage, view.step)
     return 0
+
+
+def stage_selection(count: int, stages: str | None, every: int) -> list[int]:
+    """The 0-based indices of ``stages`` (``"A-B"``, 1-based and inclusive, or one ``"A"``) of
+    ``count``, every ``every``-th; :class:`~dbnslam.errors.InvalidArgument` naming what is
+    wrong."""
+    first, last = 1, count
+    if stages is not None:
+        a, sep, b = stages.partition("-")
+        try:
+            first, last = int(a), int(b) if sep else int(a)
+        except ValueError:
+            raise InvalidArgument(f"--stages {stages!r}: expected A-B, e.g. 1-10") from None
+        if not 1 <= first <= last <= count:
+            raise InvalidArgument(f"--stages {stages}: the world has stages 1..{count}")
+    if isinstance(every, bool) or not isinstance(every, int) or every < 1:
+        raise InvalidArgument(f"--every must be a whole number >= 1, got {every!r}")
+    return list(range(first - 1, last, every))
 
 
 if __name__ == "__main__":  # pragma: no cover

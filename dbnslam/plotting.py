@@ -345,10 +345,12 @@ def plot_factor_graph_on_axes(ax, g: nx.Graph, title: str = ""):
     factors small black squares, laid out by time like the DBN drawings."""
     pos = {}
     lms = sorted(v for v, d in g.nodes(data=True) if d["kind"] == "landmark")
-    span = max(2.0 * max(d["time"] for _, d in g.nodes(data=True)), 2.0)
+    pose_times = [d["time"] for _, d in g.nodes(data=True) if d["kind"] == "pose"]
+    t0 = min(pose_times, default=0)  # a window of a longer run starts at its left edge
+    span = max(2.0 * (max(pose_times, default=0) - t0), 2.0)
     for v, d in g.nodes(data=True):
         if d["kind"] == "pose":
-            pos[v] = (2.0 * d["time"], 1.0)
+            pos[v] = (2.0 * (d["time"] - t0), 1.0)
         elif d["kind"] == "landmark":
             t = (lms.index(v) + 0.5) / len(lms)
             pos[v] = (span * t, -1.0 - (0.9 * np.sin(np.pi * t) if len(lms) > 2 else 0.0))

@@ -227,3 +227,39 @@ def test_the_explorer_takes_the_short_world_names_its_help_shows(capsys):
     text = capsys.readouterr().out
     assert "{dissertation,dissertation-8,loop}" in text and "--out OUT" in text
     assert "``" not in text and ":class:" not in text and ":meth:" not in text
+
+
+def test_the_explorer_exports_a_range_of_stages(tmp_path, capsys):
+    from dbnslam import explorer as ex
+
+    assert ex.stage_selection(95, "90-95", 2) == [89, 91, 93]
+    assert ex.stage_selection(7, None, 3) == [0, 3, 6]
+    for stages, every, message in (("90-99", 1, "stages 1..95"), ("x", 1, "expected A-B"),
+                                   (None, 0, "--every must be")):  # fmt: skip
+        with pytest.raises(InvalidArgument, match=message):
+            ex.stage_selection(95, stages, every)
+    out = tmp_path / "some"
+    assert (
+        ex.main(["--world", "dissertation", "--stages", "2-5", "--every", "2", "--out", str(out)])
+        == 0
+    )
+    assert sorted(p.name for p in out.glob("stage_*.png")) == ["stage_02.png", "stage_04.png"]
+
+
+def test_the_explorers_panels_summarize_past_a_readable_size():
+    # the loop's last stage: 15 landmarks and 31 poses; the panels draw a readable part and
+    # say what they left out
+    from dbnslam import explorer as ex
+
+    explorer = ex.StageExplorer("loop")
+    stage = explorer._stages[explorer.num_stages - 1]
+    shown, note = ex.readable_dbn(stage.result, stage.directed)
+    kinds = [d["kind"] for _, d in shown.nodes(data=True)]
+    assert kinds.count("landmark") == ex.READABLE_LANDMARKS and "more landmarks" in note
+    full = graph.factor_graph(explorer.data.prefix(30))
+    window, note = ex.readable_factor_graph(full)
+    poses = [v for v, d in window.nodes(data=True) if d["kind"] == "pose"]
+    assert "x30" in poses and f"the last {ex.READABLE_POSES} of 31 poses" in note
+    assert all(v in window for f in window if window.nodes[f]["kind"] == "factor" for v in full[f])
+    small = graph.factor_graph(datasets.load("dissertation"))
+    assert ex.readable_factor_graph(small) == (small, "")
