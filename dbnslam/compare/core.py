@@ -26,10 +26,11 @@ from ..datasets import UNKNOWN, Dataset, check_dataset, read_csv_dataset, write_
 from ..errors import ReferenceWarning
 from ..estimates import Estimate, align, read_estimate_npz, write_estimate_npz
 from ..outputs import MANIFEST, write_folder
+from ..progress import progress_bar
 from . import metrics
 from .builtins import ESTIMATORS, CompareError, check_options, plan, run_builtins
 from .estimators import check_names, external_estimate, reference_names
-from .figures import comparison_figures
+from .figures import FIGURES, comparison_figures
 
 __all__ = ["ESTIMATORS", "Comparison", "CompareError", "compare"]
 
@@ -133,11 +134,23 @@ class Comparison:
                 out[name] = f"the batch optimum failed its check: {check['reason']}"
         return out
 
-    def figures(self, names=None) -> dict:
+    def figures(self, names=None, progress: bool | None = None) -> dict:
         """The report's figures, ``{name: matplotlib Figure}`` (see :mod:`.figures`); ``names``
         picks some of ``trajectories``, ``nees``, ``covariances``, ``information``, ``fill_in``,
-        ``bayes_tree``."""
-        return comparison_figures(self, names)
+        ``bayes_tree``.  ``progress``: a bar over the figures as each is drawn (default: only
+        on a terminal; the structure figures of a long run take seconds each)."""
+        if names is not None:
+            names = [names] if isinstance(names, str) else list(names)
+            if unknown := [n for n in names if n not in FIGURES]:
+                raise CompareError(f"figures: unknown names {unknown}; choose from {FIGURES}")
+        wanted = FIGURES if names is None else [n for n in FIGURES if n in names]
+        out = {}
+        with progress_bar(len(wanted), f"figures of {self.data.name}", progress, "figure") as bar:
+            for name in wanted:
+                bar.set_postfix_str(name)
+                out.update(comparison_figures(self, [name]))
+                bar.update()
+        return out
 
 
 def compare(

@@ -19,6 +19,7 @@ import numpy as np
 
 from ..errors import DatasetError
 from ..numerics import first_bad_covariance
+from ..progress import progress_bar
 from .validation import MAX_ID  # the one definition, beside the Dataset checks
 
 __all__ = [
@@ -39,6 +40,8 @@ __all__ = [
 PLAIN_FLOAT = re.compile(r"[+-]?(?:[0-9]+\.?[0-9]*|\.[0-9]+)(?:[eE][+-]?[0-9]+)?", re.ASCII)
 PLAIN_INT = re.compile(r"[+-]?[0-9]+", re.ASCII)
 INT64_MAX = 2**63 - 1
+#: Files with at least this many lines show a progress bar while they are read (on a terminal).
+LONG_FILE_LINES = 20_000
 
 
 def parse_float(text: str) -> float | None:
@@ -76,10 +79,16 @@ def records(path: Path) -> Iterator[tuple[int, list[str]]]:
     except UnicodeDecodeError as exc:
         line = raw[: exc.start].count(b"\n") + 1
         raise DatasetError(f"{path}:{line}: not UTF-8 text ({exc.reason})") from None
-    for lineno, line in enumerate(text.splitlines(), start=1):
-        fields = line.split()
-        if fields and not fields[0].startswith("#"):
-            yield lineno, fields
+    lines = text.splitlines()
+    show = None if len(lines) >= LONG_FILE_LINES else False  # a bar for long files, on a tty
+    with progress_bar(len(lines), f"reading {Path(path).name}", show, "line") as bar:
+        for lineno, line in enumerate(lines, start=1):
+            fields = line.split()
+            if fields and not fields[0].startswith("#"):
+                yield lineno, fields
+            if lineno % 2048 == 0:
+                bar.update(2048)
+        bar.update(len(lines) % 2048)
 
 
 class LineParser:
