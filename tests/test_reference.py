@@ -28,13 +28,25 @@ def test_the_run_that_found_a_wrong_minimum_now_starts_from_the_ekf_and_passes()
     data = datasets.simulate("esde", seed=WRONG_MINIMUM_SEED, **PRESET)
     blind = graph.smooth(data, "batch", pose_marginals=False)  # from dead reckoning
     check = blind.reference_check()
-    assert not check["ok"] and "far above its" in check["reason"]
+    assert not check["ok"] and "times its" in check["reason"]
     assert 2 * blind.error > 50 * blind.dof  # the wrong minimum: ~606,000 against ~7,000
     runs = run_builtins(["batch"], data)
     assert runs.ran == ("ekf", "batch")
     result = runs.results["batch"]
     assert result.reference_check()["ok"] and result.optimum_test()["verdict"] == "consistent"
     assert runs.estimates["batch"].metadata["reference_check"]["ok"]
+
+
+def test_a_noise_model_too_small_is_not_taken_for_a_wrong_minimum():
+    # Victoria Park's first 1000 steps (a file nobody here wrote): the same optimum from dead
+    # reckoning and from the EKF, 2 x error 1.6 times its dof - the noise model is too small
+    # (optimum_test says so), the optimum itself is fine
+    data = datasets.load("victoria-park-1k")
+    blind = graph.smooth(data, "batch", pose_marginals=False)
+    runs = run_builtins(["batch"], data)
+    assert abs(runs.results["batch"].error - blind.error) < 1e-6 * blind.error
+    assert blind.optimum_test()["verdict"] == "noise model too small"
+    assert blind.reference_check()["ok"] and runs.results["batch"].reference_check()["ok"]
 
 
 def test_a_failed_optimum_is_reported_in_the_summary_the_report_and_a_warning(tmp_path):
@@ -59,7 +71,7 @@ def test_the_reference_check_fails_at_its_stated_rate_on_a_correct_optimum():
     # 2 x error of a batch optimum of a correct model is chi-square(dof): the check's bound is
     # its 1 - 1e-6 quantile, so the dof-free statistic of 40 runs stays far below it; and an
     # error just above the bound is refused
-    from dbnslam.graph.result import OPTIMUM_FALSE_ALARM
+    from dbnslam.graph.result import OPTIMUM_FALSE_ALARM, WRONG_MINIMUM_RATIO
 
     values = []
     for s in compare.run_seeds(5, 40):
@@ -68,7 +80,7 @@ def test_the_reference_check_fails_at_its_stated_rate_on_a_correct_optimum():
         assert check["ok"], check["reason"]
         values.append(stats.chi2.sf(check["statistic"], check["dof"]))
     assert stats.kstest(values, "uniform").pvalue > 1e-3  # the statistic is chi-square(dof)
-    bound = stats.chi2.isf(OPTIMUM_FALSE_ALARM, r.dof)
+    bound = max(stats.chi2.isf(OPTIMUM_FALSE_ALARM, r.dof), WRONG_MINIMUM_RATIO * r.dof)
     from dataclasses import replace
 
     assert not replace(r, error=0.5 * bound * 1.001).reference_check()["ok"]

@@ -14,11 +14,17 @@ from ..estimates import Estimate
 from ..joint import JointGaussian
 from ..tables import landmark_table, pose_table
 
-__all__ = ["OPTIMUM_FALSE_ALARM", "SmootherResult"]
+__all__ = ["OPTIMUM_FALSE_ALARM", "WRONG_MINIMUM_RATIO", "SmootherResult"]
 
-#: How often :meth:`SmootherResult.reference_check` refuses a correct batch optimum: the
-#: one-sided tail of the chi-square distribution of ``2 x error`` beyond its bound.
+#: How often, at most, :meth:`SmootherResult.reference_check` refuses a correct batch optimum:
+#: the one-sided tail of the chi-square distribution of ``2 x error`` beyond its bound.
 OPTIMUM_FALSE_ALARM = 1e-6
+
+#: ``2 x error`` above this many times its degrees of freedom is no noise model's doing but a
+#: wrong minimum (a noise model off by a factor 2 in standard deviation gives 4; the wrong
+#: minimum Monte Carlo found on the esde preset gave 86).  Victoria Park's first 1000 steps
+#: give 1.6, a noise model too small, which :meth:`SmootherResult.optimum_test` reports.
+WRONG_MINIMUM_RATIO = 4.0
 
 
 @dataclass(frozen=True, eq=False)
@@ -145,16 +151,18 @@ class SmootherResult:
     def reference_check(self) -> dict:
         """Whether this batch optimum is one a comparison can rest on, as ``{"ok": bool,
         "reason": str, "statistic": 2 x error, "dof", "bound"}``: it fails when
-        Levenberg-Marquardt stopped on its iteration limit, or when ``2 x error`` exceeds the
-        chi-square quantile of ``dof`` degrees of freedom at ``1 -`` :data:`OPTIMUM_FALSE_ALARM`
-        (a local minimum whose residuals exceed what the covariances allow by a margin no
-        noise explains: a wrong minimum - from a poor start - or a noise model far too small).
-        On a correct model near its optimum it fails with probability
-        :data:`OPTIMUM_FALSE_ALARM`."""
+        Levenberg-Marquardt stopped on its iteration limit, or when ``2 x error`` exceeds both
+        the chi-square quantile of ``dof`` degrees of freedom at ``1 -``
+        :data:`OPTIMUM_FALSE_ALARM` and :data:`WRONG_MINIMUM_RATIO` times ``dof`` (residuals
+        several times what the covariances allow: a wrong local minimum, from a poor start, or
+        a noise model wrong by more than a factor 2).  On a correct model near its optimum it
+        fails with probability at most :data:`OPTIMUM_FALSE_ALARM`; how well the noise model
+        fits is :meth:`optimum_test`'s question."""
         if self.dof is None or self.error is None:
             raise GraphError(f"reference_check needs a batch result, not {self.method!r}")
         statistic = 2.0 * float(self.error)
-        bound = float(stats.chi2.isf(OPTIMUM_FALSE_ALARM, max(self.dof, 1)))
+        quantile = float(stats.chi2.isf(OPTIMUM_FALSE_ALARM, max(self.dof, 1)))
+        bound = max(quantile, WRONG_MINIMUM_RATIO * self.dof)
         out = {"statistic": statistic, "dof": int(self.dof), "bound": bound}
         if self.converged is False:
             reason = (
@@ -164,9 +172,10 @@ class SmootherResult:
             return {"ok": False, "reason": reason, **out}
         if statistic > bound:
             reason = (
-                f"2 x error = {statistic:.6g} is far above its {self.dof} degrees of freedom "
-                f"(bound {bound:.6g} at false-alarm rate {OPTIMUM_FALSE_ALARM:g}): a wrong local "
-                "minimum or a noise model far too small"
+                f"2 x error = {statistic:.6g} is {statistic / max(self.dof, 1):.3g} times its "
+                f"{self.dof} degrees of freedom (bound {bound:.6g}, false-alarm rate at most "
+                f"{OPTIMUM_FALSE_ALARM:g}): a wrong local minimum, or a noise model wrong by "
+                "more than a factor 2"
             )
             return {"ok": False, "reason": reason, **out}
         return {"ok": True, "reason": "converged, 2 x error within its chi-square bound", **out}
