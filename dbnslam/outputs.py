@@ -155,7 +155,11 @@ def write_folder(out: str | os.PathLike, fill: Callable[[Path], None], kind: str
     tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}{_TMP}-new-{os.getpid()}-", dir=parent))
     try:
         os.chmod(tmp, _plain_dir_mode())
-        fill(tmp)
+        try:
+            fill(tmp)
+        except DbnslamError as exc:  # name the user's folder, never the toolkit's temporary
+            message = str(exc).replace(str(tmp), str(out))
+            raise type(exc)(message) if message != str(exc) else exc from None
         files = sorted(p.name for p in tmp.iterdir())
         meta = {"written_by": "dbnslam", "kind": kind, "files": files}
         (tmp / MANIFEST).write_text(json.dumps(meta, indent=1) + "\n", encoding="utf-8")

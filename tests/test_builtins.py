@@ -149,5 +149,12 @@ def test_long_jobs_show_one_bar_that_stays_with_its_count(capsys, tmp_path):
     cmp = compare.compare(datasets.load("dissertation"), progress=False)
     compare.write_report(cmp, tmp_path / "r", progress=True)
     assert "report dissertation" in capsys.readouterr().err
+    cmp.figures(progress=True)  # one bar over the six figure kinds
+    err = capsys.readouterr().err
+    assert "figures of dissertation" in err and "6/6" in err
+    from dbnslam.progress import progress_bar
+
+    with progress_bar(3, "x", show=False) as bar:
+        assert bar.leave  # a finished bar stays on screen with its count and time
     compare.monte_carlo("loop", runs=2, executor="serial", steps=10, progress=False)
     assert capsys.readouterr().err == ""  # and quiet when asked

@@ -183,3 +183,17 @@ def test_sigterm_and_sighup_clean_up_and_exit_143_and_129(tmp_path, sig, code, l
     assert err.strip().splitlines()[-1] == line
     assert (out / "summary.csv").read_text() == before
     assert sorted(p.name for p in tmp_path.iterdir()) == ["report"]
+
+
+def test_an_error_while_filling_names_the_users_folder_not_the_temporary(tmp_path):
+    from dbnslam.errors import DatasetError
+
+    target = tmp_path / "mine"
+
+    def fill(tmp):
+        raise DatasetError(f"{tmp / 'dataset.csv'}: cannot be written")
+
+    with pytest.raises(DatasetError) as info:
+        outputs.write_folder(target, fill, "comparison")
+    assert str(info.value) == f"{target / 'dataset.csv'}: cannot be written"
+    assert sorted(p.name for p in tmp_path.iterdir()) == []  # nothing left behind
