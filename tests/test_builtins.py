@@ -3,6 +3,8 @@
 
 from __future__ import annotations
 
+import matplotlib
+import matplotlib.pyplot
 import numpy as np
 import pytest
 
@@ -149,7 +151,9 @@ def test_long_jobs_show_one_bar_that_stays_with_its_count(capsys, tmp_path):
     cmp = compare.compare(datasets.load("dissertation"), progress=False)
     compare.write_report(cmp, tmp_path / "r", progress=True)
     assert "report dissertation" in capsys.readouterr().err
-    cmp.figures(progress=True)  # one bar over the six figure kinds
+    figs = cmp.figures(progress=True)  # one bar over the six figure kinds
+    for fig in figs.values():
+        matplotlib.pyplot.close(fig)
     err = capsys.readouterr().err
     assert "figures of dissertation" in err and "6/6" in err
     from dbnslam.progress import progress_bar

@@ -89,7 +89,10 @@ def test_every_python_block_of_the_readme_runs(tmp_path, monkeypatch):
     # the blocks run in order in one namespace, as a reader pastes them into one notebook; the
     # schema example's placeholders (P_mean, ... , my_filter) are what the text says they are
     monkeypatch.chdir(tmp_path)
+    import matplotlib.pyplot as plt
+
     namespace: dict = {"__name__": "readme"}
+    request_close = plt.close  # the blocks' figures (cmp.figures()) are the reader's to close
     for block in _blocks("python"):
         code = _shorter(block)
         if "P_mean" in code:  # the schema example: its arrays are your filter's
@@ -97,3 +100,5 @@ def test_every_python_block_of_the_readme_runs(tmp_path, monkeypatch):
         if "my_filter" in code:  # worker processes cannot import a function defined here
             code = code.replace('"mine": my_filter}', '"mine": my_filter}, executor="serial"')
         exec(compile(code, "README.md", "exec"), namespace)  # noqa: S102
+    for fig in namespace.get("figs", {}).values():
+        request_close(fig)
