@@ -13,7 +13,8 @@ import sys
 import warnings
 from pathlib import Path
 
-from .catalogue import ESTIMATORS, datasets_table
+from . import cliargs
+from .catalogue import datasets_table
 from .errors import DbnslamError, ReferenceWarning
 from .interrupts import ACTIVE, EXIT_CODES, HungUp, Signals, Terminated, check_signals
 from .outputs import check_target, write_folder
@@ -21,39 +22,12 @@ from .outputs import check_target, write_folder
 # The heavy modules (numpy, pandas, gtsam, matplotlib) are imported inside the commands, so that
 # a Ctrl-C during start-up is handled like one at any other moment: one line, exit code 130.
 
-DEFAULT_DATASET = "loop"
-DEFAULT_ESTIMATORS = ("ekf", "isam2", "batch")
-
 
 def cmd_datasets(args: argparse.Namespace) -> int:
     """Print the named datasets with their sizes (from :mod:`dbnslam.catalogue`, without loading
     them; ``--long`` adds the descriptions)."""
     print(datasets_table(long=args.long))
     return 0
-
-
-class _Parser(argparse.ArgumentParser):
-    """Argument errors as one line and exit code 1, like every other error of the command."""
-
-    def error(self, message: str):
-        print(f"{self.prog}: error: {message}", file=sys.stderr)
-        sys.exit(1)
-
-
-def _parse_estimate(text: str) -> tuple[str, str]:
-    """``NAME=PATH`` of ``--estimate``."""
-    name, sep, path = text.partition("=")
-    if not sep or not name.strip() or not path:
-        raise argparse.ArgumentTypeError(f"expected NAME=PATH (an .npz or .csv file), got {text!r}")
-    return name.strip(), path
-
-
-def _parse_factory(text: str) -> tuple[str, str]:
-    """``NAME=MODULE:FUNCTION`` of ``consistency --estimate``."""
-    name, sep, spec = text.partition("=")
-    if not sep or not name.strip() or ":" not in spec:
-        raise argparse.ArgumentTypeError(f"expected NAME=MODULE:FUNCTION, got {text!r}")
-    return name.strip(), spec
 
 
 def _load_data(args: argparse.Namespace):
@@ -72,17 +46,6 @@ def _options(args: argparse.Namespace) -> dict:
     from .compare.builtins import options_from_text
 
     return options_from_text(args.option or [])
-
-
-def _add_option_argument(p: argparse.ArgumentParser) -> None:
-    p.add_argument(
-        "--option",
-        action="append",
-        metavar="NAME.FIELD=VALUE",
-        help="an option of one built-in estimator, e.g. ekf.gate=0.999, "
-        "isam2.relinearize_threshold=0.01, iekf.iterations=3, fixed-lag.lag=20; repeatable "
-        "(the fields of ekf.EKFOptions, graph.ISAM2Params, FixedLagParams, BatchParams)",
-    )
 
 
 def cmd_compare(args: argparse.Namespace) -> int:
@@ -269,139 +232,15 @@ def cmd_dbn(args: argparse.Namespace) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from . import __version__
-
-    parser = _Parser(
-        prog="dbnslam",
-        description="EKF-SLAM (Wang 2004, sec. 2.2) beside a GTSAM smoother of the same DBN.",
-    )
-    parser.add_argument("--version", action="version", version=f"dbnslam {__version__}")
-    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
-    p = sub.add_parser("datasets", help="list the named datasets with their sizes")
-    p.add_argument("--long", action="store_true", help="also describe each dataset")
-    p.set_defaults(func=cmd_datasets)
-    p = sub.add_parser("compare", help="EKF beside the smoothers on one dataset; writes a report")
-    p.add_argument(
-        "--dataset",
-        default=DEFAULT_DATASET,
-        help="a name from 'dbnslam datasets' or a path: .g2o, .txt / .txt.gz (Victoria Park or "
-        f"iSAM's format), .csv (the toolkit's), .mat (Plaza) (default {DEFAULT_DATASET})",
-    )
-    p.add_argument(
-        "--estimators",
-        nargs="*",
-        default=list(DEFAULT_ESTIMATORS),
-        choices=ESTIMATORS,
-        metavar="NAME",
-        help=f"built-in estimators, any of {' '.join(ESTIMATORS)} "
-        f"(default: {' '.join(DEFAULT_ESTIMATORS)}); none with --estimate only",
-    )
-    p.add_argument(
-        "--estimate",
-        action="append",
-        type=_parse_estimate,
-        metavar="NAME=PATH",
-        help="add an estimate written by another program (.npz, or .csv with poses and beside "
-        "it <stem>.landmarks.csv); repeatable",
-    )
-    p.add_argument("--out", default="dbnslam-report", help="report folder (default: %(default)s)")
-    p.add_argument("--seed", type=int, default=0, help="seed of simulated datasets (default 0)")
-    p.add_argument(
-        "--runs",
-        type=int,
-        default=0,
-        help="also run this many Monte Carlo runs (simulated worlds only)",
-    )
-    _add_option_argument(p)
-    p.add_argument("--no-progress", action="store_true", help="no progress bars")
-    p.set_defaults(func=cmd_compare)
-    p = sub.add_parser("estimate", help="run one built-in estimator; write its estimate file")
-    p.add_argument(
-        "--dataset",
-        default=DEFAULT_DATASET,
-        help=f"a name from 'dbnslam datasets' or a path (default {DEFAULT_DATASET})",
-    )
-    p.add_argument(
-        "--estimator",
-        required=True,
-        choices=ESTIMATORS,
-        metavar="NAME",
-        help=f"one of {' '.join(ESTIMATORS)}",
-    )
-    p.add_argument("--out", required=True, help="estimate file, .npz (everything) or .csv")
-    p.add_argument("--seed", type=int, default=0, help="seed of simulated datasets (default 0)")
-    _add_option_argument(p)
-    p.add_argument("--no-progress", action="store_true", help="no progress bars")
-    p.set_defaults(func=cmd_estimate)
-    p = sub.add_parser(
-        "consistency", help="Monte Carlo credibility of several estimators, optionally swept"
-    )
-    p.add_argument("--world", default="esde", help="a simulated world (default: %(default)s)")
-    p.add_argument(
-        "--sensor",
-        default=None,
-        help="relative-position, range-bearing or range (default: the world's)",
-    )
-    p.add_argument(
-        "--measurement-sigma",
-        type=float,
-        nargs="+",
-        default=None,
-        metavar="S",
-        help="standard deviations of the sensor's components (rad for bearings, m)",
-    )
-    p.add_argument(
-        "--odometry-sigma",
-        type=float,
-        nargs=3,
-        default=None,
-        metavar=("DX", "DY", "DTHETA"),
-        help="odometry noise per step: m, m, rad (default: the world's)",
-    )
-    p.add_argument("--runs", type=int, default=50, help="runs per grid point (default 50)")
-    p.add_argument("--seed", type=int, default=0, help="seed of the runs (default 0)")
-    p.add_argument(
-        "--estimators",
-        nargs="+",
-        default=["ekf", "ideal-ekf", "fej-ekf", "oc-ekf", "iekf", "ukf", "invariant-ekf", "isam2"],
-        choices=ESTIMATORS,
-        metavar="NAME",
-        help=f"any of {' '.join(ESTIMATORS)} (default: the EKF, its variants and iSAM2)",
-    )
-    p.add_argument(
-        "--sweep",
-        default=None,
-        metavar="NAME=V1,V2,...",
-        help="sweep a noise parameter, heading-sigma (deg per step) or range-sigma (m), or one "
-        "estimator's option, e.g. isam2.relinearize_threshold=0.1,0.01,0.001 or "
-        "isam2.converge=false,true",
-    )
-    p.add_argument(
-        "--estimate",
-        action="append",
-        type=_parse_factory,
-        metavar="NAME=MODULE:FUNCTION",
-        help="add your own estimator: a function Dataset -> dbnslam.Estimate, imported from "
-        "MODULE (the current folder included) and called on every simulated run; repeatable",
-    )
-    p.add_argument(
-        "--scheduler",
-        default=None,
-        metavar="ADDRESS",
-        help="a Dask scheduler address (tcp://host:8786) to run on; default: local processes",
-    )
-    _add_option_argument(p)
-    p.add_argument("--no-progress", action="store_true", help="no progress bars")
-    p.add_argument("--out", default="dbnslam-consistency", help="folder (default %(default)s)")
-    p.set_defaults(func=cmd_consistency)
-    p = sub.add_parser(
-        "dbn", help="regenerate figures 2.4-2.13 of the dissertation (DBNs and scenes)"
-    )
-    p.add_argument("--steps", type=int, default=3, help="duration: number of poses (default 3)")
-    p.add_argument("--landmarks", type=int, default=2, help="number of landmarks (default 2)")
-    p.add_argument("--out", default="dbnslam-dbn", help="folder for the PNGs (default %(default)s)")
-    p.set_defaults(func=cmd_dbn)
-    return parser
+    """The command's parser, each command bound to the function here that runs it."""
+    commands = {
+        "datasets": cmd_datasets,
+        "compare": cmd_compare,
+        "estimate": cmd_estimate,
+        "consistency": cmd_consistency,
+        "dbn": cmd_dbn,
+    }
+    return cliargs.build_parser(commands)
 
 
 def main(argv: list[str] | None = None) -> int:
