@@ -34,7 +34,7 @@ from .. import graph
 from ..datasets import Dataset, check_dataset
 from ..datasets.textio import parse_float, parse_int
 from ..errors import DbnslamError
-from ..estimates import Estimate
+from ..estimates import Estimate, align
 from ..numerics import mahalanobis2, wrapped_difference
 
 __all__ = [
@@ -219,7 +219,7 @@ def _with_gap(data, isam2: Estimate, every: int, association, start: Estimate | 
     )
     mine = {int(k): v for k, v in isam2.metadata.get("step_error", {}).items()}
     steps = [k for k in np.flatnonzero(np.isfinite(exact.step_error)).tolist() if k in mine]
-    rows = {int(s): i for i, s in enumerate(np.searchsorted(data.pose_ids, isam2.pose_ids))}
+    rows = {int(s): i for i, s in enumerate(align(isam2, data))}  # step -> row
     gap = {}
     for k in steps:
         e = wrapped_difference(isam2.pose_mean[rows[k]], exact.filter_mean[k])

@@ -135,21 +135,19 @@ class ConsistencyResult:
     def map_table(self) -> pd.DataFrame:
         """Per estimator (and sweep value): average landmark NEES and map-block NEES with
         their bands (:meth:`MonteCarloResult.map_credibility`)."""
-        frames = []
-        for value, mc in self.results.items():
-            frame = mc.map_credibility().reset_index()
-            if self.sweep is not None:
-                frame.insert(0, self.sweep, value)
-            frames.append(frame)
-        return pd.concat(frames, ignore_index=True)
+        return self._per_point(MonteCarloResult.map_credibility)
 
     @property
     def run_table(self) -> pd.DataFrame:
         """Per estimator (and sweep value): the distribution of the runs' average NEES
         (quantiles, and the seeds of the worst runs; :meth:`MonteCarloResult.run_quantiles`)."""
+        return self._per_point(MonteCarloResult.run_quantiles)
+
+    def _per_point(self, table) -> pd.DataFrame:
+        """``table(mc)`` of every grid point, stacked, with the swept value as first column."""
         frames = []
         for value, mc in self.results.items():
-            frame = mc.run_quantiles().reset_index()
+            frame = table(mc).reset_index()
             if self.sweep is not None:
                 frame.insert(0, self.sweep, value)
             frames.append(frame)

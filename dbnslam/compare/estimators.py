@@ -17,7 +17,7 @@ from dataclasses import replace
 import numpy as np
 
 from .. import ekf as ekf_
-from ..datasets import Dataset, check_dataset  # noqa: F401 - re-exported
+from ..datasets import Dataset
 from ..estimates import Estimate, load_estimate
 from .builtins import ESTIMATORS, CompareError
 

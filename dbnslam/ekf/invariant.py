@@ -43,11 +43,8 @@ from .. import spatial
 from .stages import Update, _gain, _update
 from .state import EKFState
 
-__all__ = ["ERRORS", "retract", "update"]
+__all__ = ["retract", "update"]
 
-#: The error the filter linearizes: ``"additive"`` (the dissertation's EKF, ``x = x_hat + d``)
-#: or ``"right-invariant"`` (Barrau & Bonnabel 2015).
-ERRORS = ("additive", "right-invariant")
 
 _J = np.array([[0.0, -1.0], [1.0, 0.0]])
 
