@@ -254,3 +254,15 @@ def test_compare_reports_how_far_isam2_is_from_the_optimum_by_default():
     off = compare.compare(data, ("ekf", "isam2"), progress=False, reference_gap_steps=0)
     assert "error_gap_max" not in off.summary
     np.testing.assert_array_equal(off.estimates["isam2"].pose_cov, cmp.estimates["isam2"].pose_cov)
+
+
+def test_the_runs_share_outside_counts_only_the_steps_an_estimate_covers():
+    # an estimate covering every other step (prefix-batch every 2): the share is over its
+    # covered steps, not diluted by those it does not cover (step 0 is skipped)
+    from dbnslam.compare.montecarlo import MonteCarloResult
+
+    nees = {"sparse": np.array([[0.5, np.nan, 20.0, np.nan, 1.0], [3.0, 2.0, 2.0, 2.0, 2.0]])}
+    mc = MonteCarloResult("loop", 2, 0, 0.95, nees, (0.0, 1.0))
+    shares = mc.per_run()["share_outside"].to_numpy()
+    assert shares[0] == pytest.approx(0.5)  # 20 outside, 1 inside the 1-step band [0.22, 9.35]
+    assert shares[1] == pytest.approx(0.0)

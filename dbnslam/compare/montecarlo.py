@@ -157,8 +157,9 @@ class MonteCarloResult:
         frames = []
         for name, values in self.nees.items():
             v = values[:, first:]
-            with np.errstate(invalid="ignore"):
-                outside = np.nanmean((v < lo) | (v > hi), axis=1)
+            covered = np.isfinite(v).sum(axis=1)  # an estimate may cover some steps only
+            with np.errstate(invalid="ignore", divide="ignore"):
+                outside = ((v < lo) | (v > hi)).sum(axis=1) / covered
             frames.append(
                 pd.DataFrame(
                     {
