@@ -48,6 +48,10 @@ DATASETS = {
         (4283, 1000, 17797, "relative-position", "known", "yes"),
         "simulated grid of 1000 landmarks, lawnmower path (scaling)",
     ),
+    "twins": (
+        (101, 48, 1216, "relative-position", "unknown", "yes"),
+        "the loop with twin landmarks 0.6 m apart and clutter, no ids (association)",
+    ),
     "victoria-park": (
         (6969, 151, 3640, "relative-position", "known", "no"),
         "Victoria Park, Sydney: real trees seen by a laser (gtsam data)",

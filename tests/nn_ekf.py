@@ -13,10 +13,9 @@ from __future__ import annotations
 
 import numpy as np
 from scipy import stats
+from textbook_ekf import _inverse, _observe, _wrap
 
 import dbnslam as ds
-
-from textbook_ekf import _inverse, _observe, _wrap
 
 GATE = float(stats.chi2.ppf(0.99, 2))
 NEW = float(stats.chi2.ppf(0.9999, 2))
@@ -91,8 +90,9 @@ def nn_estimate(data, ids=None, name: str = "nn") -> ds.Estimate:
         pose_cov=pose_cov,
         landmark_ids=np.array(names, dtype=int),
         landmark_mean=x[3:].reshape(L, 2),
-        landmark_cov=np.array([P[3 + 2 * a : 5 + 2 * a, 3 + 2 * a : 5 + 2 * a] for a in range(L)])
-        .reshape(L, 2, 2),
+        landmark_cov=np.array(
+            [P[3 + 2 * a : 5 + 2 * a, 3 + 2 * a : 5 + 2 * a] for a in range(L)]
+        ).reshape(L, 2, 2),
         final_cov=P,
         association=log,
     )

@@ -151,11 +151,12 @@ def test_long_jobs_show_one_bar_that_stays_with_its_count(capsys, tmp_path):
     cmp = compare.compare(datasets.load("dissertation"), progress=False)
     compare.write_report(cmp, tmp_path / "r", progress=True)
     assert "report dissertation" in capsys.readouterr().err
-    figs = cmp.figures(progress=True)  # one bar over the six figure kinds
+    figs = cmp.figures(progress=True)  # one bar over the figure kinds
     for fig in figs.values():
         matplotlib.pyplot.close(fig)
     err = capsys.readouterr().err
-    assert "figures of dissertation" in err and "6/6" in err
+    n = len(compare.figures.FIGURES)
+    assert "figures of dissertation" in err and f"{n}/{n}" in err
     from dbnslam.progress import progress_bar
 
     with progress_bar(3, "x", show=False) as bar:

@@ -158,7 +158,7 @@ def test_monte_carlo_pose_nees_inside_the_chi_square_band(capsys):
 
 def test_known_association_needs_ids():
     data = datasets.simulate("loop", known_association=False)
-    with pytest.raises(EKFError, match=r"step 0 \(pose id 0\): .*needs a landmark id"):
+    with pytest.raises(EKFError, match=r"association 'known' needs landmark ids.*'loop' has none"):
         ekf.run(data, ekf.EKFOptions(association="known"))
 
 

@@ -168,9 +168,17 @@ def test_npz_ids_that_the_dataset_does_not_have(tmp_path, loop, ekf_estimate):
     path = _npz(tmp_path, ekf_estimate, pose_ids=_broken(ekf_estimate.pose_ids, 3, 999))
     with pytest.raises(EstimateError, match=r"bad.npz: pose_ids\[3\] = 999 is not a pose of"):
         align(load_estimate(path), loop)
-    no_joints = replace(ekf_estimate, joints={})
+    no_joints = replace(ekf_estimate, joints={}, association=None)
     path = _npz(tmp_path, no_joints, landmark_ids=_broken(ekf_estimate.landmark_ids, 1, 77))
     with pytest.raises(EstimateError, match=r"landmark_ids\[1\] = 77 is not a landmark of"):
+        align(load_estimate(path), loop)
+    # with its association log, an estimate may name landmarks itself; the log must fit them
+    logged = replace(ekf_estimate, joints={})
+    path = _npz(tmp_path, logged, landmark_ids=_broken(ekf_estimate.landmark_ids, 1, 77))
+    first = int(np.flatnonzero(logged.association == ekf_estimate.landmark_ids[1])[0])
+    with pytest.raises(
+        EstimateError, match=rf"bad.npz: association\[{first}\] is .*not one of the estimate"
+    ):
         align(load_estimate(path), loop)
     swapped = ekf_estimate.pose_ids.copy()
     swapped[[3, 4]] = swapped[[4, 3]]

@@ -29,7 +29,9 @@ def test_noise_free_data_equal_the_model_means(world, sensor):
     assert np.allclose(t.poses[0], data.prior_mean)
     h = models.sensor_model(sensor)
     for i in range(data.num_measurements):
-        m = t.landmark(data.measurement_landmark[i])
+        if t.association[i] == -1:  # clutter: no landmark to predict
+            continue
+        m = t.landmark(t.association[i])
         pred = h.predict(t.poses[data.measurement_step[i]], m)
         assert np.allclose(h.residual(data.measurement_value[i], pred), 0.0, atol=1e-9)
     # the nominal covariances are kept, so the estimators still have something to propagate

@@ -22,12 +22,13 @@ import numpy as np
 import pandas as pd
 from scipy import stats
 
-from ..datasets import UNKNOWN, Dataset, check_dataset, read_csv_dataset, write_csv_dataset
+from ..datasets import Dataset, check_dataset, read_csv_dataset, write_csv_dataset
 from ..errors import ReferenceWarning
-from ..estimates import Estimate, align, read_estimate_npz, write_estimate_npz
+from ..estimates import Estimate, align, correspondence, read_estimate_npz, write_estimate_npz
 from ..outputs import MANIFEST, write_folder
 from ..progress import progress_bar
 from . import metrics
+from .association import association_outcomes, association_summary, outcome_counts
 from .builtins import ESTIMATORS, CompareError, check_options, plan, run_builtins
 from .estimators import check_names, external_estimate, reference_names
 from .figures import FIGURES, comparison_figures
@@ -64,6 +65,9 @@ class Comparison:
         :class:`~dbnslam.graph.SmootherResult`), for their extras (stage timings, GTSAM objects).
     seconds
         Wall time of each estimate (external files: what they report, else NaN).
+    correspondences
+        ``{name: Correspondence}``: which of the dataset's landmarks each estimated landmark is
+        (:func:`~dbnslam.estimates.correspondence`); every landmark number goes through it.
     """
 
     data: Dataset
@@ -76,6 +80,17 @@ class Comparison:
     association: np.ndarray | None = None
     results: dict = field(default_factory=dict)
     seconds: dict = field(default_factory=dict)
+    correspondences: dict = field(default_factory=dict)
+
+    @property
+    def notes(self) -> dict[str, str]:
+        """``{estimator: note}`` for estimates whose landmark and joint columns are empty
+        because their landmarks could not be matched to the dataset's, and why."""
+        return {
+            name: f"landmark and joint columns empty: {c.reason}"
+            for name, c in self.correspondences.items()
+            if not c.available and len(c.ids)
+        }
 
     def save(self, path: str | os.PathLike) -> Path:
         """Keep this comparison in the folder ``path`` (written like a report: atomically,
@@ -252,9 +267,19 @@ def _tabulate(data, estimates, refs, association, results, seconds) -> Compariso
     else:
         reference = "none"
     ref_poses = _reference_poses(data, estimates, refs)
-    per_step = _per_step(data, estimates, steps, ref_poses)
-    landmarks = _landmarks(data, estimates)
-    summary = _summary(data, estimates, steps, per_step, landmarks, seconds, reference, refs)
+    matches = {name: correspondence(est, data, association) for name, est in estimates.items()}
+    scores = {
+        name: association_outcomes(est, data, matches[name]) for name, est in estimates.items()
+    }
+    per_step = _per_step(data, estimates, steps, ref_poses, scores)
+    landmarks = _landmarks(data, estimates, matches)
+    summary = _summary(
+        data, estimates, steps, per_step, landmarks, seconds, reference, refs, matches
+    )
+    for name, outcomes in scores.items():
+        if outcomes is not None:
+            for key, value in association_summary(outcomes, matches[name]).items():
+                summary.loc[name, key] = value
     return Comparison(
         data,
         estimates,
@@ -266,6 +291,7 @@ def _tabulate(data, estimates, refs, association, results, seconds) -> Compariso
         association,
         results,
         seconds,
+        matches,
     )
 
 
@@ -281,7 +307,7 @@ def _reference_poses(data: Dataset, estimates, refs) -> np.ndarray | None:
     return None
 
 
-def _per_step(data: Dataset, estimates, steps, ref_poses) -> pd.DataFrame:
+def _per_step(data: Dataset, estimates, steps, ref_poses, scores) -> pd.DataFrame:
     frames = []
     for name, est in estimates.items():
         frame = est.to_frame()
@@ -294,40 +320,35 @@ def _per_step(data: Dataset, estimates, steps, ref_poses) -> pd.DataFrame:
         frame["err_x"], frame["err_y"], frame["err_theta"] = e[:, 0], e[:, 1], e[:, 2]
         frame["pos_err"] = np.hypot(e[:, 0], e[:, 1])
         frame["nees"] = metrics.mahalanobis2(e, est.pose_cov) if data.truth is not None else np.nan
+        if (outcomes := scores[name]) is not None:  # association outcomes at each step
+            counts = outcome_counts(outcomes, data.measurement_step, data.num_poses)
+            for column in counts:
+                frame[column] = counts[column].to_numpy()[steps[name]]
         frames.append(frame)
     return pd.concat(frames, ignore_index=True)
 
 
-def _true_landmarks(data: Dataset, est: Estimate) -> np.ndarray:
-    """``(n, 2)`` true position of each landmark of ``est`` (NaN where there is no truth): by
-    id when the dataset names landmarks, else the true landmark of the first measurement the
-    estimate associated with it."""
-    out = np.full((len(est.landmark_ids), 2), np.nan)
+def _true_landmarks(data: Dataset, match) -> np.ndarray:
+    """``(n, 2)`` true position of each landmark of an estimate through its correspondence
+    ``match`` (NaN where there is no truth or no match)."""
+    out = np.full((len(match.ids), 2), np.nan)
     truth = data.truth
-    if truth is None:
+    if truth is None or match.basis not in ("truth", "dataset ids"):
         return out
     index = {int(j): i for i, j in enumerate(truth.landmark_ids)}
-    if data.known_association:
-        ids = est.landmark_ids
-    elif est.association is not None and truth.association is not None:
-        first = {}
-        for i, j in enumerate(est.association.tolist()):
-            if j != UNKNOWN:
-                first.setdefault(j, i)
-        ids = np.array([truth.association[first[j]] for j in est.landmark_ids.tolist()], int)
-    else:
-        return out
-    for row, j in enumerate(ids.tolist()):
+    for row, j in enumerate(match.labels.tolist()):
         if j in index:
             out[row] = truth.landmarks[index[j]]
     return out
 
 
-def _landmarks(data: Dataset, estimates) -> pd.DataFrame:
+def _landmarks(data: Dataset, estimates, matches) -> pd.DataFrame:
     frames = []
-    for est in estimates.values():
+    for name, est in estimates.items():
         frame = est.landmarks_frame()
-        true = _true_landmarks(data, est)
+        match = matches[name]
+        frame["matched"] = match.frame()["matched"].to_numpy()
+        true = _true_landmarks(data, match)
         frame["true_x"], frame["true_y"] = true[:, 0], true[:, 1]
         e = true - est.landmark_mean
         frame["err"] = np.hypot(e[:, 0], e[:, 1])
@@ -342,7 +363,7 @@ def _finite_mean(values) -> float:
     return float(np.mean(values)) if values.size else float("nan")
 
 
-def _summary(data, estimates, steps, per_step, landmarks, seconds, reference, refs):
+def _summary(data, estimates, steps, per_step, landmarks, seconds, reference, refs, matches):
     rows = []
     for name, est in estimates.items():
         ps = per_step[per_step["estimator"] == name]
@@ -357,9 +378,13 @@ def _summary(data, estimates, steps, per_step, landmarks, seconds, reference, re
         if reference != "none":
             row["ate_rmse"] = float(np.sqrt(np.mean(ps["pos_err"] ** 2)))
             row["ate_max"] = float(ps["pos_err"].max())
+        match = matches[name]
+        row["landmarks"] = len(est.landmark_ids)
+        if match.available:
+            row["landmarks_unmatched"] = int(np.sum(match.labels < 0))
         if data.truth is not None:
             err = lms["err"].to_numpy()
-            row["landmark_rmse"] = float(np.sqrt(np.mean(err**2))) if len(err) else np.nan
+            row["landmark_rmse"] = float(np.sqrt(_finite_mean(err**2)))
             nees = ps["nees"].to_numpy()[ps["step"].to_numpy() >= 1]
             if not nees.size:
                 nees = ps["nees"].to_numpy()
@@ -386,12 +411,12 @@ def _summary(data, estimates, steps, per_step, landmarks, seconds, reference, re
                 row["nis_autocorr_band"] = white["band"]
         if (check := est.metadata.get("reference_check")) is not None:
             row["reference_ok"] = bool(check["ok"])
-        row.update(_against_reference(est, steps, estimates, refs))
+        row.update(_against_reference(est, steps, estimates, refs, matches))
         rows.append(row)
     return pd.DataFrame(rows).set_index("estimator")
 
 
-def _against_reference(est: Estimate, steps, estimates, refs) -> dict:
+def _against_reference(est: Estimate, steps, estimates, refs, matches) -> dict:
     """Mahalanobis distance of the estimate's poses under the reference smoother's per-step
     marginal of the same distribution, and the KL divergence / covariance-ratio eigenvalues of
     its final joint against the reference smoother's."""
@@ -426,11 +451,15 @@ def _against_reference(est: Estimate, steps, estimates, refs) -> dict:
         and steps[est.name][-1] == steps[joint_name][-1]
         and joint_name != est.name
     )
-    if mine is not None and theirs is not None and same_pose:
-        ref_ids = set(theirs.landmark_ids.tolist())
-        common = [j for j in mine.landmark_ids.tolist() if j in ref_ids]
-        e, s = mine.reordered(common), theirs.reordered(common)
+    matched = same_pose and matches[est.name].available and matches[joint_name].available
+    if mine is not None and theirs is not None and matched:
+        # the same landmarks, matched through the measurements (never by raw id)
+        ours, refs_of = matches[est.name].pairs(), matches[joint_name].pairs()
+        common = [lab for lab in ours if lab in refs_of]
+        e = mine.reordered([ours[lab] for lab in common])
+        s = theirs.reordered([refs_of[lab] for lab in common])
         out["joint_reference"] = joint_name
+        out["joint_landmarks"] = len(common)
         out["joint_kl"] = metrics.gaussian_kl(e.mean, e.cov, s.mean, s.cov, angles=(2,))
         w = metrics.covariance_ratio_eigenvalues(s.cov, e.cov)
         out["cov_ratio_min"], out["cov_ratio_max"] = float(w[0]), float(w[-1])

@@ -162,23 +162,98 @@ def comparison_figures(cmp, names=None) -> dict:
         figs["fill_in"] = fig
     if want("bayes_tree") and ref is not None:
         figs["bayes_tree"] = bayes_tree_figure(cmp.data, cmp.association)
+    unknown = not cmp.data.known_association  # with known ids, association is exact
+    if want("association") and unknown and "da_wrong" in cmp.per_step and _association_errors(cmp):
+        figs["association"] = _association_figure(cmp)
     return figs
 
 
 #: The figures :func:`comparison_figures` can draw.
-FIGURES = ("trajectories", "nees", "covariances", "information", "fill_in", "bayes_tree")
+FIGURES = (
+    "trajectories",
+    "nees",
+    "covariances",
+    "information",
+    "fill_in",
+    "bayes_tree",
+    "association",
+)
+_ERROR_COLUMNS = ("da_wrong", "da_spurious_new", "da_missed")
+
+
+def _association_errors(cmp) -> list[str]:
+    """The estimates whose association was scored, in table order."""
+    scored = cmp.per_step.dropna(subset=["da_wrong"])
+    return [n for n in cmp.estimates if n in set(scored["estimator"])]
+
+
+def _association_figure(cmp):
+    """Per-step association errors (wrong landmark, spurious new, missed re-sighting) of each
+    scored estimate under its per-step NEES, so a wrong association is seen where it makes the
+    filter over-confident."""
+    names = _association_errors(cmp)
+    truth = cmp.data.truth is not None
+    fig, axes = plt.subplots(
+        1 + len(names) if truth else len(names),
+        1,
+        figsize=(9, 2.2 + 1.6 * len(names) + 2.4 * truth),
+        sharex=True,
+        layout="constrained",
+        squeeze=False,
+        height_ratios=([2.5] if truth else []) + [1] * len(names),
+    )
+    axes = axes[:, 0]
+    ps = cmp.per_step
+    if truth:
+        nees = {}
+        for n in names:
+            rows = ps[ps["estimator"] == n]
+            nees[n] = (rows["step"].to_numpy(), rows["nees"].to_numpy())
+        plot_nees_on_axes(axes[0], None, nees)
+        axes[0].set_xlabel("")
+        axes[0].set_title(f"{cmp.data.name}: pose NEES and association errors per step")
+    colors = {"da_wrong": "tab:red", "da_spurious_new": "tab:orange", "da_missed": "tab:purple"}
+    labels = {
+        "da_wrong": "wrong landmark",
+        "da_spurious_new": "spurious new",
+        "da_missed": "missed",
+    }
+    for ax, n in zip(axes[1:] if truth else axes, names, strict=True):
+        rows = ps[ps["estimator"] == n]
+        bottom = np.zeros(len(rows))
+        for column in _ERROR_COLUMNS:
+            values = rows[column].to_numpy(dtype=float)
+            ax.bar(
+                rows["step"],
+                values,
+                bottom=bottom,
+                width=1.0,
+                color=colors[column],
+                label=labels[column],
+            )
+            bottom += values
+        total = int(bottom.sum())
+        ax.set_ylabel(f"{n}\nerrors")
+        ax.text(
+            0.01, 0.85, f"{n}: {total} association errors", transform=ax.transAxes, fontsize="small"
+        )
+        ax.yaxis.set_major_locator(ticker.MaxNLocator(integer=True))
+    axes[-1].set_xlabel("step")
+    axes[1 if truth else 0].legend(loc="upper right", fontsize="small")
+    return fig
 
 
 def _covariance_figure(cmp, ref_name: str, ref, tested: list[str]):
     """Covariance (top) and correlation (bottom) of each tested final joint beside the
     reference's (first panel), all in the first tested estimate's landmark order."""
-    first = cmp.estimates[tested[0]].final
-    common = [j for j in first.landmark_ids.tolist() if j in set(ref.landmark_ids.tolist())]
-    panels = [(f"{ref_name} (reference)", ref.reordered(common).cov)]
+    pairs = {n: cmp.correspondences[n].pairs() for n in [ref_name, *tested]}
+    tested = [n for n in tested if cmp.correspondences[n].available]
+    # the same landmarks in every panel, matched through the measurements (never by raw id)
+    common = [lab for lab in pairs[ref_name] if all(lab in pairs[n] for n in tested)]
+    panels = [(f"{ref_name} (reference)", ref.reordered([pairs[ref_name][c] for c in common]).cov)]
     for n in tested:
         e = cmp.estimates[n].final
-        ids = [j for j in common if j in set(e.landmark_ids.tolist())]
-        panels.append((n, e.reordered(ids).cov))
+        panels.append((n, e.reordered([pairs[n][c] for c in common]).cov))
     cols = len(panels)
     fig, axes = plt.subplots(
         2, cols, figsize=(4.8 * cols + 0.4, 9), layout="constrained", squeeze=False

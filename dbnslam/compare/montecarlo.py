@@ -15,12 +15,14 @@ from dataclasses import dataclass
 
 import numpy as np
 import pandas as pd
+from scipy import stats
 
 from .. import datasets
 from ..errors import DbnslamError, ReferenceWarning
-from ..estimates import align
+from ..estimates import align, correspondence
 from ..parallel import run_tasks
 from . import metrics
+from .association import ERRORS, OUTCOMES, association_outcomes
 from .builtins import CompareError, check_options, plan, run_builtins
 from .estimators import check_names, external_estimate
 
@@ -63,25 +65,42 @@ def one_run(
         check = est.metadata.get("reference_check")
         ok = np.nan if check is None else float(bool(check["ok"]))
         out[name] = (nees, error, cov, float(est.runtime_s), _map_nees(data, est), ok)
+        out[name] += (_association_counts(data, est),)
     return out
 
 
+def _association_counts(data, est) -> np.ndarray:
+    """``(len(OUTCOMES),)`` how many of the run's measurements had each association outcome
+    (:mod:`dbnslam.compare.association`); NaN when the estimate has no association log."""
+    outcomes = association_outcomes(est, data, correspondence(est, data))
+    if outcomes is None:
+        return np.full(len(OUTCOMES), np.nan)
+    return np.bincount(outcomes.astype(int), minlength=len(OUTCOMES)).astype(float)
+
+
 def _map_nees(data, est) -> np.ndarray:
-    """``[mean landmark NEES, map-block NEES, its dof]`` of one run: the landmarks' own NEES
-    (2 dof each) averaged, and the NEES of the final joint over (last pose, every landmark)
-    against the truth (NaN without a final joint)."""
+    """``[mean landmark NEES, map-block NEES, its dof]`` of one run: the NEES (2 dof) of every
+    landmark matched to a true one (:func:`~dbnslam.estimates.correspondence`: through the
+    measurements it absorbed, never by raw id) averaged, and the NEES of the final joint over
+    (last pose, each true landmark's primary estimate) against the truth (NaN without a final
+    joint)."""
     t = data.truth
-    ids = est.landmark_ids
-    if not len(ids):
+    match = correspondence(est, data)
+    rows = np.flatnonzero(match.labels >= 0)
+    if not rows.size:
         return np.array([np.nan, np.nan, np.nan])
-    true = np.array([t.landmark(int(j)) for j in ids])
-    lm = metrics.nees(true, est.landmark_mean, est.landmark_cov, angles=())
+    index = {int(j): i for i, j in enumerate(t.landmark_ids)}
+    true = t.landmarks[[index[int(j)] for j in match.labels[rows]]]
+    lm = metrics.nees(true, est.landmark_mean[rows], est.landmark_cov[rows], angles=())
     if est.final_cov is None:
         return np.array([float(np.mean(lm)), np.nan, np.nan])
+    primary = np.flatnonzero(match.primary)
+    joint = est.final.reordered(match.ids[primary])
+    true_primary = t.landmarks[[index[int(j)] for j in match.labels[primary]]]
     e = np.concatenate(
-        [metrics.pose_error(t.poses[-1], est.pose_mean[-1]), (true - est.landmark_mean).ravel()]
+        [metrics.pose_error(t.poses[-1], joint.mean[:3]), true_primary.ravel() - joint.mean[3:]]
     )
-    block = float(metrics.mahalanobis2(e, est.final_cov))
+    block = float(metrics.mahalanobis2(e, joint.cov))
     return np.array([float(np.mean(lm)), block, float(len(e))])
 
 
@@ -116,6 +135,8 @@ class MonteCarloResult:
     maps: dict | None = None  # {estimator: (runs, 3)} landmark NEES, map-block NEES, its dof
     # {estimator: (runs,)} 1 / 0 whether a batch run's optimum passed its check, NaN otherwise
     reference_ok: dict | None = None
+    # {estimator: (runs, len(OUTCOMES))} association outcome counts per run (NaN: no log)
+    association: dict | None = None
 
     def __repr__(self) -> str:
         names = ", ".join(self.nees)
@@ -196,18 +217,53 @@ class MonteCarloResult:
             )
         return pd.DataFrame(rows).set_index("estimator")
 
+    def association_rates(self) -> pd.DataFrame:
+        """Per estimator with an association log: the share of all measurements over the runs
+        with each outcome (:data:`~dbnslam.compare.association.OUTCOMES`), the association
+        error rate (wrong, spurious new, missed over the measurements that are not rejected
+        clutter) with its 95 % Wilson interval (binomial: it treats the measurements as
+        independent trials), and the runs with at least one error."""
+        if self.association is None:
+            raise CompareError("this Monte Carlo result holds no association counts")
+        rows = []
+        for name, counts in self.association.items():
+            if not np.all(np.isfinite(counts)):
+                continue
+            total = counts.sum(axis=0)
+            row = {"estimator": name, "runs": self.runs, "measurements": int(total.sum())}
+            for k, outcome in enumerate(OUTCOMES):
+                row[f"da_{outcome}"] = total[k] / total.sum() if total.sum() else np.nan
+            errors = int(sum(total[OUTCOMES.index(e)] for e in ERRORS))
+            decided = int(total.sum() - total[OUTCOMES.index("clutter_rejected")])
+            row["da_error_rate"] = errors / decided if decided else np.nan
+            if decided:
+                ci = stats.binomtest(errors, decided).proportion_ci(0.95, method="wilson")
+                row["da_error_lo"], row["da_error_hi"] = ci.low, ci.high
+            per_run = counts[:, [OUTCOMES.index(e) for e in ERRORS]].sum(axis=1)
+            row["runs_with_errors"] = int(np.sum(per_run > 0))
+            rows.append(row)
+        return pd.DataFrame(rows).set_index("estimator") if rows else pd.DataFrame()
+
     def map_credibility(self) -> pd.DataFrame:
         """Per estimator, over the runs: the average landmark NEES (2 dof each) and the average
-        NEES of the final map block (last pose and every landmark, ``dof = 3 + 2L``), each with
-        the two-sided chi-square band of that average over ``runs`` runs."""
+        NEES of the final map block (last pose and every matched landmark, ``dof = 3 + 2L``;
+        ``map_dof`` its mean over the runs, which may match different numbers of landmarks),
+        each with the two-sided chi-square band of that average over ``runs`` runs (the map
+        block's from the runs' total dof).  Landmarks are matched to the truth through the
+        measurements they absorbed (:func:`~dbnslam.estimates.correspondence`)."""
         if self.maps is None:
             raise CompareError("this Monte Carlo result holds no map errors (made by hand?)")
         rows = []
+        a = 1.0 - self.confidence
         for name, m in self.maps.items():
             lm_lo, lm_hi = metrics.chi2_band(2, self.runs, self.confidence)
-            dof = int(np.nanmax(m[:, 2])) if np.any(np.isfinite(m[:, 2])) else 0
+            finite = m[np.isfinite(m[:, 1]) & np.isfinite(m[:, 2])]
+            # the runs' map blocks may differ in size (landmarks matched in each run): the sum
+            # of their NEES is chi-square with the sum of their dof under consistency
+            dof = float(finite[:, 2].mean()) if len(finite) else 0
             if dof:
-                lo, hi = metrics.chi2_band(dof, self.runs, self.confidence)
+                total = finite[:, 2].sum()
+                lo, hi = stats.chi2.ppf([a / 2, 1 - a / 2], total) / len(finite)
             else:
                 lo = hi = np.nan
             rows.append(
@@ -217,7 +273,7 @@ class MonteCarloResult:
                     "landmark_lo": lm_lo,
                     "landmark_hi": lm_hi,
                     "map_anees": float(np.nanmean(m[:, 1])),
-                    "map_dof": dof,
+                    "map_dof": round(dof, 2),
                     "map_lo": lo,
                     "map_hi": hi,
                 }
@@ -358,12 +414,12 @@ def monte_carlo(
     # interrupted (Ctrl-C, SIGTERM), the runs stop at once and no worker is left behind
     results = run_tasks(_star, tasks, executor, progress, label)
     names = (*estimators, *external)
-    nees, errors, covs, seconds, maps, ok = (
-        {name: np.stack([r[name][i] for r in results]) for name in names} for i in range(6)
+    nees, errors, covs, seconds, maps, ok, assoc = (
+        {name: np.stack([r[name][i] for r in results]) for name in names} for i in range(7)
     )
     band = metrics.chi2_band(3, runs, confidence)
     mc = MonteCarloResult(
-        world, runs, seed, confidence, nees, band, errors, covs, seconds, maps, ok
+        world, runs, seed, confidence, nees, band, errors, covs, seconds, maps, ok, assoc
     )
     failed = mc.failed_runs()
     for name, g in failed.groupby("estimator", sort=False):

@@ -37,8 +37,30 @@ _GUIDE = {
     "bayes_tree": "GTSAM's Bayes tree of the same graph for the filter's order and COLAMD (node "
     "area and colour: clique size): the filter's order is a chain that ends in one dense clique, "
     "the EKF's full covariance.",
+    "association": "Association errors per step (wrong landmark, clutter that started a "
+    "landmark, a re-sighting declared new) under the pose NEES: a wrong association is where a "
+    "filter's error leaves its covariance behind.",
     "monte_carlo": "Average pose NEES over the Monte Carlo runs with the band for that many runs.",
 }
+
+
+def _association_lines(cmp: Comparison) -> list[str]:
+    """One line per estimate whose association was scored."""
+    if "da_error_rate" not in cmp.summary:
+        return []
+    _, basis = cmp.data.association_labels()
+    lines = ["## Data association", "", f"Scored against the dataset's labels ({basis}).", ""]
+    for name, row in cmp.summary.iterrows():
+        if row.isna()["da_error_rate"]:
+            continue
+        lines.append(
+            f"- {name}: {row['da_correct']:.0f} correct, {row['da_wrong']:.0f} to the wrong "
+            f"landmark, {row['da_spurious_new']:.0f} spurious new landmarks, "
+            f"{row['da_missed']:.0f} missed re-sightings, {row['da_rejected']:.0f} rejected "
+            f"(error rate {row['da_error_rate']:.2%}); {row['landmarks_split']:.0f} landmarks "
+            f"split, {row['landmarks_merged']:.0f} merged"
+        )
+    return [*lines, ""]
 
 
 def _markdown(cmp: Comparison, names: list[str], mc) -> str:
@@ -53,6 +75,9 @@ def _markdown(cmp: Comparison, names: list[str], mc) -> str:
             for name, why in cmp.reference_problems.items()
         ],
         *([""] if cmp.reference_problems else []),
+        *[f"**Note**: {name}: {why}." for name, why in cmp.notes.items()],
+        *([""] if cmp.notes else []),
+        *_association_lines(cmp),
         "## Summary",
         "",
         "One column per estimator; the same numbers as `summary.csv`.",

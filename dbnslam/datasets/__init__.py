@@ -88,6 +88,7 @@ _REGISTRY = {
     "loop": _Entry(_about("loop"), "simulated", "loop"),
     "esde": _Entry(_about("esde"), "simulated", "esde"),
     "grid": _Entry(_about("grid"), "simulated", "grid"),
+    "twins": _Entry(_about("twins"), "simulated", "twins"),
     "victoria-park": _Entry(
         _about("victoria-park"),
         "gtsam-data",
@@ -128,6 +129,7 @@ _ALIASES = {
     "sim-loop": "loop",
     "sim-esde": "esde",
     "sim-grid": "grid",
+    "sim-twins": "twins",
     "sim-dissertation": "dissertation",
 }
 

@@ -30,7 +30,9 @@ record             pose_id    landmark   values ``v`` and covariance ``c`` (uppe
 Exactly one ``prior``; ``odometry`` rows in the order of the chain, each into a new pose id;
 ``measurement`` rows from any pose of the file, kept in file order within a pose.  The optional
 ``true_landmark`` column gives, for a measurement, the landmark it truly came from (for data
-whose association is unknown).  Units: metres, radians; covariances in the same units squared.
+whose association is unknown); once any measurement has one, an empty cell or ``-1`` marks
+clutter (a measurement of no landmark).  Units: metres, radians; covariances in the same
+units squared.
 """
 
 from __future__ import annotations
@@ -133,7 +135,7 @@ def read_csv_dataset(path: str | os.PathLike, name: str | None = None) -> Datase
                     lm,
                     value,
                     np.asarray(cov, dtype=float),
-                    None if true == "" else ident("true_landmark"),
+                    None if true == "" else UNKNOWN if true == "-1" else ident("true_landmark"),
                 )
             )
         elif kind == "true_pose":
@@ -205,15 +207,11 @@ def _truth(path, step_of, true_poses, true_lms, sightings) -> GroundTruth | None
     ids = sorted(true_lms)
     given = [s[5] for s in sightings]
     assoc = None
-    if any(g is not None for g in given):
-        if (i := next((i for i, g in enumerate(given) if g is None), None)) is not None:
-            raise DatasetError(
-                f"{path}:{sightings[i][0]}: measurement has no true_landmark "
-                "(give it for every measurement or none)"
-            )
+    if any(g is not None for g in given):  # then an empty cell, like -1, marks clutter
+        given = [UNKNOWN if g is None else g for g in given]
         assoc = np.array(given, dtype=int)
         for (lineno, *_), j in zip(sightings, given, strict=True):
-            if j not in true_lms:
+            if j != UNKNOWN and j not in true_lms:
                 raise DatasetError(f"{path}:{lineno}: true_landmark {j} has no true_landmark row")
     return GroundTruth(
         poses, np.array(ids, dtype=int), np.array([true_lms[j] for j in ids]).reshape(-1, 2), assoc

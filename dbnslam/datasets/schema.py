@@ -97,6 +97,10 @@ class Dataset:
         :class:`GroundTruth` or ``None``.
     metadata
         Source and generation details (read-only mapping).
+    reference_association
+        ``(M,)`` or ``None``: a landmark id for every measurement (``-1``: clutter) that scores
+        an estimator's association where there is no truth of it, e.g. the file's own ids hidden
+        by :meth:`without_association` (a reference association, not ground truth).
     """
 
     name: str
@@ -112,6 +116,7 @@ class Dataset:
     pose_ids: np.ndarray | None = None
     truth: GroundTruth | None = None
     metadata: Mapping = field(default_factory=dict)
+    reference_association: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         validate(self)
@@ -226,16 +231,40 @@ class Dataset:
             measurement_landmark=self.measurement_landmark[:m],
             pose_ids=self.pose_ids[: steps + 1],
             truth=truth,
+            reference_association=None
+            if self.reference_association is None
+            else self.reference_association[:m],
         )
 
     def without_association(self) -> Dataset:
-        """The same data with every landmark id replaced by unknown (truth keeps the ids)."""
-        truth = self.truth
+        """The same data with every landmark id replaced by unknown.  The ids are kept to
+        score association: as the truth's association when the dataset has ground truth (and
+        none of its own), else as :attr:`reference_association`."""
+        truth, reference = self.truth, self.reference_association
         if truth is not None and truth.association is None:
             truth = replace(truth, association=self.measurement_landmark)
+        elif truth is None and reference is None:
+            reference = self.measurement_landmark
         return replace(
-            self, measurement_landmark=np.full(self.num_measurements, UNKNOWN), truth=truth
+            self,
+            measurement_landmark=np.full(self.num_measurements, UNKNOWN),
+            truth=truth,
+            reference_association=reference,
         )
+
+    def association_labels(self) -> tuple[np.ndarray | None, str]:
+        """``((M,) labels, basis)``: the landmark each measurement comes from, what estimated
+        landmarks are matched to and association is scored against (``-1``: clutter).  The
+        truth's association (``basis`` ``"truth"``), else the dataset's own ids when every
+        measurement has one (``"dataset ids"``), else :attr:`reference_association`
+        (``"reference ids"``), else ``(None, "none")``."""
+        if self.truth is not None and self.truth.association is not None:
+            return self.truth.association, "truth"
+        if self.known_association:
+            return self.measurement_landmark, "dataset ids"
+        if self.reference_association is not None:
+            return self.reference_association, "reference ids"
+        return None, "none"
 
     def dead_reckoning(self) -> np.ndarray:
         """``(K + 1, 3)`` poses from the prior mean compounded with the odometry means."""

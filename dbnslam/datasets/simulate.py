@@ -19,6 +19,8 @@ Worlds (``simulate(world, ...)``; keyword options below, defaults in brackets):
     15 landmarks, 400 steps, relative-position sensor with range 0.5-5 m, forward speed 0.25 m
     and turn rate 0.075 rad per step (a circle of radius 3.33 m), as in published EKF-SLAM
     consistency benchmarks.
+``"twins"``
+    The loop (same options) made hard for data association: :data:`TWINS`.
 ``"grid"``
     ``landmarks`` [1000] on a square grid of ``spacing`` [4 m], covered by a lawnmower path with
     ``step_length`` [1 m]; scales to several thousand landmarks for complexity benchmarks.
@@ -33,13 +35,24 @@ range m]), ``odometry_sigma`` ([dx m, dy m, dtheta rad] per step), ``prior_sigma
 next planned pose, so the truth stays near the planned path; the noise ``v_k`` is still drawn
 afresh, independent of everything before, as the motion model says; False drives the planned
 commands open loop).
+
+Worlds that make association hard (Neira & Tardos 2001): ``detection_probability`` [1] of each
+visible landmark at each step; ``clutter_rate`` [0], the mean number of spurious measurements
+per step (Poisson), uniform over the sensor's field (area between ``min_range`` and
+``max_range``, within ``fov``), whose true landmark is ``-1``; ``twins`` [0 m], a second
+landmark placed this far from each one (radially outward, ids after the world's), closer than
+the gate when small.  Detections and clutter are drawn from their own stream of the seed, so
+the noise-free twin of a world (``noise=False``) makes the same detection draws and the same
+clutter points in the sensor's frame.  With ``known_association=True`` clutter gives a
+dataset that names every other measurement's landmark (``-1`` for clutter, which the EKF's
+``"known"`` association rejects).
 """
 
 from __future__ import annotations
 
 import inspect
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -69,6 +82,9 @@ _COMMON = {
     "odometry_sigma": (0.05, 0.02, 0.01),
     "prior_sigma": (0.01, 0.01, 0.005),
     "track_path": True,
+    "detection_probability": 1.0,
+    "clutter_rate": 0.0,
+    "twins": 0.0,
 }
 
 
@@ -168,7 +184,33 @@ def _grid(landmarks: int = 1000, spacing: float = 4.0, step_length: float = 1.0)
     )
 
 
-WORLDS = {"loop": _loop, "dissertation": _dissertation, "esde": _esde, "grid": _grid}
+def _twins(landmarks: int = 24, radius: float = 10.0, steps: int = 100, laps: int = 1) -> _World:
+    loop = _loop(landmarks, radius, steps, laps)
+    return replace(
+        loop,
+        description=f"{loop.description}; twins 0.6 m apart, clutter, no landmark ids",
+        defaults=dict(TWINS),
+    )
+
+
+#: The ``"twins"`` world: the loop where nearest neighbour fails and JCBB does not (Neira &
+#: Tardos 2001): each landmark with a twin 0.6 m away, 0.2 clutter measurements per step, a
+#: heading noise that makes the loop's closure uncertain, and no landmark ids.
+TWINS = {
+    "twins": 0.6,
+    "clutter_rate": 0.2,
+    "odometry_sigma": (0.05, 0.02, 0.02),
+    "measurement_sigma": (0.05, 0.05),
+    "known_association": False,
+}
+
+WORLDS = {
+    "loop": _loop,
+    "dissertation": _dissertation,
+    "esde": _esde,
+    "grid": _grid,
+    "twins": _twins,
+}
 
 
 def check_seed(seed, where: str) -> None:
@@ -207,17 +249,70 @@ _WORLD_OPTIONS = {
     "dissertation": ("duration", "landmarks"),
     "esde": (),
     "grid": ("landmarks", "spacing", "step_length"),
+    "twins": ("landmarks", "radius", "steps", "laps"),
 }
+
+
+def _check_scene(world: str, cfg: dict) -> dict:
+    """The association-hardness options, checked."""
+    out = {}
+    for name, low, high in (
+        ("detection_probability", 0.0, 1.0),
+        ("clutter_rate", 0.0, np.inf),
+        ("twins", 0.0, np.inf),
+    ):
+        value = cfg[name]
+        number = isinstance(value, int | float | np.integer | np.floating)
+        ok = number and not isinstance(value, bool) and np.isfinite(value)
+        ok = ok and (low < value <= high if name == "detection_probability" else value >= low)
+        if not ok:
+            want = "in (0, 1]" if name == "detection_probability" else "a finite number >= 0"
+            raise DatasetError(f"simulate({world!r}): {name} must be {want}, got {value!r}")
+        out[name] = float(value)
+    return out
+
+
+def _with_twins(geometry: _World, distance: float) -> _World:
+    """The world with a second landmark ``distance`` radially outward of each landmark (from
+    the landmarks' centroid; along +x for a landmark at the centroid)."""
+    centre = geometry.landmarks.mean(axis=0)
+    out = geometry.landmarks - centre
+    norm = np.hypot(out[:, 0], out[:, 1])
+    direction = np.where(norm[:, None] > 0, out / np.maximum(norm, 1e-300)[:, None], [1.0, 0.0])
+    twins = geometry.landmarks + distance * direction
+    first = int(geometry.landmark_ids.max()) + 1
+    return replace(
+        geometry,
+        description=f"{geometry.description}, each with a twin {distance:g} m away",
+        landmark_ids=np.concatenate([geometry.landmark_ids, first + np.arange(len(twins))]),
+        landmarks=np.concatenate([geometry.landmarks, twins]),
+    )
+
+
+def _clutter(pose: np.ndarray, cfg: dict, rate: float, rng) -> np.ndarray:
+    """``(c, 2)`` world points of one step's clutter: ``c ~ Poisson(rate)``, uniform over the
+    sensor's field (by area) around ``pose``."""
+    if rate <= 0:
+        return np.empty((0, 2))
+    c = int(rng.poisson(rate))
+    lo, hi = max(cfg["min_range"], 1e-3), cfg["max_range"]
+    r = np.sqrt(rng.uniform(lo**2, hi**2, c))
+    b = rng.uniform(-cfg["fov"] / 2, cfg["fov"] / 2, c)
+    q = np.column_stack([r * np.cos(b), r * np.sin(b)])
+    return spatial.compound_point(pose, q)
 
 
 def simulate(
     world: str = "loop",
     seed: int | None = 0,
     noise: bool = True,
-    known_association: bool = True,
+    known_association: bool | None = None,
     **options,
 ) -> Dataset:
     """Simulate a world (see the module docstring for worlds and options).
+
+    ``known_association``: whether measurements carry their landmark's id; default ``True``
+    except for the ``"twins"`` world.
 
     Returns a :class:`Dataset` with ground truth (poses, landmarks and the true landmark of
     every measurement).  The same ``seed`` gives the same dataset.
@@ -233,6 +328,9 @@ def simulate(
     options = _check_geometry(world, options)
     geometry = WORLDS[world](**{k: v for k, v in options.items() if k in _WORLD_OPTIONS[world]})
     cfg = {**_COMMON, **geometry.defaults, **{k: v for k, v in options.items() if k in _COMMON}}
+    if known_association is None:
+        known_association = cfg.pop("known_association", True)
+    cfg.pop("known_association", None)
     sensor = models.sensor_model(cfg["sensor"])
     sigma = cfg["measurement_sigma"] or _default_sigma(sensor.kind)
     if "measurement_sigma" not in options and len(sigma) != sensor.dim:
@@ -252,6 +350,9 @@ def simulate(
                 f">= 0, "
                 f"got {np.asarray(value).tolist()}"
             )
+    scene = _check_scene(world, cfg)
+    if scene["twins"] > 0:
+        geometry = _with_twins(geometry, scene["twins"])
     R = np.diag(np.square(np.asarray(sigma, dtype=float)))
     Q = np.diag(np.square(np.asarray(cfg["odometry_sigma"], dtype=float)))
     P0 = np.diag(np.square(np.asarray(cfg["prior_sigma"], dtype=float)))
@@ -279,6 +380,7 @@ def simulate(
 
     m_step, m_val, m_lm = [], [], []
     local = models.RelativePositionSensor()
+    scene_rng = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(1,)))
     for k in range(K + 1):
         q = local.predict(truth[k], geometry.landmarks)  # every landmark in the robot frame
         rng_k = np.hypot(q[:, 0], q[:, 1])
@@ -288,11 +390,16 @@ def simulate(
             & (rng_k <= cfg["max_range"])
             & (np.abs(bearing) <= cfg["fov"] / 2 + 1e-12)
         )
+        if scene["detection_probability"] < 1:
+            visible &= scene_rng.random(len(visible)) < scene["detection_probability"]
         seen = geometry.landmarks[visible]
         z = sensor.sample(truth[k], seen, R, rng) if noise else sensor.predict(truth[k], seen)
-        m_step.append(np.full(len(seen), k))
-        m_val.append(z)
-        m_lm.append(geometry.landmark_ids[visible])
+        clutter = _clutter(truth[k], cfg, scene["clutter_rate"], scene_rng)
+        m_step.append(np.full(len(seen) + len(clutter), k))
+        m_val.append(np.concatenate([z, sensor.predict(truth[k], clutter)]))
+        m_lm.append(
+            np.concatenate([geometry.landmark_ids[visible], np.full(len(clutter), UNKNOWN)])
+        )
     m_step, m_val = np.concatenate(m_step), np.concatenate(m_val)
     true_ids = np.concatenate(m_lm).astype(int)
     M = len(m_step)

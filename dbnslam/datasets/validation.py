@@ -123,6 +123,13 @@ def validate(data) -> None:  # noqa: C901 - one validation pass, in reading orde
             )
     if data.truth is not None:
         _validate_truth(data, fail, K, M)
+    if data.reference_association is not None:
+        ref = _frozen(data.reference_association, int, (), "reference_association", data.name)
+        if len(ref) != M:
+            fail(f"reference_association has {len(ref)} entries for {M} measurements")
+        if M and ref.min() < UNKNOWN:
+            fail(f"reference_association[{int(np.argmin(ref))}] is below -1")
+        object.__setattr__(data, "reference_association", ref)
 
 
 def _validate_truth(data, fail, K: int, M: int) -> None:

@@ -6,7 +6,8 @@ Mahalanobis distance of their innovation, ``d2 = nu^T S^-1 nu`` with
 chi-square quantile of 2 degrees of freedom at ``gate`` confidence.  Methods:
 
 ``"known"``
-    the dataset's landmark ids; an id not in the state starts a landmark.
+    the dataset's landmark ids; an id not in the state starts a landmark, a measurement without
+    one (clutter, in a dataset that names every other measurement's landmark) is rejected.
 ``"nn"``
     nearest neighbour: each measurement takes its individually compatible landmark of smallest
     ``d2``, greedily in order of ``d2`` so that no landmark is taken twice.
@@ -305,13 +306,15 @@ def associate(
 
 
 def _known(state, sensor, z, R, landmarks, step, first_measurement, distances):
-    """The dataset's ids: known when the landmark is in the state, else new."""
-    if landmarks is None or any(lm is None or lm < 0 for lm in landmarks):
+    """The dataset's ids: known when the landmark is in the state, else new; a measurement
+    without an id (``None`` or ``-1``: clutter, by the dataset's word) is rejected."""
+    if landmarks is None:
         raise EKFError(
-            f"step {step}: association 'known' needs a landmark id for every "
-            "measurement; use 'jcbb' or 'nn'"
+            f"step {step}: association 'known' needs the measurements' landmark ids; "
+            "use 'jcbb' or 'nn'"
         )
-    old = [i for i, lm in enumerate(landmarks) if lm in state]
+    landmarks = [None if lm is None or lm < 0 else int(lm) for lm in landmarks]
+    old = [i for i, lm in enumerate(landmarks) if lm is not None and lm in state]
     found = (
         pair_compatibility(state, sensor, z[old], R[old], [landmarks[i] for i in old])
         if distances
@@ -319,10 +322,12 @@ def _known(state, sensor, z, R, landmarks, step, first_measurement, distances):
     )
     d2 = dict(zip(old, found, strict=True))
     return [
-        AssociationRecord(
+        AssociationRecord(step, first_measurement + i, None, np.nan, Decision.REJECTED)
+        if lm is None
+        else AssociationRecord(
             step,
             first_measurement + i,
-            int(lm),
+            lm,
             float(d2.get(i, np.nan)),
             Decision.KNOWN if i in d2 else Decision.NEW,
         )

@@ -72,6 +72,15 @@ class Filter:
         self.options = options.resolved(data.known_association)
         self.sensor = models.sensor_model(data.sensor)
         self._association = options.association_options(data.known_association)
+        if (
+            self._association.method == "known"
+            and data.num_measurements
+            and not np.any(data.measurement_landmark != UNKNOWN)
+        ):
+            raise EKFOptionError(
+                f"{where}: association 'known' needs landmark ids, and dataset {data.name!r} "
+                "has none; use 'jcbb' or 'nn'"
+            )
         self._delayed = self._delayed_ranges(where)
         self._linearization = Linearization(self.options.linearization, data, where)
         self._update = choose(self.options)

@@ -12,6 +12,7 @@ provide one (``result.estimate()``), :func:`load_estimate` reads one written by 
 compared and Monte Carlo'd like the built-in estimators.
 """
 
+from .correspondence import Correspondence, check_association, correspondence
 from .estimate import DISTRIBUTIONS, Estimate, align
 from .files import (
     CSV_LANDMARK_COLUMNS,
@@ -30,9 +31,12 @@ __all__ = [
     "CSV_LANDMARK_COLUMNS",
     "CSV_POSE_COLUMNS",
     "DISTRIBUTIONS",
+    "Correspondence",
     "NPZ_KEYS",
     "Estimate",
     "align",
+    "check_association",
+    "correspondence",
     "landmarks_path",
     "load_estimate",
     "read_estimate_csv",

@@ -27,6 +27,7 @@ from ..errors import EstimateError
 from ..joint import JointGaussian
 from ..numerics import covariance_problem, first_bad_covariance
 from ..tables import landmark_table, pose_table
+from .correspondence import check_association
 from .formats import DISTRIBUTIONS, POSE_COV_NAMES
 from .writers import save_estimate
 
@@ -103,8 +104,9 @@ class Estimate:
         freedom (``nis`` NaN where ``nis_dof`` is 0), or both ``None``.
     association
         ``(M,)`` the landmark id each of the dataset's measurements was associated with
-        (``-1``: none), or ``None``; needed only to match landmark ids that the estimator
-        created itself to a dataset whose association is unknown.
+        (``-1``: none), or ``None``; how its landmarks are matched to the dataset's
+        (:mod:`dbnslam.estimates.correspondence`), needed when the estimator names landmarks
+        itself, and what its association is scored by.
     runtime_s
         Wall time of the estimator in seconds (NaN if unknown).
     metadata
@@ -329,7 +331,8 @@ def align(estimate: Estimate, data) -> np.ndarray:
 
     Raises :class:`EstimateError` naming the file and key or line when a pose id is not one of
     the dataset's, rows are out of the dataset's order, a landmark id is unknown to the dataset
-    (known association), or the association log does not have one entry per measurement.
+    (known association, no association log), or the association log does not fit
+    (:func:`~dbnslam.estimates.correspondence.check_association`).
     """
     step_of = {int(p): k for k, p in enumerate(data.pose_ids)}
     steps = np.empty(estimate.num_poses, dtype=int)
@@ -346,22 +349,14 @@ def align(estimate: Estimate, data) -> np.ndarray:
             f"{estimate.pose_ids[i - 1]}, which is later in dataset {data.name!r}: rows must be "
             "in the dataset's order"
         )
-    if estimate.association is not None and len(estimate.association) != data.num_measurements:
-        raise EstimateError(
-            f"{estimate.where('association')} has {len(estimate.association)} entries for "
-            f"{data.num_measurements} measurements of dataset {data.name!r}"
-        )
-    if data.known_association:
+    check_association(estimate, data)
+    if estimate.association is None and data.known_association:
         known = set(data.landmark_ids.tolist())
-    elif estimate.association is not None:
-        known = set(estimate.association.tolist()) - {UNKNOWN}
-    else:
-        known = None  # ids the estimator made up itself: nothing to check them against
-    if known is not None:
         for i, j in enumerate(estimate.landmark_ids.tolist()):
             if j not in known:
                 raise EstimateError(
                     f"{estimate.where('landmark_ids', i)} = {j} is not a landmark of dataset "
-                    f"{data.name!r}"
+                    f"{data.name!r} (an estimator naming its own landmarks gives its "
+                    "association log, Estimate.association)"
                 )
     return steps
