@@ -21,6 +21,8 @@ ESTIMATORS = (
     "iekf",
     "ukf",
     "invariant-ekf",
+    "ekf-nn",
+    "ekf-jcbb",
     "isam2",
     "fixed-lag",
     "prefix-batch",

@@ -138,6 +138,10 @@ def cmd_consistency(args: argparse.Namespace) -> int:
         options["measurement_sigma"] = tuple(args.measurement_sigma)
     if args.odometry_sigma is not None:
         options["odometry_sigma"] = tuple(args.odometry_sigma)
+    if args.unknown_association:
+        options["known_association"] = False
+    if args.clutter_rate is not None:
+        options["clutter_rate"] = args.clutter_rate
     datasets.simulate(args.world, noise=False, **options)  # bad options named before the runs
     executor = None
     if args.scheduler:

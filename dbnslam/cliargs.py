@@ -142,6 +142,19 @@ def build_parser(commands: dict[str, Callable]) -> argparse.ArgumentParser:
         metavar=("DX", "DY", "DTHETA"),
         help="odometry noise per step: m, m, rad (default: the world's)",
     )
+    p.add_argument(
+        "--unknown-association",
+        action="store_true",
+        help="measurements without landmark ids: every estimator associates (the EKF by JCBB, "
+        "ekf-nn/ekf-jcbb as named, the smoothers replaying the EKF's), scored against the truth",
+    )
+    p.add_argument(
+        "--clutter-rate",
+        type=float,
+        default=None,
+        metavar="RATE",
+        help="spurious measurements per step, uniform in the sensor's field (default: the world's)",
+    )
     p.add_argument("--runs", type=int, default=50, help="runs per grid point (default 50)")
     p.add_argument("--seed", type=int, default=0, help="seed of the runs (default 0)")
     p.add_argument(

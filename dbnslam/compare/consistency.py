@@ -46,6 +46,10 @@ COLUMNS = (
     "failed_runs",
 )
 
+#: Columns added when estimators associate their measurements (:meth:`MonteCarloResult.
+#: association_rates`): the share of measurements associated wrongly, with its 95 % band.
+ASSOCIATION_COLUMNS = ("da_error_rate", "da_error_lo", "da_error_hi", "runs_with_errors")
+
 #: Sweepable parameters: name -> (unit, what it sets).
 SWEEPS = {
     "heading-sigma": ("deg per step", "the heading component of the odometry noise"),
@@ -289,9 +293,15 @@ def consistency(
         )
         results[value] = mc
         frame = mc.credibility().reset_index()
+        rates = mc.association_rates()
+        if len(rates):  # estimators that associate: their error rate with its band
+            frame = frame.merge(
+                rates[list(ASSOCIATION_COLUMNS)].reset_index(), on="estimator", how="left"
+            )
         if name is not None:
             frame.insert(0, name, value)
         frames.append(frame)
     table = pd.concat(frames, ignore_index=True)
-    order = ([name] if name else []) + list(COLUMNS)
+    extra = [c for c in ASSOCIATION_COLUMNS if c in table]
+    order = ([name] if name else []) + list(COLUMNS) + extra
     return ConsistencyResult(world, table[order], results, name)

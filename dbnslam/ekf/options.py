@@ -201,7 +201,10 @@ def _replace(options: EKFOptions, changes: dict, where: str) -> EKFOptions:
 #: 2010), ``iekf`` iterates each update to convergence (Bell & Cathey 1993), ``ukf`` is the
 #: unscented SLAM of Martinez-Cantin & Castellanos (2005): sigma points over the robot (and the
 #: landmarks involved) in prediction, initialization and update, ``invariant-ekf`` the
-#: right-invariant EKF-SLAM of Barrau & Bonnabel (2015), reported in global coordinates.
+#: right-invariant EKF-SLAM of Barrau & Bonnabel (2015), reported in global coordinates;
+#: ``ekf-nn`` and ``ekf-jcbb`` are the EKF associating by nearest neighbour and by joint
+#: compatibility (Neira & Tardos 2001) whether or not the dataset names the landmarks, so both
+#: can be scored side by side (the smoothers replay ``ekf``'s association).
 VARIANTS: dict[str, EKFOptions] = {
     "ekf": EKFOptions(),
     "ideal-ekf": EKFOptions(linearization="truth"),
@@ -210,10 +213,12 @@ VARIANTS: dict[str, EKFOptions] = {
     "iekf": EKFOptions(update="iterated"),
     "ukf": EKFOptions(propagation="unscented", update="unscented"),
     "invariant-ekf": EKFOptions(update="invariant"),
+    "ekf-nn": EKFOptions(association="nn"),
+    "ekf-jcbb": EKFOptions(association="jcbb"),
 }
 
 #: The fields that make a variant what it is (those its options change from the EKF's).
-_IDENTITY = ("propagation", "linearization", "update")
+_IDENTITY = ("propagation", "linearization", "update", "association")
 
 
 def variant_options(name: str, options: EKFOptions | None = None) -> EKFOptions:
