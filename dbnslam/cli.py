@@ -15,7 +15,7 @@ from pathlib import Path
 
 from . import cliargs
 from .catalogue import datasets_table
-from .errors import DbnslamError, ReferenceWarning
+from .errors import AssociationWarning, DbnslamError, ReferenceWarning
 from .interrupts import ACTIVE, EXIT_CODES, HungUp, Signals, Terminated, check_signals
 from .outputs import check_target, write_folder
 
@@ -259,9 +259,10 @@ def main(argv: list[str] | None = None) -> int:
                 return 2
             with warnings.catch_warnings(record=True) as caught:
                 warnings.simplefilter("always", ReferenceWarning)
+                warnings.simplefilter("always", AssociationWarning)
                 code = args.func(args)
             for w in caught:  # the toolkit's warnings as one line each, others as Python's
-                if issubclass(w.category, ReferenceWarning):
+                if issubclass(w.category, ReferenceWarning | AssociationWarning):
                     print(f"dbnslam: warning: {w.message}", file=sys.stderr)
                 else:
                     warnings.showwarning(w.message, w.category, w.filename, w.lineno)

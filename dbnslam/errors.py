@@ -59,3 +59,8 @@ class ReferenceWarning(UserWarning):
     """A reference the tables rest on failed its own check (a batch optimum that stopped on its
     iteration limit or lies far above its chi-square bound): the numbers measured against it
     are printed, and this warning says not to trust them."""
+
+
+class AssociationWarning(UserWarning):
+    """Data association stopped short of what it was asked: JCBB's search hit its limit
+    (``EKFOptions.jcbb_max_nodes``) and kept the best hypothesis it had tried."""

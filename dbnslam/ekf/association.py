@@ -23,6 +23,7 @@ and rejected (not used).
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass
 from enum import Enum
 
@@ -31,7 +32,7 @@ import pandas as pd
 from scipy import linalg, stats
 
 from .. import models
-from ..errors import EKFError, EKFOptionError, ModelError
+from ..errors import AssociationWarning, EKFError, EKFOptionError, ModelError
 from ..numerics import mahalanobis2
 from .stages import measurement_jacobian
 from .state import ROBOT, EKFState
@@ -67,18 +68,26 @@ class Decision(str, Enum):
 class AssociationOptions:
     """How measurements are associated (module docstring): ``method`` (``"known"``, ``"nn"``,
     ``"jcbb"``) and the chi-square confidences ``gate`` (individual compatibility) and
-    ``new_landmark`` (a measurement farther than this from every landmark starts one);
-    validated once, here."""
+    ``new_landmark`` (a measurement farther than this from every landmark starts one), and
+    ``max_nodes``, the most joint-compatibility tests of JCBB in one step; validated once,
+    here."""
 
     method: str = "known"
     gate: float = 0.99
     new_landmark: float = 0.9999
+    max_nodes: int = 20000
 
     def __post_init__(self) -> None:
         if self.method not in ASSOCIATION_METHODS:
             raise EKFOptionError(
                 f"unknown association {self.method!r}; choose from {ASSOCIATION_METHODS}"
             )
+        if (
+            isinstance(self.max_nodes, bool)
+            or not isinstance(self.max_nodes, int)
+            or (self.max_nodes < 1)
+        ):
+            raise EKFOptionError(f"max_nodes must be a whole number >= 1, got {self.max_nodes!r}")
         if not 0 < self.gate < self.new_landmark < 1:
             raise EKFOptionError(
                 f"need 0 < gate < new_landmark < 1, got {self.gate} and {self.new_landmark}"
@@ -198,9 +207,13 @@ def _joint_d2(state, sensor, z, R, pairs) -> float:
     return float(nu @ linalg.cho_solve(c, nu))
 
 
-def _jcbb(state, sensor, z, R, d2, gate: float, confidence: float) -> dict[int, int]:
-    """Largest jointly compatible set of pairings, as ``{measurement: landmark column}``."""
+def _jcbb(
+    state, sensor, z, R, d2, gate: float, confidence: float, max_nodes: int, step: int
+) -> dict[int, int]:
+    """Largest jointly compatible set of pairings, as ``{measurement: landmark column}``; after
+    ``max_nodes`` joint tests, the best found so far (with an :class:`AssociationWarning`)."""
     p = len(z)
+    nodes = [0]
     ids = state.landmark_ids
     candidates = [
         list(np.flatnonzero(d2[i] < gate)[np.argsort(d2[i][d2[i] < gate])]) for i in range(p)
@@ -218,6 +231,9 @@ def _jcbb(state, sensor, z, R, d2, gate: float, confidence: float) -> dict[int, 
         for j in candidates[i]:
             if j in used:
                 continue
+            if nodes[0] >= max_nodes:
+                return
+            nodes[0] += 1
             trial = [(a, ids[b]) for a, b in pairs] + [(i, ids[j])]
             jd2 = _joint_d2(state, sensor, z, R, trial)
             if jd2 < bound[len(trial)]:
@@ -229,6 +245,14 @@ def _jcbb(state, sensor, z, R, d2, gate: float, confidence: float) -> dict[int, 
             search(i + 1, pairs, used, joint)
 
     search(0, [], set(), 0.0)
+    if nodes[0] >= max_nodes:
+        warnings.warn(
+            f"step {step}: JCBB stopped after {max_nodes} joint compatibility tests "
+            f"(jcbb_max_nodes) with the best of the hypotheses tried ({len(best['pairs'])} of "
+            f"{p} measurements paired); raise jcbb_max_nodes, or use 'nn'",
+            AssociationWarning,
+            stacklevel=2,
+        )
     return dict(best["pairs"])
 
 
@@ -287,7 +311,7 @@ def associate(
     if options.method == "nn":
         pairs = _nearest_neighbour(d2, g)
     else:
-        pairs = _jcbb(state, sensor, z, R, d2, g, options.gate)
+        pairs = _jcbb(state, sensor, z, R, d2, g, options.gate, options.max_nodes, step)
     records = []
     for i in range(len(z)):
         m = first_measurement + i

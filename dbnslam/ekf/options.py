@@ -53,6 +53,11 @@ class EKFOptions:
         Chi-square confidences of association: individual compatibility, and the distance
         beyond which an unpaired measurement starts a landmark (``0 < gate < new_landmark <
         1``).  They apply to ``"nn"`` and ``"jcbb"``.
+    jcbb_max_nodes
+        The most joint-compatibility tests JCBB's branch and bound makes in one step (default
+        20000: a few seconds; the twins world's worst step needs under 1000).  When it is hit
+        the step keeps the best hypothesis tried so far, with an
+        :class:`~dbnslam.errors.AssociationWarning` naming the step.
     batch
         Update with all of a step's associated measurements at once (default), or one at a time.
     covariance_form
@@ -86,6 +91,7 @@ class EKFOptions:
     association: str | None = None
     gate: float = 0.99
     new_landmark: float = 0.9999
+    jcbb_max_nodes: int = 20000
     batch: bool = True
     covariance_form: str = "cholesky"
     linearization: str = "estimate"
@@ -114,6 +120,12 @@ class EKFOptions:
         if not self.gate < self.new_landmark:
             raise EKFOptionError(
                 f"EKFOptions: need gate < new_landmark, got {self.gate} and {self.new_landmark}"
+            )
+        whole = isinstance(self.jcbb_max_nodes, int) and not isinstance(self.jcbb_max_nodes, bool)
+        if not whole or self.jcbb_max_nodes < 1:
+            raise EKFOptionError(
+                f"EKFOptions: jcbb_max_nodes must be a whole number >= 1, got "
+                f"{self.jcbb_max_nodes!r}"
             )
         if not isinstance(self.batch, bool):
             raise EKFOptionError(f"EKFOptions: batch must be True or False, got {self.batch!r}")
@@ -180,7 +192,7 @@ class EKFOptions:
     def association_options(self, known_association: bool) -> AssociationOptions:
         """The :class:`~dbnslam.ekf.association.AssociationOptions` these options stand for."""
         method = self.resolved(known_association).association
-        return AssociationOptions(method, self.gate, self.new_landmark)
+        return AssociationOptions(method, self.gate, self.new_landmark, self.jcbb_max_nodes)
 
     def as_dict(self) -> dict:
         """The fields as plain values (for metadata and tables)."""
