@@ -38,6 +38,8 @@ def _load_data(args: argparse.Namespace):
     if args.seed < 0:
         raise DbnslamError(f"--seed must be >= 0, got {args.seed}")
     data = datasets.load(args.dataset, **({"seed": args.seed} if simulated else {}))
+    if getattr(args, "without_ids", False):  # the ids are kept to score association against
+        data = data.without_association()
     return data, world, simulated
 
 
@@ -84,6 +86,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
             estimators=args.estimators,
             options=options,
             progress=progress,
+            **({"known_association": False} if args.without_ids else {}),
         )
     out = compare.write_report(cmp, args.out, monte_carlo=mc, progress=progress)
     with pd.option_context(

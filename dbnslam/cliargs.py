@@ -52,6 +52,16 @@ def add_option_argument(p: argparse.ArgumentParser) -> None:
     )
 
 
+def add_without_ids_argument(p) -> None:
+    p.add_argument(
+        "--without-ids",
+        action="store_true",
+        help="hide the dataset's landmark ids: the estimators associate (the EKF by JCBB), and "
+        "their association is scored against the hidden ids (the truth's, or the file's as a "
+        "reference)",
+    )
+
+
 def build_parser(commands: dict[str, Callable]) -> argparse.ArgumentParser:
     """The parser of every command; ``commands`` maps each command's name to the function
     that runs it (``args.func``)."""
@@ -89,6 +99,7 @@ def build_parser(commands: dict[str, Callable]) -> argparse.ArgumentParser:
         "it <stem>.landmarks.csv); repeatable",
     )
     p.add_argument("--out", default="dbnslam-report", help="report folder (default: %(default)s)")
+    add_without_ids_argument(p)
     p.add_argument("--seed", type=int, default=0, help="seed of simulated datasets (default 0)")
     p.add_argument(
         "--runs",
@@ -113,6 +124,7 @@ def build_parser(commands: dict[str, Callable]) -> argparse.ArgumentParser:
         help=f"one of {' '.join(ESTIMATORS)}",
     )
     p.add_argument("--out", required=True, help="estimate file, .npz (everything) or .csv")
+    add_without_ids_argument(p)
     p.add_argument("--seed", type=int, default=0, help="seed of simulated datasets (default 0)")
     add_option_argument(p)
     p.add_argument("--no-progress", action="store_true", help="no progress bars")

@@ -239,7 +239,7 @@ def _association_figure(cmp):
         )
         ax.yaxis.set_major_locator(ticker.MaxNLocator(integer=True))
     axes[-1].set_xlabel("step")
-    axes[1 if truth else 0].legend(loc="upper right", fontsize="small")
+    axes[1 if truth else 0].legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize="small")
     return fig
 
 
