@@ -294,7 +294,7 @@ def consistency(
         results[value] = mc
         frame = mc.credibility().reset_index()
         rates = mc.association_rates()
-        if len(rates):  # estimators that associate: their error rate with its band
+        if len(rates) and not mc.known_association:  # who associates: error rate and band
             frame = frame.merge(
                 rates[list(ASSOCIATION_COLUMNS)].reset_index(), on="estimator", how="left"
             )

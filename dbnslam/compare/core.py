@@ -20,18 +20,17 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
-from scipy import stats
 
 from ..datasets import Dataset, check_dataset, read_csv_dataset, write_csv_dataset
 from ..errors import ReferenceWarning
 from ..estimates import Estimate, align, correspondence, read_estimate_npz, write_estimate_npz
 from ..outputs import MANIFEST, write_folder
 from ..progress import progress_bar
-from . import metrics
-from .association import association_outcomes, association_summary, outcome_counts
+from .association import association_outcomes, association_summary
 from .builtins import ESTIMATORS, CompareError, check_options, plan, run_builtins
 from .estimators import check_names, external_estimate, reference_names
 from .figures import FIGURES, comparison_figures
+from .tables import landmark_table, per_step_table, reference_poses, summary_table
 
 __all__ = ["ESTIMATORS", "Comparison", "CompareError", "compare"]
 
@@ -251,11 +250,6 @@ def _misplaced(keywords: dict, where: str) -> str:
     return f"{where}: unexpected keywords {sorted(keywords)}"
 
 
-def _share_outside(values: np.ndarray, lo: float, hi: float) -> float:
-    finite = values[np.isfinite(values)]
-    return float(np.mean((finite < lo) | (finite > hi))) if finite.size else np.nan
-
-
 def _tabulate(data, estimates, refs, association, results, seconds) -> Comparison:
     """The comparison's tables from its estimates: the same code for a fresh comparison and
     for one read back by :meth:`Comparison.load`."""
@@ -266,14 +260,14 @@ def _tabulate(data, estimates, refs, association, results, seconds) -> Compariso
         reference = f"{refs['smoothed']} smoother"
     else:
         reference = "none"
-    ref_poses = _reference_poses(data, estimates, refs)
+    ref_poses = reference_poses(data, estimates, refs)
     matches = {name: correspondence(est, data, association) for name, est in estimates.items()}
     scores = {
         name: association_outcomes(est, data, matches[name]) for name, est in estimates.items()
     }
-    per_step = _per_step(data, estimates, steps, ref_poses, scores)
-    landmarks = _landmarks(data, estimates, matches)
-    summary = _summary(
+    per_step = per_step_table(data, estimates, steps, ref_poses, scores)
+    landmarks = landmark_table(data, estimates, matches)
+    summary = summary_table(
         data, estimates, steps, per_step, landmarks, seconds, reference, refs, matches
     )
     for name, outcomes in scores.items():
@@ -293,174 +287,3 @@ def _tabulate(data, estimates, refs, association, results, seconds) -> Compariso
         seconds,
         matches,
     )
-
-
-# ------------------------------------------------------------------------------ tables
-
-
-def _reference_poses(data: Dataset, estimates, refs) -> np.ndarray | None:
-    """``(K + 1, 3)`` poses errors are measured against: the truth, else the batch smoother."""
-    if data.truth is not None:
-        return data.truth.poses
-    if refs["smoothed"] is not None:
-        return estimates[refs["smoothed"]].pose_mean
-    return None
-
-
-def _per_step(data: Dataset, estimates, steps, ref_poses, scores) -> pd.DataFrame:
-    frames = []
-    for name, est in estimates.items():
-        frame = est.to_frame()
-        frame["step"] = steps[name]
-        if "nis" not in frame:
-            frame["nis"], frame["nis_dof"] = np.nan, 0
-        e = np.full((est.num_poses, 3), np.nan)
-        if ref_poses is not None:
-            e = metrics.pose_error(ref_poses[steps[name]], est.pose_mean)
-        frame["err_x"], frame["err_y"], frame["err_theta"] = e[:, 0], e[:, 1], e[:, 2]
-        frame["pos_err"] = np.hypot(e[:, 0], e[:, 1])
-        frame["nees"] = metrics.mahalanobis2(e, est.pose_cov) if data.truth is not None else np.nan
-        if (outcomes := scores[name]) is not None:  # association outcomes at each step
-            counts = outcome_counts(outcomes, data.measurement_step, data.num_poses)
-            for column in counts:
-                frame[column] = counts[column].to_numpy()[steps[name]]
-        frames.append(frame)
-    return pd.concat(frames, ignore_index=True)
-
-
-def _true_landmarks(data: Dataset, match) -> np.ndarray:
-    """``(n, 2)`` true position of each landmark of an estimate through its correspondence
-    ``match`` (NaN where there is no truth or no match)."""
-    out = np.full((len(match.ids), 2), np.nan)
-    truth = data.truth
-    if truth is None or match.basis not in ("truth", "dataset ids"):
-        return out
-    index = {int(j): i for i, j in enumerate(truth.landmark_ids)}
-    for row, j in enumerate(match.labels.tolist()):
-        if j in index:
-            out[row] = truth.landmarks[index[j]]
-    return out
-
-
-def _landmarks(data: Dataset, estimates, matches) -> pd.DataFrame:
-    frames = []
-    for name, est in estimates.items():
-        frame = est.landmarks_frame()
-        match = matches[name]
-        frame["matched"] = match.frame()["matched"].to_numpy()
-        true = _true_landmarks(data, match)
-        frame["true_x"], frame["true_y"] = true[:, 0], true[:, 1]
-        e = true - est.landmark_mean
-        frame["err"] = np.hypot(e[:, 0], e[:, 1])
-        frame["nees"] = metrics.mahalanobis2(e, est.landmark_cov)
-        frames.append(frame)
-    return pd.concat(frames, ignore_index=True)
-
-
-def _finite_mean(values) -> float:
-    values = np.asarray(values, dtype=float)
-    values = values[np.isfinite(values)]
-    return float(np.mean(values)) if values.size else float("nan")
-
-
-def _summary(data, estimates, steps, per_step, landmarks, seconds, reference, refs, matches):
-    rows = []
-    for name, est in estimates.items():
-        ps = per_step[per_step["estimator"] == name]
-        lms = landmarks[landmarks["estimator"] == name]
-        row = {
-            "estimator": name,
-            "distribution": est.distribution,
-            "reference": reference,
-            "poses": est.num_poses,
-            "runtime_s": seconds.get(name, np.nan),
-        }
-        if reference != "none":
-            row["ate_rmse"] = float(np.sqrt(np.mean(ps["pos_err"] ** 2)))
-            row["ate_max"] = float(ps["pos_err"].max())
-        match = matches[name]
-        row["landmarks"] = len(est.landmark_ids)
-        if match.available:
-            row["landmarks_unmatched"] = int(np.sum(match.labels < 0))
-        if data.truth is not None:
-            err = lms["err"].to_numpy()
-            row["landmark_rmse"] = float(np.sqrt(_finite_mean(err**2)))
-            nees = ps["nees"].to_numpy()[ps["step"].to_numpy() >= 1]
-            if not nees.size:
-                nees = ps["nees"].to_numpy()
-            # one run: the band of a single step's NEES (chi-square, 3 dof), and the share of
-            # steps outside it - 5 % expected of a consistent estimator however correlated its
-            # steps are (an expectation of indicators); the steps' mean has no such band
-            row["pose_nees"] = _finite_mean(nees)
-            lo, hi = metrics.chi2_band(3, 1)
-            row["pose_nees_lo"], row["pose_nees_hi"] = lo, hi
-            row["pose_nees_outside"] = _share_outside(nees, lo, hi)
-            lm_nees = lms["nees"].to_numpy()
-            row["landmark_nees"] = _finite_mean(lm_nees)
-            lo, hi = metrics.chi2_band(2, 1)
-            row["landmark_nees_lo"], row["landmark_nees_hi"] = lo, hi
-            row["landmark_nees_outside"] = _share_outside(lm_nees, lo, hi)
-        if est.nis is not None and est.nis_dof.sum() > 0:
-            dof = int(est.nis_dof.sum())
-            row["nis_mean"] = float(np.sum(est.nis[est.nis_dof > 0]) / dof)
-            lo, hi = stats.chi2.ppf([0.025, 0.975], dof) / dof
-            row["nis_lo"], row["nis_hi"] = float(lo), float(hi)
-            if int(np.sum(est.nis_dof > 0)) > 6:  # whiteness of the innovations, lag 1
-                white = metrics.nis_whiteness(est.nis, est.nis_dof, lags=1)
-                row["nis_autocorr"] = float(white["autocorrelation"][0])
-                row["nis_autocorr_band"] = white["band"]
-        if (check := est.metadata.get("reference_check")) is not None:
-            row["reference_ok"] = bool(check["ok"])
-        row.update(_against_reference(est, steps, estimates, refs, matches))
-        rows.append(row)
-    return pd.DataFrame(rows).set_index("estimator")
-
-
-def _against_reference(est: Estimate, steps, estimates, refs, matches) -> dict:
-    """Mahalanobis distance of the estimate's poses under the reference smoother's per-step
-    marginal of the same distribution, and the KL divergence / covariance-ratio eigenvalues of
-    its final joint against the reference smoother's."""
-    out = {}
-    ref_name = refs.get(est.distribution)
-    if ref_name is not None and ref_name != est.name:
-        ref = estimates[ref_name]
-        rows = np.full(max(steps[ref_name].max(), steps[est.name].max()) + 1, -1)
-        rows[steps[ref_name]] = np.arange(ref.num_poses)
-        mine = np.flatnonzero(rows[steps[est.name]] >= 0)
-        theirs = rows[steps[est.name][mine]]
-        d2 = metrics.mahalanobis2(
-            metrics.pose_error(est.pose_mean[mine], ref.pose_mean[theirs]), ref.pose_cov[theirs]
-        )
-        d = np.sqrt(d2[np.isfinite(d2)])
-        out["per_step_reference"] = ref_name
-        if d.size:
-            out["mahalanobis_mean"], out["mahalanobis_max"] = float(d.mean()), float(d.max())
-        mine_errors, ref_errors = est.metadata.get("step_error"), ref.metadata.get("step_error")
-        if mine_errors and ref_errors and (shared := sorted(set(mine_errors) & set(ref_errors))):
-            gap = np.array([mine_errors[k] - ref_errors[k] for k in shared])
-            out["error_gap_mean"], out["error_gap_max"] = float(gap.mean()), float(gap.max())
-    if sampled := est.metadata.get("reference_gap"):  # iSAM2 against the exact, sampled
-        gap = np.array([g["error_gap"] for g in sampled.values()])
-        d = np.array([g["mahalanobis"] for g in sampled.values()])
-        out["error_gap_mean"], out["error_gap_max"] = float(gap.mean()), float(gap.max())
-        out["exact_mahalanobis_max"] = float(np.nanmax(d)) if np.any(np.isfinite(d)) else np.nan
-    joint_name = refs.get("joint")
-    mine, theirs = est.final, None if joint_name is None else estimates[joint_name].final
-    same_pose = (
-        joint_name is not None
-        and steps[est.name][-1] == steps[joint_name][-1]
-        and joint_name != est.name
-    )
-    matched = same_pose and matches[est.name].available and matches[joint_name].available
-    if mine is not None and theirs is not None and matched:
-        # the same landmarks, matched through the measurements (never by raw id)
-        ours, refs_of = matches[est.name].pairs(), matches[joint_name].pairs()
-        common = [lab for lab in ours if lab in refs_of]
-        e = mine.reordered([ours[lab] for lab in common])
-        s = theirs.reordered([refs_of[lab] for lab in common])
-        out["joint_reference"] = joint_name
-        out["joint_landmarks"] = len(common)
-        out["joint_kl"] = metrics.gaussian_kl(e.mean, e.cov, s.mean, s.cov, angles=(2,))
-        w = metrics.covariance_ratio_eigenvalues(s.cov, e.cov)
-        out["cov_ratio_min"], out["cov_ratio_max"] = float(w[0]), float(w[-1])
-    return out

@@ -137,6 +137,7 @@ class MonteCarloResult:
     reference_ok: dict | None = None
     # {estimator: (runs, len(OUTCOMES))} association outcome counts per run (NaN: no log)
     association: dict | None = None
+    known_association: bool | None = None  # whether the world's measurements carry ids
 
     def __repr__(self) -> str:
         names = ", ".join(self.nees)
@@ -419,7 +420,19 @@ def monte_carlo(
     )
     band = metrics.chi2_band(3, runs, confidence)
     mc = MonteCarloResult(
-        world, runs, seed, confidence, nees, band, errors, covs, seconds, maps, ok, assoc
+        world,
+        runs,
+        seed,
+        confidence,
+        nees,
+        band,
+        errors,
+        covs,
+        seconds,
+        maps,
+        ok,
+        assoc,
+        sample.known_association,
     )
     failed = mc.failed_runs()
     for name, g in failed.groupby("estimator", sort=False):
