@@ -203,13 +203,14 @@ def test_cli_compare_errors_are_one_line(tmp_path, capsys):
 # ------------------------------------------------------------------- keeping comparisons
 
 
-@pytest.mark.parametrize("known", [True, False])
+@pytest.mark.parametrize("known", [True, False, "hidden"])
 def test_a_saved_comparison_loads_with_the_same_tables(tmp_path, known):
-    data = (
-        datasets.load("loop")
-        if known
-        else datasets.simulate("loop", known_association=False, measurement_sigma=(0.05, 0.05))
-    )
+    if known == "hidden":  # real data whose ids are hidden: they are the scores' labels
+        data = datasets.load("victoria-park-1k").without_association()
+    elif known:
+        data = datasets.load("loop")
+    else:
+        data = datasets.simulate("loop", known_association=False, measurement_sigma=(0.05, 0.05))
     cmp = compare.compare(
         data, ("ekf", "isam2", "batch"), options={"ekf": ekf.EKFOptions(gate=0.999)}
     )
@@ -219,8 +220,11 @@ def test_a_saved_comparison_loads_with_the_same_tables(tmp_path, known):
     pd.testing.assert_frame_equal(back.per_step, cmp.per_step)
     pd.testing.assert_frame_equal(back.landmarks, cmp.landmarks)
     assert back.references == cmp.references and back.reference == cmp.reference
-    assert (back.association is None) == known
-    assert set(back.figures(["trajectories", "nees"])) == {"trajectories", "nees"}
+    assert (back.association is None) == (known is True)
+    if known == "hidden":
+        assert cmp.summary["da_correct"].notna().all()
+    drawn = {"trajectories", "nees"} if data.truth is not None else {"trajectories"}
+    assert set(back.figures(["trajectories", "nees"])) == drawn  # NEES needs the truth
     with pytest.raises(compare.CompareError, match="not a saved comparison"):
         compare.Comparison.load(tmp_path)
 

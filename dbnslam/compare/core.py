@@ -15,7 +15,7 @@ import json
 import os
 import warnings
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -110,6 +110,10 @@ class Comparison:
                 "estimates": files,
                 "references": self.references,
                 "association": None if self.association is None else self.association.tolist(),
+                # the labels of a dataset whose ids were hidden (the CSV format has no column)
+                "reference_association": None
+                if self.data.reference_association is None
+                else self.data.reference_association.tolist(),
                 "seconds": {k: (None if np.isnan(v) else v) for k, v in self.seconds.items()},
             }
             (tmp / "comparison.json").write_text(json.dumps(meta, indent=1), encoding="utf-8")
@@ -128,6 +132,8 @@ class Comparison:
         if manifest.get("kind") != "comparison":
             raise CompareError(f"{folder}: a dbnslam {manifest.get('kind')}, not a comparison")
         data = read_csv_dataset(folder / "dataset.csv")
+        if (labels := meta.get("reference_association")) is not None:
+            data = replace(data, reference_association=np.array(labels, dtype=int))
         estimates = {
             name: read_estimate_npz(folder / file, name=name, strict=False)
             for name, file in meta["estimates"].items()
