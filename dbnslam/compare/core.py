@@ -271,10 +271,10 @@ def _tabulate(data, estimates, refs, association, results, seconds) -> Compariso
     scores = {
         name: association_outcomes(est, data, matches[name]) for name, est in estimates.items()
     }
-    per_step = per_step_table(data, estimates, steps, ref_poses, scores)
+    per_step = per_step_table(data, estimates, steps, ref_poses, scores, refs)
     landmarks = landmark_table(data, estimates, matches)
     summary = summary_table(
-        data, estimates, steps, per_step, landmarks, seconds, reference, refs, matches
+        data, estimates, steps, per_step, landmarks, seconds, reference, refs, matches, ref_poses
     )
     for name, outcomes in scores.items():
         if outcomes is not None:

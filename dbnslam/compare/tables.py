@@ -36,7 +36,48 @@ def reference_poses(data: Dataset, estimates, refs) -> np.ndarray | None:
     return None
 
 
-def per_step_table(data: Dataset, estimates, steps, ref_poses, scores) -> pd.DataFrame:
+def _definite(S: np.ndarray) -> np.ndarray:
+    """``(n,)`` whether each of ``(n, 3, 3)`` is positive definite (relative to its scale)."""
+    w = np.linalg.eigvalsh(S)
+    return w[:, 0] > 1e-12 * np.maximum(w[:, -1], np.finfo(float).tiny)
+
+
+def step_reference_columns(est: Estimate, steps, estimates, refs) -> dict[str, np.ndarray]:
+    """Per row of ``est``: its pose Gaussian against its per-step reference's (the smoother's
+    marginal of the same distribution, :data:`~dbnslam.compare.estimators.REFERENCES`) at the
+    same step - ``ref_cov_ratio_min`` / ``_max``, the extreme eigenvalues of
+    ``P_ref^-1 P``, and ``ref_kl``, ``KL(N(x, P) || N(x_ref, P_ref))`` (heading wrapped) - NaN
+    where the reference does not cover the step or a covariance is missing.  No truth needed."""
+    n = est.num_poses
+    out = {key: np.full(n, np.nan) for key in ("ref_cov_ratio_min", "ref_cov_ratio_max", "ref_kl")}
+    ref_name = refs.get(est.distribution)
+    if ref_name is None or ref_name == est.name:
+        return out
+    ref = estimates[ref_name]
+    rows = np.full(max(steps[ref_name].max(), steps[est.name].max()) + 1, -1)
+    rows[steps[ref_name]] = np.arange(ref.num_poses)
+    mine = np.flatnonzero(rows[steps[est.name]] >= 0)
+    theirs = rows[steps[est.name][mine]]
+    P, P_ref = est.pose_cov[mine], ref.pose_cov[theirs]
+    ok = np.all(np.isfinite(P), axis=(1, 2)) & np.all(np.isfinite(P_ref), axis=(1, 2))
+    ok[ok] = _definite(P[ok]) & _definite(P_ref[ok])  # a singular one (an exact prior): no ratio
+    mine, theirs, P, P_ref = mine[ok], theirs[ok], P[ok], P_ref[ok]
+    if not len(mine):
+        return out
+    L = np.linalg.cholesky(P_ref)  # P_ref = L L^T: eig(P_ref^-1 P) = eig(L^-1 P L^-T)
+    A = np.linalg.solve(L, P)
+    w = np.linalg.eigvalsh(np.linalg.solve(L, np.swapaxes(A, 1, 2)))
+    d = metrics.pose_error(ref.pose_mean[theirs], est.pose_mean[mine])  # x_ref - x, wrapped
+    y = np.linalg.solve(L, d[..., None])[..., 0]
+    _, logdet_ref = np.linalg.slogdet(P_ref)
+    _, logdet = np.linalg.slogdet(P)
+    kl = 0.5 * (w.sum(axis=1) + np.sum(y**2, axis=1) - 3 + logdet_ref - logdet)
+    out["ref_cov_ratio_min"][mine], out["ref_cov_ratio_max"][mine] = w[:, 0], w[:, -1]
+    out["ref_kl"][mine] = kl
+    return out
+
+
+def per_step_table(data: Dataset, estimates, steps, ref_poses, scores, refs) -> pd.DataFrame:
     frames = []
     for name, est in estimates.items():
         frame = est.to_frame()
@@ -49,6 +90,8 @@ def per_step_table(data: Dataset, estimates, steps, ref_poses, scores) -> pd.Dat
         frame["err_x"], frame["err_y"], frame["err_theta"] = e[:, 0], e[:, 1], e[:, 2]
         frame["pos_err"] = np.hypot(e[:, 0], e[:, 1])
         frame["nees"] = metrics.mahalanobis2(e, est.pose_cov) if data.truth is not None else np.nan
+        for column, values in step_reference_columns(est, steps, estimates, refs).items():
+            frame[column] = values
         if (outcomes := scores[name]) is not None:  # association outcomes at each step
             counts = outcome_counts(outcomes, data.measurement_step, data.num_poses)
             for column in counts:
@@ -92,7 +135,9 @@ def _finite_mean(values) -> float:
     return float(np.mean(values)) if values.size else float("nan")
 
 
-def summary_table(data, estimates, steps, per_step, landmarks, seconds, reference, refs, matches):
+def summary_table(
+    data, estimates, steps, per_step, landmarks, seconds, reference, refs, matches, ref_poses
+):
     rows = []
     for name, est in estimates.items():
         ps = per_step[per_step["estimator"] == name]
@@ -107,6 +152,10 @@ def summary_table(data, estimates, steps, per_step, landmarks, seconds, referenc
         if reference != "none":
             row["ate_rmse"] = float(np.sqrt(np.mean(ps["pos_err"] ** 2)))
             row["ate_max"] = float(ps["pos_err"].max())
+            target = ref_poses[steps[name]]
+            if est.num_poses >= 2:  # SE(2) alignment, as evo's -a (Umeyama without scale)
+                row["ate_rmse_aligned"] = metrics.ate(target, est.pose_mean, align=True)["rmse"]
+            row["heading_rmse"] = float(np.sqrt(np.mean(ps["err_theta"] ** 2)))
         match = matches[name]
         row["landmarks"] = len(est.landmark_ids)
         if match.available:
@@ -140,6 +189,14 @@ def summary_table(data, estimates, steps, per_step, landmarks, seconds, referenc
                 row["nis_autocorr_band"] = white["band"]
         if (check := est.metadata.get("reference_check")) is not None:
             row["reference_ok"] = bool(check["ok"])
+        if np.any(np.isfinite(ratio_lo := ps["ref_cov_ratio_min"].to_numpy())):
+            ratio_hi, kl = ps["ref_cov_ratio_max"].to_numpy(), ps["ref_kl"].to_numpy()
+            row["step_cov_ratio_min"] = float(np.nanmin(ratio_lo))
+            row["step_cov_ratio_max"] = float(np.nanmax(ratio_hi))
+            row["step_cov_ratio_median_lo"] = float(np.nanmedian(ratio_lo))
+            row["step_cov_ratio_median_hi"] = float(np.nanmedian(ratio_hi))
+            row["step_kl_median"] = float(np.nanmedian(kl))
+            row["step_kl_max"] = float(np.nanmax(kl))
         row.update(against_reference(est, steps, estimates, refs, matches))
         rows.append(row)
     return pd.DataFrame(rows).set_index("estimator")

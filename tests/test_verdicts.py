@@ -1,0 +1,78 @@
+"""Verdicts a user can act on: per-step covariance against the smoother without truth, the
+aligned ATE, the single-run joint NEES, and the verdict column with its false-alarm rate."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from dbnslam import compare, datasets, ekf
+
+
+@pytest.fixture(scope="module")
+def vp1k_files(tmp_path_factory):
+    """victoria-park-1k (no truth): the EKF's estimate and the same with every covariance
+    scaled by 0.3, as CSV files (no joint, no NIS: the pose rows only)."""
+    data = datasets.load("victoria-park-1k")
+    folder = tmp_path_factory.mktemp("vp1k")
+    honest = ekf.run(data, progress=False).estimate()
+    honest.save(folder / "honest.csv")
+    honest.scaled(0.3).save(folder / "scaled.csv")
+    return data, folder
+
+
+def test_an_over_confident_csv_estimate_stands_out_without_truth(vp1k_files):
+    data, folder = vp1k_files
+    cmp = compare.compare(
+        data,
+        ("isam2",),
+        external={"honest": str(folder / "honest.csv"), "scaled": str(folder / "scaled.csv")},
+        reference_gap_steps=0,
+    )
+    s = cmp.summary
+    # every per-step eigenvalue of P_ref^-1 P scales by exactly 0.3 (theory)
+    for column in (
+        "step_cov_ratio_min",
+        "step_cov_ratio_max",
+        "step_cov_ratio_median_lo",
+        "step_cov_ratio_median_hi",
+    ):
+        assert s.loc["scaled", column] == pytest.approx(0.3 * s.loc["honest", column], rel=1e-9)
+    assert s.loc["scaled", "step_cov_ratio_median_hi"] < 0.5  # over-confident in every direction
+    assert s.loc["honest", "step_cov_ratio_median_hi"] > 0.8
+    # the per-step KL, by the textbook formula at one step (independent of the toolkit's)
+    ps = cmp.per_step
+    k = 500
+    mine = ps[(ps.estimator == "scaled") & (ps.step == k)].iloc[0]
+    ref = cmp.estimates["isam2"]
+    P = cmp.estimates["scaled"].pose_cov[k]
+    P_ref, d = ref.pose_cov[k], ref.pose_mean[k] - cmp.estimates["scaled"].pose_mean[k]
+    d[2] = (d[2] + np.pi) % (2 * np.pi) - np.pi
+    Pi = np.linalg.inv(P_ref)
+    kl = 0.5 * (np.trace(Pi @ P) + d @ Pi @ d - 3 + np.log(np.linalg.det(P_ref) / np.linalg.det(P)))
+    assert mine["ref_kl"] == pytest.approx(kl, rel=1e-9)
+    assert s.loc["scaled", "step_kl_median"] > 2 * s.loc["honest", "step_kl_median"]
+
+
+def kabsch_2d(ref_xy, est_xy):
+    """The rotation and translation that best map est onto ref (least squares), by SVD."""
+    a, b = ref_xy - ref_xy.mean(0), est_xy - est_xy.mean(0)
+    U, _, Vt = np.linalg.svd(b.T @ a)
+    R = (U @ Vt).T
+    if np.linalg.det(R) < 0:
+        Vt[-1] *= -1
+        R = (U @ Vt).T
+    return R, ref_xy.mean(0) - est_xy.mean(0) @ R.T
+
+
+def test_aligned_ate_and_heading_rmse():
+    data = datasets.load("loop")
+    cmp = compare.compare(data, ("ekf",), progress=False)
+    est, truth = cmp.estimates["ekf"], data.truth.poses
+    R, t = kabsch_2d(truth[:, :2], est.pose_mean[:, :2])
+    aligned = est.pose_mean[:, :2] @ R.T + t
+    rmse = np.sqrt(np.mean(np.sum((truth[:, :2] - aligned) ** 2, axis=1)))
+    assert cmp.summary.loc["ekf", "ate_rmse_aligned"] == pytest.approx(rmse, rel=1e-9)
+    assert cmp.summary.loc["ekf", "ate_rmse_aligned"] <= cmp.summary.loc["ekf", "ate_rmse"]
+    dth = (truth[:, 2] - est.pose_mean[:, 2] + np.pi) % (2 * np.pi) - np.pi
+    assert cmp.summary.loc["ekf", "heading_rmse"] == pytest.approx(np.sqrt(np.mean(dth**2)))
