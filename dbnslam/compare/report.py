@@ -17,6 +17,7 @@ from ..outputs import write_folder
 from ..progress import progress_bar
 from .core import Comparison
 from .figures import FIGURES, plot_nees_on_axes
+from .verdict import LEVEL, SINGLE_RUN_RATE
 
 __all__ = ["write_consistency_report", "write_report"]
 
@@ -42,6 +43,23 @@ _GUIDE = {
     "filter's error leaves its covariance behind.",
     "monte_carlo": "Average pose NEES over the Monte Carlo runs with the band for that many runs.",
 }
+
+
+def _verdict_lines(cmp: Comparison) -> list[str]:
+    """One line per estimate: its verdict and the tests behind it."""
+    if "verdict" not in cmp.summary:
+        return []
+    lines = [
+        "## Verdicts",
+        "",
+        f"Each test at level {LEVEL:.0%} under a consistent estimator: with all four (joint "
+        f"NEES, worst direction, NIS, whiteness) a consistent estimate is called inconsistent "
+        f"in at most {SINGLE_RUN_RATE:.0%} of runs (`dbnslam.compare.verdict`).",
+        "",
+    ]
+    for name, row in cmp.summary.iterrows():
+        lines.append(f"- **{name}: {row['verdict']}**: {row['verdict_reason']}")
+    return [*lines, ""]
 
 
 def _association_lines(cmp: Comparison) -> list[str]:
@@ -77,6 +95,7 @@ def _markdown(cmp: Comparison, names: list[str], mc) -> str:
         *([""] if cmp.reference_problems else []),
         *[f"**Note**: {name}: {why}." for name, why in cmp.notes.items()],
         *([""] if cmp.notes else []),
+        *_verdict_lines(cmp),
         *_association_lines(cmp),
         "## Summary",
         "",

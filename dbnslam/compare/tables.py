@@ -12,6 +12,8 @@ from ..datasets import Dataset
 from ..estimates import Estimate
 from . import metrics
 from .association import outcome_counts
+from .joint_nees import joint_nees_columns
+from .verdict import single_run_verdict
 
 __all__ = [
     "against_reference",
@@ -181,6 +183,8 @@ def summary_table(
         if est.nis is not None and est.nis_dof.sum() > 0:
             dof = int(est.nis_dof.sum())
             row["nis_mean"] = float(np.sum(est.nis[est.nis_dof > 0]) / dof)
+            row["nis_dof_total"] = dof
+            row["nis_steps"] = int(np.sum(est.nis_dof > 0))
             lo, hi = stats.chi2.ppf([0.025, 0.975], dof) / dof
             row["nis_lo"], row["nis_hi"] = float(lo), float(hi)
             if int(np.sum(est.nis_dof > 0)) > 6:  # whiteness of the innovations, lag 1
@@ -198,6 +202,11 @@ def summary_table(
             row["step_kl_median"] = float(np.nanmedian(kl))
             row["step_kl_max"] = float(np.nanmax(kl))
         row.update(against_reference(est, steps, estimates, refs, matches))
+        joint_ref = refs.get("joint")
+        row.update(
+            joint_nees_columns(data, est, match, estimates.get(joint_ref), matches.get(joint_ref))
+        )
+        row["verdict"], row["verdict_reason"] = single_run_verdict(row)
         rows.append(row)
     return pd.DataFrame(rows).set_index("estimator")
 

@@ -1,0 +1,142 @@
+"""An explicit verdict per estimate, from named tests with a stated false-alarm rate.
+
+One run (:func:`single_run_verdict`, the summary's ``verdict`` and ``verdict_reason``): each
+test that the estimate and the dataset allow, every one at level :data:`LEVEL` (1 %) under a
+consistent estimator, so the verdict "consistent" is wrongly refused in at most
+``LEVEL x (tests run)`` of consistent runs (Bonferroni; :data:`SINGLE_RUN_RATE` = 4 % with all
+four; measured on simulated consistent runs in the test suite):
+
+``joint NEES``
+    the final joint against the truth: one chi-square(``d``) draw, two-sided;
+``worst direction``
+    the largest ``z^2`` along the generalized eigenvectors of (``S``, ``S_ref``)
+    (:mod:`.joint_nees`) against the Bonferroni bound ``chi2.isf(LEVEL / d, 1)``;
+``NIS``
+    the sum of the run's NIS: chi-square with the summed degrees of freedom (a consistent
+    filter's innovations are independent), two-sided;
+``whiteness``
+    the lag-1 autocorrelation of the standardized NIS against ``z(1 - LEVEL/2) / sqrt(K)``.
+
+Without truth (and without NIS) one more check applies, **not** a test with a derived rate: the
+estimate's per-step covariance against the smoother of the same DBN (``step_cov_ratio_median_lo``
+below 1/2, or ``_hi`` above 2: ``over-`` / ``under-confident relative to the smoother``).
+
+Verdicts: ``over-confident``, ``under-confident``, ``innovations not white``, ``consistent``,
+``insufficient data`` (no test applies).  With fewer than :data:`LOW_POWER_DOF` degrees of
+freedom in all, the reason says the power is low.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy import stats
+
+__all__ = ["LEVEL", "LOW_POWER_DOF", "SINGLE_RUN_RATE", "VERDICTS", "single_run_verdict"]
+
+#: The level of each test of a verdict.
+LEVEL = 0.01
+#: The false-alarm rate of a single-run verdict with all four tests (Bonferroni).
+SINGLE_RUN_RATE = 4 * LEVEL
+#: Below this many degrees of freedom in all, a "consistent" verdict has little power.
+LOW_POWER_DOF = 35
+VERDICTS = (
+    "consistent",
+    "over-confident",
+    "under-confident",
+    "innovations not white",
+    "insufficient data",
+)
+
+
+def _two_sided(value: float, dof: float) -> tuple[float, float, str | None]:
+    lo, hi = stats.chi2.ppf([LEVEL / 2, 1 - LEVEL / 2], dof)
+    side = "over" if value > hi else "under" if value < lo else None
+    return float(lo), float(hi), side
+
+
+def single_run_verdict(row: dict) -> tuple[str, str]:
+    """``(verdict, reason)`` of one summary row (a dict of its columns)."""
+    findings: list[tuple[str, str]] = []  # (kind, sentence)
+    passed: list[str] = []
+    dof = 0.0
+
+    def have(key):
+        value = row.get(key)
+        return value is not None and np.isfinite(value)
+
+    if have("joint_nees") and have("joint_nees_dof"):
+        d = float(row["joint_nees_dof"])
+        dof += d
+        lo, hi, side = _two_sided(row["joint_nees"], d)
+        if side:
+            bound = hi if side == "over" else lo
+            findings.append(
+                (
+                    f"{side}-confident",
+                    f"joint NEES {row['joint_nees']:.4g} {'above' if side == 'over' else 'below'}"
+                    f" {bound:.4g} (chi2({d:.0f}), level {LEVEL:.0%})",
+                )
+            )
+        else:
+            passed.append(f"joint NEES {row['joint_nees']:.4g} in [{lo:.4g}, {hi:.4g}]")
+        if have("joint_worst_z2"):
+            bound = float(stats.chi2.isf(LEVEL / d, 1))
+            if row["joint_worst_z2"] > bound:
+                findings.append(
+                    (
+                        "over-confident",
+                        f"worst direction z2 {row['joint_worst_z2']:.4g} above {bound:.4g} "
+                        f"(Bonferroni over {d:.0f}, at {row.get('joint_worst_at', '?')})",
+                    )
+                )
+            else:
+                passed.append(f"worst direction z2 {row['joint_worst_z2']:.4g} <= {bound:.4g}")
+    if have("nis_mean") and have("nis_dof_total"):
+        D = float(row["nis_dof_total"])
+        dof += D
+        lo, hi, side = _two_sided(row["nis_mean"] * D, D)
+        if side:
+            findings.append(
+                (
+                    f"{side}-confident",
+                    f"NIS per dof {row['nis_mean']:.4g} outside [{lo / D:.4g}, {hi / D:.4g}] "
+                    f"(chi2({D:.0f}), level {LEVEL:.0%})",
+                )
+            )
+        else:
+            passed.append(f"NIS per dof {row['nis_mean']:.4g} in [{lo / D:.4g}, {hi / D:.4g}]")
+    if have("nis_autocorr") and have("nis_steps"):
+        band = float(stats.norm.ppf(1 - LEVEL / 2) / np.sqrt(row["nis_steps"]))
+        if abs(row["nis_autocorr"]) > band:
+            findings.append(
+                (
+                    "innovations not white",
+                    f"NIS lag-1 autocorrelation {row['nis_autocorr']:.3g} outside +-{band:.3g}",
+                )
+            )
+        else:
+            passed.append(f"NIS autocorrelation {row['nis_autocorr']:.3g} within +-{band:.3g}")
+    if not findings and not passed and have("step_cov_ratio_median_lo"):
+        lo, hi = row["step_cov_ratio_median_lo"], row["step_cov_ratio_median_hi"]
+        ref = row.get("per_step_reference", "the smoother")
+        if lo < 0.5:
+            return "over-confident", (
+                f"relative to {ref} (no truth, no NIS): median per-step eigenvalue of "
+                f"P_ref^-1 P {lo:.3g} < 1/2 (a threshold, not a test)"
+            )
+        if hi > 2:
+            return "under-confident", (
+                f"relative to {ref} (no truth, no NIS): median per-step eigenvalue of "
+                f"P_ref^-1 P {hi:.3g} > 2 (a threshold, not a test)"
+            )
+        return "consistent", (
+            f"relative to {ref} only (no truth, no NIS): per-step covariance within a factor 2"
+        )
+    if not findings and not passed:
+        return "insufficient data", "no truth, no NIS and no per-step reference to test against"
+    power = f"; low power: {dof:.0f} dof in all" if dof < LOW_POWER_DOF else ""
+    if findings:
+        order = ["over-confident", "under-confident", "innovations not white"]
+        kind = min((k for k, _ in findings), key=order.index)
+        return kind, "; ".join(s for _, s in findings) + power
+    return "consistent", "; ".join(passed) + power
