@@ -143,3 +143,20 @@ def test_datasets_lists_the_city_sets_with_ground_truth(capsys):
         assert line.split()[-1] == "yes", line  # the ground truth column
         if size:
             assert line.split()[1:4] == size
+
+
+@pytest.mark.slow
+def test_verdicts_on_data_nobody_here_wrote(city):
+    """city-trees-10k: the EKF, FEJ and OC filters are over-confident in their final joint or
+    their innovations; the invariant EKF, iSAM2 and batch pass every test of the verdict."""
+    from dbnslam import compare
+
+    names = ("ekf", "fej-ekf", "oc-ekf", "invariant-ekf", "isam2", "batch")
+    cmp = compare.compare(city, names, progress=False, reference_gap_steps=0)
+    verdict = cmp.summary["verdict"]
+    assert set(verdict[["ekf", "fej-ekf", "oc-ekf"]]) == {"over-confident"}
+    assert set(verdict[["invariant-ekf", "isam2", "batch"]]) == {"consistent"}
+    # the EKF's over-confidence lies along one direction of the joint, far beyond chi2(1)
+    assert (
+        cmp.summary.loc["ekf", "joint_worst_z2"] > 10 * cmp.summary.loc["ekf", "joint_worst_bound"]
+    )

@@ -76,3 +76,39 @@ def test_aligned_ate_and_heading_rmse():
     assert cmp.summary.loc["ekf", "ate_rmse_aligned"] <= cmp.summary.loc["ekf", "ate_rmse"]
     dth = (truth[:, 2] - est.pose_mean[:, 2] + np.pi) % (2 * np.pi) - np.pi
     assert cmp.summary.loc["ekf", "heading_rmse"] == pytest.approx(np.sqrt(np.mean(dth**2)))
+
+
+QUIET = {"odometry_sigma": (0.01, 0.005, 0.002), "measurement_sigma": (0.05, 0.05)}
+
+
+def test_the_single_run_verdict_keeps_its_false_alarm_rate_on_consistent_runs():
+    """200 runs of a short low-noise loop, where the EKF is consistent (its linearization
+    errors are negligible): the verdict calls at most SINGLE_RUN_RATE of them inconsistent
+    (binomial bound at 0.1 %); the same estimate claiming 0.3 x its covariance is caught."""
+    from scipy import stats
+
+    from dbnslam.compare.verdict import SINGLE_RUN_RATE
+
+    alarms, caught, runs = 0, 0, 200
+    for seed in range(runs):
+        data = datasets.simulate("loop", seed=seed, steps=40, **QUIET)
+        est = ekf.run(data, progress=False).estimate()
+        cmp = compare.compare(
+            data, (), external={"ekf": est, "x0.3": est.scaled(0.3)}, reference_gap_steps=0
+        )
+        alarms += cmp.summary.loc["ekf", "verdict"] != "consistent"
+        caught += cmp.summary.loc["x0.3", "verdict"] == "over-confident"
+    assert alarms <= stats.binom.isf(1e-3, runs, SINGLE_RUN_RATE)
+    assert caught >= 0.95 * runs
+
+
+def test_monte_carlo_verdict_and_the_nci_a_credible_estimator_scores():
+    from dbnslam.compare.verdict import nci_under_consistency
+
+    mc = compare.monte_carlo("loop", runs=10, estimators=("ekf",), executor="serial", **QUIET)
+    v = mc.verdicts()
+    assert v.loc["ekf", "verdict"] == "consistent"
+    # NCI of a consistent estimator over N runs, by its definition on N(0, I) draws: positive
+    mean, high = nci_under_consistency(10)
+    assert 1.0 < mean < high
+    assert v.loc["ekf", "nci_consistent"] == mean

@@ -44,6 +44,8 @@ COLUMNS = (
     "heading_rmse",
     "runtime_s",
     "failed_runs",
+    "nci_consistent",
+    "verdict",
 )
 
 #: Columns added when estimators associate their measurements (:meth:`MonteCarloResult.
@@ -293,6 +295,8 @@ def consistency(
         )
         results[value] = mc
         frame = mc.credibility().reset_index()
+        verdicts = mc.verdicts()[["verdict", "nci_consistent"]].reset_index()
+        frame = frame.merge(verdicts, on="estimator", how="left")
         rates = mc.association_rates()
         if len(rates) and not mc.known_association:  # who associates: error rate and band
             frame = frame.merge(

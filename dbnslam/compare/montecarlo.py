@@ -25,6 +25,7 @@ from . import metrics
 from .association import ERRORS, OUTCOMES, association_outcomes
 from .builtins import CompareError, check_options, plan, run_builtins
 from .estimators import check_names, external_estimate
+from .verdict import monte_carlo_verdict, nci_under_consistency
 
 __all__ = ["MonteCarloResult", "monte_carlo", "run_seeds"]
 
@@ -244,6 +245,30 @@ class MonteCarloResult:
             row["runs_with_errors"] = int(np.sum(per_run > 0))
             rows.append(row)
         return pd.DataFrame(rows).set_index("estimator") if rows else pd.DataFrame()
+
+    def verdicts(self) -> pd.DataFrame:
+        """Per estimator: ``verdict`` and ``reason`` from the per-step ANEES (every step,
+        Bonferroni) and the map block NEES over the runs (:func:`~dbnslam.compare.verdict.
+        monte_carlo_verdict`; at most 2 % false alarms for a consistent estimator), and the NCI
+        a credible estimator scores for this many runs (``nci_consistent``, its 99 % quantile
+        ``nci_consistent_hi``), beside the estimator's own ``nci``."""
+        expected, high = nci_under_consistency(self.runs) if self.runs > 3 else (np.nan, np.nan)
+        cred = self.credibility() if self.errors is not None and self.runs > 3 else None
+        rows = []
+        for name, nees in self.nees.items():
+            maps = None if self.maps is None else self.maps[name]
+            verdict, reason = monte_carlo_verdict(nees, maps)
+            rows.append(
+                {
+                    "estimator": name,
+                    "verdict": verdict,
+                    "reason": reason,
+                    "nci": np.nan if cred is None else cred.loc[name, "nci"],
+                    "nci_consistent": expected,
+                    "nci_consistent_hi": high,
+                }
+            )
+        return pd.DataFrame(rows).set_index("estimator")
 
     def map_credibility(self) -> pd.DataFrame:
         """Per estimator, over the runs: the average landmark NEES (2 dof each) and the average

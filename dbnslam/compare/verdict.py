@@ -28,10 +28,21 @@ freedom in all, the reason says the power is low.
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 from scipy import stats
 
-__all__ = ["LEVEL", "LOW_POWER_DOF", "SINGLE_RUN_RATE", "VERDICTS", "single_run_verdict"]
+__all__ = [
+    "LEVEL",
+    "LOW_POWER_DOF",
+    "MONTE_CARLO_RATE",
+    "SINGLE_RUN_RATE",
+    "VERDICTS",
+    "monte_carlo_verdict",
+    "nci_under_consistency",
+    "single_run_verdict",
+]
 
 #: The level of each test of a verdict.
 LEVEL = 0.01
@@ -140,3 +151,81 @@ def single_run_verdict(row: dict) -> tuple[str, str]:
         kind = min((k for k, _ in findings), key=order.index)
         return kind, "; ".join(s for _, s in findings) + power
     return "consistent", "; ".join(passed) + power
+
+
+#: The false-alarm rate of a Monte Carlo verdict (its two tests at LEVEL each, Bonferroni).
+MONTE_CARLO_RATE = 2 * LEVEL
+
+
+@functools.lru_cache(maxsize=64)
+def nci_under_consistency(runs: int, dim: int = 3, draws: int = 2000, seed: int = 0):
+    """``(mean, 99 % quantile)`` of the non-credibility index of one step over ``runs`` runs of
+    a *consistent* estimator (errors drawn from its own covariance): what a credible estimator
+    scores for that many runs, positive for any finite ``runs`` (Li & Zhao's NCI compares each
+    run's NEES with the sample's own error matrix)."""
+    from .metrics import credibility
+
+    rng = np.random.default_rng(seed)
+    eye = np.broadcast_to(np.eye(dim), (runs, dim, dim))
+    values = [credibility(rng.standard_normal((runs, dim)), eye)[0] for _ in range(draws)]
+    return float(np.mean(values)), float(np.quantile(values, 0.99))
+
+
+def monte_carlo_verdict(nees: np.ndarray, maps: np.ndarray | None) -> tuple[str, str]:
+    """``(verdict, reason)`` of one estimator over ``R`` runs from its per-step NEES
+    ``(R, K + 1)`` and map NEES rows ``(R, 3)`` (:attr:`MonteCarloResult.maps`).
+
+    ``per-step ANEES``: at every step ``k >= 1`` covered by all runs, ``R x ANEES_k`` is
+    chi-square(``3R``) under consistency; the steps are tested together with a Bonferroni bound
+    (``LEVEL / (2K)`` in each tail), so one step outside it is a finding.  ``map block``: the
+    final joints' NEES summed over the runs is chi-square with their summed dof, two-sided at
+    ``LEVEL``.  Together: at most :data:`MONTE_CARLO_RATE` false alarms."""
+    R = nees.shape[0]
+    v = nees[:, 1:]
+    covered = np.all(np.isfinite(v), axis=0)
+    findings, passed = [], []
+    if np.any(covered):
+        K = int(covered.sum())
+        anees = v[:, covered].mean(axis=0)
+        lo, hi = stats.chi2.ppf([LEVEL / (2 * K), 1 - LEVEL / (2 * K)], 3 * R) / R
+        worst_hi, worst_lo = float(anees.max()), float(anees.min())
+        if worst_hi > hi:
+            findings.append(
+                (
+                    "over-confident",
+                    f"step ANEES up to {worst_hi:.3g} above {hi:.3g} "
+                    f"(chi2({3 * R})/{R}, Bonferroni over {K} steps)",
+                )
+            )
+        if worst_lo < lo:
+            findings.append(
+                ("under-confident", f"step ANEES down to {worst_lo:.3g} below {lo:.3g}")
+            )
+        if worst_hi <= hi and worst_lo >= lo:
+            passed.append(f"every step's ANEES in [{lo:.3g}, {hi:.3g}] ({K} steps)")
+    if maps is not None:
+        ok = np.isfinite(maps[:, 1]) & np.isfinite(maps[:, 2])
+        if np.any(ok):
+            total, dof = float(maps[ok, 1].sum()), float(maps[ok, 2].sum())
+            lo, hi, side = _two_sided(total, dof)
+            if side:
+                findings.append(
+                    (
+                        f"{side}-confident",
+                        f"map block NEES {total / ok.sum():.4g} per run, outside "
+                        f"[{lo / ok.sum():.4g}, {hi / ok.sum():.4g}] "
+                        f"(chi2({dof:.0f}) over the runs)",
+                    )
+                )
+            else:
+                passed.append(
+                    f"map block NEES {total / ok.sum():.4g} per run in "
+                    f"[{lo / ok.sum():.4g}, {hi / ok.sum():.4g}]"
+                )
+    if not findings and not passed:
+        return "insufficient data", "no step covered by every run and no final joint"
+    if findings:
+        order = ["over-confident", "under-confident"]
+        kind = min((k for k, _ in findings), key=order.index)
+        return kind, "; ".join(s for _, s in findings)
+    return "consistent", "; ".join(passed)
