@@ -94,7 +94,10 @@ def test_the_single_run_verdict_keeps_its_false_alarm_rate_on_consistent_runs():
         data = datasets.simulate("loop", seed=seed, steps=40, **QUIET)
         est = ekf.run(data, progress=False).estimate()
         cmp = compare.compare(
-            data, (), external={"ekf": est, "x0.3": est.scaled(0.3)}, reference_gap_steps=0
+            data,
+            ("isam2",),  # the per-step reference: its threshold's false alarms are counted too
+            external={"ekf": est, "x0.3": est.scaled(0.3)},
+            reference_gap_steps=0,
         )
         alarms += cmp.summary.loc["ekf", "verdict"] != "consistent"
         caught += cmp.summary.loc["x0.3", "verdict"] == "over-confident"
@@ -112,3 +115,34 @@ def test_monte_carlo_verdict_and_the_nci_a_credible_estimator_scores():
     mean, high = nci_under_consistency(10)
     assert 1.0 < mean < high
     assert v.loc["ekf", "nci_consistent"] == mean
+
+
+@pytest.mark.parametrize("world", ["loop", pytest.param("esde", marks=pytest.mark.slow)])
+def test_a_correct_filter_passes_and_its_wrong_copies_fail(world):
+    """A user's dense EKF (tests/dense_filters.py) passes the single-run verdict, the Monte
+    Carlo verdict and the same-DBN check; the copy without the robot-landmark cross-covariance
+    fails all three; the copy adding the odometry noise unrotated fails the same-DBN check."""
+    from dense_filters import correct, no_cross, unrotated_q
+
+    filters = {"correct": correct, "no-cross": no_cross, "unrotated-q": unrotated_q}
+    data = datasets.simulate(world, seed=0)
+    cmp = compare.compare(data, ("isam2",), external=filters, reference_gap_steps=0)
+    mc = compare.monte_carlo(world, runs=10, estimators=(), external=filters, executor="serial")
+    checks = {name: compare.model_check(f, world, name=name) for name, f in filters.items()}
+    single, monte = cmp.summary["verdict"], mc.verdicts()["verdict"]
+    assert single["correct"] == monte["correct"] == "consistent"
+    assert checks["correct"].verdict == "same model"
+    assert single["no-cross"] == monte["no-cross"] == "over-confident"
+    assert checks["no-cross"].verdict == "model differs"
+    assert checks["unrotated-q"].verdict == "model differs"
+
+
+@pytest.mark.parametrize(
+    "variant", ["ekf", "ideal-ekf", "fej-ekf", "oc-ekf", "iekf", "invariant-ekf"]
+)
+def test_the_variants_that_claim_exactness_pass_the_same_dbn_check(variant):
+    check = compare.model_check(
+        lambda d: ekf.run(d, ekf.VARIANTS[variant], progress=False).estimate(), "loop"
+    )
+    assert check.verdict == "same model", check.reason
+    assert check.table["kl"].abs().max() < 1e-9  # exact arithmetic, measured about 1e-14

@@ -10,6 +10,7 @@ from . import metrics
 from .consistency import ConsistencyResult, consistency
 from .core import Comparison, compare
 from .estimators import ESTIMATORS, REFERENCES, CompareError
+from .model_check import ModelCheck, model_check
 from .montecarlo import MonteCarloResult, monte_carlo, run_seeds
 from .report import write_consistency_report, write_report
 
@@ -18,11 +19,13 @@ __all__ = [
     "CompareError",
     "Comparison",
     "ConsistencyResult",
+    "ModelCheck",
     "MonteCarloResult",
     "REFERENCES",
     "compare",
     "consistency",
     "metrics",
+    "model_check",
     "monte_carlo",
     "run_seeds",
     "write_consistency_report",

@@ -17,9 +17,13 @@ four; measured on simulated consistent runs in the test suite):
 ``whiteness``
     the lag-1 autocorrelation of the standardized NIS against ``z(1 - LEVEL/2) / sqrt(K)``.
 
-Without truth (and without NIS) one more check applies, **not** a test with a derived rate: the
-estimate's per-step covariance against the smoother of the same DBN (``step_cov_ratio_median_lo``
-below 1/2, or ``_hi`` above 2: ``over-`` / ``under-confident relative to the smoother``).
+One more check applies wherever the estimate has a per-step reference, truth or not; it is
+**not** a test with a derived rate, but a threshold whose false alarms are measured (none in the
+test suite's 200 consistent runs): the estimate's per-step covariance against the smoother of
+the same DBN: ``step_cov_ratio_median_lo`` (the median over the steps of the smallest
+eigenvalue of ``P_ref^-1 P``) below :data:`RELATIVE_FACTOR` (at most steps it claims under 60 %
+of the smoother's variance along some direction: over-confident), or
+``step_cov_ratio_median_hi`` above its inverse (under-confident).
 
 Verdicts: ``over-confident``, ``under-confident``, ``innovations not white``, ``consistent``,
 ``insufficient data`` (no test applies).  With fewer than :data:`LOW_POWER_DOF` degrees of
@@ -37,6 +41,7 @@ __all__ = [
     "LEVEL",
     "LOW_POWER_DOF",
     "MONTE_CARLO_RATE",
+    "RELATIVE_FACTOR",
     "SINGLE_RUN_RATE",
     "VERDICTS",
     "monte_carlo_verdict",
@@ -48,6 +53,9 @@ __all__ = [
 LEVEL = 0.01
 #: The false-alarm rate of a single-run verdict with all four tests (Bonferroni).
 SINGLE_RUN_RATE = 4 * LEVEL
+#: The per-step covariance ratio against the smoother beyond which an estimate is called over-
+#: (below) or under-confident (above the inverse).
+RELATIVE_FACTOR = 0.6
 #: Below this many degrees of freedom in all, a "consistent" verdict has little power.
 LOW_POWER_DOF = 35
 VERDICTS = (
@@ -127,25 +135,37 @@ def single_run_verdict(row: dict) -> tuple[str, str]:
             )
         else:
             passed.append(f"NIS autocorrelation {row['nis_autocorr']:.3g} within +-{band:.3g}")
-    if not findings and not passed and have("step_cov_ratio_median_lo"):
+    if have("step_cov_ratio_median_lo"):  # the smoother of the same DBN, step by step
         lo, hi = row["step_cov_ratio_median_lo"], row["step_cov_ratio_median_hi"]
         ref = row.get("per_step_reference", "the smoother")
-        if lo < 0.5:
-            return "over-confident", (
-                f"relative to {ref} (no truth, no NIS): median per-step eigenvalue of "
-                f"P_ref^-1 P {lo:.3g} < 1/2 (a threshold, not a test)"
+        if lo < RELATIVE_FACTOR:
+            findings.append(
+                (
+                    "over-confident",
+                    f"relative to {ref}: median over steps of the smallest eigenvalue of "
+                    f"P_ref^-1 P {lo:.3g} "
+                    f"< {RELATIVE_FACTOR:g} (a threshold, not a test)",
+                )
             )
-        if hi > 2:
-            return "under-confident", (
-                f"relative to {ref} (no truth, no NIS): median per-step eigenvalue of "
-                f"P_ref^-1 P {hi:.3g} > 2 (a threshold, not a test)"
+        elif hi > 1 / RELATIVE_FACTOR:
+            findings.append(
+                (
+                    "under-confident",
+                    f"relative to {ref}: median over steps of the largest eigenvalue of "
+                    f"P_ref^-1 P {hi:.3g} "
+                    f"> {1 / RELATIVE_FACTOR:g} (a threshold, not a test)",
+                )
             )
-        return "consistent", (
-            f"relative to {ref} only (no truth, no NIS): per-step covariance within a factor 2"
-        )
+        else:
+            passed.append(
+                f"per-step covariance within a factor {1 / RELATIVE_FACTOR:.3g} of {ref}'s"
+            )
     if not findings and not passed:
         return "insufficient data", "no truth, no NIS and no per-step reference to test against"
-    power = f"; low power: {dof:.0f} dof in all" if dof < LOW_POWER_DOF else ""
+    if dof == 0:
+        power = "; no truth and no NIS: relative to the smoother only"
+    else:
+        power = f"; low power: {dof:.0f} dof in all" if dof < LOW_POWER_DOF else ""
     if findings:
         order = ["over-confident", "under-confident", "innovations not white"]
         kind = min((k for k, _ in findings), key=order.index)
