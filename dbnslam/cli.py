@@ -193,6 +193,25 @@ def cmd_estimate(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_check(args: argparse.Namespace) -> int:
+    """The same-DBN check of a filter; exit status 1 when its model differs."""
+    from . import compare, datasets
+    from .compare.estimators import import_factory
+
+    if args.world not in datasets.WORLDS:
+        raise compare.CompareError(
+            f"--world {args.world!r} is not a simulated world; choose from "
+            f"{sorted(datasets.WORLDS)}"
+        )
+    name, spec = args.estimate
+    factory = import_factory(spec, name)
+    check_signals()
+    result = compare.model_check(factory, args.world, name=name)
+    print(result.table.to_string(float_format=lambda v: f"{v:.6g}"))
+    print(f"{name} on the noise-free {args.world}: {result.verdict} ({result.reason})")
+    return 0 if result.verdict == "same model" else 1
+
+
 def cmd_dbn(args: argparse.Namespace) -> int:
     """Regenerate the figures of the duration-n example (Wang 2004, figs. 2.4-2.13): the DBN
     stage graphs and the spatial scenes drawn from the EKF's states."""
@@ -246,6 +265,7 @@ def build_parser() -> argparse.ArgumentParser:
         "estimate": cmd_estimate,
         "consistency": cmd_consistency,
         "dbn": cmd_dbn,
+        "check": cmd_check,
     }
     return cliargs.build_parser(commands)
 

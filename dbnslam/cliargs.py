@@ -210,4 +210,20 @@ def build_parser(commands: dict[str, Callable]) -> argparse.ArgumentParser:
     p.add_argument("--landmarks", type=int, default=2, help="number of landmarks (default 2)")
     p.add_argument("--out", default="dbnslam-dbn", help="folder for the PNGs (default %(default)s)")
     p.set_defaults(func=commands["dbn"])
+    p = sub.add_parser(
+        "check",
+        help="the same-DBN check: does your filter reproduce the smoother on noise-free data?",
+    )
+    p.add_argument(
+        "--estimate",
+        required=True,
+        type=_parse_factory,
+        metavar="NAME=MODULE:FUNCTION",
+        help="your filter: a function Dataset -> dbnslam.Estimate, imported from MODULE (the "
+        "current folder included)",
+    )
+    p.add_argument(
+        "--world", default="loop", help="a simulated world, run noise-free (default: %(default)s)"
+    )
+    p.set_defaults(func=commands["check"])
     return parser

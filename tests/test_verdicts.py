@@ -146,3 +146,14 @@ def test_the_variants_that_claim_exactness_pass_the_same_dbn_check(variant):
     )
     assert check.verdict == "same model", check.reason
     assert check.table["kl"].abs().max() < 1e-9  # exact arithmetic, measured about 1e-14
+
+
+def test_the_check_command_exits_1_when_the_model_differs(capsys):
+    from dbnslam import cli
+
+    assert cli.main(["check", "--estimate", "mine=dense_filters:correct"]) == 0
+    assert "mine on the noise-free loop: same model" in capsys.readouterr().out
+    assert cli.main(["check", "--estimate", "mine=dense_filters:no_cross"]) == 1
+    assert "model differs (per step at step" in capsys.readouterr().out
+    assert cli.main(["check", "--estimate", "mine=dense_filters:correct", "--world", "x"]) == 1
+    assert "--world 'x' is not a simulated world" in capsys.readouterr().err
