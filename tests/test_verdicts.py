@@ -157,3 +157,35 @@ def test_the_check_command_exits_1_when_the_model_differs(capsys):
     assert "model differs (per step at step" in capsys.readouterr().out
     assert cli.main(["check", "--estimate", "mine=dense_filters:correct", "--world", "x"]) == 1
     assert "--world 'x' is not a simulated world" in capsys.readouterr().err
+
+
+def test_the_whole_trajectory_nees_equals_the_dense_computation():
+    """||A delta||^2 from the whitened Jacobian equals delta^T Sigma^-1 delta with Sigma
+    GTSAM's dense joint marginal of every pose and landmark (covariance form), to 1e-9."""
+    import gtsam
+
+    from dbnslam import graph
+
+    data = datasets.simulate("loop", seed=5)
+    cmp = compare.compare(data, ("ekf", "batch"), progress=False, reference_gap_steps=0)
+    result = cmp.results["batch"]
+    values, marginals = result.gtsam["values"], result.gtsam["marginals"]
+    keys = gtsam.KeyVector(list(values.keys()))
+    sigma = marginals.jointMarginalCovariance(keys).fullMatrix()
+    truth = gtsam.Values()
+    for k, pose in enumerate(data.truth.poses):
+        truth.insert(gtsam.symbol("x", k), gtsam.Pose2(*pose))
+    for j, xy in zip(data.truth.landmark_ids, data.truth.landmarks, strict=True):
+        truth.insert(gtsam.symbol("l", int(j)), gtsam.Point2(*xy))
+    local = values.localCoordinates(truth)
+    delta = np.concatenate([local.at(key) for key in keys])
+    dense = float(delta @ np.linalg.solve(sigma, delta))
+    row = cmp.summary.loc["batch"]
+    assert row["trajectory_nees"] == pytest.approx(dense, rel=1e-9)
+    assert row["trajectory_nees_dof"] == len(delta) == 3 * data.num_poses + 2 * 24
+    nees, dof = graph.trajectory_nees(
+        result,
+        data.truth.poses,
+        dict(zip(data.truth.landmark_ids.tolist(), data.truth.landmarks, strict=True)),
+    )
+    assert (nees, dof) == (row["trajectory_nees"], row["trajectory_nees_dof"])

@@ -20,7 +20,9 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
+from scipy import stats
 
+from .. import graph
 from ..datasets import Dataset, check_dataset, read_csv_dataset, write_csv_dataset
 from ..errors import ReferenceWarning
 from ..estimates import Estimate, align, correspondence, read_estimate_npz, write_estimate_npz
@@ -256,6 +258,30 @@ def _misplaced(keywords: dict, where: str) -> str:
     return f"{where}: unexpected keywords {sorted(keywords)}"
 
 
+def _trajectory_nees(data, result, match) -> dict:
+    """``trajectory_nees`` (with ``_dof``, ``_lo``, ``_hi``: one chi-square draw, 95 %) of a
+    built-in batch result against the truth, from its whitened Jacobian
+    (:func:`dbnslam.graph.trajectory_nees`); ``{}`` for other results, without truth, or when
+    a landmark has no true match."""
+    if data.truth is None or getattr(result, "method", None) != "batch" or not match.available:
+        return {}
+    if "graph" not in getattr(result, "gtsam", {}) or np.any(match.labels < 0):
+        return {}
+    index = {int(j): i for i, j in enumerate(data.truth.landmark_ids)}
+    true = {
+        int(j): data.truth.landmarks[index[int(lab)]]
+        for j, lab in zip(match.ids, match.labels, strict=True)
+    }
+    nees, dof = graph.trajectory_nees(result, data.truth.poses, true)
+    lo, hi = stats.chi2.ppf([0.025, 0.975], dof)
+    return {
+        "trajectory_nees": nees,
+        "trajectory_nees_dof": dof,
+        "trajectory_nees_lo": float(lo),
+        "trajectory_nees_hi": float(hi),
+    }
+
+
 def _tabulate(data, estimates, refs, association, results, seconds) -> Comparison:
     """The comparison's tables from its estimates: the same code for a fresh comparison and
     for one read back by :meth:`Comparison.load`."""
@@ -276,6 +302,9 @@ def _tabulate(data, estimates, refs, association, results, seconds) -> Compariso
     summary = summary_table(
         data, estimates, steps, per_step, landmarks, seconds, reference, refs, matches, ref_poses
     )
+    for name, result in results.items():  # batch: every pose and landmark at once
+        for key, value in _trajectory_nees(data, result, matches[name]).items():
+            summary.loc[name, key] = value
     for name, outcomes in scores.items():
         if outcomes is not None:
             for key, value in association_summary(outcomes, matches[name]).items():

@@ -26,8 +26,10 @@ from .levenberg import LMResult, levenberg_marquardt
 from .params import BatchParams, FixedLagParams, ISAM2Params, PrefixBatchParams
 from .result import SmootherResult
 from .smooth import METHODS, smooth
+from .whitened import trajectory_nees
 
 __all__ = [
+    "trajectory_nees",
     "BAYES_TREE_ORDERINGS",
     "METHODS",
     "BatchParams",
