@@ -20,7 +20,6 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
-from scipy import stats
 
 from .. import graph
 from ..datasets import Dataset, check_dataset, read_csv_dataset, write_csv_dataset
@@ -237,7 +236,11 @@ def compare(
         estimators, data, options, progress, gap_steps=reference_gap_steps, where="compare"
     )
     seconds = dict(runs.seconds)
-    estimates = {**runs.estimates, **estimates}
+    builtin = {
+        name: _with_trajectory_nees(data, est, runs.results.get(name), runs.association)
+        for name, est in runs.estimates.items()
+    }
+    estimates = {**builtin, **estimates}
     for name, est in estimates.items():
         seconds.setdefault(name, est.runtime_s)
     refs = reference_names(estimates, set(runs.estimates))
@@ -258,28 +261,23 @@ def _misplaced(keywords: dict, where: str) -> str:
     return f"{where}: unexpected keywords {sorted(keywords)}"
 
 
-def _trajectory_nees(data, result, match) -> dict:
-    """``trajectory_nees`` (with ``_dof``, ``_lo``, ``_hi``: one chi-square draw, 95 %) of a
-    built-in batch result against the truth, from its whitened Jacobian
-    (:func:`dbnslam.graph.trajectory_nees`); ``{}`` for other results, without truth, or when
-    a landmark has no true match."""
-    if data.truth is None or getattr(result, "method", None) != "batch" or not match.available:
-        return {}
-    if "graph" not in getattr(result, "gtsam", {}) or np.any(match.labels < 0):
-        return {}
+def _with_trajectory_nees(data, est: Estimate, result, association) -> Estimate:
+    """A built-in batch estimate with its whole-trajectory NEES against the truth in its
+    metadata (``trajectory_nees``: value and dof), from its whitened Jacobian
+    (:func:`dbnslam.graph.trajectory_nees`); unchanged for other results, without truth, or
+    when a landmark has no true match."""
+    if data.truth is None or getattr(result, "method", None) != "batch":
+        return est
+    match = correspondence(est, data, association)
+    if "graph" not in result.gtsam or not match.available or np.any(match.labels < 0):
+        return est
     index = {int(j): i for i, j in enumerate(data.truth.landmark_ids)}
     true = {
         int(j): data.truth.landmarks[index[int(lab)]]
         for j, lab in zip(match.ids, match.labels, strict=True)
     }
     nees, dof = graph.trajectory_nees(result, data.truth.poses, true)
-    lo, hi = stats.chi2.ppf([0.025, 0.975], dof)
-    return {
-        "trajectory_nees": nees,
-        "trajectory_nees_dof": dof,
-        "trajectory_nees_lo": float(lo),
-        "trajectory_nees_hi": float(hi),
-    }
+    return replace(est, metadata={**est.metadata, "trajectory_nees": {"nees": nees, "dof": dof}})
 
 
 def _tabulate(data, estimates, refs, association, results, seconds) -> Comparison:
@@ -302,9 +300,6 @@ def _tabulate(data, estimates, refs, association, results, seconds) -> Compariso
     summary = summary_table(
         data, estimates, steps, per_step, landmarks, seconds, reference, refs, matches, ref_poses
     )
-    for name, result in results.items():  # batch: every pose and landmark at once
-        for key, value in _trajectory_nees(data, result, matches[name]).items():
-            summary.loc[name, key] = value
     for name, outcomes in scores.items():
         if outcomes is not None:
             for key, value in association_summary(outcomes, matches[name]).items():

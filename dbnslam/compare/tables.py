@@ -206,6 +206,10 @@ def summary_table(
         row.update(
             joint_nees_columns(data, est, match, estimates.get(joint_ref), matches.get(joint_ref))
         )
+        if (whole := est.metadata.get("trajectory_nees")) is not None:  # batch, from A
+            lo, hi = stats.chi2.ppf([0.025, 0.975], whole["dof"])
+            row["trajectory_nees"], row["trajectory_nees_dof"] = whole["nees"], whole["dof"]
+            row["trajectory_nees_lo"], row["trajectory_nees_hi"] = float(lo), float(hi)
         row["verdict"], row["verdict_reason"] = single_run_verdict(row)
         rows.append(row)
     return pd.DataFrame(rows).set_index("estimator")

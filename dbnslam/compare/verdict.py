@@ -37,6 +37,8 @@ import functools
 import numpy as np
 from scipy import stats
 
+from .metrics import credibility
+
 __all__ = [
     "LEVEL",
     "LOW_POWER_DOF",
@@ -183,8 +185,6 @@ def nci_under_consistency(runs: int, dim: int = 3, draws: int = 2000, seed: int 
     a *consistent* estimator (errors drawn from its own covariance): what a credible estimator
     scores for that many runs, positive for any finite ``runs`` (Li & Zhao's NCI compares each
     run's NEES with the sample's own error matrix)."""
-    from .metrics import credibility
-
     rng = np.random.default_rng(seed)
     eye = np.broadcast_to(np.eye(dim), (runs, dim, dim))
     values = [credibility(rng.standard_normal((runs, dim)), eye)[0] for _ in range(draws)]
