@@ -129,3 +129,36 @@ def test_an_association_log_naming_a_landmark_the_estimate_lacks_is_refused(unkn
         compare.compare(
             unknown_loop, estimators=("ekf",), external={"x": replace(est, association=log)}
         )
+
+
+@pytest.mark.parametrize(
+    "log, message",
+    [
+        (lambda log: log[:-3], r"association has \d+ entries for \d+ measurements"),
+        (
+            lambda log: np.where(np.arange(len(log)) == 4, -2, log),
+            r"association holds ids below -1",
+        ),
+    ],
+)
+def test_a_bad_association_log_is_refused_before_anything_runs(unknown_loop, log, message):
+    from dataclasses import replace
+
+    est = nn_estimate(unknown_loop)
+    with pytest.raises(EstimateError, match=message):
+        compare.compare(
+            unknown_loop,
+            estimators=("ekf",),
+            external={"x": replace(est, association=log(est.association))},
+        )
+
+
+def test_a_landmark_that_absorbed_nothing_is_refused(unknown_loop):
+    from dataclasses import replace
+
+    est = nn_estimate(unknown_loop)
+    log = np.where(est.association == est.landmark_ids[2], -1, est.association)
+    with pytest.raises(
+        EstimateError, match=rf"landmark_ids\[2\] = {est.landmark_ids[2]} absorbed no"
+    ):
+        compare.compare(unknown_loop, estimators=(), external={"x": replace(est, association=log)})
