@@ -63,7 +63,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
     if args.runs < 0:
         raise compare.CompareError(f"--runs must be >= 0, got {args.runs}")
     check_signals()  # the imports are done: a swallowed Ctrl-C ends here
-    check_target(args.out)  # before a minute of work, not after
+    check_target(args.out, "report")  # before a minute of work, not after
     data, world, simulated = _load_data(args)
     if args.runs and not simulated:
         raise compare.CompareError(f"--runs needs a simulated world, not {args.dataset!r}")
@@ -135,7 +135,7 @@ def cmd_consistency(args: argparse.Namespace) -> int:
             raise compare.CompareError(f"--estimate: two estimates are named {name!r}")
         external[name] = import_factory(spec, name)
     check_signals()  # the imports are done: a swallowed Ctrl-C ends here
-    check_target(args.out)  # before the runs, not after
+    check_target(args.out, "consistency")  # before the runs, not after
     options = {} if args.sensor is None else {"sensor": args.sensor}
     if args.measurement_sigma is not None:
         options["measurement_sigma"] = tuple(args.measurement_sigma)
@@ -177,12 +177,22 @@ def cmd_consistency(args: argparse.Namespace) -> int:
 def cmd_estimate(args: argparse.Namespace) -> int:
     """Run one built-in estimator and write its estimate (.npz or .csv)."""
     from .compare.builtins import run_builtins
-    from .estimates import save_estimate
+    from .estimates import landmarks_path, save_estimate
+    from .estimates.writers import replace_problem
 
     check_signals()
     suffix = Path(args.out).suffix.lower()
     if suffix not in (".npz", ".csv"):
         raise DbnslamError(f"{args.out}: --out must end in .npz or .csv")
+    targets = [Path(args.out)] + ([landmarks_path(args.out)] if suffix == ".csv" else [])
+    source = Path(args.dataset)
+    for target in targets:  # before the run: never the input, never a user's file
+        if source.exists() and target.exists() and target.samefile(source):
+            raise DbnslamError(f"{target}: is the input dataset; refusing to write over it")
+        if (why := replace_problem(target)) is not None:
+            raise DbnslamError(
+                f"{target}: {why}; refusing to replace it (choose another --out or remove it)"
+            )
     options = _options(args)
     data, _, _ = _load_data(args)
     progress = False if args.no_progress else None
@@ -224,7 +234,7 @@ def cmd_dbn(args: argparse.Namespace) -> int:
     from .progress import progress_bar
 
     check_signals()  # the imports are done: a swallowed Ctrl-C ends here
-    check_target(args.out)
+    check_target(args.out, "dbn-figures")
     data = datasets.simulate("dissertation", duration=args.steps, landmarks=args.landmarks)
     try:
         figures = scenes.section_figures(data)

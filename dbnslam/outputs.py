@@ -1,16 +1,21 @@
 """Output folders the toolkit owns: never replace anything else, never leave a half-written one.
 
 Every folder the toolkit writes (a comparison report, the DBN figures) carries a small manifest
-file, :data:`MANIFEST`.  A writer
+file, :data:`MANIFEST`, listing every file it wrote there with its size and SHA-256.  A writer
 
-* refuses a target that exists and is not such a folder (a user's file or folder is never
-  touched) and checks that the target's parent is writable, *before* any computation
+* refuses a target that exists and is not such a folder *exactly*: its files must be the
+  manifest's list, byte for byte (a file the user added, changed or removed, a nested folder,
+  or a manifest that lists nothing it describes - a forged one - makes it refuse, naming the
+  first difference), and of the same kind (a report never replaces a saved comparison); it
+  also checks that the target's parent is writable, *before* any computation
   (:func:`check_target`);
 * fills a fresh temporary folder beside the target, then swaps it in: on Linux with one atomic
   ``renameat2(RENAME_EXCHANGE)``, so the previous report is never absent; elsewhere with two
   renames (:func:`write_folder`);
 * cleans up its temporaries on any exception, Ctrl-C or SIGTERM, and sweeps the temporaries
-  that a killed run of its own left behind (their owner process no longer exists).
+  that a killed run of its own left behind: named with its pid and a random token, holding an
+  owner file with that token, and the pid no longer alive (a user's folder that merely has
+  such a name is left alone).
 
 Folders get the mode a plain ``mkdir`` would give them (the umask is respected).
 """
@@ -20,38 +25,98 @@ from __future__ import annotations
 import ctypes
 import ctypes.util
 import errno
+import hashlib
 import json
 import os
+import secrets
 import shutil
-import tempfile
 from collections.abc import Callable
 from pathlib import Path
 
 from .errors import DbnslamError
 
-__all__ = ["MANIFEST", "OutputError", "check_target", "sweep_stale", "write_folder"]
+__all__ = [
+    "MANIFEST",
+    "OutputError",
+    "check_target",
+    "ownership_problem",
+    "sweep_stale",
+    "write_folder",
+]
 
 #: The file inside every folder the toolkit wrote.
 MANIFEST = ".dbnslam-output.json"
 _TMP = ".dbnslam-tmp"
+_OWNER = ".dbnslam-tmp-owner"  # inside a temporary: its token
 
 
 class OutputError(DbnslamError, OSError):
     """An output the toolkit refuses to write, or cannot."""
 
 
-def _is_ours(path: Path) -> bool:
+def _digest(path: Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for chunk in iter(lambda: f.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()
+
+
+def _contents(folder: Path) -> dict[str, tuple[int, str]] | str:
+    """``{relative path: (size, sha256)}`` of every file below ``folder`` (the manifest
+    excluded), or why it cannot be listed (a symlink, a FIFO, an unreadable entry)."""
+    out = {}
+    for entry in sorted(folder.rglob("*")):
+        rel = entry.relative_to(folder).as_posix()
+        if rel == MANIFEST:
+            continue
+        if entry.is_symlink():
+            return f"{rel} is a symbolic link"
+        if entry.is_dir():
+            continue
+        if not entry.is_file():
+            return f"{rel} is not a regular file"
+        try:
+            out[rel] = (entry.stat().st_size, _digest(entry))
+        except OSError as exc:
+            return f"{rel} cannot be read ({exc.strerror or exc})"
+    return out
+
+
+def ownership_problem(path: Path, kind: str | None = None) -> str | None:
+    """``None`` when the folder ``path`` is exactly what the toolkit wrote there (of ``kind``,
+    when given), else the first reason it is not."""
     try:
         meta = json.loads((path / MANIFEST).read_text(encoding="utf-8"))
-    except (OSError, ValueError):
-        return False
-    return isinstance(meta, dict) and meta.get("written_by") == "dbnslam"
+    except (OSError, ValueError, RecursionError):
+        return f"no readable {MANIFEST} inside"
+    if not isinstance(meta, dict) or meta.get("written_by") != "dbnslam":
+        return f"its {MANIFEST} is not the toolkit's"
+    listed = meta.get("files")
+    if not isinstance(listed, dict) or not all(
+        isinstance(v, list) and len(v) == 2 for v in listed.values()
+    ):
+        return f"its {MANIFEST} does not list the files with their sizes and hashes"
+    if kind is not None and meta.get("kind") != kind:
+        return f"it is a dbnslam {meta.get('kind')!r}, not a {kind!r}"
+    found = _contents(path)
+    if isinstance(found, str):
+        return found
+    for rel in sorted(set(found) | set(listed)):
+        if rel not in listed:
+            return f"{rel} is not one of the files dbnslam wrote there"
+        if rel not in found:
+            return f"{rel}, which dbnslam wrote, is missing"
+        if list(found[rel]) != list(listed[rel]):
+            return f"{rel} was changed since dbnslam wrote it"
+    return None
 
 
-def check_target(out: str | os.PathLike) -> Path:
-    """``out`` as a path the toolkit may write a folder to, or :class:`OutputError` saying
-    why not: it exists and is not a folder the toolkit wrote, or its parent is missing or not
-    writable.  Call it before the computation."""
+def check_target(out: str | os.PathLike, kind: str | None = None) -> Path:
+    """``out`` as a path the toolkit may write a folder (of ``kind``) to, or
+    :class:`OutputError` saying why not: it exists and is not exactly a folder of that kind the
+    toolkit wrote (:func:`ownership_problem`), or its parent is missing or not writable.  Call
+    it before the computation."""
     out = Path(out)
     text = os.fspath(out)
     if not text or text.strip() != text:
@@ -62,10 +127,10 @@ def check_target(out: str | os.PathLike) -> Path:
         raise OutputError(f"{text[:60]}...: cannot be written ({exc.strerror or exc})") from None
     if is_link or (exists and not is_dir):
         raise OutputError(f"{out}: exists and is not a folder; refusing to replace it")
-    if is_dir and not _is_ours(out):
+    if is_dir and (why := ownership_problem(out, kind)) is not None:
         raise OutputError(
-            f"{out}: is a folder dbnslam did not write (no {MANIFEST} inside); refusing to "
-            "replace it; choose another --out or remove it first"
+            f"{out}: refusing to replace this folder ({why}); choose another --out, or move "
+            "what you keep there and remove it first"
         )
     parent = out.resolve().parent
     if not parent.is_dir():
@@ -74,8 +139,8 @@ def check_target(out: str | os.PathLike) -> Path:
         raise OutputError(f"{out}: folder {parent} is not writable")
     try:  # a name the file system accepts (length, characters), tried for real
         # named like every temporary (with our pid), so that a kill right here is swept too
-        probe = Path(tempfile.mkdtemp(prefix=f".{out.name}{_TMP}-probe-{os.getpid()}-", dir=parent))
-        probe.rmdir()
+        probe = _temporary(out, parent, "probe")
+        shutil.rmtree(probe)
     except OSError as exc:
         raise OutputError(f"{out}: cannot be written ({exc.strerror or exc})") from None
     return out
@@ -91,9 +156,20 @@ def _alive(pid: int) -> bool:
     return True
 
 
+def _temporary(out: Path, parent: Path, role: str) -> Path:
+    """A fresh temporary folder beside ``out``, named ``.<name>.dbnslam-tmp-<role>-<pid>-<token>``
+    and holding an owner file with that token: only such a folder is ever swept."""
+    token = secrets.token_hex(8)
+    tmp = parent / f".{out.name}{_TMP}-{role}-{os.getpid()}-{token}"
+    tmp.mkdir()
+    (tmp / _OWNER).write_text(token, encoding="utf-8")
+    return tmp
+
+
 def sweep_stale(out: str | os.PathLike) -> list[Path]:
     """Remove the temporaries beside ``out`` that a run of the toolkit left behind when it was
-    killed (their owner process is gone); returns what was removed."""
+    killed: named like one (role, pid, token), holding its owner file with that token, and
+    the pid no longer alive.  Returns what was removed."""
     out = Path(out)
     parent = out.resolve().parent
     removed = []
@@ -103,11 +179,16 @@ def sweep_stale(out: str | os.PathLike) -> list[Path]:
     except OSError:
         return removed
     for entry in entries:
-        if not entry.name.startswith(prefix) or not entry.is_dir():
+        if not entry.name.startswith(prefix) or entry.is_symlink() or not entry.is_dir():
             continue
         parts = entry.name[len(prefix) :].split("-")
-        if len(parts) < 2 or not parts[1].isdigit() or _alive(int(parts[1])):
+        if len(parts) != 3 or not parts[1].isdigit() or _alive(int(parts[1])):
             continue
+        try:
+            if (entry / _OWNER).read_text(encoding="utf-8") != parts[2]:
+                continue
+        except (OSError, UnicodeDecodeError):
+            continue  # not a temporary of ours: a user's folder named like one
         shutil.rmtree(entry, ignore_errors=True)
         removed.append(entry)
     return removed
@@ -149,10 +230,10 @@ def write_folder(out: str | os.PathLike, fill: Callable[[Path], None], kind: str
     """Write the folder ``out``: ``fill(tmp)`` writes the files into a fresh temporary folder,
     then the manifest is added and the folder swapped in for the previous one (see the module
     docstring).  ``kind`` is recorded in the manifest (``"report"``, ``"dbn-figures"``)."""
-    out = check_target(out)
+    out = check_target(out, kind)
     sweep_stale(out)
     parent = out.resolve().parent
-    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}{_TMP}-new-{os.getpid()}-", dir=parent))
+    tmp = _temporary(out, parent, "new")
     try:
         os.chmod(tmp, _plain_dir_mode())
         try:
@@ -160,14 +241,23 @@ def write_folder(out: str | os.PathLike, fill: Callable[[Path], None], kind: str
         except DbnslamError as exc:  # name the user's folder, never the toolkit's temporary
             message = str(exc).replace(str(tmp), str(out))
             raise type(exc)(message) if message != str(exc) else exc from None
-        files = sorted(p.name for p in tmp.iterdir())
-        meta = {"written_by": "dbnslam", "kind": kind, "files": files}
+        (tmp / _OWNER).unlink()
+        contents = _contents(tmp)
+        if isinstance(contents, str):
+            raise OutputError(f"{out}: {contents}")
+        meta = {
+            "written_by": "dbnslam",
+            "kind": kind,
+            "files": {rel: list(v) for rel, v in contents.items()},
+        }
         (tmp / MANIFEST).write_text(json.dumps(meta, indent=1) + "\n", encoding="utf-8")
         if out.exists():
+            if (why := ownership_problem(out, kind)) is not None:  # changed while we worked
+                raise OutputError(f"{out}: refusing to replace this folder ({why})")
             if _exchange(tmp, out):  # tmp now holds the previous report
                 shutil.rmtree(tmp, ignore_errors=True)
                 return out
-            old = parent / f".{out.name}{_TMP}-old-{os.getpid()}-{os.urandom(4).hex()}"
+            old = parent / f".{out.name}{_TMP}-old-{os.getpid()}-{secrets.token_hex(8)}"
             os.replace(out, old)
             os.replace(tmp, out)
             shutil.rmtree(old, ignore_errors=True)

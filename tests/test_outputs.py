@@ -38,7 +38,7 @@ def test_a_users_file_or_folder_is_never_replaced(tmp_path, small_cmp):
     folder = tmp_path / "data"
     folder.mkdir()
     (folder / "keep.csv").write_text("1,2\n")
-    with pytest.raises(outputs.OutputError, match="is a folder dbnslam did not write"):
+    with pytest.raises(outputs.OutputError, match=r"refusing to replace this folder \(no readable"):
         compare.write_report(small_cmp, folder)
     assert [p.name for p in folder.iterdir()] == ["keep.csv"]
     assert sorted(p.name for p in tmp_path.iterdir()) == ["data", "notes.txt"]
@@ -51,10 +51,76 @@ def test_a_report_replaces_only_a_report_it_wrote(tmp_path, small_cmp):
     meta = _manifest(out)
     assert meta["written_by"] == "dbnslam" and meta["kind"] == "report"
     assert set(meta["files"]) == {p.name for p in out.iterdir()} - {outputs.MANIFEST}
-    (out / "stale.png").write_text("from an older version")
-    compare.write_report(small_cmp, out)
-    assert not (out / "stale.png").exists()  # the whole folder was swapped
+    compare.write_report(small_cmp, out)  # exactly what it wrote: replaced
     assert sorted(p.name for p in tmp_path.iterdir()) == ["report"]
+
+
+def test_a_file_the_user_added_changed_or_nested_is_never_lost(tmp_path, small_cmp):
+    out = compare.write_report(small_cmp, tmp_path / "report")
+    notes = out / "my_notes.md"
+    notes.write_text("what I saw")
+    with pytest.raises(outputs.OutputError, match=r"my_notes.md is not one of the files"):
+        compare.write_report(small_cmp, out)
+    assert notes.read_text() == "what I saw"
+    notes.unlink()
+    (out / "summary.csv").write_text("edited by hand")
+    with pytest.raises(outputs.OutputError, match=r"summary.csv was changed since dbnslam"):
+        compare.write_report(small_cmp, out)
+    assert (out / "summary.csv").read_text() == "edited by hand"
+    (out / "summary.csv").unlink()  # a file it wrote, removed: refused too (not a copy of it)
+    with pytest.raises(outputs.OutputError, match=r"summary.csv, which dbnslam wrote, is missing"):
+        compare.write_report(small_cmp, out)
+    outer = compare.write_report(small_cmp, tmp_path / "outer")
+    inner = compare.write_report(small_cmp, outer / "inner")
+    (inner / "sub").mkdir()
+    (inner / "sub" / "notes.txt").write_text("nested")
+    with pytest.raises(outputs.OutputError, match=r"inner/.* is not one of the files"):
+        compare.write_report(small_cmp, outer)
+    assert (inner / "sub" / "notes.txt").read_text() == "nested"
+
+
+def test_a_forged_manifest_protects_nothing_it_does_not_describe(tmp_path, small_cmp):
+    folder = tmp_path / "thesis"
+    (folder / "chapters").mkdir(parents=True)
+    (folder / "notes.txt").write_text("mine")
+    (folder / "chapters" / "ch1.tex").write_text("\\chapter{One}")
+    (folder / outputs.MANIFEST).write_text('{"written_by": "dbnslam"}')
+    with pytest.raises(outputs.OutputError, match="does not list the files"):
+        compare.write_report(small_cmp, folder)
+    forged = {"written_by": "dbnslam", "kind": "report", "files": {}}
+    (folder / outputs.MANIFEST).write_text(json.dumps(forged))
+    with pytest.raises(outputs.OutputError, match="is not one of the files dbnslam wrote"):
+        compare.write_report(small_cmp, folder)
+    assert (folder / "chapters" / "ch1.tex").exists() and (folder / "notes.txt").exists()
+
+
+def test_a_report_never_replaces_a_saved_comparison(tmp_path, small_cmp):
+    kept = small_cmp.save(tmp_path / "kept")
+    with pytest.raises(outputs.OutputError, match=r"a dbnslam 'comparison', not a 'report'"):
+        compare.write_report(small_cmp, kept)
+    assert compare.Comparison.load(kept).summary.shape == small_cmp.summary.shape
+
+
+def test_estimate_never_writes_over_its_input_or_a_users_file(tmp_path, monkeypatch, capsys):
+    monkeypatch.chdir(tmp_path)
+    data = datasets.load("dissertation")
+    datasets.write_csv_dataset(data, tmp_path / "mydata.csv")
+    before = (tmp_path / "mydata.csv").read_bytes()
+    args = ["estimate", "--dataset", "mydata.csv", "--estimator", "ekf", "--out"]
+    assert cli.main([*args, "mydata.csv"]) == 1
+    assert "is the input dataset" in capsys.readouterr().err
+    assert (tmp_path / "mydata.csv").read_bytes() == before
+    (tmp_path / "results.csv").write_text("my results")
+    assert cli.main([*args, "results.csv"]) == 1
+    assert "not an estimate file dbnslam wrote" in capsys.readouterr().err
+    assert (tmp_path / "results.csv").read_text() == "my results"
+    (tmp_path / "results.csv").unlink()
+    (tmp_path / "results.landmarks.csv").write_text("my landmarks")
+    assert cli.main([*args, "results.csv"]) == 1
+    assert (tmp_path / "results.landmarks.csv").read_text() == "my landmarks"
+    (tmp_path / "results.landmarks.csv").unlink()
+    assert cli.main([*args, "ekf.npz"]) == 0
+    assert cli.main([*args, "ekf.npz"]) == 0  # its own file: replaced
 
 
 @pytest.mark.slow
@@ -78,10 +144,14 @@ def test_stale_temporaries_of_a_killed_run_are_swept_and_live_ones_kept(tmp_path
     dead.wait()
     stale = tmp_path / f".report.dbnslam-tmp-new-{dead.pid}-abc"
     live = tmp_path / f".report.dbnslam-tmp-new-{os.getpid()}-def"
-    stale.mkdir()
-    live.mkdir()
+    users = tmp_path / f".report.dbnslam-tmp-backup-{dead.pid}-mine"  # only named like one
+    for folder, token in ((stale, "abc"), (live, "def")):
+        folder.mkdir()
+        (folder / ".dbnslam-tmp-owner").write_text(token)
+    users.mkdir()
+    (users / "keep.txt").write_text("mine")
     compare.write_report(small_cmp, out)
-    assert not stale.exists() and live.exists()
+    assert not stale.exists() and live.exists() and (users / "keep.txt").exists()
 
 
 def test_cli_refuses_bad_out_before_any_work(tmp_path, monkeypatch, capsys):
@@ -95,7 +165,7 @@ def test_cli_refuses_bad_out_before_any_work(tmp_path, monkeypatch, capsys):
     assert time.perf_counter() - started < 30  # refused up front: no estimator ran (~1 s)
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 4 and all(line.startswith("dbnslam: error: ") for line in err)
-    assert "did not write" in err[0] and "cannot be written" in err[1]
+    assert "no readable" in err[0] and "cannot be written" in err[1]
     assert "not a folder" in err[2] and "does not exist" in err[3]
     assert sorted(p.name for p in tmp_path.iterdir()) == ["mine.txt"]
 

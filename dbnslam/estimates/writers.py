@@ -132,6 +132,34 @@ def write_estimate_csv(
     return written
 
 
+def replace_problem(path: str | os.PathLike) -> str | None:
+    """Why the estimate writers must not replace ``path``, or ``None``: it does not exist, or
+    it is an estimate file this toolkit wrote (a CSV with its ``# run:`` token, an NPZ whose
+    metadata says so).  A user's file, a folder or anything else is refused."""
+    path = Path(path)
+    if not path.exists() and not path.is_symlink():
+        return None
+    if path.is_symlink() or not path.is_file():
+        return "exists and is not a regular file"
+    if path.suffix.lower() == ".csv":
+        try:
+            with open(path, encoding="utf-8") as f:
+                head = [f.readline() for _ in range(6)]
+        except (OSError, UnicodeDecodeError):
+            head = []
+        if any(line.startswith("# run: ") for line in head):
+            return None
+    elif path.suffix.lower() == ".npz":
+        try:
+            with np.load(path, allow_pickle=False) as npz:
+                meta = json.loads(str(npz["metadata"][()])) if "metadata" in npz.files else {}
+            if isinstance(meta, dict) and meta.get("written_by") == "dbnslam":
+                return None
+        except Exception:  # noqa: BLE001 - unreadable as ours is not ours
+            pass
+    return "exists and is not an estimate file dbnslam wrote"
+
+
 def _written_by_us(path: Path) -> bool:
     """Whether ``path`` is a landmarks file this toolkit wrote (its ``# run:`` comment)."""
     try:
