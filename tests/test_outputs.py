@@ -18,6 +18,7 @@ import pytest
 matplotlib.use("Agg")
 
 from dbnslam import cli, compare, datasets, outputs  # noqa: E402
+from dbnslam.errors import DatasetError  # noqa: E402
 
 
 @pytest.fixture(scope="module")
@@ -267,3 +268,38 @@ def test_an_error_while_filling_names_the_users_folder_not_the_temporary(tmp_pat
         outputs.write_folder(target, fill, "comparison")
     assert str(info.value) == f"{target / 'dataset.csv'}: cannot be written"
     assert sorted(p.name for p in tmp_path.iterdir()) == []  # nothing left behind
+
+
+@pytest.mark.parametrize("name", ["d.txt", "d.csv", "d.g2o", "d.mat", "e.npz", "e.landmarks.csv"])
+def test_a_fifo_or_a_device_is_refused_at_once_never_waited_on(tmp_path, name):
+    """A FIFO would block the read forever: every reader refuses it (and /dev/zero, a
+    folder) at once with the toolkit's error; run in a child so a regression cannot hang."""
+    import sys
+
+    fifo = tmp_path / name
+    os.mkfifo(fifo)
+    if name == "e.landmarks.csv":  # the companion of a CSV estimate
+        est = tmp_path / "e.csv"
+        ekf_est = __import__("dbnslam").ekf.run(datasets.load("dissertation")).estimate()
+        ekf_est.save(tmp_path / "x.csv")
+        est.write_text(
+            (tmp_path / "x.csv").read_text().replace("x.landmarks.csv", "e.landmarks.csv")
+        )
+        target, loader = est, "load_estimate"
+    elif name.endswith(".npz"):
+        target, loader = fifo, "load_estimate"
+    else:
+        target, loader = fifo, "datasets.load"
+    code = (
+        "import dbnslam as ds, sys\n"
+        f"try:\n    ds.{loader}({str(target)!r})\n"
+        "except ds.errors.DbnslamError as e:\n    print(e); sys.exit(3)\n"
+    )
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert done.returncode == 3, done.stderr[-500:]
+    assert "is a FIFO, not a regular file" in done.stdout
+    (tmp_path / "zero.csv").symlink_to("/dev/zero")  # endless
+    (tmp_path / "folder.csv").mkdir()
+    for other, kind in (("zero.csv", "a device"), ("folder.csv", "a folder")):
+        with pytest.raises(DatasetError, match=f"is {kind}, not a regular file"):
+            datasets.load(tmp_path / other)

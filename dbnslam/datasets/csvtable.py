@@ -7,7 +7,7 @@ import io
 from pathlib import Path
 
 from ..errors import DatasetError
-from .textio import PLAIN_FLOAT, PLAIN_INT, parse_float, parse_int
+from .textio import PLAIN_FLOAT, PLAIN_INT, parse_float, parse_int, require_regular_file
 
 __all__ = ["CsvTable"]
 
@@ -25,6 +25,7 @@ class CsvTable:
     ):
         self.path = Path(path)
         self.error = error
+        require_regular_file(self.path, error)
         try:
             text = self.path.read_text(encoding="utf-8-sig")
         except FileNotFoundError:

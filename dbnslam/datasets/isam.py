@@ -24,7 +24,7 @@ from pathlib import Path
 from ..errors import DatasetError
 from .chain import ChainBuilder
 from .schema import Dataset
-from .textio import LineParser, covariance_from_information, records
+from .textio import LineParser, covariance_from_information, records, require_regular_file
 
 __all__ = ["is_isam_file", "read_isam"]
 
@@ -38,6 +38,7 @@ def is_isam_file(path: str | os.PathLike) -> bool:
     """Whether the first record of ``path`` is an iSAM ``EDGE2`` line (a ``.txt`` file can
     also be a Victoria Park file, whose odometry tag is ``ODOMETRY``)."""
     path = Path(path)
+    require_regular_file(path)
     opener = gzip.open if path.suffix == ".gz" else open
     try:  # only the first record: the reader then reads (and checks) the whole file once
         with opener(path, "rt", encoding="utf-8-sig", errors="replace") as fh:

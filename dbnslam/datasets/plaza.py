@@ -38,6 +38,7 @@ import numpy as np
 from ..errors import DatasetError
 from ..spatial import tail_to_tail, wrap_angle
 from .schema import Dataset, GroundTruth
+from .textio import require_regular_file
 
 __all__ = ["PlazaNoise", "heading_drift_sigma", "noise_from_truth", "read_plaza", "truth_residuals"]
 
@@ -73,6 +74,7 @@ def _variables(path: Path) -> dict[str, np.ndarray]:
     from scipy.io import loadmat  # scipy.io only for this reader
     from scipy.io.matlab import MatReadError
 
+    require_regular_file(path)
     try:
         mat = loadmat(path)
     except FileNotFoundError:

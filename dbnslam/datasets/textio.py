@@ -10,6 +10,7 @@ from __future__ import annotations
 import gzip
 import os
 import re
+import stat
 import tempfile
 import zlib
 from collections.abc import Iterator
@@ -60,12 +61,28 @@ def parse_int(text: str) -> int | None:
     return value if abs(value) <= INT64_MAX else None
 
 
+def require_regular_file(path, error: type = DatasetError) -> None:
+    """Refuse at once anything but a regular file at ``path`` - a FIFO (which would block the
+    read forever), a device (``/dev/zero``: endless), a folder - or a missing one, with
+    ``error`` naming the path."""
+    try:
+        mode = os.stat(path).st_mode
+    except FileNotFoundError:
+        raise error(f"{path}: no such file") from None
+    except OSError as exc:
+        raise error(f"{path}: cannot be read ({exc.strerror or exc})") from None
+    if not stat.S_ISREG(mode):
+        kind = "a folder" if stat.S_ISDIR(mode) else "a FIFO" if stat.S_ISFIFO(mode) else "a device"
+        raise error(f"{path}: is {kind}, not a regular file; refusing to read it")
+
+
 def records(path: Path) -> Iterator[tuple[int, list[str]]]:
     """``(line number, fields)`` of every non-blank, non-comment (``#``) line of ``path``.
 
     The whole file is read and decoded first (UTF-8, a byte-order mark at the start allowed;
     a ``.gz`` file is decompressed), so a decoding error names its line before any record is
     parsed."""
+    require_regular_file(path)
     try:
         raw = Path(path).read_bytes()
         if Path(path).suffix == ".gz":

@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from ..datasets.csvtable import CsvTable
-from ..datasets.textio import parse_float, upper_triangle_to_matrix
+from ..datasets.textio import parse_float, require_regular_file, upper_triangle_to_matrix
 from ..errors import DbnslamError, EstimateError
 from ..joint import JointGaussian
 from .estimate import Estimate
@@ -58,6 +58,7 @@ def read_estimate_npz(
     the file's metadata.  ``strict=False`` also accepts pose covariances that are all NaN ("not
     computed", as an in-memory estimate may hold them; a saved comparison does)."""
     path = Path(path)
+    require_regular_file(path, EstimateError)
     try:
         with np.load(path, allow_pickle=False) as npz:
             arrays = {key: npz[key] for key in npz.files}
