@@ -62,6 +62,10 @@ def cmd_compare(args: argparse.Namespace) -> int:
 
     if args.runs < 0:
         raise compare.CompareError(f"--runs must be >= 0, got {args.runs}")
+    if args.runs > compare.montecarlo.MAX_RUNS:
+        raise compare.CompareError(
+            f"--runs {args.runs} is more than {compare.montecarlo.MAX_RUNS}; split the work"
+        )
     check_signals()  # the imports are done: a swallowed Ctrl-C ends here
     check_target(args.out, "report")  # before a minute of work, not after
     data, world, simulated = _load_data(args)
@@ -109,6 +113,35 @@ def cmd_compare(args: argparse.Namespace) -> int:
     return 0
 
 
+#: How long ``--scheduler`` waits for the Dask scheduler to answer (seconds).
+SCHEDULER_TIMEOUT_S = 10
+
+
+def _dask_client(address: str):
+    """A Dask client of the scheduler at ``address`` (``tcp://host:port``), or the toolkit's
+    one-line error: an empty or malformed address, or a scheduler that does not answer within
+    :data:`SCHEDULER_TIMEOUT_S` seconds."""
+    import re
+
+    from .compare import CompareError
+
+    if not re.fullmatch(
+        r"(tcp|tls|ws|wss|inproc)://[^\s/:]+(:\d{1,5})?/?|[^\s/:]+:\d{1,5}", address
+    ):
+        raise CompareError(
+            f"--scheduler {address!r}: not a scheduler address; expected tcp://host:port"
+        )
+    from dask.distributed import Client
+
+    try:
+        return Client(address, timeout=SCHEDULER_TIMEOUT_S)
+    except (OSError, TimeoutError, ValueError, MemoryError) as exc:
+        raise CompareError(
+            f"--scheduler {address}: no Dask scheduler answered within {SCHEDULER_TIMEOUT_S} s "
+            f"({type(exc).__name__}: {str(exc).splitlines()[0][:120] if str(exc) else 'no reply'})"
+        ) from None
+
+
 def cmd_consistency(args: argparse.Namespace) -> int:
     """Monte Carlo credibility table (and phase diagram with --sweep); writes its folder."""
     import matplotlib
@@ -146,11 +179,7 @@ def cmd_consistency(args: argparse.Namespace) -> int:
     if args.clutter_rate is not None:
         options["clutter_rate"] = args.clutter_rate
     datasets.simulate(args.world, noise=False, **options)  # bad options named before the runs
-    executor = None
-    if args.scheduler:
-        from dask.distributed import Client
-
-        executor = Client(args.scheduler)
+    executor = None if args.scheduler is None else _dask_client(args.scheduler)
     try:
         lab = compare.consistency(
             args.world,

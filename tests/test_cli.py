@@ -156,3 +156,22 @@ def test_a_ctrl_c_swallowed_on_its_way_still_ends_the_command(monkeypatch, capsy
         for sig, handler in before.items():
             signal.signal(sig, handler)
     assert capsys.readouterr().err.strip() == "dbnslam: interrupted"
+
+
+def test_runs_and_scheduler_are_checked_before_any_work(tmp_path, monkeypatch, capsys):
+    from dbnslam import cli as cli_module
+
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setattr(cli_module, "SCHEDULER_TIMEOUT_S", 1)
+    base = ["consistency", "--world", "loop", "--runs", "4", "--no-progress"]
+    assert cli_module.main(["compare", "--runs", str(10**9)]) == 1
+    assert "more than 100000" in capsys.readouterr().err
+    for address, message in (
+        ("not a url", "not a scheduler address"),
+        ("", "not a scheduler address"),
+        ("tcp://127.0.0.1:1", "no Dask scheduler answered within 1 s"),
+    ):
+        assert cli_module.main([*base, "--scheduler", address]) == 1
+        err = capsys.readouterr().err
+        assert message in err and err.count("\n") == 1 and "Traceback" not in err
+    assert not list(tmp_path.iterdir())  # nothing written

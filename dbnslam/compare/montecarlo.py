@@ -27,7 +27,10 @@ from .builtins import CompareError, check_options, plan, run_builtins
 from .estimators import check_names, external_estimate
 from .verdict import monte_carlo_verdict, nci_under_consistency
 
-__all__ = ["MonteCarloResult", "monte_carlo", "run_seeds"]
+__all__ = ["MAX_RUNS", "MonteCarloResult", "monte_carlo", "run_seeds"]
+
+#: The most runs one Monte Carlo call takes (its per-step arrays are held in memory).
+MAX_RUNS = 100_000
 
 
 def run_seeds(seed: int, runs: int) -> list[int]:
@@ -413,6 +416,10 @@ def monte_carlo(
         raise CompareError(f"monte_carlo: seed must be a whole number >= 0, got {seed!r}")
     if not isinstance(runs, int | np.integer) or isinstance(runs, bool) or runs < 1:
         raise CompareError(f"monte_carlo: runs must be an integer >= 1, got {runs!r}")
+    if runs > MAX_RUNS:
+        raise CompareError(
+            f"monte_carlo: {runs} runs is more than {MAX_RUNS}; split the work into several calls"
+        )
     if not (isinstance(confidence, float | int) and 0.0 < confidence < 1.0):
         raise CompareError(f"monte_carlo: confidence must be in (0, 1), got {confidence!r}")
     for name, factory in external.items():
