@@ -86,11 +86,15 @@ class Comparison:
     def notes(self) -> dict[str, str]:
         """``{estimator: note}`` for estimates whose landmark and joint columns are empty
         because their landmarks could not be matched to the dataset's, and why."""
-        return {
+        out = {
             name: f"landmark and joint columns empty: {c.reason}"
             for name, c in self.correspondences.items()
             if not c.available and len(c.ids)
         }
+        if "joint_problem" in self.summary:
+            for name, why in self.summary["joint_problem"].dropna().items():
+                out[name] = f"{out[name]}; {why}" if name in out else why
+        return out
 
     def save(self, path: str | os.PathLike) -> Path:
         """Keep this comparison in the folder ``path`` (written like a report: atomically,

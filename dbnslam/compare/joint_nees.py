@@ -57,11 +57,14 @@ def joint_nees_columns(data, est, match, ref=None, ref_match=None) -> dict:
     )
     S = joint.cov
     d = len(e)
+    w = np.linalg.eigvalsh(S)
+    if w[0] <= 1e-12 * max(w[-1], np.finfo(float).tiny):  # claims certainty: no NEES defined
+        return {"joint_problem": "the final joint is singular: no joint NEES"}
     nees = float(metrics.mahalanobis2(e, S))
     lo, hi = stats.chi2.ppf([0.025, 0.975], d)
-    if S_ref is not None:
-        _, V = linalg.eigh(S, S_ref)  # the directions where S and S_ref differ most
-    else:
+    try:  # the directions where S and S_ref differ most (S's own axes without a reference)
+        _, V = linalg.eigh(S) if S_ref is None else linalg.eigh(S, S_ref)
+    except linalg.LinAlgError:  # a singular reference joint
         _, V = linalg.eigh(S)
     z2 = (V.T @ e) ** 2 / np.einsum("ij,ik,kj->j", V, S, V)
     worst = int(np.argmax(z2))

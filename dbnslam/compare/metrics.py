@@ -101,14 +101,17 @@ def nis_whiteness(nis, dof, lags: int = 5, confidence: float = 0.95) -> dict:
         raise InvalidArgument(f"nis_whiteness: {K} updates are too few for {lags} lags")
     r = r - r.mean()
     denom = float(r @ r)
-    rho = np.array([float(r[:-j] @ r[j:]) / denom for j in range(1, lags + 1)])
+    if denom == 0.0:  # a constant sequence: no autocorrelation is defined
+        rho = np.full(lags, np.nan)
+    else:
+        rho = np.array([float(r[:-j] @ r[j:]) / denom for j in range(1, lags + 1)])
     z = stats.norm.ppf(1 - (1 - confidence) / (2 * lags))
     band = float(z / np.sqrt(K))
     return {
         "autocorrelation": rho,
         "band": band,
         "steps": K,
-        "white": bool(np.all(np.abs(rho) < band)),
+        "white": bool(np.all(np.abs(rho) < band)),  # False when undefined (constant)
     }
 
 

@@ -259,6 +259,9 @@ def against_reference(est: Estimate, steps, estimates, refs, matches) -> dict:
         s = theirs.reordered([refs_of[lab] for lab in common])
         out["joint_reference"] = joint_name
         out["joint_landmarks"] = len(common)
+        if not (_definite(e.cov[None]) & _definite(s.cov[None]))[0]:
+            out["joint_problem"] = "a final joint is singular: no KL or covariance ratio"
+            return out
         out["joint_kl"] = metrics.gaussian_kl(e.mean, e.cov, s.mean, s.cov, angles=(2,))
         w = metrics.covariance_ratio_eigenvalues(s.cov, e.cov)
         out["cov_ratio_min"], out["cov_ratio_max"] = float(w[0]), float(w[-1])

@@ -59,6 +59,7 @@ def read_estimate_npz(
     computed", as an in-memory estimate may hold them; a saved comparison does)."""
     path = Path(path)
     require_regular_file(path, EstimateError)
+    _check_zip(path)
     try:
         with np.load(path, allow_pickle=False) as npz:
             arrays = {key: npz[key] for key in npz.files}
@@ -115,13 +116,40 @@ def _no_nan(path: Path, key: str, values: np.ndarray) -> np.ndarray:
     return values
 
 
+#: The most an NPZ estimate may inflate to (the sum of its members, uncompressed).
+MAX_NPZ_BYTES = 2**30
+#: The longest metadata JSON string an NPZ estimate may hold.
+MAX_METADATA_CHARS = 10**7
+
+
+def _check_zip(path: Path) -> None:
+    """An NPZ is a zip archive of ``.npy`` members whose uncompressed size is bounded: a plain
+    ``.npy`` named ``.npz`` or a zip bomb is refused before anything is inflated."""
+    if not zipfile.is_zipfile(path):
+        raise EstimateError(f"{path}: not an NPZ file (not a zip archive of .npy arrays)")
+    try:
+        with zipfile.ZipFile(path) as z:
+            total = sum(info.file_size for info in z.infolist())
+    except (OSError, zipfile.BadZipFile) as exc:
+        raise EstimateError(f"{path}: not a readable NPZ file ({exc})") from None
+    if total > MAX_NPZ_BYTES:
+        raise EstimateError(
+            f"{path}: inflates to {total} bytes, more than {MAX_NPZ_BYTES}; refusing to read it"
+        )
+
+
 def _npz_metadata(path: Path, raw) -> dict:
     if raw is None:
         return {}
+    text = str(raw.item() if raw.ndim == 0 else raw)
+    if len(text) > MAX_METADATA_CHARS:
+        raise EstimateError(f"{path}: metadata is longer than {MAX_METADATA_CHARS} characters")
     try:
-        meta = json.loads(str(raw.item() if raw.ndim == 0 else raw))
+        meta = json.loads(text)
     except (ValueError, TypeError):
         raise EstimateError(f"{path}: metadata is not a JSON string") from None
+    except RecursionError:
+        raise EstimateError(f"{path}: metadata is nested too deeply to be read") from None
     if not isinstance(meta, dict):
         raise EstimateError(f"{path}: metadata must be a JSON object")
     if meta.get("distribution") not in (None, *DISTRIBUTIONS):

@@ -1,0 +1,68 @@
+"""Untrusted estimates never end in a traceback: a plain .npy named .npz, a zip bomb, metadata
+nested 200,000 deep, a constant NIS sequence, a singular final joint (issue 'files safe')."""
+
+from __future__ import annotations
+
+import io
+import zipfile
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+import dbnslam as ds
+from dbnslam import compare, datasets, ekf
+from dbnslam.errors import EstimateError
+from dbnslam.estimates import files
+
+
+@pytest.fixture(scope="module")
+def loop_estimate():
+    data = datasets.load("loop")
+    return data, ekf.run(data, progress=False).estimate()
+
+
+def _rewrite(src, dst, replace_member=None, extra=None):
+    with zipfile.ZipFile(src) as z, zipfile.ZipFile(dst, "w") as w:
+        for n in z.namelist():
+            w.writestr(n, replace_member(n, z.read(n)) if replace_member else z.read(n))
+        for n, b in (extra or {}).items():
+            w.writestr(n, b)
+
+
+def test_hostile_npz_files_are_one_line_errors(tmp_path, loop_estimate, monkeypatch):
+    _, est = loop_estimate
+    good = tmp_path / "good.npz"
+    est.save(good)
+    np.save(tmp_path / "x.npy", np.arange(3))
+    (tmp_path / "plain.npz").write_bytes((tmp_path / "x.npy").read_bytes())
+    with pytest.raises(EstimateError, match="not an NPZ file"):
+        ds.load_estimate(tmp_path / "plain.npz")
+
+    def deep(name, raw):
+        if name != "metadata.npy":
+            return raw
+        buf = io.BytesIO()
+        np.save(buf, np.array("[" * 200_000 + "]" * 200_000))
+        return buf.getvalue()
+
+    _rewrite(good, tmp_path / "deep.npz", deep)
+    with pytest.raises(EstimateError, match="nested too deeply|longer than"):
+        ds.load_estimate(tmp_path / "deep.npz")
+    monkeypatch.setattr(files, "MAX_NPZ_BYTES", 1000)  # the cap, without writing a GB
+    with pytest.raises(EstimateError, match=r"inflates to \d+ bytes, more than 1000"):
+        ds.load_estimate(good)
+
+
+def test_a_constant_nis_and_a_singular_joint_give_empty_columns_and_a_note(loop_estimate):
+    data, est = loop_estimate
+    constant = replace(est, nis=np.where(est.nis_dof > 0, est.nis_dof, np.nan), name="c")
+    F = est.final_cov.copy()
+    F[:, 5] = F[5, :] = 0.0  # a landmark coordinate claimed exactly known
+    singular = replace(est, final_cov=F, name="s")
+    cmp = compare.compare(data, ("batch",), external={"c": constant, "s": singular})
+    assert np.isnan(cmp.summary.loc["c", "nis_autocorr"])  # undefined, not a crash
+    assert np.isnan(cmp.summary.loc["s", "joint_kl"]) and np.isnan(
+        cmp.summary.loc["s", "joint_nees"]
+    )
+    assert "singular" in cmp.notes["s"]
