@@ -66,3 +66,36 @@ def test_a_constant_nis_and_a_singular_joint_give_empty_columns_and_a_note(loop_
         cmp.summary.loc["s", "joint_nees"]
     )
     assert "singular" in cmp.notes["s"]
+
+
+@pytest.mark.parametrize(
+    "name", ["a\n# sensor: range-bearing", "tab\there\\n", "\x1b[31mred", "ok"]
+)
+def test_any_name_round_trips_and_never_adds_a_header_line(tmp_path, name):
+    data = replace(datasets.load("dissertation"), name=name)
+    path = datasets.write_csv_dataset(data, tmp_path / "d.csv")
+    back = datasets.load(path)
+    assert back.name == name and back.sensor == data.sensor
+    est = ekf.run(data, progress=False).estimate().renamed(name)
+    est.save(tmp_path / "e.csv")
+    assert ds.load_estimate(tmp_path / "e.csv").name == name
+
+
+def test_a_saved_comparison_reads_only_its_own_files(tmp_path):
+    import json
+
+    cmp = compare.compare(datasets.load("dissertation"), ("ekf",), progress=False)
+    kept = cmp.save(tmp_path / "kept")
+    meta_path = kept / "comparison.json"
+    meta = json.loads(meta_path.read_text())
+    (tmp_path / "outside.npz").write_bytes((kept / meta["estimates"]["ekf"]).read_bytes())
+    for bad, message in (
+        ({**meta, "estimates": {"ekf": "../outside.npz"}}, "not a file of this folder"),
+        ({**meta, "estimates": {"ekf": str(tmp_path / "outside.npz")}}, "not a file of this"),
+        ({k: v for k, v in meta.items() if k != "seconds"}, "has no 'seconds'"),
+        ({**meta, "references": {"joint": "nobody"}}, "'references' must name estimates"),
+        ([1, 2], "not a JSON object"),
+    ):
+        meta_path.write_text(json.dumps(bad))
+        with pytest.raises(compare.CompareError, match=message):
+            compare.Comparison.load(kept)

@@ -127,15 +127,20 @@ class Comparison:
 
     @classmethod
     def load(cls, path: str | os.PathLike) -> Comparison:
-        """A comparison kept by :meth:`save`, with the same tables (``results`` is empty)."""
+        """A comparison kept by :meth:`save`, with the same tables (``results`` is empty).
+        Reads only the files inside ``path`` that its manifest lists, checks
+        ``comparison.json`` against its schema, and validates every estimate it reads;
+        anything else is a :class:`CompareError` naming the folder and the problem."""
         folder = Path(path)
         try:
             manifest = json.loads((folder / MANIFEST).read_text(encoding="utf-8"))
             meta = json.loads((folder / "comparison.json").read_text(encoding="utf-8"))
-        except (OSError, ValueError) as exc:
+        except (OSError, ValueError, RecursionError) as exc:
             raise CompareError(f"{folder}: not a saved comparison ({exc})") from None
-        if manifest.get("kind") != "comparison":
-            raise CompareError(f"{folder}: a dbnslam {manifest.get('kind')}, not a comparison")
+        if not isinstance(manifest, dict) or manifest.get("kind") != "comparison":
+            kind = manifest.get("kind") if isinstance(manifest, dict) else None
+            raise CompareError(f"{folder}: a dbnslam {kind}, not a comparison")
+        meta = _checked_meta(folder, meta, manifest)
         data = read_csv_dataset(folder / "dataset.csv")
         if (labels := meta.get("reference_association")) is not None:
             data = replace(data, reference_association=np.array(labels, dtype=int))
@@ -144,7 +149,7 @@ class Comparison:
             for name, file in meta["estimates"].items()
         }
         association = None if meta["association"] is None else np.array(meta["association"])
-        seconds = {k: (np.nan if v is None else v) for k, v in meta["seconds"].items()}
+        seconds = {k: (np.nan if v is None else float(v)) for k, v in meta["seconds"].items()}
         return _tabulate(data, estimates, meta["references"], association, {}, seconds)
 
     @property
@@ -252,6 +257,49 @@ def compare(
     for name, reason in cmp.reference_problems.items():
         warnings.warn(f"compare: {name}: {reason}", ReferenceWarning, stacklevel=2)
     return cmp
+
+
+def _checked_meta(folder: Path, meta, manifest: dict) -> dict:
+    """``comparison.json`` checked against its schema: estimates named by files that the
+    manifest lists (inside the folder: no absolute path, no ``..``), references, association
+    and seconds of the right types."""
+
+    def bad(why: str):
+        raise CompareError(f"{folder}/comparison.json: {why}")
+
+    if not isinstance(meta, dict):
+        bad("not a JSON object")
+    for key in ("estimates", "references", "association", "seconds"):
+        if key not in meta:
+            bad(f"has no {key!r}")
+    listed = manifest.get("files") if isinstance(manifest.get("files"), dict) else {}
+    if not isinstance(meta["estimates"], dict) or not meta["estimates"]:
+        bad("'estimates' must map names to files")
+    for name, file in meta["estimates"].items():
+        if not isinstance(file, str) or file not in listed or Path(file).name != file:
+            bad(f"estimate {name!r} names {file!r}, not a file of this folder")
+    refs = meta["references"]
+    if not isinstance(refs, dict) or any(
+        v is not None and v not in meta["estimates"] for v in refs.values()
+    ):
+        bad("'references' must name estimates of this comparison")
+    assoc = meta["association"]
+    if assoc is not None and not (
+        isinstance(assoc, list) and all(isinstance(j, int) and j >= -1 for j in assoc)
+    ):
+        bad("'association' must be null or a list of ids >= -1")
+    seconds = meta["seconds"]
+    if not isinstance(seconds, dict) or not all(
+        v is None or (isinstance(v, int | float) and not isinstance(v, bool))
+        for v in seconds.values()
+    ):
+        bad("'seconds' must map names to numbers or null")
+    labels = meta.get("reference_association")
+    if labels is not None and not (
+        isinstance(labels, list) and all(isinstance(j, int) and j >= -1 for j in labels)
+    ):
+        bad("'reference_association' must be null or a list of ids >= -1")
+    return meta
 
 
 def _misplaced(keywords: dict, where: str) -> str:

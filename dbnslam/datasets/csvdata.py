@@ -52,7 +52,9 @@ from .textio import (
     MAX_ID,
     atomic_write_text,
     check_covariances,
+    comment_text,
     matrix_to_upper_triangle,
+    unescape_comment,
     upper_triangle_to_matrix,
 )
 
@@ -175,7 +177,7 @@ def read_csv_dataset(path: str | os.PathLike, name: str | None = None) -> Datase
         )
     try:
         return Dataset(
-            name=name or table.comments.get("name") or path.stem,
+            name=name or unescape_comment(table.comments.get("name", "")) or path.stem,
             sensor=sensor,
             prior_mean=prior[2],
             prior_cov=prior[3],
@@ -233,7 +235,7 @@ def write_csv_dataset(data: Dataset, path: str | os.PathLike) -> Path:
     with_truth_assoc = data.truth is not None and data.truth.association is not None
     header = list(CSV_COLUMNS) + (["true_landmark"] if with_truth_assoc else [])
     out = io.StringIO()
-    out.write(f"# sensor: {data.sensor}\n# name: {data.name}\n")
+    out.write(f"# sensor: {data.sensor}\n# name: {comment_text(data.name)}\n")
     writer = csv.writer(out, lineterminator="\n")
     writer.writerow(header)
 

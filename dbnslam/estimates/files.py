@@ -15,7 +15,12 @@ from pathlib import Path
 import numpy as np
 
 from ..datasets.csvtable import CsvTable
-from ..datasets.textio import parse_float, require_regular_file, upper_triangle_to_matrix
+from ..datasets.textio import (
+    parse_float,
+    require_regular_file,
+    unescape_comment,
+    upper_triangle_to_matrix,
+)
 from ..errors import DbnslamError, EstimateError
 from ..joint import JointGaussian
 from .estimate import Estimate
@@ -240,7 +245,7 @@ def read_estimate_csv(
                 )
             )
     return Estimate(
-        name=name or poses.comments.get("name") or path.stem,
+        name=name or unescape_comment(poses.comments.get("name", "")) or path.stem,
         distribution=distribution or poses.comments.get("distribution") or "filtering",
         pose_ids=np.array(ids, dtype=np.int64),
         pose_mean=np.array(means),

@@ -13,7 +13,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from ..datasets.textio import atomic_write_bytes, atomic_write_text
+from ..datasets.textio import atomic_write_bytes, atomic_write_text, comment_text
 from ..errors import EstimateError
 from .formats import CSV_LANDMARK_COLUMNS, CSV_NIS_COLUMNS, CSV_POSE_COLUMNS, landmarks_path
 
@@ -97,7 +97,7 @@ def write_estimate_csv(
         )
     header = list(CSV_POSE_COLUMNS) + (list(CSV_NIS_COLUMNS) if estimate.nis is not None else [])
     out = io.StringIO()
-    out.write(f"# name: {estimate.name}\n# distribution: {estimate.distribution}\n")
+    out.write(f"# name: {comment_text(estimate.name)}\n# distribution: {estimate.distribution}\n")
     if estimate.runtime_s == estimate.runtime_s:  # not NaN
         out.write(f"# runtime_s: {_format(estimate.runtime_s)}\n")
     beside = lm_path.parent.resolve() == path.parent.resolve()
