@@ -18,6 +18,7 @@ from .catalogue import datasets_table
 from .errors import AssociationWarning, DbnslamError, ReferenceWarning
 from .interrupts import ACTIVE, EXIT_CODES, HungUp, Signals, Terminated, check_signals
 from .outputs import check_target, write_folder
+from .text import printable
 
 # The heavy modules (numpy, pandas, gtsam, matplotlib) are imported inside the commands, so that
 # a Ctrl-C during start-up is handled like one at any other moment: one line, exit code 130.
@@ -96,8 +97,8 @@ def cmd_compare(args: argparse.Namespace) -> int:
     with pd.option_context(
         "display.width", 200, "display.max_columns", 30, "display.float_format", "{:.4g}".format
     ):
-        print(f"{data!r}; reference: {cmp.reference}")
-        print(cmp.summary.T.to_string())
+        print(printable(f"{data!r}; reference: {cmp.reference}"))
+        print(printable(cmp.summary.T.to_string()))
     if mc is not None:
         share = ", ".join(f"{k} {v:.0%}" for k, v in mc.outside().items())
         print(
@@ -198,7 +199,7 @@ def cmd_consistency(args: argparse.Namespace) -> int:
             executor.close()
     out = compare.write_consistency_report(lab, args.out)
     with pd.option_context("display.width", 200, "display.max_columns", 30):
-        print(lab.table.to_string(index=False, float_format=lambda v: f"{v:.4g}"))
+        print(printable(lab.table.to_string(index=False, float_format=lambda v: f"{v:.4g}")))
     print(f"report written to {out}/report.md")
     return 0
 
@@ -247,7 +248,7 @@ def cmd_check(args: argparse.Namespace) -> int:
     check_signals()
     result = compare.model_check(factory, args.world, name=name)
     print(result.table.to_string(float_format=lambda v: f"{v:.6g}"))
-    print(f"{name} on the noise-free {args.world}: {result.verdict} ({result.reason})")
+    print(printable(f"{name} on the noise-free {args.world}: {result.verdict} ({result.reason})"))
     return 0 if result.verdict == "same model" else 1
 
 
@@ -325,13 +326,13 @@ def main(argv: list[str] | None = None) -> int:
                 code = args.func(args)
             for w in caught:  # the toolkit's warnings as one line each, others as Python's
                 if issubclass(w.category, ReferenceWarning | AssociationWarning):
-                    print(f"dbnslam: warning: {w.message}", file=sys.stderr)
+                    print(printable(f"dbnslam: warning: {w.message}"), file=sys.stderr)
                 else:
                     warnings.showwarning(w.message, w.category, w.filename, w.lineno)
             signals.check()  # a signal swallowed on its way still ends the command
             return code
         except DbnslamError as exc:
-            print(f"dbnslam: error: {exc}", file=sys.stderr)
+            print(printable(f"dbnslam: error: {exc}"), file=sys.stderr)
             return 1
         except KeyboardInterrupt:
             return _ended_by(signal.SIGINT)

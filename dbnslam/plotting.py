@@ -29,6 +29,7 @@ from .datasets import Dataset
 from .graph.bayes_tree import bayes_tree
 from .graph.dbn import StageGraph, dbn, ekf_stage_graphs
 from .stage import Stage
+from .text import printable
 
 __all__ = [
     "CONFIDENCE",
@@ -320,7 +321,7 @@ def bayes_tree_figure(data: Dataset, association=None):
     for ax, tree in zip(axes, trees, strict=True):
         plot_bayes_tree_on_axes(ax, tree, vmax=top)
     fig.suptitle(
-        f"{data.name}: the Bayes tree by elimination ordering (node area = clique size)",
+        f"{printable(data.name)}: the Bayes tree by elimination ordering (node area = clique size)",
         fontsize="medium",
     )
     return fig

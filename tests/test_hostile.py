@@ -99,3 +99,17 @@ def test_a_saved_comparison_reads_only_its_own_files(tmp_path):
         meta_path.write_text(json.dumps(bad))
         with pytest.raises(compare.CompareError, match=message):
             compare.Comparison.load(kept)
+
+
+def test_escape_sequences_in_a_name_are_shown_never_sent_to_the_terminal(tmp_path, capsys):
+    from dbnslam import cli
+
+    data = replace(datasets.load("dissertation"), name="\x1b[2Jevil")
+    path = datasets.write_csv_dataset(data, tmp_path / "d.csv")
+    out = tmp_path / "r"
+    args = ["compare", "--dataset", str(path), "--estimators", "ekf", "--out", str(out)]
+    assert cli.main([*args, "--no-progress"]) == 0
+    report = (out / "report.md").read_text()
+    printed = capsys.readouterr().out
+    assert "\\x1b[2Jevil" in report and "\\x1b[2Jevil" in printed  # shown
+    assert "\x1b" not in report and "\x1b" not in printed  # never sent

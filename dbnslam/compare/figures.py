@@ -21,6 +21,7 @@ from ..plotting import (
     plot_fill_in_on_axes,
     plot_information_spy_on_axes,
 )
+from ..text import printable
 from . import metrics
 from .builtins import CompareError
 
@@ -89,7 +90,7 @@ def plot_trajectories_on_axes(ax, cmp, estimators=None, ellipses_every: int | No
     ax.set_aspect("equal", adjustable="datalim")
     ax.set_xlabel("x [m]")
     ax.set_ylabel("y [m]")
-    ax.set_title(f"{data.name}: estimates with {plotting.CONFIDENCE:.0%} ellipses")
+    ax.set_title(f"{printable(data.name)}: estimates with {plotting.CONFIDENCE:.0%} ellipses")
     ax.legend(loc="best", fontsize="small")
     return ax
 
@@ -142,7 +143,7 @@ def comparison_figures(cmp, names=None) -> dict:
             rows = ps[ps["estimator"] == n]
             nees[n] = (rows["step"].to_numpy(), rows["nees"].to_numpy())
         plot_nees_on_axes(ax, None, nees)
-        ax.set_title(f"{cmp.data.name}: pose NEES per step (one run)")
+        ax.set_title(f"{printable(cmp.data.name)}: pose NEES per step (one run)")
         figs["nees"] = fig
     ref_name = cmp.references.get("joint")
     ref = None if ref_name is None else cmp.estimates[ref_name].final
@@ -211,7 +212,7 @@ def _association_figure(cmp):
             nees[n] = (rows["step"].to_numpy(), rows["nees"].to_numpy())
         plot_nees_on_axes(axes[0], None, nees)
         axes[0].set_xlabel("")
-        axes[0].set_title(f"{cmp.data.name}: pose NEES and association errors per step")
+        axes[0].set_title(f"{printable(cmp.data.name)}: pose NEES and association errors per step")
     colors = {"da_wrong": "tab:red", "da_spurious_new": "tab:orange", "da_missed": "tab:purple"}
     labels = {
         "da_wrong": "wrong landmark",

@@ -15,6 +15,7 @@ import matplotlib.pyplot as plt
 
 from ..outputs import write_folder
 from ..progress import progress_bar
+from ..text import printable
 from .core import Comparison
 from .figures import FIGURES, plot_nees_on_axes
 from .verdict import LEVEL, SINGLE_RUN_RATE
@@ -127,7 +128,7 @@ def _markdown(cmp: Comparison, names: list[str], mc) -> str:
     for name in names:
         lines += [f"### {name}", "", f"![{name}]({name}.png)", "", _GUIDE.get(name, ""), ""]
     lines += ["Tables: `summary.csv`, `per_step.csv`, `landmarks.csv`.", ""]
-    return "\n".join(lines)
+    return printable("\n".join(lines))
 
 
 def write_report(
@@ -143,7 +144,9 @@ def write_report(
 
     def fill(tmp: Path) -> None:
         written = []
-        with progress_bar(1 + len(names), f"report {cmp.data.name}", progress, "file") as bar:
+        with progress_bar(
+            1 + len(names), printable(f"report {cmp.data.name}"), progress, "file"
+        ) as bar:
             cmp.summary.to_csv(tmp / "summary.csv")
             cmp.per_step.to_csv(tmp / "per_step.csv", index=False)
             cmp.landmarks.to_csv(tmp / "landmarks.csv", index=False)

@@ -21,6 +21,7 @@ import numpy as np
 from ..errors import DatasetError
 from ..numerics import first_bad_covariance
 from ..progress import progress_bar
+from ..text import comment_text, printable, unescape_comment  # noqa: F401 - re-exported
 from .validation import MAX_ID  # the one definition, beside the Dataset checks
 
 __all__ = [
@@ -59,46 +60,6 @@ def parse_int(text: str) -> int | None:
         return None
     value = int(text)
     return value if abs(value) <= INT64_MAX else None
-
-
-def comment_text(text: str) -> str:
-    """``text`` made safe for one ``# key: value`` comment line: line breaks and other control
-    characters become ``\\n``-style escapes (``unescape_comment`` reverses them), so a name can
-    never add a header line of its own (``# sensor: ...``)."""
-    out = []
-    for ch in str(text):
-        if ch == "\\":
-            out.append("\\\\")
-        elif ch == "\n":
-            out.append("\\n")
-        elif ch == "\r":
-            out.append("\\r")
-        elif ord(ch) < 32 or ord(ch) == 127:
-            out.append(f"\\x{ord(ch):02x}")
-        else:
-            out.append(ch)
-    return "".join(out)
-
-
-def unescape_comment(text: str) -> str:
-    """The inverse of :func:`comment_text`."""
-    out, i = [], 0
-    while i < len(text):
-        ch = text[i]
-        if ch == "\\" and i + 1 < len(text):
-            nxt = text[i + 1]
-            if nxt in "\\nr":
-                out.append({"\\": "\\", "n": "\n", "r": "\r"}[nxt])
-                i += 2
-                continue
-            code = text[i + 2 : i + 4]
-            if nxt == "x" and len(code) == 2 and all(c in "0123456789abcdef" for c in code):
-                out.append(chr(int(code, 16)))
-                i += 4
-                continue
-        out.append(ch)
-        i += 1
-    return "".join(out)
 
 
 def require_regular_file(path, error: type = DatasetError) -> None:

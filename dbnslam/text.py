@@ -1,0 +1,55 @@
+"""Text that the toolkit writes where a user reads it: comment lines of its file formats, the
+terminal, ``report.md``.  Pure Python (the command line imports it before anything heavy)."""
+
+from __future__ import annotations
+
+__all__ = ["comment_text", "printable", "unescape_comment"]
+
+
+def comment_text(text: str) -> str:
+    """``text`` made safe for one ``# key: value`` comment line: line breaks and other control
+    characters become ``\\n``-style escapes (``unescape_comment`` reverses them), so a name can
+    never add a header line of its own (``# sensor: ...``)."""
+    out = []
+    for ch in str(text):
+        if ch == "\\":
+            out.append("\\\\")
+        elif ch == "\n":
+            out.append("\\n")
+        elif ch == "\r":
+            out.append("\\r")
+        elif ord(ch) < 32 or ord(ch) == 127:
+            out.append(f"\\x{ord(ch):02x}")
+        else:
+            out.append(ch)
+    return "".join(out)
+
+
+def printable(text: str) -> str:
+    """``text`` for a terminal or a Markdown file: control characters other than line breaks
+    and tabs (terminal escape sequences among them) shown as ``\\xNN``, never executed."""
+    return "".join(
+        ch if ch in "\n\t" or not (ord(ch) < 32 or ord(ch) == 127) else f"\\x{ord(ch):02x}"
+        for ch in str(text)
+    )
+
+
+def unescape_comment(text: str) -> str:
+    """The inverse of :func:`comment_text`."""
+    out, i = [], 0
+    while i < len(text):
+        ch = text[i]
+        if ch == "\\" and i + 1 < len(text):
+            nxt = text[i + 1]
+            if nxt in "\\nr":
+                out.append({"\\": "\\", "n": "\n", "r": "\r"}[nxt])
+                i += 2
+                continue
+            code = text[i + 2 : i + 4]
+            if nxt == "x" and len(code) == 2 and all(c in "0123456789abcdef" for c in code):
+                out.append(chr(int(code, 16)))
+                i += 4
+                continue
+        out.append(ch)
+        i += 1
+    return "".join(out)
