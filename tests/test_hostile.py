@@ -36,7 +36,7 @@ def test_hostile_npz_files_are_one_line_errors(tmp_path, loop_estimate, monkeypa
     est.save(good)
     np.save(tmp_path / "x.npy", np.arange(3))
     (tmp_path / "plain.npz").write_bytes((tmp_path / "x.npy").read_bytes())
-    with pytest.raises(EstimateError, match="not an NPZ file"):
+    with pytest.raises(EstimateError, match="not a readable NPZ file .not a zip archive"):
         ds.load_estimate(tmp_path / "plain.npz")
 
     def deep(name, raw):

@@ -131,7 +131,7 @@ def _check_zip(path: Path) -> None:
     """An NPZ is a zip archive of ``.npy`` members whose uncompressed size is bounded: a plain
     ``.npy`` named ``.npz`` or a zip bomb is refused before anything is inflated."""
     if not zipfile.is_zipfile(path):
-        raise EstimateError(f"{path}: not an NPZ file (not a zip archive of .npy arrays)")
+        raise EstimateError(f"{path}: not a readable NPZ file (not a zip archive of .npy arrays)")
     try:
         with zipfile.ZipFile(path) as z:
             total = sum(info.file_size for info in z.infolist())
