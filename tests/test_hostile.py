@@ -113,3 +113,27 @@ def test_escape_sequences_in_a_name_are_shown_never_sent_to_the_terminal(tmp_pat
     printed = capsys.readouterr().out
     assert "\\x1b[2Jevil" in report and "\\x1b[2Jevil" in printed  # shown
     assert "\x1b" not in report and "\x1b" not in printed  # never sent
+
+
+def test_copies_are_as_safe_as_originals_and_every_estimate_is_revalidated(loop_estimate):
+    import copy
+    import pickle
+
+    data, est = loop_estimate
+    for clone in (pickle.loads(pickle.dumps(est)), copy.deepcopy(est)):
+        assert not clone.pose_mean.flags.writeable and not clone.final_cov.flags.writeable
+    for clone in (pickle.loads(pickle.dumps(data)), copy.deepcopy(data)):
+        assert not clone.measurement_value.flags.writeable
+    mutated = copy.deepcopy(est)
+    mutated.pose_mean.setflags(write=True)  # forced open, then changed
+    mutated.pose_mean[3] = np.nan
+    with pytest.raises(EstimateError, match=r"pose_mean\[3\] is not finite"):
+        compare.compare(data, (), external={"m": mutated})
+
+
+def test_extreme_finite_values_are_refused_with_their_key(loop_estimate):
+    _, est = loop_estimate
+    with pytest.raises(EstimateError, match=r"pose_mean\[0\] is beyond 1e\+12 m"):
+        replace(est, pose_mean=est.pose_mean * 0 + 1e308)
+    with pytest.raises(EstimateError, match=r"nis_dof\[\d+\] is 4611686018427387904"):
+        replace(est, nis_dof=np.where(est.nis_dof > 0, 2**62, 0))

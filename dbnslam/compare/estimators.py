@@ -72,7 +72,8 @@ def external_estimate(name: str, spec, data: Dataset) -> Estimate:
             f"external estimate {name!r} must be an Estimate, a path to an .npz/.csv file or a "
             f"callable taking the Dataset, not {type(spec).__name__}"
         )
-    return estimate if estimate.name == name else estimate.renamed(name)
+    # validated again whatever its origin: an estimate changed after it was made is checked too
+    return replace(estimate, name=name)
 
 
 def import_factory(spec: str, name: str = "estimate") -> Callable:

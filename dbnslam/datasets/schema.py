@@ -130,6 +130,8 @@ class Dataset:
 
     def __setstate__(self, state: dict) -> None:
         for key, value in state.items():
+            if isinstance(value, np.ndarray):  # read-only, as the original's
+                value.setflags(write=False)
             object.__setattr__(self, key, value)
         object.__setattr__(self, "metadata", MappingProxyType(dict(state["metadata"])))
 

@@ -31,7 +31,12 @@ from .correspondence import check_association
 from .formats import DISTRIBUTIONS, POSE_COV_NAMES
 from .writers import save_estimate
 
-__all__ = ["DISTRIBUTIONS", "Estimate", "align"]
+__all__ = ["DISTRIBUTIONS", "MAX_COORDINATE", "MAX_NIS_DOF", "Estimate", "align"]
+
+#: The largest magnitude of a mean coordinate (m): beyond it squared errors overflow.
+MAX_COORDINATE = 1e12
+#: The most degrees of freedom of one step's updates.
+MAX_NIS_DOF = 10**7
 
 #: What the per-step poses are: the filtering distribution ``p(x_k | z_1..k)`` (what a filter
 #: claims after step ``k``) or the smoothed one ``p(x_k | z_1..K)``.
@@ -189,6 +194,12 @@ class Estimate:
             if np.any(dof < 0):
                 i = int(np.argmin(dof))
                 raise EstimateError(f"{where('nis_dof', i)} is {dof[i]}, expected >= 0")
+            if np.any(dof > MAX_NIS_DOF):
+                i = int(np.argmax(dof))
+                raise EstimateError(
+                    f"{where('nis_dof', i)} is {dof[i]}, expected at most {MAX_NIS_DOF} (the "
+                    "measurement dimensions of one step's updates)"
+                )
             bad = (dof > 0) & ~(np.isfinite(nis) & (nis >= 0))
             if np.any(bad):
                 i = int(np.argmax(bad))
@@ -250,6 +261,18 @@ class Estimate:
         if not np.all(np.isfinite(values)):
             i = int(np.argmin(np.all(np.isfinite(values.reshape(len(values), -1)), axis=1)))
             raise EstimateError(f"{self.where(key, i, lines_of)} is not finite")
+        if values.size and np.max(np.abs(values)) > MAX_COORDINATE:  # squares stay finite
+            i = int(np.argmax(np.max(np.abs(values.reshape(len(values), -1)), axis=1)))
+            raise EstimateError(
+                f"{self.where(key, i, lines_of)} is beyond {MAX_COORDINATE:g} m in magnitude"
+            )
+
+    def __setstate__(self, state: dict) -> None:
+        """Unpickled and deep-copied estimates keep read-only arrays, as the original."""
+        for key, value in state.items():
+            if isinstance(value, np.ndarray):
+                value.setflags(write=False)
+            object.__setattr__(self, key, value)
 
     def _covariances(self, key: str, stack: np.ndarray, rows: np.ndarray, lines_of: str) -> None:
         if (bad := first_bad_covariance(stack)) is not None:
