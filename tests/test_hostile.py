@@ -137,3 +137,12 @@ def test_extreme_finite_values_are_refused_with_their_key(loop_estimate):
         replace(est, pose_mean=est.pose_mean * 0 + 1e308)
     with pytest.raises(EstimateError, match=r"nis_dof\[\d+\] is 4611686018427387904"):
         replace(est, nis_dof=np.where(est.nis_dof > 0, 2**62, 0))
+
+
+def test_a_mat_file_is_refused_by_its_declared_size_before_it_is_inflated(monkeypatch):
+    from dbnslam.datasets import plaza
+    from dbnslam.errors import DatasetError
+
+    monkeypatch.setattr(plaza, "MAX_MAT_CELLS", 1000)  # Plaza1 declares ~0.16 million values
+    with pytest.raises(DatasetError, match=r"Plaza1_.mat: declares \d+ values, more than 1000"):
+        datasets.load("plaza1")

@@ -70,13 +70,23 @@ class _Raw:
     beacon_xy: np.ndarray  # (4, 2)
 
 
+#: The most values a ``.mat`` file may declare (Plaza1 holds about 0.2 million).
+MAX_MAT_CELLS = 50_000_000
+
+
 def _variables(path: Path) -> dict[str, np.ndarray]:
-    from scipy.io import loadmat  # scipy.io only for this reader
+    from scipy.io import loadmat, whosmat  # scipy.io only for this reader
     from scipy.io.matlab import MatReadError
 
     require_regular_file(path)
     try:
-        mat = loadmat(path)
+        declared = whosmat(path)  # the shapes the file declares, read before inflating it
+        cells = sum(int(np.prod(shape, dtype=np.float64)) for _, shape, _ in declared)
+        if cells > MAX_MAT_CELLS:
+            raise DatasetError(
+                f"{path}: declares {cells} values, more than {MAX_MAT_CELLS}; refusing to load it"
+            )
+        mat = loadmat(path, variable_names=list(_VARIABLES))
     except FileNotFoundError:
         raise DatasetError(f"{path}: no such file") from None
     except (OSError, ValueError, TypeError, NotImplementedError, MatReadError) as exc:
