@@ -98,7 +98,14 @@ def cmd_compare(args: argparse.Namespace) -> int:
         "display.width", 200, "display.max_columns", 30, "display.float_format", "{:.4g}".format
     ):
         print(printable(f"{data!r}; reference: {cmp.reference}"))
-        print(printable(cmp.summary.T.to_string()))
+        shown = cmp.summary.drop(columns=["verdict_reason"], errors="ignore")
+        if data.known_association:  # exact by construction: in summary.csv, not on screen
+            scores = [c for c in shown if c.startswith("da_") or c.startswith("landmarks_")]
+            shown = shown.drop(columns=scores)
+        print(printable(shown.T.to_string()))
+        if "verdict_reason" in cmp.summary:
+            for name, row in cmp.summary.iterrows():
+                print(printable(f"{name}: {row['verdict']} ({row['verdict_reason']})"))
     if mc is not None:
         share = ", ".join(f"{k} {v:.0%}" for k, v in mc.outside().items())
         print(

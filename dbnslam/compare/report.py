@@ -100,10 +100,13 @@ def _markdown(cmp: Comparison, names: list[str], mc) -> str:
         *_association_lines(cmp),
         "## Summary",
         "",
-        "One column per estimator; the same numbers as `summary.csv`.",
+        "One column per estimator; the same numbers as `summary.csv` (the verdicts' reasons "
+        "are above).",
         "",
         "```",
-        cmp.summary.T.to_string(float_format=lambda v: f"{v:.4g}"),
+        cmp.summary.drop(columns=["verdict_reason"], errors="ignore").T.to_string(
+            float_format=lambda v: f"{v:.4g}"
+        ),
         "```",
         "",
     ]
