@@ -85,7 +85,7 @@ def test_the_command_writes_the_lab_folder_and_refuses_bad_input(tmp_path, capsy
         cli.main([*argv, "--estimators", "fastslam", "--out", str(out)])
     assert info.value.code == 1
     err = capsys.readouterr().err
-    assert "not a simulated world" in err and "dbnslam did not write" in err
+    assert "not a simulated world" in err and "refusing to replace this folder (no readable" in err
 
 
 def test_map_block_nees_is_the_final_joints_nees_against_the_truth():
