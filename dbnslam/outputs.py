@@ -200,12 +200,14 @@ def _plain_dir_mode() -> int:
     return 0o777 & ~mask
 
 
+_RENAME_NOREPLACE = 1
 _RENAME_EXCHANGE = 2
 _AT_FDCWD = -100
 
 
-def _exchange(a: Path, b: Path) -> bool:
-    """Swap ``a`` and ``b`` atomically (Linux ``renameat2``); ``False`` where unsupported."""
+def _renameat2(a: Path, b: Path, flags: int) -> bool:
+    """Linux ``renameat2(a, b, flags)``: ``True`` when done, ``False`` where unsupported;
+    any other failure (``EEXIST`` for ``RENAME_NOREPLACE``) raises :class:`OSError`."""
     try:
         libc = ctypes.CDLL(ctypes.util.find_library("c") or None, use_errno=True)
         renameat2 = libc.renameat2
@@ -218,12 +220,17 @@ def _exchange(a: Path, b: Path) -> bool:
         ctypes.c_char_p,
         ctypes.c_uint,
     ]
-    if renameat2(_AT_FDCWD, os.fsencode(a), _AT_FDCWD, os.fsencode(b), _RENAME_EXCHANGE) == 0:
+    if renameat2(_AT_FDCWD, os.fsencode(a), _AT_FDCWD, os.fsencode(b), flags) == 0:
         return True
     err = ctypes.get_errno()
     if err in (errno.ENOSYS, errno.EINVAL, errno.ENOTSUP, errno.EOPNOTSUPP):
         return False
     raise OSError(err, os.strerror(err), os.fspath(b))
+
+
+def _exchange(a: Path, b: Path) -> bool:
+    """Swap ``a`` and ``b`` atomically (Linux ``renameat2``); ``False`` where unsupported."""
+    return _renameat2(a, b, _RENAME_EXCHANGE)
 
 
 def write_folder(out: str | os.PathLike, fill: Callable[[Path], None], kind: str) -> Path:
@@ -254,7 +261,10 @@ def write_folder(out: str | os.PathLike, fill: Callable[[Path], None], kind: str
         if out.exists():
             if (why := ownership_problem(out, kind)) is not None:  # changed while we worked
                 raise OutputError(f"{out}: refusing to replace this folder ({why})")
-            if _exchange(tmp, out):  # tmp now holds the previous report
+            if _exchange(tmp, out):  # tmp now holds what was at out
+                if (why := ownership_problem(tmp, kind)) is not None:  # replaced meanwhile
+                    _exchange(tmp, out)  # give it back, untouched
+                    raise OutputError(f"{out}: refusing to replace this folder ({why})")
                 shutil.rmtree(tmp, ignore_errors=True)
                 return out
             old = parent / f".{out.name}{_TMP}-old-{os.getpid()}-{secrets.token_hex(8)}"
@@ -262,7 +272,14 @@ def write_folder(out: str | os.PathLike, fill: Callable[[Path], None], kind: str
             os.replace(tmp, out)
             shutil.rmtree(old, ignore_errors=True)
         else:
-            os.replace(tmp, out)
+            try:  # never over something that appeared at out while the folder was filled
+                done = _renameat2(tmp, out, _RENAME_NOREPLACE)
+            except FileExistsError:
+                raise OutputError(
+                    f"{out}: appeared while the output was written; refusing to replace it"
+                ) from None
+            if not done:
+                os.replace(tmp, out)
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise

@@ -303,3 +303,34 @@ def test_a_fifo_or_a_device_is_refused_at_once_never_waited_on(tmp_path, name):
     for other, kind in (("zero.csv", "a device"), ("folder.csv", "a folder")):
         with pytest.raises(DatasetError, match=f"is {kind}, not a regular file"):
             datasets.load(tmp_path / other)
+
+
+def test_a_folder_that_appears_at_out_during_the_write_is_never_replaced(tmp_path, monkeypatch):
+    out = tmp_path / "report"
+
+    def fill(tmp):
+        (tmp / "a.txt").write_text("new")
+        if fill.user_during_fill:  # the user makes the folder while the report is filled
+            out.mkdir()
+            (out / "notes.txt").write_text("mine")
+
+    fill.user_during_fill = True
+    with pytest.raises(outputs.OutputError, match=r"refusing to replace this folder \(no readable"):
+        outputs.write_folder(out, fill, "report")
+    assert (out / "notes.txt").read_text() == "mine"
+    (out / "notes.txt").unlink()
+    out.rmdir()
+    real = outputs._renameat2
+
+    def late(a, b, flags):  # ... or in the last instant, after every check
+        if flags == outputs._RENAME_NOREPLACE:
+            out.mkdir()
+            (out / "notes.txt").write_text("mine")
+        return real(a, b, flags)
+
+    monkeypatch.setattr(outputs, "_renameat2", late)
+    fill.user_during_fill = False
+    with pytest.raises(outputs.OutputError, match="appeared while the output was written"):
+        outputs.write_folder(out, fill, "report")
+    assert (out / "notes.txt").read_text() == "mine"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["report"]  # no temporary left
