@@ -16,9 +16,7 @@ Known association, relative-position sensor.  Module-level factories (picklable 
 from __future__ import annotations
 
 import numpy as np
-from textbook_ekf import _inverse, _observe, _wrap
-
-import dbnslam as ds
+from textbook_ekf import _inverse, _observe, _wrap, predict, state_estimate
 
 
 def dense_estimate(data, cross: bool = True, rotate_q: bool = True, name: str = "dense"):
@@ -31,15 +29,7 @@ def dense_estimate(data, cross: bool = True, rotate_q: bool = True, name: str = 
     for k in range(K1):
         if k:
             u, Q = data.odometry[k - 1], data.odometry_cov[k - 1]
-            n = len(x)
-            c, s = np.cos(x[2]), np.sin(x[2])
-            F = np.eye(n)
-            F[0, 2], F[1, 2] = -s * u[0] - c * u[1], c * u[0] - s * u[1]
-            G = np.zeros((n, 3))
-            G[:2, :2] = [[c, -s], [s, c]] if rotate_q else np.eye(2)
-            G[2, 2] = 1.0
-            x[:3] = [x[0] + c * u[0] - s * u[1], x[1] + s * u[0] + c * u[1], _wrap(x[2] + u[2])]
-            P = F @ P @ F.T + G @ Q @ G.T
+            x, P = predict(x, P, u, Q, rotate_q)
         rows = range(*data.measurement_slice(k).indices(data.num_measurements))
         old = [i for i in rows if int(data.measurement_landmark[i]) in slot]
         new = [i for i in rows if int(data.measurement_landmark[i]) not in slot]
@@ -74,23 +64,8 @@ def dense_estimate(data, cross: bool = True, rotate_q: bool = True, name: str = 
             x, P = np.concatenate([x, mean]), P_new
             slot[int(data.measurement_landmark[i])] = n
         pose_mean[k], pose_cov[k] = x[:3], P[:3, :3]
-    ids = np.array(sorted(slot, key=slot.get), dtype=int)
-    L = len(ids)
-    return ds.Estimate(
-        name=name,
-        distribution="filtering",
-        pose_ids=data.pose_ids,
-        pose_mean=pose_mean,
-        pose_cov=pose_cov,
-        landmark_ids=ids,
-        landmark_mean=x[3:].reshape(L, 2),
-        landmark_cov=np.array(
-            [P[3 + 2 * a : 5 + 2 * a, 3 + 2 * a : 5 + 2 * a] for a in range(L)]
-        ).reshape(L, 2, 2),
-        final_cov=P,
-        nis=nis,
-        nis_dof=dof,
-    )
+    ids = sorted(slot, key=slot.get)
+    return state_estimate(data, name, pose_mean, pose_cov, ids, x, P, nis=nis, nis_dof=dof)
 
 
 def correct(data):

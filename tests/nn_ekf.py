@@ -13,26 +13,12 @@ from __future__ import annotations
 
 import numpy as np
 from scipy import stats
-from textbook_ekf import _inverse, _observe, _wrap
+from textbook_ekf import _inverse, _observe, _wrap, predict, state_estimate
 
 import dbnslam as ds
 
 GATE = float(stats.chi2.ppf(0.99, 2))
 NEW = float(stats.chi2.ppf(0.9999, 2))
-
-
-def _predict(x, P, u, Q):
-    n = len(x)
-    c, s = np.cos(x[2]), np.sin(x[2])
-    F = np.eye(n)
-    F[0, 2] = -s * u[0] - c * u[1]
-    F[1, 2] = c * u[0] - s * u[1]
-    G = np.zeros((n, 3))
-    G[:2, :2] = [[c, -s], [s, c]]
-    G[2, 2] = 1.0
-    x = x.copy()
-    x[:3] = [x[0] + c * u[0] - s * u[1], x[1] + s * u[0] + c * u[1], _wrap(x[2] + u[2])]
-    return x, F @ P @ F.T + G @ Q @ G.T
 
 
 def _innovation(x, P, j0, z, R):
@@ -56,7 +42,7 @@ def nn_estimate(data, ids=None, name: str = "nn") -> ds.Estimate:
     fresh = iter(ids) if ids is not None else iter(range(1000, 10**6))
     for k in range(data.num_poses):
         if k:
-            x, P = _predict(x, P, data.odometry[k - 1], data.odometry_cov[k - 1])
+            x, P = predict(x, P, data.odometry[k - 1], data.odometry_cov[k - 1])
         for i in range(*data.measurement_slice(k).indices(data.num_measurements)):
             z, R = data.measurement_value[i], data.measurement_cov[i]
             d2 = [_innovation(x, P, 3 + 2 * a, z, R)[3] for a in range(len(names))]
@@ -81,21 +67,7 @@ def nn_estimate(data, ids=None, name: str = "nn") -> ds.Estimate:
                 names.append(int(next(fresh)))
                 log[i] = names[-1]
         pose_mean[k], pose_cov[k] = x[:3], P[:3, :3]
-    L = len(names)
-    return ds.Estimate(
-        name=name,
-        distribution="filtering",
-        pose_ids=data.pose_ids,
-        pose_mean=pose_mean,
-        pose_cov=pose_cov,
-        landmark_ids=np.array(names, dtype=int),
-        landmark_mean=x[3:].reshape(L, 2),
-        landmark_cov=np.array(
-            [P[3 + 2 * a : 5 + 2 * a, 3 + 2 * a : 5 + 2 * a] for a in range(L)]
-        ).reshape(L, 2, 2),
-        final_cov=P,
-        association=log,
-    )
+    return state_estimate(data, name, pose_mean, pose_cov, names, x, P, association=log)
 
 
 def nn_from_1000(data) -> ds.Estimate:

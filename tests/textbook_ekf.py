@@ -50,6 +50,44 @@ def _inverse(xr, z, kind):
     return m, Gx, Rt @ Jq
 
 
+def predict(x, P, u, Q, rotate_q: bool = True):
+    """``x (+) u`` and ``F P F^T + G Q G^T`` (dense); ``rotate_q=False`` adds ``Q`` in the
+    robot's frame, unrotated (a wrong copy for the tests)."""
+    n = len(x)
+    c, s = math.cos(x[2]), math.sin(x[2])
+    F = np.eye(n)
+    F[0, 2] = -s * u[0] - c * u[1]
+    F[1, 2] = c * u[0] - s * u[1]
+    G = np.zeros((n, 3))
+    G[:2, :2] = [[c, -s], [s, c]] if rotate_q else np.eye(2)
+    G[2, 2] = 1.0
+    x = np.array(x, dtype=float)
+    x[:3] = [x[0] + c * u[0] - s * u[1], x[1] + s * u[0] + c * u[1], _wrap(x[2] + u[2])]
+    return x, F @ P @ F.T + G @ Q @ G.T
+
+
+def state_estimate(data, name, pose_mean, pose_cov, ids, x, P, **fields):
+    """A dbnslam Estimate of a dense filter's run: its per-step poses and its final state
+    ``x`` / ``P`` over (pose, the landmarks ``ids`` in state order)."""
+    import dbnslam as ds
+
+    L = len(ids)
+    return ds.Estimate(
+        name=name,
+        distribution="filtering",
+        pose_ids=data.pose_ids,
+        pose_mean=pose_mean,
+        pose_cov=pose_cov,
+        landmark_ids=np.asarray(ids, dtype=int),
+        landmark_mean=np.asarray(x[3:]).reshape(L, 2),
+        landmark_cov=np.array(
+            [P[3 + 2 * a : 5 + 2 * a, 3 + 2 * a : 5 + 2 * a] for a in range(L)]
+        ).reshape(L, 2, 2),
+        final_cov=P,
+        **fields,
+    )
+
+
 def run_textbook(data):
     """Return ``(pose means (K+1, 3), final mean, final covariance, landmark ids)``."""
     kind = data.sensor
@@ -59,17 +97,7 @@ def run_textbook(data):
     poses = np.empty((data.num_poses, 3))
     for k in range(data.num_poses):
         if k:
-            u, Q = data.odometry[k - 1], data.odometry_cov[k - 1]
-            n = len(x)
-            c, s = math.cos(x[2]), math.sin(x[2])
-            F = np.eye(n)
-            F[0, 2] = -s * u[0] - c * u[1]
-            F[1, 2] = c * u[0] - s * u[1]
-            G = np.zeros((n, 3))
-            G[:2, :2] = [[c, -s], [s, c]]
-            G[2, 2] = 1.0
-            x[:3] = [x[0] + c * u[0] - s * u[1], x[1] + s * u[0] + c * u[1], _wrap(x[2] + u[2])]
-            P = F @ P @ F.T + G @ Q @ G.T
+            x, P = predict(x, P, data.odometry[k - 1], data.odometry_cov[k - 1])
         rows = range(*data.measurement_slice(k).indices(data.num_measurements))
         old = [i for i in rows if int(data.measurement_landmark[i]) in slot]
         new = [i for i in rows if int(data.measurement_landmark[i]) not in slot]

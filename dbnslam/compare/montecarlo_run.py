@@ -1,0 +1,86 @@
+"""One Monte Carlo run: simulate a world, run every estimator as ``compare`` runs it, and keep
+what the tables over the runs need (per-step NEES, errors, covariances, runtime, map NEES
+through the landmark correspondence, the batch check, association outcome counts)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .. import datasets
+from ..estimates import align, correspondence
+from . import metrics
+from .association import OUTCOMES, association_outcomes
+from .builtins import run_builtins
+from .estimators import external_estimate
+
+__all__ = ["one_run"]
+
+
+def one_run(
+    world: str,
+    seed: int,
+    estimators: tuple,
+    world_options: dict,
+    external: dict | None = None,
+    options: dict | None = None,
+) -> dict[str, np.ndarray]:
+    """Per-step pose NEES ``(K + 1,)``, error ``(K + 1, 3)`` (truth - estimate) and claimed
+    covariance ``(K + 1, 3, 3)`` of each estimate in one simulated run (NaN at the steps an
+    estimate does not cover), and its runtime (s).  Built-in smoothers report their per-step
+    filtering distribution (``batch``: the smoothed one), run as :func:`compare` runs them
+    (:func:`~dbnslam.compare.builtins.run_builtins`, with ``options``); each of
+    ``external``'s factories is called once with the simulated
+    :class:`~dbnslam.datasets.Dataset`."""
+    data = datasets.simulate(world, seed=seed, **world_options)
+    estimates = dict(run_builtins(estimators, data, options, progress=False).estimates)
+    for name, factory in (external or {}).items():
+        estimates[name] = external_estimate(name, factory, data)
+    out = {}
+    for name, est in estimates.items():
+        nees = np.full(data.num_poses, np.nan)
+        error = np.full((data.num_poses, 3), np.nan)
+        cov = np.full((data.num_poses, 3, 3), np.nan)
+        steps = align(est, data)
+        error[steps] = metrics.pose_error(data.truth.poses[steps], est.pose_mean)
+        cov[steps] = est.pose_cov
+        nees[steps] = metrics.nees(data.truth.poses[steps], est.pose_mean, est.pose_cov)
+        check = est.metadata.get("reference_check")
+        ok = np.nan if check is None else float(bool(check["ok"]))
+        out[name] = (nees, error, cov, float(est.runtime_s), _map_nees(data, est), ok)
+        out[name] += (_association_counts(data, est),)
+    return out
+
+
+def _association_counts(data, est) -> np.ndarray:
+    """``(len(OUTCOMES),)`` how many of the run's measurements had each association outcome
+    (:mod:`dbnslam.compare.association`); NaN when the estimate has no association log."""
+    outcomes = association_outcomes(est, data, correspondence(est, data))
+    if outcomes is None:
+        return np.full(len(OUTCOMES), np.nan)
+    return np.bincount(outcomes.astype(int), minlength=len(OUTCOMES)).astype(float)
+
+
+def _map_nees(data, est) -> np.ndarray:
+    """``[mean landmark NEES, map-block NEES, its dof]`` of one run: the NEES (2 dof) of every
+    landmark matched to a true one (:func:`~dbnslam.estimates.correspondence`: through the
+    measurements it absorbed, never by raw id) averaged, and the NEES of the final joint over
+    (last pose, each true landmark's primary estimate) against the truth (NaN without a final
+    joint)."""
+    t = data.truth
+    match = correspondence(est, data)
+    rows = np.flatnonzero(match.labels >= 0)
+    if not rows.size:
+        return np.array([np.nan, np.nan, np.nan])
+    index = {int(j): i for i, j in enumerate(t.landmark_ids)}
+    true = t.landmarks[[index[int(j)] for j in match.labels[rows]]]
+    lm = metrics.nees(true, est.landmark_mean[rows], est.landmark_cov[rows], angles=())
+    if est.final_cov is None:
+        return np.array([float(np.mean(lm)), np.nan, np.nan])
+    primary = np.flatnonzero(match.primary)
+    joint = est.final.reordered(match.ids[primary])
+    true_primary = t.landmarks[[index[int(j)] for j in match.labels[primary]]]
+    e = np.concatenate(
+        [metrics.pose_error(t.poses[-1], joint.mean[:3]), true_primary.ravel() - joint.mean[3:]]
+    )
+    block = float(metrics.mahalanobis2(e, joint.cov))
+    return np.array([float(np.mean(lm)), block, float(len(e))])
