@@ -20,6 +20,8 @@ from .spatial import wrap_angle
 
 __all__ = [
     "COVARIANCE_TOLERANCE",
+    "MAX_VARIANCE",
+    "MIN_VARIANCE",
     "congruence",
     "covariance_problem",
     "first_bad_covariance",
@@ -30,6 +32,13 @@ __all__ = [
 #: Relative tolerance of :func:`covariance_problem`: ``|M - M^T| <= tol * max|M|`` and the
 #: smallest eigenvalue ``>= -tol * trace(M)``.
 COVARIANCE_TOLERANCE = 1e-9
+
+#: The variances :func:`covariance_problem` accepts besides an exact 0 (m^2, rad^2): below
+#: ``MIN_VARIANCE`` a NEES or determinant of the matrix overflows or underflows (a subnormal
+#: 1e-310 made one step's NEES 3e305 and two steps' mean inf); above ``MAX_VARIANCE`` the
+#: standard deviation exceeds the coordinates an estimate may have (1e12 m).
+MIN_VARIANCE = 1e-100
+MAX_VARIANCE = 1e24
 
 
 def wrapped_difference(a, b, angles=(2,)) -> np.ndarray:
@@ -96,7 +105,22 @@ def covariance_problem(cov) -> str | None:
         return "is not symmetric"
     if np.linalg.eigvalsh(0.5 * (M + M.T))[0] < -tol * max(float(np.trace(M)), 1e-300):
         return "is not positive semi-definite"
+    if M.ndim == 2 and (v := _variance_out_of_range(np.diagonal(M))) is not None:
+        return _range_reason(v)
     return None
+
+
+def _variance_out_of_range(variances: np.ndarray) -> float | None:
+    """The first variance outside [``MIN_VARIANCE``, ``MAX_VARIANCE``] that is not exactly 0."""
+    bad = (variances != 0) & ((variances < MIN_VARIANCE) | (variances > MAX_VARIANCE))
+    return float(variances[np.argmax(bad)]) if np.any(bad) else None
+
+
+def _range_reason(variance: float) -> str:
+    return (
+        f"has a variance of {variance:.3g}, outside [{MIN_VARIANCE:g}, {MAX_VARIANCE:g}] "
+        "(m^2, rad^2; exactly 0 is allowed)"
+    )
 
 
 def first_bad_covariance(stack) -> tuple[int, str] | None:
@@ -114,6 +138,8 @@ def first_bad_covariance(stack) -> tuple[int, str] | None:
     eig_min = np.full(stack.shape[0], -np.inf)
     eig_min[ok] = np.linalg.eigvalsh(0.5 * (clean[ok] + np.swapaxes(clean[ok], 1, 2)))[:, 0]
     ok &= eig_min >= -tol * np.maximum(np.trace(clean, axis1=1, axis2=2), 1e-300)
+    var = np.diagonal(clean, axis1=1, axis2=2)
+    ok &= ~np.any((var != 0) & ((var < MIN_VARIANCE) | (var > MAX_VARIANCE)), axis=1)
     if np.all(ok):
         return None
     i = int(np.argmin(ok))

@@ -184,14 +184,30 @@ def sweep_stale(out: str | os.PathLike) -> list[Path]:
         parts = entry.name[len(prefix) :].split("-")
         if len(parts) != 3 or not parts[1].isdigit() or _alive(int(parts[1])):
             continue
-        try:
-            if (entry / _OWNER).read_text(encoding="utf-8") != parts[2]:
-                continue
-        except (OSError, UnicodeDecodeError):
+        if not _made_by_us(entry, parts[0], parts[2]):
             continue  # not a temporary of ours: a user's folder named like one
         shutil.rmtree(entry, ignore_errors=True)
         removed.append(entry)
     return removed
+
+
+def _made_by_us(entry: Path, role: str, token: str) -> bool:
+    """Whether the folder ``entry``, named like a temporary with ``role`` and ``token``, is
+    provably the toolkit's: its owner file holds the token (being filled), or its manifest does
+    (filled, not yet swapped in), or it is a previous output moved aside (``old``) that is
+    exactly what the toolkit wrote."""
+    try:
+        if (entry / _OWNER).read_text(encoding="utf-8") == token:
+            return True
+    except (OSError, UnicodeDecodeError):
+        pass
+    try:
+        meta = json.loads((entry / MANIFEST).read_text(encoding="utf-8"))
+    except (OSError, ValueError, RecursionError):
+        return False
+    if not isinstance(meta, dict) or ownership_problem(entry) is not None:
+        return False
+    return meta.get("token") == token or role == "old"
 
 
 def _plain_dir_mode() -> int:
@@ -248,16 +264,18 @@ def write_folder(out: str | os.PathLike, fill: Callable[[Path], None], kind: str
         except DbnslamError as exc:  # name the user's folder, never the toolkit's temporary
             message = str(exc).replace(str(tmp), str(out))
             raise type(exc)(message) if message != str(exc) else exc from None
-        (tmp / _OWNER).unlink()
         contents = _contents(tmp)
         if isinstance(contents, str):
             raise OutputError(f"{out}: {contents}")
+        contents.pop(_OWNER, None)
         meta = {
             "written_by": "dbnslam",
             "kind": kind,
+            "token": tmp.name.rsplit("-", 1)[1],  # a kill from here on: the manifest proves it
             "files": {rel: list(v) for rel, v in contents.items()},
         }
         (tmp / MANIFEST).write_text(json.dumps(meta, indent=1) + "\n", encoding="utf-8")
+        (tmp / _OWNER).unlink()
         if out.exists():
             if (why := ownership_problem(out, kind)) is not None:  # changed while we worked
                 raise OutputError(f"{out}: refusing to replace this folder ({why})")

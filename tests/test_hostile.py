@@ -146,3 +146,74 @@ def test_a_mat_file_is_refused_by_its_declared_size_before_it_is_inflated(monkey
     monkeypatch.setattr(plaza, "MAX_MAT_CELLS", 1000)  # Plaza1 declares ~0.16 million values
     with pytest.raises(DatasetError, match=r"Plaza1_.mat: declares \d+ values, more than 1000"):
         datasets.load("plaza1")
+
+
+def _with_pose_cov(est, row, cov):
+    covs = np.array(est.pose_cov)
+    covs[row] = cov
+    return replace(est, pose_cov=covs)
+
+
+@pytest.mark.parametrize(
+    "scale, what",
+    [(1e-310, "subnormal"), (1e-200, "tiny"), (1e30, "huge")],
+)
+def test_covariances_whose_numbers_cannot_give_finite_columns_are_refused(
+    loop_estimate, scale, what
+):
+    # a subnormal pose covariance made pose_nees 3e305 (two such steps: inf) and still a
+    # "consistent" verdict; 1e30 m^2 variances overflow traces and determinants downstream
+    _, est = loop_estimate
+    with pytest.raises(EstimateError, match=r"pose_cov\[5\] has a variance of .* outside"):
+        _with_pose_cov(est, 5, scale * np.eye(3))
+    with pytest.raises(EstimateError, match=r"landmark_cov\[0\] has a variance of .* outside"):
+        replace(est, landmark_cov=np.array(est.landmark_cov) * 0 + scale * np.eye(2))
+    with pytest.raises(EstimateError, match=r"final_cov has a variance of .* outside"):
+        replace(est, final_cov=np.eye(len(est.final_cov)) * scale)
+
+
+def test_an_exactly_known_pose_and_ordinary_small_variances_are_kept(loop_estimate):
+    _, est = loop_estimate
+    exact = _with_pose_cov(est, 0, np.zeros((3, 3)))  # the prior pins pose 0
+    assert np.all(exact.pose_cov[0] == 0)
+    small = _with_pose_cov(est, 5, 1e-90 * np.eye(3))
+    assert small.pose_cov[5, 0, 0] == 1e-90
+
+
+def test_a_dataset_noise_covariance_out_of_range_is_refused_with_its_line(tmp_path):
+    from dbnslam.errors import DatasetError
+
+    data = datasets.load("loop")
+    cov = np.array(data.measurement_cov)
+    cov[4] = 1e-310 * np.eye(cov.shape[1])
+    with pytest.raises(DatasetError, match=r"measurement_cov\[4\] has a variance of .* outside"):
+        replace(data, measurement_cov=cov)
+
+
+def test_a_nis_too_large_to_sum_is_refused_with_its_key(loop_estimate):
+    _, est = loop_estimate  # nis 1e308 per step made nis_mean inf without a word
+    with pytest.raises(EstimateError, match=r"nis\[\d+\] is 1e\+308"):
+        replace(est, nis=np.where(est.nis_dof > 0, 1e308, 0.0))
+
+
+def test_an_asymmetric_covariance_in_a_saved_estimate_is_refused_at_load(tmp_path, loop_estimate):
+    # 9e-10 asymmetry on 1e-12 variances: absolute, it looks like rounding; relative to the
+    # matrix it is 900 times the matrix's own scale
+    _, est = loop_estimate
+    covs = np.array(est.pose_cov)
+    covs[7] = 1e-12 * np.eye(3)
+    covs[7, 0, 1] += 9e-10
+    path = tmp_path / "bad.npz"
+    good = tmp_path / "good.npz"
+    est.save(good)
+
+    def member(name, raw):
+        if name != "pose_cov.npy":
+            return raw
+        buf = io.BytesIO()
+        np.save(buf, covs)
+        return buf.getvalue()
+
+    _rewrite(good, path, member)
+    with pytest.raises(EstimateError, match=r"bad.npz: pose_cov\[7\] is not symmetric"):
+        ds.load_estimate(path)

@@ -200,6 +200,16 @@ def test_the_gap_of_the_per_step_reference_is_in_the_summary():
             ),
             "a value is given twice",
         ),
+        (  # the same number written twice kept one grid point silently
+            lambda: compare.consistency("loop", 4, estimators=("ekf",), sweep="heading-sigma=1,1.0"),
+            "a value is given twice",
+        ),
+        (
+            lambda: compare.consistency(
+                "loop", 4, estimators=("iekf",), sweep="iekf.iterations=2,02"
+            ),
+            "a value is given twice",
+        ),
     ],
 )
 def test_bad_reference_options_are_named(make, message):

@@ -76,14 +76,17 @@ def parse_sweep(text: str) -> tuple[str, list]:
     if len(set(texts)) != len(texts):
         raise CompareError(f"sweep {text!r}: a value is given twice")
     if "." in name:  # an estimator's option: typed and checked by its options object
-        return name, [_option_value(name, v, text) for v in texts]
-    grid = [parse_float(v) for v in texts]
-    if any(v is None for v in grid):
-        raise CompareError(
-            f"sweep {text!r}: the values must be numbers (plain decimal or scientific)"
-        )
-    if any(v <= 0 for v in grid):
-        raise CompareError(f"sweep {text!r}: the values must be positive")
+        grid = [_option_value(name, v, text) for v in texts]
+    else:
+        grid = [parse_float(v) for v in texts]
+        if any(v is None for v in grid):
+            raise CompareError(
+                f"sweep {text!r}: the values must be numbers (plain decimal or scientific)"
+            )
+        if any(v <= 0 for v in grid):
+            raise CompareError(f"sweep {text!r}: the values must be positive")
+    if len(set(map(repr, grid))) != len(grid):  # 1 and 1.0, 2 and 02: one value twice
+        raise CompareError(f"sweep {text!r}: a value is given twice")
     return name, grid
 
 

@@ -31,12 +31,15 @@ from .correspondence import check_association
 from .formats import DISTRIBUTIONS, POSE_COV_NAMES
 from .writers import save_estimate
 
-__all__ = ["DISTRIBUTIONS", "MAX_COORDINATE", "MAX_NIS_DOF", "Estimate", "align"]
+__all__ = ["DISTRIBUTIONS", "MAX_COORDINATE", "MAX_NIS", "MAX_NIS_DOF", "Estimate", "align"]
 
 #: The largest magnitude of a mean coordinate (m): beyond it squared errors overflow.
 MAX_COORDINATE = 1e12
 #: The most degrees of freedom of one step's updates.
 MAX_NIS_DOF = 10**7
+#: The largest NIS of one step: sums and squares of standardized NIS over 10^7 steps stay
+#: finite (1e308 per step made ``nis_mean`` inf).
+MAX_NIS = 1e100
 
 #: What the per-step poses are: the filtering distribution ``p(x_k | z_1..k)`` (what a filter
 #: claims after step ``k``) or the smoothed one ``p(x_k | z_1..K)``.
@@ -200,12 +203,12 @@ class Estimate:
                     f"{where('nis_dof', i)} is {dof[i]}, expected at most {MAX_NIS_DOF} (the "
                     "measurement dimensions of one step's updates)"
                 )
-            bad = (dof > 0) & ~(np.isfinite(nis) & (nis >= 0))
+            bad = (dof > 0) & ~(np.isfinite(nis) & (nis >= 0) & (nis <= MAX_NIS))
             if np.any(bad):
                 i = int(np.argmax(bad))
                 raise EstimateError(
-                    f"{where('nis', i)} is {nis[i]}: a NIS is a finite number >= 0 where "
-                    "nis_dof > 0"
+                    f"{where('nis', i)} is {nis[i]:g}: a NIS is a number in "
+                    f"[0, {MAX_NIS:g}] where nis_dof > 0"
                 )
             put(self, "nis", nis)
             put(self, "nis_dof", dof)
