@@ -201,7 +201,9 @@ def test_the_gap_of_the_per_step_reference_is_in_the_summary():
             "a value is given twice",
         ),
         (  # the same number written twice kept one grid point silently
-            lambda: compare.consistency("loop", 4, estimators=("ekf",), sweep="heading-sigma=1,1.0"),
+            lambda: compare.consistency(
+                "loop", 4, estimators=("ekf",), sweep="heading-sigma=1,1.0"
+            ),
             "a value is given twice",
         ),
         (
