@@ -166,6 +166,11 @@ def test_runs_and_scheduler_are_checked_before_any_work(tmp_path, monkeypatch, c
     base = ["consistency", "--world", "loop", "--runs", "4", "--no-progress"]
     assert cli_module.main(["compare", "--runs", str(10**9)]) == 1
     assert "more than 100000" in capsys.readouterr().err
+    lab = ["consistency", "--world", "loop", "--no-progress"]
+    assert cli_module.main([*lab, "--runs", str(10**12)]) == 1  # was a MemoryError
+    assert "more than 100000" in capsys.readouterr().err
+    assert cli_module.main([*lab, "--runs", "4", "--seed", "-5"]) == 1  # was a traceback
+    assert "seed must be a whole number >= 0" in capsys.readouterr().err
     for address, message in (
         ("not a url", "not a scheduler address"),
         ("", "not a scheduler address"),
