@@ -82,6 +82,12 @@ def motion_mean(x_prev, u) -> np.ndarray:
     return spatial.compound(x_prev, u)
 
 
+def motion_linearization(x_prev, u) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(motion_mean, *motion_jacobians)`` in one pass: ``x_{k-1} (+) u_k`` (eq. 2.21) and
+    ``grad1(+)``, ``grad2(+)`` there (2.22)."""
+    return spatial.compound_linearization(x_prev, u)
+
+
 def motion_jacobians(x_prev, u) -> tuple[np.ndarray, np.ndarray]:
     """``(F, G)``: derivatives of the motion mean w.r.t. ``x_{k-1}`` (``grad1(+)``) and the
     odometry noise ``v_k`` (``grad2(+)``); the predicted covariance is ``F P F^T + G Q G^T``
@@ -165,6 +171,10 @@ class Sensor:
         (``(..., dim, 2)``)."""
         raise NotImplementedError
 
+    def linearize(self, x, m) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(predict(x, m), *jacobians(x, m))`` (a sensor may compute them in one pass)."""
+        return (self.predict(x, m), *self.jacobians(x, m))
+
     def inverse(self, x, z) -> np.ndarray:  # pragma: no cover
         """Landmark position ``g(x, z)`` that measurement ``z`` from pose ``x`` implies (2.18)."""
         raise NotImplementedError
@@ -208,6 +218,9 @@ class RelativePositionSensor(Sensor):
 
     def jacobians(self, x, m):
         return spatial.relative_point_jacobians(x, m)
+
+    def linearize(self, x, m):
+        return spatial.relative_point_linearization(x, m)
 
     def inverse(self, x, z):
         return spatial.compound_point(x, z)

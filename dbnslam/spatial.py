@@ -42,6 +42,7 @@ __all__ = [
     "Relationship",
     "compound",
     "compound_jacobians",
+    "compound_linearization",
     "compound_point",
     "compound_point_jacobians",
     "global_from_tangent_jacobian",
@@ -53,6 +54,7 @@ __all__ = [
     "propagate_unscented",  # noqa: F822 - provided by __getattr__ (re-export)
     "relative_point",
     "relative_point_jacobians",
+    "relative_point_linearization",
     "rotation",
     "tail_to_tail",
     "tail_to_tail_jacobians",
@@ -206,6 +208,26 @@ def compound_jacobians(a, b) -> tuple[np.ndarray, np.ndarray]:
     return J_a, J_b
 
 
+_EYE3 = np.eye(3)
+
+
+def compound_linearization(a, b) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(a (+) b, grad1(+), grad2(+))`` in one pass: :func:`compound` and
+    :func:`compound_jacobians` (the EKF's prediction needs both: eqs. 2.21-2.22)."""
+    a, b = _as(a, 3, "pose a"), _as(b, 3, "pose b")
+    if a.ndim == b.ndim == 1:  # one pose each: scalar arithmetic, the filter's hot path
+        c, s = math.cos(a[2]), math.sin(a[2])
+        b0, b1 = float(b[0]), float(b[1])
+        mean = np.array(
+            [a[0] + c * b0 - s * b1, a[1] + s * b0 + c * b1, float(wrap_angle(a[2] + b[2]))]
+        )
+        J_a, J_b = _EYE3.copy(), _EYE3.copy()
+        J_a[0, 2], J_a[1, 2] = -s * b0 - c * b1, c * b0 - s * b1
+        J_b[0, 0], J_b[0, 1], J_b[1, 0], J_b[1, 1] = c, -s, s, c
+        return mean, J_a, J_b
+    return (compound(a, b), *compound_jacobians(a, b))
+
+
 def inverse_jacobian(a) -> np.ndarray:
     """``grad(-)``: derivative of ``(-) a`` with respect to ``a``, shape ``(..., 3, 3)``."""
     a = _as(a, 3, "pose a")
@@ -245,15 +267,30 @@ def relative_point_jacobians(x, m) -> tuple[np.ndarray, np.ndarray]:
 
     These are the blocks of the dissertation's ``grad h`` in (2.24) for one landmark.
     """
-    z = relative_point(x, m)
-    x = _as(x, 3, "pose x")
-    c, s = np.cos(x[..., 2]), np.sin(x[..., 2])
-    shape = z.shape[:-1]
-    J_x = np.zeros(shape + (2, 3))
+    return relative_point_linearization(x, m)[1:]
+
+
+def relative_point_linearization(x, m) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(z, J_x, J_m)``: :func:`relative_point` and :func:`relative_point_jacobians` in one
+    pass (the EKF's update needs both: eqs. 2.23-2.25).  ``x`` ``(..., 3)``, ``m`` ``(..., 2)``;
+    ``z`` ``(..., 2)``, ``J_x = [-R^T, [z_y, -z_x]^T]`` ``(..., 2, 3)``, ``J_m = R^T``
+    ``(..., 2, 2)``."""
+    x, m = _as(x, 3, "pose x"), _as(m, 2, "point m")
+    if x.ndim == 1:  # one pose (the filter's hot path): scalar trigonometry
+        c, s = math.cos(x[2]), math.sin(x[2])
+    else:
+        c, s = np.cos(x[..., 2]), np.sin(x[..., 2])
+    dx, dy = m[..., 0] - x[..., 0], m[..., 1] - x[..., 1]
+    shape = np.broadcast_shapes(x.shape[:-1], m.shape[:-1])
+    z = np.empty(shape + (2,))
+    z[..., 0] = c * dx + s * dy
+    z[..., 1] = -s * dx + c * dy
+    J_x = np.empty(shape + (2, 3))
     J_x[..., 0, 0], J_x[..., 0, 1], J_x[..., 0, 2] = -c, -s, z[..., 1]
     J_x[..., 1, 0], J_x[..., 1, 1], J_x[..., 1, 2] = s, -c, -z[..., 0]
-    J_m = np.broadcast_to(np.swapaxes(rotation(x[..., 2]), -1, -2), shape + (2, 2)).copy()
-    return J_x, J_m
+    J_m = np.empty(shape + (2, 2))
+    J_m[..., 0, 0], J_m[..., 0, 1], J_m[..., 1, 0], J_m[..., 1, 1] = c, s, -s, c
+    return z, J_x, J_m
 
 
 # ------------------------------------------------------------------------ relationships

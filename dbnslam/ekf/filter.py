@@ -10,9 +10,9 @@ that stops after a stage sees exactly the run's numbers up to there.
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Iterator
-from dataclasses import replace
 
 import numpy as np
 
@@ -140,7 +140,9 @@ class Filter:
             if initializations:
                 yield Stage.INITIALIZATION, initializations
             self.log.extend(records)
-        self._check_finite()
+            self._check_finite()
+        else:  # a prediction alone changes the robot's rows only
+            self._check_finite(robot_only=True)
 
     def _predict(self, k: int) -> Prediction:
         """Eqs. 2.20-2.22 with ``u_k``."""
@@ -173,12 +175,16 @@ class Filter:
         for g in groups:
             landmarks = [records[i].landmark for i in g]
             lin = self._linearization
-            out = self._update(self.state, self.sensor, z[g], R[g], landmarks, lin, k)
+            z_g, R_g = (z, R) if len(g) == len(z) else (z[g], R[g])
+            out = self._update(self.state, self.sensor, z_g, R_g, landmarks, lin, k)
             updates.append(out)
             total, dof = total + out.nis, dof + out.dof
             if self._association.method == "known":  # individual compatibility, from S
-                for i, d2 in zip(g, individual_d2(out), strict=True):
-                    records[i] = replace(records[i], d2=float(d2))
+                for i, d2 in zip(g, individual_d2(out).tolist(), strict=True):
+                    r = records[i]  # the constructor: dataclasses.replace costs 3x as much
+                    records[i] = AssociationRecord(
+                        r.step, r.measurement, r.landmark, d2, r.decision
+                    )
         self.nis[k], self.nis_dof[k] = total, dof
         return updates
 
@@ -204,8 +210,13 @@ class Filter:
             out.append(init)
         return out
 
-    def _check_finite(self) -> None:
+    def _check_finite(self, robot_only: bool = False) -> None:
+        """:class:`EKFError` naming the first part of the state that is not finite (the mean,
+        and the robot's covariance rows; ``robot_only``: only the robot's mean changed)."""
         x, P = self.state.mean, self.state.cov
+        head = math.fsum(x[:3]) if robot_only else x.sum()
+        if math.isfinite(head + P[ROBOT].sum()):  # finite entries, unless the sum overflowed
+            return
         if np.all(np.isfinite(x)) and np.all(np.isfinite(P[ROBOT])):
             return
         bad = np.flatnonzero(~np.isfinite(x))

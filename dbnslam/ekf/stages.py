@@ -12,10 +12,12 @@ covariance update, ``O(n^2 p)`` for ``p`` measurements; no ``n x n x n`` product
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
 from scipy import linalg
+from scipy.linalg import lapack
 
 from .. import checks, models, spatial
 from ..errors import (
@@ -94,11 +96,10 @@ def _predict(state: EKFState, u, Q, propagation: str, jacobians=None) -> Predict
     x, P = state.mean, state.cov
     x_r = x[ROBOT].copy()
     if propagation == "first-order":
-        if jacobians is None:
-            F, G = models.motion_jacobians(x_r, u)  # grad1(+), grad2(+) at (x_{k-1}, u_k)
-        else:
+        # (2.21) and grad1(+), grad2(+) at (x_{k-1}, u_k)
+        x[ROBOT], F, G = models.motion_linearization(x_r, u)
+        if jacobians is not None:
             F, G = jacobians
-        x[ROBOT] = models.motion_mean(x_r, u)  # (2.21)
         P_rr = F @ P[ROBOT, ROBOT] @ F.T + G @ Q @ G.T  # (2.22), top-left block
     else:
         joint = linalg.block_diag(P[ROBOT, ROBOT], Q)
@@ -233,27 +234,32 @@ def measurement_jacobian(
     landmark) that ``[H_x, H_m]`` is projected to respect, ``H <- H (I - N (N^T N)^-1 N^T)``
     (the observability-constrained EKF)."""
     x = state.mean if mean is None else mean
-    starts = np.array([state.landmark_start(j) for j in landmarks], dtype=int)
+    starts = [state.landmark_start(j) for j in landmarks]
     first: dict[int, int] = {}  # unique landmark rows in order of appearance
-    where = np.array([first.setdefault(s, len(first)) for s in starts.tolist()])
-    uniq = np.array(list(first), dtype=int)
-    m = x[starts[:, None] + np.arange(2)]
+    where = [first.setdefault(s, len(first)) for s in starts]
+    rows_of = np.add.outer(list(first), _PAIR)  # (u, 2) state rows of the unique landmarks
+    m = x[rows_of[where]]
     x_r = x[ROBOT]
-    z_hat = sensor.predict(x_r, m)
-    H_x, H_m = sensor.jacobians(*((x_r, m) if at is None else at))
+    if at is None:
+        z_hat, H_x, H_m = sensor.linearize(x_r, m)
+    else:
+        z_hat, (H_x, H_m) = sensor.predict(x_r, m), sensor.jacobians(*at)
     if nullspace is not None:
         Hi = np.concatenate([H_x, H_m], axis=-1)  # (p, d, 5)
         N = np.asarray(nullspace, dtype=float)
         Hi = Hi - Hi @ N @ np.linalg.solve(np.swapaxes(N, 1, 2) @ N, np.swapaxes(N, 1, 2))
         H_x, H_m = Hi[..., :3], Hi[..., 3:]
     p, d = len(starts), sensor.dim
-    H = np.zeros((d * p, 3 + 2 * len(uniq)))
-    for i in range(p):
-        rows = slice(d * i, d * i + d)
-        H[rows, :3] = H_x[i]
-        H[rows, 3 + 2 * where[i] : 5 + 2 * where[i]] = H_m[i]
-    columns = np.concatenate([np.arange(3), (uniq[:, None] + np.arange(2)).ravel()])
+    H = np.zeros((d * p, 3 + 2 * len(first)))
+    H[:, :3] = H_x.reshape(d * p, 3)
+    for i, w in enumerate(where):
+        H[d * i : d * i + d, 3 + 2 * w : 5 + 2 * w] = H_m[i]
+    columns = np.concatenate([_ROBOT_COLUMNS, rows_of.ravel()])
     return z_hat, columns, H
+
+
+_PAIR = np.arange(2)  # a landmark's two state rows, from its first
+_ROBOT_COLUMNS = np.arange(3)
 
 
 def update(
@@ -321,17 +327,19 @@ def _gain(state, sensor, z, R, landmarks, mean=None, at=None, nullspace=None):
     for i, R_i in enumerate(R):
         S[d * i : d * i + d, d * i : d * i + d] += R_i
     S = 0.5 * (S + S.T)
-    if not (np.all(np.isfinite(nu)) and np.all(np.isfinite(S))):
+    if not math.isfinite(nu.sum() + S.sum()) and not (
+        np.isfinite(nu).all() and np.isfinite(S).all()
+    ):  # (the sum is the fast test: finite entries, unless it overflowed)
         what = "innovation" if not np.all(np.isfinite(nu)) else "innovation covariance"
         raise EKFError(f"the {what} of landmarks {list(landmarks)} is not finite")
-    try:
-        L = np.linalg.cholesky(S)  # S = L L^T
-    except np.linalg.LinAlgError:
+    L, info = lapack.dpotrf(S, lower=1, clean=1)  # S = L L^T (LAPACK's Cholesky, as numpy's)
+    if info != 0:
         raise EKFError(
             f"innovation covariance of landmarks {list(landmarks)} is not positive "
             f"definite (eigenvalues {np.linalg.eigvalsh(S).round(12).tolist()})"
-        ) from None
-    return z_hat, cols, H, nu, S, W, np.linalg.inv(L)  # L^-1: 2p x 2p, small
+        )
+    L_inv, _ = lapack.dtrtri(L, lower=1)  # L^-1: 2p x 2p, small, triangular
+    return z_hat, cols, H, nu, S, W, L_inv
 
 
 def _update(
@@ -392,5 +400,14 @@ def individual_d2(out: Update) -> np.ndarray:
     p = len(out.predicted)
     d = len(out.innovation) // p
     nu = out.innovation.reshape(p, d)
+    if d == 1:  # ranges: nu^2 / S_ii (S is positive definite: the update factored it)
+        return nu[:, 0] ** 2 / np.diagonal(out.S)
+    if d == 2:  # closed form of the 2x2 blocks (mahalanobis2's, without its generic checks)
+        diagonal = np.diagonal(out.S)
+        a, b, c = diagonal[0::2], np.diagonal(out.S, 1)[0::2], diagonal[1::2]
+        det = a * c - b * b
+        if (det > 0).all():  # blocks of a positive definite S, unless rounding says otherwise
+            e0, e1 = nu[:, 0], nu[:, 1]
+            return (c * e0**2 - 2 * b * e0 * e1 + a * e1**2) / det
     blocks = out.S.reshape(p, d, p, d)[np.arange(p), :, np.arange(p), :]
     return mahalanobis2(nu, blocks)

@@ -115,6 +115,9 @@ class EKFState:
         """``P <- P + alpha V W^T`` for ``V``, ``W`` ``(n, k)`` whose product is symmetric, in
         one pass and keeping ``P`` exactly symmetric (the paths of :meth:`subtract_outer`)."""
         n = self._size
+        if n < _IN_PLACE_FROM and W is V and alpha == -1.0:  # P - V V^T: one pass fewer
+            self._P[:n, :n] -= V @ V.T
+            return
         if n < _IN_PLACE_FROM:
             M = V @ W.T
             if W is not V:  # numpy's V @ V.T is exactly symmetric already
