@@ -36,8 +36,10 @@ __all__ = [
     "RelativePositionSensor",
     "Sensor",
     "motion_jacobians",
+    "motion_linearization",
     "motion_mean",
     "odometry_cov_to_tangent",
+    "odometry_cov_to_tangent_unchecked",
     "prior_cov_to_tangent",
     "sample_gaussian",
     "sample_motion",
@@ -128,7 +130,13 @@ def odometry_cov_to_tangent(u, Q) -> np.ndarray:
     if Q.ndim < 2 or Q.shape[-2:] != (3, 3):
         raise InvalidArgument(f"{where}: Q must have shape (..., 3, 3), got {Q.shape}")
     checks.covariances(Q.reshape(-1, 3, 3), 3, "Q", where)  # symmetric PSD, each of them
-    J = np.swapaxes(spatial.global_from_tangent_jacobian(u[..., 2]), -1, -2)
+    return odometry_cov_to_tangent_unchecked(u, Q)
+
+
+def odometry_cov_to_tangent_unchecked(u, Q) -> np.ndarray:
+    """:func:`odometry_cov_to_tangent` of arrays already checked (a validated
+    :class:`~dbnslam.Dataset`'s odometry, step by step in the graph builders)."""
+    J = np.swapaxes(spatial.global_from_tangent_jacobian(np.asarray(u)[..., 2]), -1, -2)
     return congruence(J, Q)
 
 

@@ -264,30 +264,74 @@ def _tree_layout(tree: nx.DiGraph) -> dict:
     return pos
 
 
+#: The most cliques, and levels below the root, a Bayes tree figure draws: beyond them, the
+#: cliques nearest the root.
+READABLE_CLIQUES = 300
+READABLE_LEVELS = 24
+
+
+def top_of_tree(tree: nx.DiGraph, most: int, levels: int = READABLE_LEVELS):
+    """The ``most`` cliques nearest the roots (breadth first, at most ``levels`` levels deep) as
+    a tree, and for each drawn clique whose children are not all drawn, how many cliques hang
+    below it undrawn."""
+    roots = [v for v in tree if tree.in_degree(v) == 0]
+    kept, queue = set(), [(v, 0) for v in roots]
+    for v, depth in queue:  # breadth first; the queue grows as it is read
+        if len(kept) >= most:
+            break
+        if depth >= levels:
+            continue
+        kept.add(v)
+        queue.extend((c, depth + 1) for c in tree.successors(v))
+    hidden = {}
+    for v in kept:
+        below = [c for c in tree.successors(v) if c not in kept]
+        if below:
+            hidden[v] = sum(1 + len(nx.descendants(tree, c)) for c in below)
+    return tree.subgraph(kept).copy(), hidden
+
+
 def plot_bayes_tree_on_axes(
-    ax, tree: nx.DiGraph, labels: bool | None = None, vmax: int | None = None
+    ax,
+    tree: nx.DiGraph,
+    labels: bool | None = None,
+    vmax: int | None = None,
+    most: int = READABLE_CLIQUES,
 ):
     """A Bayes tree from :func:`dbnslam.graph.bayes_tree`: one node per clique, area and colour
     by the clique's size (variables), labelled ``frontals : separator`` when ``labels`` (default:
     trees of at most 12 cliques); ``vmax``: the clique size at the top of the colour scale
-    (default the largest here), to compare trees on one scale."""
+    (default the largest here), to compare trees on one scale.  A tree of more than ``most``
+    cliques is summarized: the ``most`` nearest the root are drawn, each undrawn subtree is a
+    grey triangle under its parent, and the title says how many are shown."""
+    total, largest = tree.number_of_nodes(), tree.graph["largest"]
+    tree, hidden = top_of_tree(tree, most)
     pos = _tree_layout(tree)
     sizes = [tree.nodes[v]["size"] for v in tree]
-    largest = tree.graph["largest"]
     labels = tree.number_of_nodes() <= 12 if labels is None else labels
-    small, huge = tree.number_of_nodes() > 40, tree.number_of_nodes() > 500
+    small = tree.number_of_nodes() > 40
     nx.draw_networkx_edges(tree, pos, ax=ax, arrows=False, width=0.5 if small else 1.0)
+    if hidden:
+        xs, ys = zip(*(pos[v] for v in hidden), strict=True)
+        ax.scatter(xs, [y - 0.45 for y in ys], marker="v", s=14, color="0.6", zorder=0)
+    # the largest node as wide as the room one level or one leaf has (in points), so that
+    # nodes do not cover each other; area proportional to the clique's size
+    box = ax.get_window_extent()
+    levels = 1 + max(-y for _, y in pos.values())
+    leaves = 1 + max(x for x, _ in pos.values()) - min(x for x, _ in pos.values())
+    room = min(0.8 * box.height / levels, 0.8 * box.width / leaves, 40.0) * 72 / ax.figure.dpi
+    scale = max(room, 3.0) ** 2 / max(largest, 1)
     nodes = nx.draw_networkx_nodes(
         tree,
         pos,
         ax=ax,
-        node_size=[(1.5 if huge else 8 if small else 40) * s for s in sizes],
+        node_size=[scale * s for s in sizes],
         node_color=sizes,
         cmap="viridis",
         vmin=1,
         vmax=max(vmax or largest, 2),
         edgecolors="black",
-        linewidths=0.0 if huge else 0.3 if small else 0.8,
+        linewidths=0.3 if small else 0.8,
     )
     if labels:
         for v, (x, y) in pos.items():
@@ -301,9 +345,13 @@ def plot_bayes_tree_on_axes(
                 fontsize="x-small",
             )
     ax.figure.colorbar(nodes, ax=ax, label="clique size (variables)", shrink=0.8)
+    shown = (
+        f"\nthe {tree.number_of_nodes()} nearest the root shown; ▼: {sum(hidden.values())} more"
+        if hidden
+        else ""
+    )
     ax.set_title(
-        f"{tree.graph['ordering']}: {tree.number_of_nodes()} cliques, the largest {largest} "
-        "variables",
+        f"{tree.graph['ordering']}: {total} cliques, the largest {largest} variables{shown}",
         fontsize="small",
     )
     ax.axis("off")

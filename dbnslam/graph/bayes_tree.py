@@ -60,20 +60,25 @@ def bayes_tree(data: Dataset, ordering: str = "colamd", association=None) -> nx.
         raise GraphError("bayes_tree: this GTSAM has no METIS ordering")
     tree = sfg.eliminateMultifrontal(orders[ordering])
     out = nx.DiGraph(ordering=ordering, dataset=data.name)
+    names = {k: _name(k) for k in keys}  # once per variable, not once per clique it is in
+    dims = {k: key_dim(k) for k in keys}
+    labels: dict[int, str] = {}  # a clique's label by its first frontal variable
 
     def label(clique) -> str:
         c = clique.conditional()
+        first = c.firstFrontalKey()
+        if (name := labels.get(first)) is not None:
+            return name
         ks = list(c.keys())
-        front, sep = ks[: c.nrFrontals()], ks[c.nrFrontals() :]
-        name = ", ".join(map(_name, front)) + (" : " + ", ".join(map(_name, sep)) if sep else "")
-        if name not in out:
-            out.add_node(
-                name,
-                frontals=[_name(k) for k in front],
-                separator=[_name(k) for k in sep],
-                size=len(ks),
-                dim=sum(key_dim(k) for k in ks),
-            )
+        front, sep = (
+            [names[k] for k in ks[: c.nrFrontals()]],
+            [names[k] for k in ks[c.nrFrontals() :]],
+        )
+        name = ", ".join(front) + (" : " + ", ".join(sep) if sep else "")
+        out.add_node(
+            name, frontals=front, separator=sep, size=len(ks), dim=sum(dims[k] for k in ks)
+        )
+        labels[first] = name
         return name
 
     for key in keys:  # every variable is a frontal of exactly one clique

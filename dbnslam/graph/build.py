@@ -60,7 +60,7 @@ def step_factors(data: Dataset, k: int, landmarks: np.ndarray) -> list[gtsam.Non
     factors = [
         prior_factor(data.prior_mean, data.prior_cov)
         if k == 0
-        else between_factor(k, data.odometry[k - 1], data.odometry_cov[k - 1])
+        else between_factor(k, data.odometry[k - 1], data.odometry_cov[k - 1], validated=True)
     ]
     rows = data.measurement_slice(k)
     for i in range(rows.start, rows.stop):
@@ -72,6 +72,7 @@ def step_factors(data: Dataset, k: int, landmarks: np.ndarray) -> list[gtsam.Non
                     int(landmarks[i]),
                     data.measurement_value[i],
                     data.measurement_cov[i],
+                    validated=True,  # the Dataset checked its covariances once
                 )
             )
     return factors

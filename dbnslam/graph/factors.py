@@ -43,14 +43,18 @@ def key_dim(key: int) -> int:
     return 3 if is_pose(key) else 2
 
 
-def noise_model(cov, where: str) -> gtsam.noiseModel.Base:
+def noise_model(cov, where: str, validated: bool = False) -> gtsam.noiseModel.Base:
     """A Gaussian noise model of covariance ``cov``; singular diagonal ones become constraints.
 
     A ``cov`` that is not a symmetric positive semi-definite square matrix raises
     :class:`~dbnslam.errors.InvalidArgument` (a negative variance is not turned into a hard
-    constraint)."""
+    constraint).  ``validated``: ``cov`` comes from a :class:`~dbnslam.Dataset`, which checked
+    every covariance once when it was made (the graph builders skip the check per factor,
+    which cost 1.6 s on Victoria Park)."""
     cov = np.asarray(cov, dtype=float)
-    cov = checks.covariance(cov, cov.shape[0] if cov.ndim else 1, "cov", f"noise_model({where})")
+    if not validated:
+        d = cov.shape[0] if cov.ndim else 1
+        cov = checks.covariance(cov, d, "cov", f"noise_model({where})")
     w = np.linalg.eigvalsh(cov)
     if w[0] > 1e-12 * max(w[-1], 1e-300):
         return gtsam.noiseModel.Gaussian.Covariance(cov)
@@ -69,12 +73,15 @@ def prior_factor(data_prior_mean, data_prior_cov) -> gtsam.PriorFactorPose2:
     )
 
 
-def between_factor(k: int, u, Q) -> gtsam.BetweenFactorPose2:
-    """Odometry ``u_k`` from ``X(k-1)`` to ``X(k)``, ``Q`` converted to the tangent space."""
-    cov = models.odometry_cov_to_tangent(u, Q)
-    return gtsam.BetweenFactorPose2(
-        X(k - 1), X(k), gtsam.Pose2(*u), noise_model(cov, f"odometry X({k})")
+def between_factor(k: int, u, Q, validated: bool = False) -> gtsam.BetweenFactorPose2:
+    """Odometry ``u_k`` from ``X(k-1)`` to ``X(k)``, ``Q`` converted to the tangent space
+    (``validated``: see :func:`noise_model`)."""
+    convert = (
+        models.odometry_cov_to_tangent_unchecked if validated else models.odometry_cov_to_tangent
     )
+    cov = convert(u, Q)
+    noise = noise_model(cov, f"odometry X({k})", validated)
+    return gtsam.BetweenFactorPose2(X(k - 1), X(k), gtsam.Pose2(*u), noise)
 
 
 def _relative_position_error(kx: int, km: int, zx: float, zy: float):
@@ -99,25 +106,30 @@ def _relative_position_error(kx: int, km: int, zx: float, zy: float):
     return error
 
 
-def relative_position_factor(k: int, landmark: int, z, R) -> gtsam.CustomFactor:
+def relative_position_factor(
+    k: int, landmark: int, z, R, validated: bool = False
+) -> gtsam.CustomFactor:
     """The dissertation's perception factor: ``X(k).transformTo(L(j)) - z``, noise ``R``."""
     return gtsam.CustomFactor(
-        noise_model(R, f"sighting of L({landmark}) from X({k})"),
+        noise_model(R, f"sighting of L({landmark}) from X({k})", validated),
         [X(k), L(landmark)],
         _relative_position_error(X(k), L(landmark), float(z[0]), float(z[1])),
     )
 
 
-def sighting_factor(sensor: str, k: int, landmark: int, z, R) -> gtsam.NonlinearFactor:
-    """The perception factor of ``sensor`` for one sighting of ``landmark`` from pose ``k``."""
+def sighting_factor(
+    sensor: str, k: int, landmark: int, z, R, validated: bool = False
+) -> gtsam.NonlinearFactor:
+    """The perception factor of ``sensor`` for one sighting of ``landmark`` from pose ``k``
+    (``validated``: see :func:`noise_model`)."""
     if sensor == "relative-position":
-        return relative_position_factor(k, landmark, z, R)
+        return relative_position_factor(k, landmark, z, R, validated)
     if sensor == "range-bearing":
-        noise = noise_model(R, f"sighting of L({landmark}) from X({k})")
+        noise = noise_model(R, f"sighting of L({landmark}) from X({k})", validated)
         return gtsam.BearingRangeFactor2D(
             X(k), L(landmark), gtsam.Rot2(float(z[0])), float(z[1]), noise
         )
     if sensor == "range":
-        noise = noise_model(R, f"range of L({landmark}) from X({k})")
+        noise = noise_model(R, f"range of L({landmark}) from X({k})", validated)
         return gtsam.RangeFactor2D(X(k), L(landmark), float(z[0]), noise)
     raise GraphError(f"unknown sensor {sensor!r}")
