@@ -22,6 +22,7 @@ import matplotlib.pyplot as plt
 import networkx as nx
 import numpy as np
 import pandas as pd
+from matplotlib.collections import EllipseCollection
 from matplotlib.patches import Ellipse
 from scipy import stats
 
@@ -42,6 +43,7 @@ __all__ = [
     "plot_covariance_on_axes",
     "plot_dbn_on_axes",
     "plot_ellipse_on_axes",
+    "plot_ellipses_on_axes",
     "plot_factor_graph_on_axes",
     "plot_fill_in_on_axes",
     "plot_information_spy_on_axes",
@@ -462,21 +464,59 @@ def plot_ellipse_on_axes(ax, mean, cov, color="black", confidence: float = CONFI
     return ax
 
 
-def plot_covariance_on_axes(ax, cov, title: str, vmax=None):
-    """Heatmap of a covariance matrix (signed, symmetric colour scale)."""
-    vmax = vmax or float(np.max(np.abs(cov)))
-    im = ax.imshow(cov, cmap="RdBu_r", vmin=-vmax, vmax=vmax, interpolation="nearest")
-    ax.set_title(title, fontsize="small")
-    ax.figure.colorbar(im, ax=ax, fraction=0.046)
+def plot_ellipses_on_axes(
+    ax, means, covs, color="black", confidence: float = CONFIDENCE, linestyle="-", linewidth=0.8
+):
+    """The ``confidence`` regions of many 2-D Gaussians ``N(means[i, :2], covs[i, :2, :2])``
+    as one :class:`~matplotlib.collections.EllipseCollection` (the same ellipses as
+    :func:`plot_ellipse_on_axes`, drawn as one artist: adding 450 patches one by one cost
+    0.3 s on Victoria Park); the data limits grow to hold them."""
+    means = np.asarray(means, dtype=float).reshape(-1, np.shape(means)[-1])[:, :2]
+    covs = np.asarray(covs, dtype=float).reshape(len(means), *np.shape(covs)[-2:])[:, :2, :2]
+    if not len(means):
+        return ax
+    w, V = np.linalg.eigh(covs)
+    scale = np.sqrt(stats.chi2.ppf(confidence, 2) * np.clip(w, 0, None))  # (n, 2) half-axes
+    angles = np.degrees(np.arctan2(V[:, 1, 1], V[:, 0, 1]))
+    ellipses = EllipseCollection(
+        2 * scale[:, 1],
+        2 * scale[:, 0],
+        angles,
+        units="xy",
+        offsets=means,
+        offset_transform=ax.transData,
+        facecolors="none",
+        edgecolors=color,
+        linestyles=linestyle,
+        linewidths=linewidth,
+    )
+    ax.add_collection(ellipses)
+    reach = np.sqrt(np.clip(np.diagonal(covs, axis1=1, axis2=2), 0, None))  # extent per axis
+    reach *= np.sqrt(stats.chi2.ppf(confidence, 2))
+    ax.update_datalim(np.concatenate([means - reach, means + reach]))
+    ax.autoscale_view()
     return ax
 
 
-def plot_correlation_on_axes(ax, cov, title: str):
-    """Heatmap of the correlation matrix of ``cov``."""
+def plot_covariance_on_axes(ax, cov, title: str, vmax=None, colorbar: bool = True):
+    """Heatmap of a covariance matrix (signed, symmetric colour scale); ``colorbar=False``
+    leaves the colour bar to the caller (one for a row of panels on one scale)."""
+    vmax = vmax or float(np.max(np.abs(cov)))
+    im = ax.imshow(cov, cmap="RdBu_r", vmin=-vmax, vmax=vmax, interpolation="nearest")
+    ax.set_title(title, fontsize="small")
+    if colorbar:
+        ax.figure.colorbar(im, ax=ax, fraction=0.046)
+    return ax
+
+
+def plot_correlation_on_axes(ax, cov, title: str, colorbar: bool = True):
+    """Heatmap of the correlation matrix of ``cov`` (``colorbar`` as in
+    :func:`plot_covariance_on_axes`)."""
     sd = np.sqrt(np.clip(np.diag(cov), 1e-300, None))
     im = ax.imshow(cov / np.outer(sd, sd), cmap="RdBu_r", vmin=-1, vmax=1, interpolation="nearest")
     ax.set_title(title, fontsize="small")
-    ax.figure.colorbar(im, ax=ax, fraction=0.046)
+    if colorbar:
+        ax.figure.colorbar(im, ax=ax, fraction=0.046)
     return ax
 
 

@@ -17,7 +17,7 @@ from ..plotting import (
     bayes_tree_figure,
     plot_correlation_on_axes,
     plot_covariance_on_axes,
-    plot_ellipse_on_axes,
+    plot_ellipses_on_axes,
     plot_fill_in_on_axes,
     plot_information_spy_on_axes,
 )
@@ -82,11 +82,12 @@ def plot_trajectories_on_axes(ax, cmp, estimators=None, ellipses_every: int | No
             label=f"{name} ({est.distribution})",
         )
         ax.plot(est.landmark_mean[:, 0], est.landmark_mean[:, 1], "o", ms=3, color=c)
-        for m, P in zip(est.landmark_mean, est.landmark_cov, strict=True):
-            plot_ellipse_on_axes(ax, m, P, c, lw=0.8)
-        for k in range(0, est.num_poses, every):
-            if np.all(np.isfinite(est.pose_cov[k])):
-                plot_ellipse_on_axes(ax, est.pose_mean[k], est.pose_cov[k], c, lw=0.6, ls=":")
+        plot_ellipses_on_axes(ax, est.landmark_mean, est.landmark_cov, c, linewidth=0.8)
+        rows = np.arange(0, est.num_poses, every)
+        rows = rows[np.all(np.isfinite(est.pose_cov[rows]), axis=(1, 2))]
+        plot_ellipses_on_axes(
+            ax, est.pose_mean[rows], est.pose_cov[rows], c, linestyle=":", linewidth=0.6
+        )
     ax.set_aspect("equal", adjustable="datalim")
     ax.set_xlabel("x [m]")
     ax.set_ylabel("y [m]")
@@ -261,9 +262,11 @@ def _covariance_figure(cmp, ref_name: str, ref, tested: list[str]):
     )
     vmax = float(max(np.abs(c).max() for _, c in panels))
     for i, (title, cov) in enumerate(panels):
-        plot_covariance_on_axes(axes[0, i], cov, f"{title}: joint covariance", vmax)
-        plot_correlation_on_axes(axes[1, i], cov, f"{title}: correlation")
+        plot_covariance_on_axes(axes[0, i], cov, f"{title}: joint covariance", vmax, False)
+        plot_correlation_on_axes(axes[1, i], cov, f"{title}: correlation", False)
         axes[1, i].set_xlabel("pose (0-2), then landmarks, 2 rows each")
+    for row in axes:  # one scale per row: one colour bar
+        fig.colorbar(row[0].images[0], ax=list(row), fraction=0.046 / cols, shrink=0.9)
     return fig
 
 

@@ -16,7 +16,7 @@ import networkx as nx
 from ..datasets import Dataset
 from ..errors import GraphError
 from .build import build
-from .elimination import _orderings, _symbolic_graph
+from .elimination import FILTER_ORDER, _orderings, _symbolic_graph
 from .factors import is_pose, key_dim
 from .stack import deep_stack
 
@@ -53,12 +53,11 @@ def bayes_tree(data: Dataset, ordering: str = "colamd", association=None) -> nx.
             f"bayes_tree: unknown ordering {ordering!r}; choose from {BAYES_TREE_ORDERINGS}"
         )
     sfg, keys = _symbolic_graph(data, association)
-    by_name = _orderings(data, sfg, keys)
-    long = {"filter": next(iter(by_name)), "colamd": "COLAMD", "metis": "METIS"}
-    orders = {short: by_name[name] for short, name in long.items() if name in by_name}
-    if ordering not in orders:  # pragma: no cover - a wheel without METIS
+    long = {"filter": FILTER_ORDER, "colamd": "COLAMD", "metis": "METIS"}[ordering]
+    by_name = _orderings(data, sfg, keys, only=long)
+    if long not in by_name:  # pragma: no cover - a wheel without METIS
         raise GraphError("bayes_tree: this GTSAM has no METIS ordering")
-    tree = sfg.eliminateMultifrontal(orders[ordering])
+    tree = sfg.eliminateMultifrontal(by_name[long])
     out = nx.DiGraph(ordering=ordering, dataset=data.name)
     names = {k: _name(k) for k in keys}  # once per variable, not once per clique it is in
     dims = {k: key_dim(k) for k in keys}

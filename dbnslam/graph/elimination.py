@@ -5,36 +5,52 @@ from __future__ import annotations
 import gtsam
 import pandas as pd
 
-from ..datasets import Dataset
-from .build import build
-from .factors import X, is_pose, key_dim
+from ..datasets import UNKNOWN, Dataset
+from .build import measurement_landmarks
+from .factors import L, X, is_pose, key_dim
 from .stack import deep_stack
 
 __all__ = ["elimination_table"]
 
 
 def _symbolic_graph(data: Dataset, association=None) -> tuple[gtsam.SymbolicFactorGraph, list]:
-    g, values = build(data, association=association)
+    """The structure of :func:`~.build.build`'s graph, factor for factor and in its order (the
+    prior on ``X(0)``; per step its odometry, then its sightings), without building the
+    nonlinear factors; and the variables, sorted as ``gtsam.Values`` keeps them."""
+    landmarks = measurement_landmarks(data, association)
     sfg = gtsam.SymbolicFactorGraph()
-    for i in range(g.size()):
-        sfg.push_factor(*g.at(i).keys())  # every factor here has one or two keys
-    return sfg, list(values.keys())
+    sfg.push_factor(X(0))
+    steps = data.measurement_step
+    for k in range(data.num_poses):
+        if k:
+            sfg.push_factor(X(k - 1), X(k))
+        rows = data.measurement_slice(k)
+        for i in range(rows.start, rows.stop):
+            if landmarks[i] != UNKNOWN:
+                sfg.push_factor(X(int(steps[i])), L(int(landmarks[i])))
+    seen = sorted(set(landmarks.tolist()) - {UNKNOWN})
+    return sfg, sorted([X(k) for k in range(data.num_poses)] + [L(j) for j in seen])
 
 
-def _orderings(data: Dataset, sfg, keys) -> dict:
-    poses = [X(k) for k in range(data.num_poses)]
-    lms = sorted(k for k in keys if not is_pose(k))
-    chrono = gtsam.Ordering()
-    for k in poses + lms:
-        chrono.push_back(k)
-    out = {
-        "chronological, landmarks last (the filter's)": chrono,
-        "COLAMD": gtsam.Ordering.ColamdSymbolicFactorGraph(sfg),
-    }
-    try:
-        out["METIS"] = gtsam.Ordering.MetisSymbolicFactorGraph(sfg)
-    except (RuntimeError, AttributeError):  # pragma: no cover - a wheel without METIS
-        pass
+FILTER_ORDER = "chronological, landmarks last (the filter's)"
+
+
+def _orderings(data: Dataset, sfg, keys, only: str | None = None) -> dict:
+    """The orderings by name (:data:`FILTER_ORDER`, ``"COLAMD"``, ``"METIS"`` where the wheel
+    has it); ``only``: just that one (each fill-reducing ordering costs a pass over the graph)."""
+    out = {}
+    if only in (None, FILTER_ORDER):
+        chrono = gtsam.Ordering()
+        for k in [X(k) for k in range(data.num_poses)] + sorted(k for k in keys if not is_pose(k)):
+            chrono.push_back(k)
+        out[FILTER_ORDER] = chrono
+    if only in (None, "COLAMD"):
+        out["COLAMD"] = gtsam.Ordering.ColamdSymbolicFactorGraph(sfg)
+    if only in (None, "METIS"):
+        try:
+            out["METIS"] = gtsam.Ordering.MetisSymbolicFactorGraph(sfg)
+        except (RuntimeError, AttributeError):  # pragma: no cover - a wheel without METIS
+            pass
     return out
 
 
