@@ -184,30 +184,24 @@ def sweep_stale(out: str | os.PathLike) -> list[Path]:
         parts = entry.name[len(prefix) :].split("-")
         if len(parts) != 3 or not parts[1].isdigit() or _alive(int(parts[1])):
             continue
-        if not _made_by_us(entry, parts[0], parts[2]):
+        if not _made_by_us(entry, parts[2]):
             continue  # not a temporary of ours: a user's folder named like one
         shutil.rmtree(entry, ignore_errors=True)
         removed.append(entry)
     return removed
 
 
-def _made_by_us(entry: Path, role: str, token: str) -> bool:
-    """Whether the folder ``entry``, named like a temporary with ``role`` and ``token``, is
-    provably the toolkit's: its owner file holds the token (being filled), or its manifest does
-    (filled, not yet swapped in), or it is a previous output moved aside (``old``) that is
-    exactly what the toolkit wrote."""
+def _made_by_us(entry: Path, token: str) -> bool:
+    """Whether the folder ``entry``, named like a temporary with ``token``, is provably the
+    toolkit's: its owner file holds the token (being filled), or it is exactly an output the
+    toolkit wrote, every file as its manifest lists it (filled and not yet swapped in, or the
+    previous output swapped or moved aside)."""
     try:
         if (entry / _OWNER).read_text(encoding="utf-8") == token:
             return True
     except (OSError, UnicodeDecodeError):
         pass
-    try:
-        meta = json.loads((entry / MANIFEST).read_text(encoding="utf-8"))
-    except (OSError, ValueError, RecursionError):
-        return False
-    if not isinstance(meta, dict) or ownership_problem(entry) is not None:
-        return False
-    return meta.get("token") == token or role == "old"
+    return ownership_problem(entry) is None
 
 
 def _plain_dir_mode() -> int:
@@ -271,7 +265,6 @@ def write_folder(out: str | os.PathLike, fill: Callable[[Path], None], kind: str
         meta = {
             "written_by": "dbnslam",
             "kind": kind,
-            "token": tmp.name.rsplit("-", 1)[1],  # a kill from here on: the manifest proves it
             "files": {rel: list(v) for rel, v in contents.items()},
         }
         (tmp / MANIFEST).write_text(json.dumps(meta, indent=1) + "\n", encoding="utf-8")

@@ -83,7 +83,8 @@ def test_bad_estimator_is_named():
 def test_plot_functions_draw_into_the_given_axes(loop_cmp):
     fig, axes = matplotlib.pyplot.subplots(1, 3)
     assert figures.plot_trajectories_on_axes(axes[0], loop_cmp) is axes[0]
-    assert len(axes[0].lines) >= 4 and len(axes[0].patches) >= 3 * 24
+    ellipses = sum(len(c.get_offsets()) for c in axes[0].collections)
+    assert len(axes[0].lines) >= 4 and ellipses >= 3 * 24  # every landmark of 3 estimates
     ps = loop_cmp.per_step
     assert (
         figures.plot_nees_on_axes(
@@ -255,3 +256,23 @@ def test_single_run_nees_band_is_one_steps_and_the_share_outside_it(loop_cmp):
         nees = ps.loc[(ps.estimator == name) & (ps.step >= 1), "nees"].to_numpy()
         lo, hi = stats.chi2.ppf([0.025, 0.975], 3)
         assert s.loc[name, "pose_nees_outside"] == pytest.approx(np.mean((nees < lo) | (nees > hi)))
+
+
+def test_the_ellipse_collection_draws_the_same_ellipses_as_one_patch_each():
+    rng = np.random.default_rng(4)
+    A = rng.normal(size=(5, 2, 2))
+    covs, means = A @ np.swapaxes(A, 1, 2) + 0.1 * np.eye(2), rng.normal(size=(5, 2))
+    fig, ax = matplotlib.pyplot.subplots()
+    plotting.plot_ellipses_on_axes(ax, means, covs)
+    for m, P in zip(means, covs, strict=True):
+        plotting.plot_ellipse_on_axes(ax, m, P)
+    (coll,) = ax.collections
+    for i, patch in enumerate(ax.patches):  # full axes in both
+        assert np.isclose(coll.get_widths()[i], patch.width)
+        assert np.isclose(coll.get_heights()[i], patch.height)
+        assert np.isclose(np.cos(np.radians(2 * (coll.get_angles()[i] - patch.angle))), 1.0)
+    # and the data limits hold every ellipse: x extent sqrt(chi2 * P_xx) about the mean
+    reach = np.sqrt(stats.chi2.ppf(0.95, 2) * covs[:, 0, 0])
+    lo, hi = ax.dataLim.x0, ax.dataLim.x1
+    assert lo <= np.min(means[:, 0] - reach) + 1e-12 and hi >= np.max(means[:, 0] + reach) - 1e-12
+    matplotlib.pyplot.close(fig)

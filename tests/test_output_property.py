@@ -113,8 +113,9 @@ def _forged(files: dict[str, bytes], listed: list[str], honest: list[bool], kind
 
 
 @settings(
-    max_examples=120,
+    max_examples=200,
     deadline=None,
+    derandomize=bool(os.environ.get("CI")),  # CI replays one fixed set; locally, new draws
     suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large],
 )
 @given(

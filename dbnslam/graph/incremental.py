@@ -252,6 +252,7 @@ def smooth_incremental(
     full_graph = gtsam.NonlinearFactorGraph()
     filt_mean, filt_cov = np.empty((K + 1, 3)), np.empty((K + 1, 3, 3))
     step_seconds, filter_seconds = np.zeros(K + 1), np.zeros(K + 1)
+    estimate_seconds = np.zeros(K + 1)
     left = np.full((K + 1, 3), np.nan)
     step_error = np.full(K + 1, np.nan)
     params = getattr(solver, "params", None)
@@ -304,7 +305,9 @@ def smooth_incremental(
             step_seconds[k] = t_filter - t_step
             if every is not None and (k % every == 0 or k == K):
                 step_error[k] = solver.error()
+            t_estimate = time.perf_counter()
             pose_k = pose_vector(solver.solver.calculateEstimatePose2(X(k)))
+            estimate_seconds[k] = time.perf_counter() - t_estimate
             filt_mean[k] = pose_k
             cov = solver.solver.marginalCovariance(X(k))
             filt_cov[k] = tangent_to_global(cov, [pose_k[2]])
@@ -335,6 +338,7 @@ def smooth_incremental(
         marginal_seconds=out.marginal_seconds,
         step_seconds=step_seconds,
         filter_seconds=filter_seconds,
+        estimate_seconds=estimate_seconds,
         step_error=None if every is None else step_error,
         extra_updates=None
         if not getattr(params, "converge", False)

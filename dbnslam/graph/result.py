@@ -64,6 +64,10 @@ class SmootherResult:
         ``(K + 1,)`` wall time of each step's update, and of reading that step's filtering
         estimate and pose marginal (``filter_mean``, ``filter_cov``) after it (incremental
         methods), else ``None``.
+    estimate_seconds
+        ``(K + 1,)`` the part of ``filter_seconds`` spent reading the estimate
+        (``calculateEstimatePose2``, which brings iSAM2's solution up to date; the rest is the
+        marginal), else ``None``.
     step_error
         ``(K + 1,)`` graph error (``0.5 sum ||r||^2``) of the estimate of the data up to step
         ``k`` after that step, at the steps it was recorded (NaN elsewhere): ``prefix-batch``
@@ -99,6 +103,7 @@ class SmootherResult:
     marginal_seconds: float = 0.0
     step_seconds: np.ndarray | None = None
     filter_seconds: np.ndarray | None = None
+    estimate_seconds: np.ndarray | None = None
     step_error: np.ndarray | None = None
     extra_updates: np.ndarray | None = None
     gtsam: dict[str, Any] = field(default_factory=dict)
