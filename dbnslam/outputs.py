@@ -140,7 +140,7 @@ def check_target(out: str | os.PathLike, kind: str | None = None) -> Path:
     try:  # a name the file system accepts (length, characters), tried for real
         # named like every temporary (with our pid), so that a kill right here is swept too
         probe = _temporary(out, parent, "probe")
-        shutil.rmtree(probe)
+        _remove_temporary(probe)
     except OSError as exc:
         raise OutputError(f"{out}: cannot be written ({exc.strerror or exc})") from None
     return out
@@ -186,22 +186,48 @@ def sweep_stale(out: str | os.PathLike) -> list[Path]:
             continue
         if not _made_by_us(entry, parts[2]):
             continue  # not a temporary of ours: a user's folder named like one
-        shutil.rmtree(entry, ignore_errors=True)
+        _remove_temporary(entry)
         removed.append(entry)
     return removed
 
 
 def _made_by_us(entry: Path, token: str) -> bool:
     """Whether the folder ``entry``, named like a temporary with ``token``, is provably the
-    toolkit's: its owner file holds the token (being filled), or it is exactly an output the
-    toolkit wrote, every file as its manifest lists it (filled and not yet swapped in, or the
-    previous output swapped or moved aside)."""
+    toolkit's: its owner file holds the token (being filled or being removed, see
+    :func:`_remove_temporary`), or it is exactly an output the toolkit wrote, every file as its
+    manifest lists it (filled and not yet swapped in, or the previous output swapped or moved
+    aside), or it holds nothing but possibly an owner file (killed while it was made)."""
     try:
         if (entry / _OWNER).read_text(encoding="utf-8") == token:
             return True
     except (OSError, UnicodeDecodeError):
         pass
+    try:
+        if {p.name for p in entry.iterdir()} <= {_OWNER}:
+            return not (entry / _OWNER).is_symlink()
+    except OSError:
+        return False
     return ownership_problem(entry) is None
+
+
+def _remove_temporary(folder: Path) -> None:
+    """Remove a temporary of ours (or a previous output swapped into one) so that a kill at any
+    point leaves it provably ours for the next run's sweep: the owner file with the name's
+    token is written first and removed last."""
+    try:
+        owner = folder / _OWNER
+        owner.write_text(folder.name.rsplit("-", 1)[1], encoding="utf-8")
+        for entry in folder.iterdir():
+            if entry.name == _OWNER:
+                continue
+            if entry.is_dir() and not entry.is_symlink():
+                shutil.rmtree(entry)
+            else:
+                entry.unlink()
+        owner.unlink()
+        folder.rmdir()
+    except OSError:
+        shutil.rmtree(folder, ignore_errors=True)
 
 
 def _plain_dir_mode() -> int:
@@ -276,12 +302,12 @@ def write_folder(out: str | os.PathLike, fill: Callable[[Path], None], kind: str
                 if (why := ownership_problem(tmp, kind)) is not None:  # replaced meanwhile
                     _exchange(tmp, out)  # give it back, untouched
                     raise OutputError(f"{out}: refusing to replace this folder ({why})")
-                shutil.rmtree(tmp, ignore_errors=True)
+                _remove_temporary(tmp)  # the previous output, checked just now
                 return out
             old = parent / f".{out.name}{_TMP}-old-{os.getpid()}-{secrets.token_hex(8)}"
             os.replace(out, old)
             os.replace(tmp, out)
-            shutil.rmtree(old, ignore_errors=True)
+            _remove_temporary(old)
         else:
             try:  # never over something that appeared at out while the folder was filled
                 done = _renameat2(tmp, out, _RENAME_NOREPLACE)
@@ -292,6 +318,7 @@ def write_folder(out: str | os.PathLike, fill: Callable[[Path], None], kind: str
             if not done:
                 os.replace(tmp, out)
     except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
+        if _made_by_us(tmp, tmp.name.rsplit("-", 1)[1]):  # never a folder swapped in unreturned
+            _remove_temporary(tmp)
         raise
     return out

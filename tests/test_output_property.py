@@ -5,7 +5,8 @@ output or the complete new one (or, when there was none, nothing or the complete
 
 A kill is modelled in-process: at the chosen side effect (a file the fill writes, a rename, a
 removal) a ``_Killed`` exception is raised and from then on every removal and rename is a
-no-op, as if the process had died there (no clean-up runs).  A later run's sweep is modelled
+no-op, as if the process had died there (no clean-up runs).  A kill inside a removal is the
+real-process test's (``test_outputs``) to find.  A later run's sweep is modelled
 by declaring this process dead (``_alive``) and calling :func:`outputs.sweep_stale`.
 """
 
@@ -173,6 +174,8 @@ def test_user_files_survive_and_the_target_is_a_whole_output(
             stack.enter_context(
                 mock.patch.object(outputs.shutil, "rmtree", kill.wrap(outputs.shutil.rmtree))
             )
+            removal = kill.wrap(outputs._remove_temporary)  # a dead process removes nothing
+            stack.enter_context(mock.patch.object(outputs, "_remove_temporary", removal))
             stack.enter_context(
                 mock.patch.object(outputs.os, "replace", kill.wrap(outputs.os.replace))
             )

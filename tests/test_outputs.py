@@ -155,6 +155,31 @@ def test_stale_temporaries_of_a_killed_run_are_swept_and_live_ones_kept(tmp_path
     assert not stale.exists() and live.exists() and (users / "keep.txt").exists()
 
 
+def test_every_state_a_kill_can_leave_a_temporary_in_is_swept(tmp_path, small_cmp):
+    # killed while the folder was made (empty, or an empty owner file), after the previous
+    # report was swapped into it (exactly a toolkit output, no owner file), and halfway
+    # through removing it (the owner file, written first and removed last, still there)
+    out = tmp_path / "report"
+    dead = subprocess.Popen(["true"])
+    dead.wait()
+    name = f".report.dbnslam-tmp-new-{dead.pid}-"
+    (tmp_path / (name + "a1")).mkdir()
+    (tmp_path / (name + "a2")).mkdir()
+    (tmp_path / (name + "a2") / ".dbnslam-tmp-owner").write_text("")
+    swapped = compare.write_report(small_cmp, tmp_path / "previous")
+    swapped.rename(tmp_path / (name + "a3"))
+    half = tmp_path / (name + "a4")
+    half.mkdir()
+    (half / ".dbnslam-tmp-owner").write_text("a4")
+    (half / "per_step.csv").write_text("x")
+    mine = tmp_path / (name + "a5")  # a user's folder named like one: not provably ours
+    mine.mkdir()
+    (mine / "notes.txt").write_text("mine")
+    compare.write_report(small_cmp, out)
+    assert sorted(p.name for p in tmp_path.iterdir()) == [name + "a5", "report"]
+    assert (mine / "notes.txt").read_text() == "mine"
+
+
 def test_cli_refuses_bad_out_before_any_work(tmp_path, monkeypatch, capsys):
     monkeypatch.chdir(tmp_path)
     (tmp_path / "mine.txt").write_text("x")
