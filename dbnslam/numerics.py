@@ -110,9 +110,14 @@ def covariance_problem(cov) -> str | None:
     return None
 
 
+def _out_of_range(variances: np.ndarray) -> np.ndarray:
+    """Where a variance is outside [``MIN_VARIANCE``, ``MAX_VARIANCE``] and not exactly 0."""
+    return (variances != 0) & ((variances < MIN_VARIANCE) | (variances > MAX_VARIANCE))
+
+
 def _variance_out_of_range(variances: np.ndarray) -> float | None:
-    """The first variance outside [``MIN_VARIANCE``, ``MAX_VARIANCE``] that is not exactly 0."""
-    bad = (variances != 0) & ((variances < MIN_VARIANCE) | (variances > MAX_VARIANCE))
+    """The first variance :func:`_out_of_range`, or ``None``."""
+    bad = _out_of_range(variances)
     return float(variances[np.argmax(bad)]) if np.any(bad) else None
 
 
@@ -138,8 +143,7 @@ def first_bad_covariance(stack) -> tuple[int, str] | None:
     eig_min = np.full(stack.shape[0], -np.inf)
     eig_min[ok] = np.linalg.eigvalsh(0.5 * (clean[ok] + np.swapaxes(clean[ok], 1, 2)))[:, 0]
     ok &= eig_min >= -tol * np.maximum(np.trace(clean, axis1=1, axis2=2), 1e-300)
-    var = np.diagonal(clean, axis1=1, axis2=2)
-    ok &= ~np.any((var != 0) & ((var < MIN_VARIANCE) | (var > MAX_VARIANCE)), axis=1)
+    ok &= ~np.any(_out_of_range(np.diagonal(clean, axis1=1, axis2=2)), axis=1)
     if np.all(ok):
         return None
     i = int(np.argmin(ok))

@@ -214,7 +214,7 @@ class Filter:
         """:class:`EKFError` naming the first part of the state that is not finite (the mean,
         and the robot's covariance rows; ``robot_only``: only the robot's mean changed)."""
         x, P = self.state.mean, self.state.cov
-        head = math.fsum(x[:3]) if robot_only else x.sum()
+        head = x[0] + x[1] + x[2] if robot_only else x.sum()  # inf - inf is nan: caught too
         if math.isfinite(head + P[ROBOT].sum()):  # finite entries, unless the sum overflowed
             return
         if np.all(np.isfinite(x)) and np.all(np.isfinite(P[ROBOT])):
