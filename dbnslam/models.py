@@ -252,8 +252,11 @@ class RangeBearingSensor(Sensor):
         return np.stack([np.arctan2(q[..., 1], q[..., 0]), np.hypot(q[..., 0], q[..., 1])], -1)
 
     def jacobians(self, x, m):
-        q = spatial.relative_point(x, m)
-        Q_x, Q_m = spatial.relative_point_jacobians(x, m)
+        return self.linearize(x, m)[1:]
+
+    def linearize(self, x, m):
+        """``(predict, *jacobians)`` from one pass of the point in the robot frame."""
+        q, Q_x, Q_m = spatial.relative_point_linearization(x, m)
         r2 = q[..., 0] ** 2 + q[..., 1] ** 2
         if np.any(r2 == 0.0):
             raise ModelError("range-bearing Jacobian is undefined for a landmark at the robot")
@@ -261,7 +264,8 @@ class RangeBearingSensor(Sensor):
         D = np.zeros(q.shape[:-1] + (2, 2))  # d[bearing, range] / d q
         D[..., 0, 0], D[..., 0, 1] = -q[..., 1] / r2, q[..., 0] / r2
         D[..., 1, 0], D[..., 1, 1] = q[..., 0] / r, q[..., 1] / r
-        return D @ Q_x, D @ Q_m
+        z_hat = np.stack([np.arctan2(q[..., 1], q[..., 0]), np.hypot(q[..., 0], q[..., 1])], -1)
+        return z_hat, D @ Q_x, D @ Q_m
 
     @staticmethod
     def _local(z):

@@ -77,11 +77,14 @@ def wrap_angle(theta):
             t = t - 2.0 * math.pi if t > math.pi else (t + 2.0 * math.pi if t <= -math.pi else t)
         return np.float64(t)
     theta = np.asarray(theta, dtype=float)
+    inside = (theta > -np.pi) & (theta <= np.pi)
+    if inside.all():  # the common case (innovations, small differences): nothing to fold
+        return theta.copy()
     with np.errstate(invalid="ignore"):  # +-inf gives NaN, like NaN itself
         out = theta - 2.0 * np.pi * np.ceil((theta - np.pi) / (2.0 * np.pi))
     out = np.where(out > np.pi, out - 2.0 * np.pi, out)
     out = np.where(out <= -np.pi, out + 2.0 * np.pi, out)
-    return np.where((theta > -np.pi) & (theta <= np.pi), theta, out)
+    return np.where(inside, theta, out)
 
 
 def _as(vec, dim: int, what: str) -> np.ndarray:
