@@ -10,6 +10,7 @@ import argparse
 import os
 import signal
 import sys
+import time
 import warnings
 from pathlib import Path
 
@@ -77,9 +78,11 @@ def cmd_compare(args: argparse.Namespace) -> int:
         raise compare.CompareError("--estimate: two estimates have the same NAME")
     progress = False if args.no_progress else None
     options = _options(args)
+    started = time.perf_counter()
     cmp = compare.compare(
         data, args.estimators, external=external, options=options, progress=progress
     )
+    seconds = {"compare": time.perf_counter() - started}
     mc = None
     if args.runs:
         if not args.estimators:
@@ -93,7 +96,10 @@ def cmd_compare(args: argparse.Namespace) -> int:
             progress=progress,
             **({"known_association": False} if args.without_ids else {}),
         )
+        seconds["Monte Carlo"] = time.perf_counter() - started - seconds["compare"]
+    started = time.perf_counter()
     out = compare.write_report(cmp, args.out, monte_carlo=mc, progress=progress)
+    seconds["report"] = time.perf_counter() - started
     with pd.option_context(
         "display.width", 200, "display.max_columns", 30, "display.float_format", "{:.4g}".format
     ):
@@ -117,8 +123,21 @@ def cmd_compare(args: argparse.Namespace) -> int:
                 f"not in the Monte Carlo: {', '.join(external)} (an estimate file is of one "
                 "dataset and cannot be rerun on each simulated world)"
             )
+    print(_time_split(cmp, external, seconds))
     print(f"report written to {out}/report.md")
     return 0
+
+
+def _time_split(cmp, external: dict, seconds: dict) -> str:
+    """``time: ekf 1.1 s, isam2 16.3 s, ...``: each estimator run here, the rest of the
+    comparison (marginals, references, metrics), the Monte Carlo and the report folder."""
+    ran = {n: e.runtime_s for n, e in cmp.estimates.items() if n not in external}
+    parts = [f"{printable(n)} {t:.1f} s" for n, t in ran.items()]
+    parts.append(f"references and metrics {max(seconds['compare'] - sum(ran.values()), 0):.1f} s")
+    if "Monte Carlo" in seconds:
+        parts.append(f"Monte Carlo {seconds['Monte Carlo']:.1f} s")
+    parts.append(f"report folder (figures and tables) {seconds['report']:.1f} s")
+    return "time: " + ", ".join(parts)
 
 
 #: How long ``--scheduler`` waits for the Dask scheduler to answer (seconds).
