@@ -184,21 +184,26 @@ def sweep_stale(out: str | os.PathLike) -> list[Path]:
         parts = entry.name[len(prefix) :].split("-")
         if len(parts) != 3 or not parts[1].isdigit() or _alive(int(parts[1])):
             continue
-        if not _made_by_us(entry, parts[2]):
+        if not _made_by_us(entry):
             continue  # not a temporary of ours: a user's folder named like one
         _remove_temporary(entry)
         removed.append(entry)
     return removed
 
 
-def _made_by_us(entry: Path, token: str) -> bool:
-    """Whether the folder ``entry``, named like a temporary with ``token``, is provably the
+def _token(folder: Path) -> str:
+    """The random token a temporary's name ends in (``...-<pid>-<token>``)."""
+    return folder.name.rsplit("-", 1)[-1]
+
+
+def _made_by_us(entry: Path) -> bool:
+    """Whether the folder ``entry``, named like a temporary (:func:`_token`), is provably the
     toolkit's: its owner file holds the token (being filled or being removed, see
     :func:`_remove_temporary`), or it is exactly an output the toolkit wrote, every file as its
     manifest lists it (filled and not yet swapped in, or the previous output swapped or moved
     aside), or it holds nothing but possibly an owner file (killed while it was made)."""
     try:
-        if (entry / _OWNER).read_text(encoding="utf-8") == token:
+        if (entry / _OWNER).read_text(encoding="utf-8") == _token(entry):
             return True
     except (OSError, UnicodeDecodeError):
         pass
@@ -216,7 +221,7 @@ def _remove_temporary(folder: Path) -> None:
     token is written first and removed last."""
     try:
         owner = folder / _OWNER
-        owner.write_text(folder.name.rsplit("-", 1)[1], encoding="utf-8")
+        owner.write_text(_token(folder), encoding="utf-8")
         for entry in folder.iterdir():
             if entry.name == _OWNER:
                 continue
@@ -318,7 +323,7 @@ def write_folder(out: str | os.PathLike, fill: Callable[[Path], None], kind: str
             if not done:
                 os.replace(tmp, out)
     except BaseException:
-        if _made_by_us(tmp, tmp.name.rsplit("-", 1)[1]):  # never a folder swapped in unreturned
+        if _made_by_us(tmp):  # never a folder swapped in and not returned
             _remove_temporary(tmp)
         raise
     return out

@@ -20,14 +20,13 @@ def _symbolic_graph(data: Dataset, association=None) -> tuple[gtsam.SymbolicFact
     landmarks = measurement_landmarks(data, association)
     sfg = gtsam.SymbolicFactorGraph()
     sfg.push_factor(X(0))
-    steps = data.measurement_step
     for k in range(data.num_poses):
         if k:
             sfg.push_factor(X(k - 1), X(k))
         rows = data.measurement_slice(k)
         for i in range(rows.start, rows.stop):
             if landmarks[i] != UNKNOWN:
-                sfg.push_factor(X(int(steps[i])), L(int(landmarks[i])))
+                sfg.push_factor(X(k), L(int(landmarks[i])))
     seen = sorted(set(landmarks.tolist()) - {UNKNOWN})
     return sfg, sorted([X(k) for k in range(data.num_poses)] + [L(j) for j in seen])
 

@@ -67,7 +67,7 @@ class SmootherResult:
     estimate_seconds
         ``(K + 1,)`` the part of ``filter_seconds`` spent reading the estimate
         (``calculateEstimatePose2``, which brings iSAM2's solution up to date; the rest is the
-        marginal), else ``None``.
+        marginal, and the graph error where ``error_every`` records it), else ``None``.
     step_error
         ``(K + 1,)`` graph error (``0.5 sum ||r||^2``) of the estimate of the data up to step
         ``k`` after that step, at the steps it was recorded (NaN elsewhere): ``prefix-batch``
