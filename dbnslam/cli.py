@@ -16,6 +16,7 @@ from pathlib import Path
 
 from . import cliargs
 from .catalogue import datasets_table
+from .cli_files import cmd_explore, cmd_export
 from .errors import AssociationWarning, DbnslamError, ReferenceWarning
 from .interrupts import ACTIVE, EXIT_CODES, HungUp, Signals, Terminated, check_signals
 from .outputs import check_target, write_folder
@@ -332,6 +333,8 @@ def build_parser() -> argparse.ArgumentParser:
         "consistency": cmd_consistency,
         "dbn": cmd_dbn,
         "check": cmd_check,
+        "export": cmd_export,
+        "explore": cmd_explore,
     }
     return cliargs.build_parser(commands)
 

@@ -226,4 +226,56 @@ def build_parser(commands: dict[str, Callable]) -> argparse.ArgumentParser:
         "--world", default="loop", help="a simulated world, run noise-free (default: %(default)s)"
     )
     p.set_defaults(func=commands["check"])
+    _add_export_commands(sub, commands)
     return parser
+
+
+def _add_export_commands(sub, commands: dict[str, Callable]) -> None:
+    """``export`` (TUM, KITTI, g2o files) and ``explore`` (the offline stage explorer)."""
+    p = sub.add_parser(
+        "export",
+        help="write an estimate, a dataset's truth or its DBN as TUM, KITTI or g2o (evo, g2o, ROS)",
+    )
+    source = p.add_mutually_exclusive_group(required=True)
+    source.add_argument(
+        "--estimate",
+        type=_parse_estimate,
+        metavar="NAME=PATH",
+        help="an estimate file (.npz, or .csv with its landmarks file) to export",
+    )
+    source.add_argument(
+        "--dataset",
+        help="a name from 'dbnslam datasets' or a path; with --estimator its estimate, with "
+        "--truth its ground truth, with --format g2o its DBN",
+    )
+    p.add_argument(
+        "--estimator",
+        choices=ESTIMATORS,
+        metavar="NAME",
+        help=f"with --dataset: run one of {' '.join(ESTIMATORS)} and export its estimate",
+    )
+    p.add_argument("--truth", action="store_true", help="with --dataset: export the ground truth")
+    p.add_argument(
+        "--format",
+        default="tum",
+        help="tum (8 columns, evo's; covariances to OUT.cov.csv), kitti (3x4 [R|t]) or g2o "
+        "(the dataset's DBN) (default %(default)s)",
+    )
+    p.add_argument("--out", required=True, help="the file to write")
+    p.add_argument("--seed", type=int, default=0, help="seed of simulated datasets (default 0)")
+    add_option_argument(p)
+    p.add_argument("--no-progress", action="store_true", help="no progress bars")
+    p.set_defaults(func=commands["export"])
+    p = sub.add_parser(
+        "explore",
+        help="write the EKF stage explorer as one offline HTML page (no kernel, no network)",
+    )
+    p.add_argument(
+        "--world",
+        default="dissertation",
+        help="a simulated world (default %(default)s: Wang's duration-n example)",
+    )
+    p.add_argument("--steps", type=int, default=None, help="poses to explore (default: all)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the world (default 0)")
+    p.add_argument("--out", default="explorer.html", help="the page (default %(default)s)")
+    p.set_defaults(func=commands["explore"])

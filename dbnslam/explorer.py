@@ -155,44 +155,89 @@ class StageExplorer:
         self.index = int(index)
         return self.view
 
+    #: The panels :meth:`draw_panel` draws, by name; :meth:`figure` shows six of them.
+    PANELS = (
+        "dbn-directed",
+        "dbn-moral",
+        "dbn-eliminated",
+        "scene",
+        "covariance",
+        "information",
+        "factor-graph",
+        "bayes-tree",
+    )
+
+    def draw_panel(self, ax, name: str) -> None:
+        """Draw panel ``name`` (one of :attr:`PANELS`) of the current stage on ``ax``: the
+        stage's DBN (directed model, after moralizing, after eliminating: figs. 2.7-2.13), the
+        scene with its 95 % ellipses, the labelled covariance and normalized information of the
+        state, GTSAM's factor graph and Bayes tree of the same prefix."""
+        view, stage = self.view, self._stages[self.index]
+        if name.startswith("dbn-"):
+            which = name.removeprefix("dbn-")
+            g = {"directed": stage.directed, "moral": stage.moral, "eliminated": stage.result}[
+                which
+            ]
+            if stage.stage is Stage.ASSOCIATION and which == "eliminated":
+                g = stage.moral  # association eliminates nothing
+            shown, note = readable_dbn(g, stage.directed)
+            pos = plotting.layout(stage.directed.subgraph(shown.nodes))
+            fill = [e for e in stage.fill_in if e[0] in shown and e[1] in shown]
+            title = {
+                "directed": f"DBN of {stage.stage}: the model with its new directed edges",
+                "moral": f"DBN of {stage.stage}, moralized",
+                "eliminated": f"DBN after {stage.stage} (fill-in dashed red)",
+            }[which]
+            plotting.plot_dbn_on_axes(
+                ax, shown, title + note, fill if which == "eliminated" else [], pos=pos
+            )
+        elif name == "scene":
+            previous = self._views[self.index - 1] if self.index else None
+            scenes.plot_scene_on_axes(ax, view, self.data, previous)
+        elif name == "covariance":
+            plotting.plot_state_matrix_on_axes(
+                ax, view.joint.cov, view.landmark_ids, "covariance Σ"
+            )
+        elif name == "information":
+            cov = view.joint.cov
+            if not np.all(np.linalg.eigvalsh(cov) > 0):  # an anchored first pose: singular
+                ax.text(0.5, 0.5, "information: Σ is singular", ha="center")
+                ax.axis("off")
+                return
+            info = np.linalg.inv(cov)
+            d = np.sqrt(np.abs(np.diag(info)))
+            plotting.plot_state_matrix_on_axes(
+                ax, info / np.outer(d, d), view.landmark_ids, "normalized information Σ⁻¹"
+            )
+        elif name == "factor-graph":
+            factors, note = readable_factor_graph(graph.factor_graph(self.data.prefix(view.step)))
+            plotting.plot_factor_graph_on_axes(ax, factors)
+            if note:
+                ax.set_title(ax.get_title() + note, fontsize="small")
+        elif name == "bayes-tree":
+            prefix = self.data.prefix(view.step)
+            plotting.plot_bayes_tree_on_axes(ax, graph.bayes_tree(prefix, "colamd"))
+        else:
+            raise InvalidArgument(
+                f"StageExplorer.draw_panel: unknown panel {name!r}; {self.PANELS}"
+            )
+
+    def title(self) -> str:
+        """What the current stage is: its number, the stage and the step."""
+        view = self.view
+        return f"stage {self.index + 1} of {self.num_stages} - {view.stage} at step {view.step}"
+
     def figure(self, index: int | None = None):
         """The six panels of stage ``index`` (default the current one) as a Figure."""
         if index is not None:
             self.go_to(index)
-        view, stage = self.view, self._stages[self.index]
-        previous = self._views[self.index - 1] if self.index else None
         fig, axes = plt.subplots(2, 3, figsize=(17, 9.5), layout="constrained")
-        last = stage.result if stage.stage is not Stage.ASSOCIATION else stage.moral
-        shown, note = readable_dbn(last, stage.directed)
-        pos = plotting.layout(stage.directed.subgraph(shown.nodes))
-        plotting.plot_dbn_on_axes(
-            axes[0, 0],
-            shown,
-            f"DBN after {stage.stage} (fill-in dashed red){note}",
-            [e for e in stage.fill_in if e[0] in shown and e[1] in shown],
-            pos=pos,
-        )
-        scenes.plot_scene_on_axes(axes[0, 1], view, self.data, previous)
-        cov = view.joint.cov
-        plotting.plot_state_matrix_on_axes(axes[0, 2], cov, view.landmark_ids, "covariance Σ")
-        info = np.linalg.inv(cov) if np.all(np.linalg.eigvalsh(cov) > 0) else None
-        if info is None:  # an anchored first pose has a singular covariance
-            axes[1, 0].text(0.5, 0.5, "information: Σ is singular", ha="center")
-            axes[1, 0].axis("off")
-        else:
-            d = np.sqrt(np.abs(np.diag(info)))
-            plotting.plot_state_matrix_on_axes(
-                axes[1, 0], info / np.outer(d, d), view.landmark_ids, "normalized information Σ⁻¹"
-            )
-        prefix = self.data.prefix(view.step)
-        factors, note = readable_factor_graph(graph.factor_graph(prefix))
-        plotting.plot_factor_graph_on_axes(axes[1, 1], factors)
-        if note:
-            axes[1, 1].set_title(axes[1, 1].get_title() + note, fontsize="small")
-        plotting.plot_bayes_tree_on_axes(axes[1, 2], graph.bayes_tree(prefix, "colamd"))
+        names = ("dbn-eliminated", "scene", "covariance", "information", "factor-graph")
+        for ax, name in zip(axes.flat, names + ("bayes-tree",), strict=True):
+            self.draw_panel(ax, name)
         fig.suptitle(
-            f"{self.data.name}: stage {self.index + 1} of {self.num_stages} - {view.stage} at "
-            f"step {view.step}; GTSAM's factor graph and Bayes tree of the same prefix",
+            f"{self.data.name}: {self.title()}; GTSAM's factor graph and Bayes tree of the same "
+            "prefix",
             fontsize="medium",
         )
         return fig

@@ -8,6 +8,7 @@ Tags (``I`` entries are the upper triangle of a matrix, row by row)::
     EDGE_SE2_XY i l x y I*3               sighting of landmark l from pose i, in the frame of i
     LANDMARK2   i l x y I*3               the same sighting, landmark ids in their own number space
     FIX         id                        anchors the first pose (prior covariance 0)
+    EDGE_PRIOR_SE2 id x y theta I*6       the prior p(x_0) on the first pose (g2o's EdgeSE2Prior)
 
 Standard g2o stores the *information* matrix.  The two landmark files shipped with gtsam
 (``victoriaPark_reduced_1k.g2o`` and ``cityTrees_reduced_1k.g2o``) store its square root
@@ -55,6 +56,7 @@ _LAYOUTS = {
     "EDGE_SE2_XY": {"i": "int", "l": "int", "x": "float", "y": "float", **_I2},
     "LANDMARK2": {"i": "int", "l": "int", "x": "float", "y": "float", **_I2},
     "FIX": {"id": "int"},
+    "EDGE_PRIOR_SE2": {"id": "int", "x": "float", "y": "float", "theta": "float", **_I3},
 }
 
 
@@ -78,7 +80,7 @@ def read_g2o(
     vertices: dict[int, list[float]] = {}
     landmark_vertices: dict[int, LineParser] = {}
     vertex_lines: dict[int, LineParser] = {}
-    edges, sightings, fixes = [], [], []
+    edges, sightings, fixes, priors = [], [], [], []
     for lineno, fields in records(path):
         tag = fields[0]
         if tag not in _LAYOUTS:
@@ -100,6 +102,10 @@ def read_g2o(
             edges.append((p, vals[0], vals[1], vals[2:5], cov))
         elif tag == "FIX":
             fixes.append((p, vals[0]))
+        elif tag == "EDGE_PRIOR_SE2":
+            priors.append(
+                (p, vals[0], vals[1:4], covariance_from_information(p, vals[4:], 3, information))
+            )
         else:
             cov = covariance_from_information(p, vals[4:], 2, information)
             sightings.append((p, tag, vals[0], vals[1], vals[2:4], cov))
@@ -119,6 +125,15 @@ def read_g2o(
     for p, fixed in fixes:
         if fixed != first:
             raise p.error(f"only the first pose ({first}) can be fixed, not {fixed}")
+    prior_mean = vertices.get(first, [0.0, 0.0, 0.0])
+    for p, pid, mean, cov in priors:
+        if pid != first:
+            raise p.error(f"the prior must be on the first pose ({first}), not {pid}")
+        if fixes or len(priors) > 1:
+            raise p.error("the first pose has more than one prior (FIX or EDGE_PRIOR_SE2)")
+        if prior_cov is not None:
+            raise p.error("the file holds the prior; prior_cov cannot be given as well")
+        prior_mean, prior_cov = mean, cov
     for vid, p in vertex_lines.items():
         if vid not in chain.step_of:
             raise p.error(f"pose vertex {vid} is reached by no EDGE_SE2 of the odometry chain")
@@ -131,7 +146,7 @@ def read_g2o(
     return chain.dataset(
         tags=("EDGE_SE2", tag_of_sightings(sightings)),
         name=name,
-        prior_mean=vertices.get(first, [0.0, 0.0, 0.0]),
+        prior_mean=prior_mean,
         prior_cov=prior_cov,
         metadata={
             "source": str(path),
@@ -162,11 +177,14 @@ def write_g2o(
     path: str | os.PathLike,
     information: str = "information",
     landmark_tag: str = "EDGE_SE2_XY",
+    header: str = "",
 ) -> Path:
     """Write ``data`` as g2o (atomically): vertices from dead reckoning, then the edges.
 
     ``landmark_tag`` is ``"EDGE_SE2_XY"`` (landmark ids share the vertex number space, so they
-    must not collide with pose ids) or ``"LANDMARK2"`` (a separate number space).
+    must not collide with pose ids) or ``"LANDMARK2"`` (a separate number space).  A prior
+    covariance of zero is written as ``FIX``, any other as ``EDGE_PRIOR_SE2``, so
+    :func:`read_g2o` gives the same dataset back.  ``header`` (``#`` comment lines) comes first.
     """
     if information not in INFORMATION_KINDS:
         raise DatasetError(f"information must be one of {INFORMATION_KINDS}, got {information!r}")
@@ -195,6 +213,11 @@ def write_g2o(
             lines.append(f"VERTEX_XY {lm} {format_floats(xy)}")
     if np.all(data.prior_cov == 0.0):
         lines.append(f"FIX {data.pose_ids[0]}")
+    else:
+        e = _entries(data.prior_cov, information, f"{path}: prior")
+        lines.append(
+            f"EDGE_PRIOR_SE2 {data.pose_ids[0]} {format_floats(data.prior_mean)} {format_floats(e)}"
+        )
     ids = data.pose_ids
     for k in range(1, data.num_poses):
         e = _entries(data.odometry_cov[k - 1], information, f"{path}: odometry step {k}")
@@ -209,4 +232,4 @@ def write_g2o(
             f"{landmark_tag} {ids[data.measurement_step[i]]} {lm} "
             f"{format_floats(data.measurement_value[i])} {format_floats(e)}"
         )
-    return atomic_write_text(path, "\n".join(lines) + "\n")
+    return atomic_write_text(path, header + "\n".join(lines) + "\n")

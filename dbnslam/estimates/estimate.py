@@ -18,6 +18,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 from dataclasses import dataclass, field, replace
+from pathlib import Path
 
 import numpy as np
 import pandas as pd
@@ -338,6 +339,20 @@ class Estimate:
             source=None,
             lines={},
         )
+
+    def to_tum(self, path, stamps=None) -> list[Path]:
+        """Write the poses as a TUM file evo reads, and their covariances to the sidecar
+        ``path.cov.csv`` when every one was computed (:mod:`dbnslam.exports`); ``stamps``
+        ``(P,)`` are the timestamps (default: the pose ids).  Returns the paths written."""
+        from ..exports import export_estimate
+
+        return export_estimate(self, path, "tum", stamps)
+
+    def to_kitti(self, path) -> list[Path]:
+        """Write the poses as a KITTI pose file (:mod:`dbnslam.exports`)."""
+        from ..exports import export_estimate
+
+        return export_estimate(self, path, "kitti")
 
     def save(self, path) -> None:
         """Write to ``path``: ``.npz`` (everything) or ``.csv`` (poses, and the landmarks beside

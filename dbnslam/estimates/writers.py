@@ -133,23 +133,24 @@ def write_estimate_csv(
 
 
 def replace_problem(path: str | os.PathLike) -> str | None:
-    """Why the estimate writers must not replace ``path``, or ``None``: it does not exist, or
-    it is an estimate file this toolkit wrote (a CSV with its ``# run:`` token, an NPZ whose
-    metadata says so).  A user's file, a folder or anything else is refused."""
+    """Why the writers must not replace ``path``, or ``None``: it does not exist, or it is a
+    file this toolkit wrote (a text file, CSV estimate, export or page, with its ``# run:`` or
+    ``<!-- run:`` token in its first lines; an NPZ whose metadata says so).  A user's file, a
+    folder or anything else is refused."""
     path = Path(path)
     if not path.exists() and not path.is_symlink():
         return None
     if path.is_symlink() or not path.is_file():
         return "exists and is not a regular file"
-    if path.suffix.lower() == ".csv":
+    if path.suffix.lower() != ".npz":  # text: the CSV estimates, the exports (TUM, KITTI, g2o)
         try:
             with open(path, encoding="utf-8") as f:
                 head = [f.readline() for _ in range(6)]
         except (OSError, UnicodeDecodeError):
             head = []
-        if any(line.startswith("# run: ") for line in head):
+        if any(line.startswith(("# run: ", "<!-- run: ")) for line in head):
             return None
-    elif path.suffix.lower() == ".npz":
+    else:
         try:
             with np.load(path, allow_pickle=False) as npz:
                 meta = json.loads(str(npz["metadata"][()])) if "metadata" in npz.files else {}
@@ -157,7 +158,7 @@ def replace_problem(path: str | os.PathLike) -> str | None:
                 return None
         except Exception:  # noqa: BLE001 - unreadable as ours is not ours
             pass
-    return "exists and is not an estimate file dbnslam wrote"
+    return "exists and is not a file dbnslam wrote"
 
 
 def _written_by_us(path: Path) -> bool:

@@ -1,0 +1,87 @@
+"""Self-contained HTML pages: one file, everything inline (data, scripts, styles, images), so a
+page opens from a USB stick on a lecture-hall machine with no network.
+
+The numbers a page shows travel in one JSON block, ``<script type="application/json"
+id="dbnslam-data">``, written with Python's float repr (every double reads back exactly), which a
+test or a reader's script can take out again (:func:`read_page_data`).  The first lines carry the
+``<!-- run: TOKEN -->`` mark by which the toolkit knows a page is its own and may replace it.
+"""
+
+from __future__ import annotations
+
+import base64
+import html
+import io
+import json
+import math
+import re
+import secrets
+from pathlib import Path
+
+__all__ = ["embedded_png", "page", "read_page_data", "to_json"]
+
+_DATA = re.compile(r'<script type="application/json" id="dbnslam-data">(.*?)</script>', re.DOTALL)
+
+
+def _finite_or_none(value):
+    """JSON has no NaN: NaN and infinities become ``null`` (a missing value, as in the CSVs)."""
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    if isinstance(value, dict):
+        return {k: _finite_or_none(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_finite_or_none(v) for v in value]
+    return value
+
+
+def to_json(data) -> str:
+    """``data`` as JSON safe inside a ``<script>`` element (no ``</``), NaN as ``null``."""
+    text = json.dumps(_finite_or_none(data), separators=(",", ":"), allow_nan=False)
+    return text.replace("</", "<\\/")
+
+
+def embedded_png(fig, dpi: int = 72) -> str:
+    """A matplotlib figure as a ``data:`` URL of a PNG (closed after drawing)."""
+    import matplotlib.pyplot as plt
+
+    buffer = io.BytesIO()
+    fig.savefig(buffer, format="png", dpi=dpi)
+    plt.close(fig)
+    return "data:image/png;base64," + base64.b64encode(buffer.getvalue()).decode("ascii")
+
+
+def page(title: str, body: str, data, script: str, style: str = "", head: str = "") -> str:
+    """The whole page: ``body`` HTML, ``data`` embedded as JSON, ``script`` run after both,
+    ``head`` extra elements (an inlined library), ``style`` CSS.  No element loads anything
+    from the network."""
+    token = secrets.token_hex(8)
+    return (
+        "<!DOCTYPE html>\n"
+        f"<!-- run: {token} (written by dbnslam) -->\n"
+        '<html lang="en">\n<head>\n<meta charset="utf-8">\n'
+        f"<title>{html.escape(title)}</title>\n"
+        '<meta name="viewport" content="width=device-width, initial-scale=1">\n'
+        f"<style>{_STYLE}{style}</style>\n{head}\n</head>\n<body>\n{body}\n"
+        f'<script type="application/json" id="dbnslam-data">{to_json(data)}</script>\n'
+        f"<script>\n{script}\n</script>\n</body>\n</html>\n"
+    )
+
+
+def read_page_data(path) -> dict:
+    """The JSON block of a page this module wrote (what the page's scripts draw from)."""
+    match = _DATA.search(Path(path).read_text(encoding="utf-8"))
+    if match is None:
+        raise ValueError(f"{path}: no dbnslam data block")
+    return json.loads(match.group(1).replace("<\\/", "</"))
+
+
+_STYLE = """
+body { font-family: system-ui, sans-serif; margin: 1.2em; color: #222; }
+h1 { font-size: 1.3em; } h2 { font-size: 1.1em; margin-top: 1.4em; }
+table { border-collapse: collapse; font-size: 0.85em; }
+th, td { border: 1px solid #ccc; padding: 2px 6px; text-align: right; }
+th { background: #f2f2f2; cursor: pointer; user-select: none; }
+td:first-child, th:first-child { text-align: left; }
+.controls { margin: 0.6em 0; display: flex; gap: 0.6em; align-items: center; flex-wrap: wrap; }
+.note { color: #555; font-size: 0.85em; }
+"""
