@@ -1,4 +1,5 @@
-"""The report folder: CSV tables, PNG figures and ``report.md``, written atomically.
+"""The report folder: CSV tables, PNG figures, ``report.md`` and the interactive, offline
+``report.html`` (:mod:`.report_html`), written atomically.
 
 Everything goes into a fresh temporary folder beside the target; only when all of it is written
 does it replace the target, and only if the target is a report the toolkit wrote itself
@@ -18,6 +19,7 @@ from ..progress import progress_bar
 from ..text import printable
 from .core import Comparison
 from .figures import FIGURES, plot_nees_on_axes
+from .report_html import html_report
 from .verdict import LEVEL, SINGLE_RUN_RATE
 
 __all__ = ["write_consistency_report", "write_report"]
@@ -170,8 +172,21 @@ def write_report(
                         plt.close(fig)
                 bar.update()
         (tmp / "report.md").write_text(_markdown(cmp, written, monte_carlo), encoding="utf-8")
+        (tmp / "report.html").write_text(html_report(cmp, _verdicts(cmp)), encoding="utf-8")
 
     return write_folder(out, fill, "report")
+
+
+def _verdicts(cmp: Comparison) -> dict[str, str]:
+    """``{estimator: "verdict (the tests behind it)"}`` for the page."""
+    table = cmp.summary
+    if "verdict" not in table:
+        return {}
+    return {
+        str(name): f"{row['verdict']} ({row['verdict_reason']})"
+        for name, row in table.iterrows()
+        if isinstance(row["verdict"], str)
+    }
 
 
 def _monte_carlo_figure(monte_carlo):
