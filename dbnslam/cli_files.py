@@ -85,14 +85,8 @@ def cmd_export(args: argparse.Namespace) -> int:
 
 def cmd_explore(args: argparse.Namespace) -> int:
     """Write the stage explorer of a simulated world as one offline HTML page."""
-    from . import datasets
     from .explorer_page import write_explorer_page
 
-    if args.world not in datasets.WORLDS:
-        raise DbnslamError(
-            f"explore --world {args.world!r} is not a simulated world; choose from "
-            f"{', '.join(sorted(datasets.WORLDS))}"
-        )
     if args.seed < 0:
         raise DbnslamError(f"--seed must be >= 0, got {args.seed}")
     check_signals()

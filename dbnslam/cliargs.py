@@ -273,9 +273,15 @@ def _add_export_commands(sub, commands: dict[str, Callable]) -> None:
     p.add_argument(
         "--world",
         default="dissertation",
-        help="a simulated world (default %(default)s: Wang's duration-n example)",
+        help="a simulated world, or dissertation-8 (default %(default)s: Wang's duration-three "
+        "example)",
     )
-    p.add_argument("--steps", type=int, default=None, help="poses to explore (default: all)")
+    p.add_argument(
+        "--steps",
+        type=int,
+        default=None,
+        help="explore steps 0..STEPS only (default: all of dissertation, 30 of loop)",
+    )
     p.add_argument("--seed", type=int, default=0, help="seed of the world (default 0)")
     p.add_argument("--out", default="explorer.html", help="the page (default %(default)s)")
     p.set_defaults(func=commands["explore"])

@@ -33,35 +33,42 @@ _PANELS = ("scene", "covariance", "information", "factor-graph", "bayes-tree")
 
 
 def _world(world, steps: int | None, seed: int):
+    """The dataset of ``world``: a Dataset as given; a simulated world with ``seed`` (by
+    default as long as the notebook explorer shows it: :data:`dbnslam.explorer.WORLDS`); or
+    one of the explorer's own worlds (``dissertation-8``)."""
     from .explorer import WORLDS as SHORT
 
     if isinstance(world, datasets.Dataset):
         data = world
-    elif world in SHORT and seed == 0:
-        data = SHORT[world]()
     elif world in datasets.WORLDS:
         data = datasets.simulate(world, seed=seed)
+        if steps is None and world in SHORT:
+            steps = min(SHORT[world]().num_steps, data.num_steps)
+    elif world in SHORT:
+        if seed != 0:
+            raise InvalidArgument(f"explorer page: world {world!r} has one seed (0), not {seed}")
+        data = SHORT[world]()
     else:
-        raise InvalidArgument(
-            f"explorer page: unknown world {world!r}; choose from {sorted(datasets.WORLDS)}"
-        )
+        known = sorted(set(datasets.WORLDS) | set(SHORT))
+        raise InvalidArgument(f"explorer page: unknown world {world!r}; choose from {known}")
     if steps is not None:
         if (
             isinstance(steps, bool)
             or not isinstance(steps, int)
-            or not 1 <= steps <= data.num_poses
+            or not 1 <= steps <= data.num_steps
         ):
             raise InvalidArgument(
-                f"explorer page: steps must be a whole number in 1..{data.num_poses}, got {steps!r}"
+                f"explorer page: steps must be a whole number in 1..{data.num_steps}, got {steps!r}"
             )
         data = data.prefix(steps)
     return data
 
 
 def explorer_stages(world="dissertation", steps: int | None = None, seed: int = 0, progress=None):
-    """Every stage of ``world`` (a simulated world's name or a Dataset; ``steps`` its first
-    poses only) as a list of dicts: ``index``, ``stage``, ``step``, ``title``, ``landmark_ids``,
-    ``mean``, ``cov`` (lists) and ``images`` (PNG data URLs by panel name)."""
+    """``(data, stages)``: the dataset of ``world`` (a simulated world's name or a Dataset;
+    ``steps``: only its steps ``0..steps``) and its every stage as a dict: ``index``, ``stage``,
+    ``step``, ``title``, ``landmark_ids``, ``mean`` ``(n,)``, ``cov`` ``(n, n)`` (lists; global
+    frame) and ``images`` (PNG data URLs by panel name)."""
     import matplotlib.pyplot as plt
 
     from .explorer import StageExplorer

@@ -117,10 +117,18 @@ def test_the_explorer_page_holds_the_steppers_states(explorer):
         np.testing.assert_allclose(stage["cov"], view.joint.cov, rtol=0, atol=1e-12)
 
 
-def test_the_explorer_page_refuses_what_it_cannot_draw(tmp_path):
-    with pytest.raises(DbnslamError, match="more than one page holds"):
-        write_explorer_page("loop", tmp_path / "a.html", steps=None, seed=1)
-    with pytest.raises(DbnslamError, match=r"steps must be a whole number in 1\.\.3"):
+def test_the_explorer_page_refuses_what_it_cannot_draw(tmp_path, monkeypatch):
+    import dbnslam.explorer_page as explorer_page
+
+    count = len(list(ekf.Stepper(datasets.load("dissertation"))))
+    monkeypatch.setattr(explorer_page, "MAX_STAGES", count - 1)
+    with pytest.raises(DbnslamError, match=rf"has {count} stages, more than one page holds"):
+        write_explorer_page("dissertation", tmp_path / "a.html")
+    monkeypatch.undo()
+    with pytest.raises(DbnslamError, match="unknown world 'moon'"):
+        write_explorer_page("moon", tmp_path / "a.html")
+    most = datasets.simulate("dissertation", seed=0).num_steps
+    with pytest.raises(DbnslamError, match=rf"steps must be a whole number in 1\.\.{most}, got 9"):
         write_explorer_page("dissertation", tmp_path / "a.html", steps=9)
     mine = tmp_path / "mine.html"
     mine.write_text("<html>my page</html>")

@@ -1,5 +1,6 @@
-"""The README's commands run as written: every shell command and Python block, shortened where it
-is long (fewer runs, a shorter dataset), in a folder of its own."""
+"""The commands of the README and of the documentation pages (``docs/*.md``) run as written:
+every shell command and Python block, shortened where it is long (fewer runs, a shorter
+dataset), in a folder of its own."""
 
 from __future__ import annotations
 
@@ -15,7 +16,24 @@ import pytest
 
 matplotlib.use("Agg")
 
-README = Path(__file__).resolve().parents[1] / "README.md"
+ROOT = Path(__file__).resolve().parents[1]
+README = ROOT / "README.md"
+#: The README first, then the site's pages with examples, in the order a reader meets them.
+PAGES = [README] + [
+    ROOT / "docs" / name
+    for name in (
+        "getting-started.md",
+        "validate.md",
+        "association.md",
+        "datasets.md",
+        "files.md",
+        "notebooks.md",
+        "consistency.md",
+        "teaching.md",
+        "speed.md",
+        "results.md",
+    )
+]
 
 #: What makes a long example short enough for the suite: the same commands, less work.
 SHORTER = (
@@ -26,14 +44,18 @@ SHORTER = (
 )
 
 
-def _blocks(kind: str) -> list[str]:
-    """The fenced blocks of the README whose info string is ``kind`` ('' for untagged)."""
-    text = README.read_text(encoding="utf-8")
-    return [
-        m.group(2)
-        for m in re.finditer(r"^```(\w*)\n(.*?)^```", text, re.S | re.M)
-        if m.group(1) == kind
-    ]
+def _blocks(kind: str, pages=None) -> list[str]:
+    """The fenced blocks of ``pages`` (default: the README and the docs pages) whose info
+    string is ``kind`` ('' for untagged)."""
+    out = []
+    for page in pages or PAGES:
+        text = page.read_text(encoding="utf-8")
+        out += [
+            m.group(2)
+            for m in re.finditer(r"^```(\w*)\n(.*?)^```", text, re.S | re.M)
+            if m.group(1) == kind
+        ]
+    return out
 
 
 def _shorter(text: str) -> str:
@@ -52,7 +74,7 @@ def _commands() -> list[str]:
             line = line.split("#")[0].strip()
             if line.startswith("dbnslam ") and "[" not in line and "|" not in line:
                 out.append(line)
-    return out
+    return list(dict.fromkeys(out))  # a command two pages show runs once
 
 
 def test_the_readme_has_the_commands_this_test_runs():

@@ -115,11 +115,13 @@ def test_the_measurement_table_follows_the_sensors_dimension():
     assert np.array_equal(table["r_00"], ranges.measurement_cov[:, 0, 0])
 
 
-def test_the_readmes_csv_dataset_example_loads(tmp_path):
+def test_the_docs_csv_dataset_example_loads(tmp_path):
     from pathlib import Path
 
-    readme = (Path(__file__).resolve().parents[1] / "README.md").read_text(encoding="utf-8")
-    section = readme.split("## Your own data: the CSV dataset format", 1)[1]
+    page = Path(__file__).resolve().parents[1] / "docs" / "datasets.md"
+    section = page.read_text(encoding="utf-8").split("## Your own data: the CSV dataset format", 1)[
+        1
+    ]
     example = section.split("```", 2)[1].strip("\n")
     (tmp_path / "my-run.csv").write_text(example + "\n", encoding="utf-8")
     data = datasets.load(tmp_path / "my-run.csv")

@@ -1,5 +1,7 @@
 """Datasets: one schema, simulators, loaders and writers.
 
+Examples
+--------
 >>> import dbnslam as ds
 >>> ds.datasets.available()[:3]
 ['dissertation', 'loop', 'esde']
