@@ -17,6 +17,7 @@ from pathlib import Path
 from . import cliargs
 from .catalogue import datasets_table
 from .cli_files import cmd_explore, cmd_export
+from .cliinputs import _load_data, _options
 from .errors import AssociationWarning, DbnslamError, ReferenceWarning
 from .interrupts import ACTIVE, EXIT_CODES, HungUp, Signals, Terminated, check_signals
 from .outputs import check_target, write_folder
@@ -31,26 +32,6 @@ def cmd_datasets(args: argparse.Namespace) -> int:
     them; ``--long`` adds the descriptions)."""
     print(datasets_table(long=args.long))
     return 0
-
-
-def _load_data(args: argparse.Namespace):
-    from . import datasets
-
-    world = args.dataset.removeprefix("sim-")
-    simulated = world in datasets.WORLDS
-    if args.seed < 0:
-        raise DbnslamError(f"--seed must be >= 0, got {args.seed}")
-    data = datasets.load(args.dataset, **({"seed": args.seed} if simulated else {}))
-    if getattr(args, "without_ids", False):  # the ids are kept to score association against
-        data = data.without_association()
-    return data, world, simulated
-
-
-def _options(args: argparse.Namespace) -> dict:
-    """The estimators' options objects from ``--option NAME.FIELD=VALUE``."""
-    from .compare.builtins import options_from_text
-
-    return options_from_text(args.option or [])
 
 
 def cmd_compare(args: argparse.Namespace) -> int:
@@ -235,7 +216,7 @@ def cmd_estimate(args: argparse.Namespace) -> int:
     """Run one built-in estimator and write its estimate (.npz or .csv)."""
     from .compare.builtins import run_builtins
     from .estimates import landmarks_path, save_estimate
-    from .estimates.writers import replace_problem
+    from .outputs import replace_problem
 
     check_signals()
     suffix = Path(args.out).suffix.lower()

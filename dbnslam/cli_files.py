@@ -38,7 +38,7 @@ def cmd_export(args: argparse.Namespace) -> int:
     """Write an estimate (a file's or a built-in estimator's), a dataset's truth or its DBN
     in the format ``--format``; print the paths written."""
     from . import exports
-    from .cli import _load_data, _options
+    from .cliinputs import _load_data, _options
 
     if args.format not in exports.FORMATS:
         raise DbnslamError(
@@ -60,7 +60,7 @@ def cmd_export(args: argparse.Namespace) -> int:
             raise DbnslamError(f"{out}: is the input dataset; refusing to write over it")
         if kind != "dbn" and args.format == "g2o":
             raise DbnslamError("export: g2o holds a dataset's DBN; drop --estimator/--truth")
-        from .estimates.writers import replace_problem
+        from .outputs import replace_problem
 
         if (why := replace_problem(out)) is not None:  # before a run that may be long
             raise DbnslamError(f"{out}: {why}; refusing to replace it (choose another --out)")

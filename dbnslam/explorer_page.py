@@ -16,8 +16,14 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
+import matplotlib.pyplot as plt
+
 from . import datasets
+from .datasets.textio import atomic_write_text
 from .errors import InvalidArgument
+from .explorer import WORLDS as SHORT
+from .explorer import StageExplorer
+from .outputs import replace_problem
 from .progress import progress_bar
 from .webpage import embedded_png, page
 
@@ -36,8 +42,6 @@ def _world(world, steps: int | None, seed: int):
     """The dataset of ``world``: a Dataset as given; a simulated world with ``seed`` (by
     default as long as the notebook explorer shows it: :data:`dbnslam.explorer.WORLDS`); or
     one of the explorer's own worlds (``dissertation-8``)."""
-    from .explorer import WORLDS as SHORT
-
     if isinstance(world, datasets.Dataset):
         data = world
     elif world in datasets.WORLDS:
@@ -69,10 +73,6 @@ def explorer_stages(world="dissertation", steps: int | None = None, seed: int = 
     ``steps``: only its steps ``0..steps``) and its every stage as a dict: ``index``, ``stage``,
     ``step``, ``title``, ``landmark_ids``, ``mean`` ``(n,)``, ``cov`` ``(n, n)`` (lists; global
     frame) and ``images`` (PNG data URLs by panel name)."""
-    import matplotlib.pyplot as plt
-
-    from .explorer import StageExplorer
-
     data = _world(world, steps, seed)
     explorer = StageExplorer(data)
     if explorer.num_stages > MAX_STAGES:
@@ -114,9 +114,6 @@ def write_explorer_page(
 ) -> Path:
     """Write the offline stage explorer of ``world`` to ``out`` (one HTML file, atomically;
     a file the toolkit did not write is refused); returns its path."""
-    from .datasets.textio import atomic_write_text
-    from .estimates.writers import replace_problem
-
     out = Path(out)
     if (why := replace_problem(out)) is not None:
         raise InvalidArgument(f"{out}: {why}; refusing to replace it (choose another --out)")

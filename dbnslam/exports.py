@@ -31,7 +31,10 @@ from pathlib import Path
 
 import numpy as np
 
+from .datasets import write_g2o
+from .datasets.textio import atomic_write_text
 from .errors import DbnslamError
+from .outputs import replace_problem
 from .text import printable
 
 __all__ = [
@@ -106,8 +109,6 @@ def _header(token: str, what: str) -> str:
 
 
 def _check_targets(paths: list[Path]) -> None:
-    from .estimates.writers import replace_problem
-
     for target in paths:
         if (why := replace_problem(target)) is not None:
             raise ExportError(
@@ -133,8 +134,6 @@ def write_tum(path, poses, stamps, cov=None, what: str = "poses") -> list[Path]:
 
     Both files are written atomically; nothing is written when either target is a file the
     toolkit did not write.  Returns the paths written (the TUM file first)."""
-    from .datasets.textio import atomic_write_text
-
     path = Path(path)
     poses = _poses(poses, str(path))
     stamps = _stamps(stamps, len(poses), str(path))
@@ -162,8 +161,6 @@ def write_tum(path, poses, stamps, cov=None, what: str = "poses") -> list[Path]:
 
 def write_kitti(path, poses, what: str = "poses") -> list[Path]:
     """Write planar ``poses`` ``(n, 3)`` as a KITTI pose file (atomically); returns ``[path]``."""
-    from .datasets.textio import atomic_write_text
-
     path = Path(path)
     poses = _poses(poses, str(path))
     _check_targets([path])
@@ -205,8 +202,6 @@ def export_estimate(estimate, path, fmt: str = "tum", stamps=None) -> list[Path]
 
 
 def _ours(path: Path) -> bool:
-    from .estimates.writers import replace_problem
-
     return replace_problem(path) is None
 
 
@@ -230,8 +225,6 @@ def export_dataset(data, path, information: str = "information") -> list[Path]:
     """Write a dataset's DBN as g2o (:func:`dbnslam.datasets.write_g2o`), refusing a file the
     toolkit did not write; landmark ids get their own number space when they clash with pose
     ids (``LANDMARK2``)."""
-    from .datasets import write_g2o
-
     path = Path(path)
     _check_targets([path])
     clash = bool(set(data.landmark_ids.tolist()) & set(data.pose_ids.tolist()))

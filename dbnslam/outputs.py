@@ -40,6 +40,7 @@ __all__ = [
     "OutputError",
     "check_target",
     "ownership_problem",
+    "replace_problem",
     "sweep_stale",
     "write_folder",
 ]
@@ -327,3 +328,34 @@ def write_folder(out: str | os.PathLike, fill: Callable[[Path], None], kind: str
             _remove_temporary(tmp)
         raise
     return out
+
+
+def replace_problem(path: str | os.PathLike) -> str | None:
+    """Why the writers must not replace ``path``, or ``None``: it does not exist, or it is a
+    file this toolkit wrote (a text file, CSV estimate, export or page, with its ``# run:`` or
+    ``<!-- run:`` token in its first lines; an NPZ whose metadata says so).  A user's file, a
+    folder or anything else is refused."""
+    path = Path(path)
+    if not path.exists() and not path.is_symlink():
+        return None
+    if path.is_symlink() or not path.is_file():
+        return "exists and is not a regular file"
+    if path.suffix.lower() != ".npz":  # text: the CSV estimates, the exports (TUM, KITTI, g2o)
+        try:
+            with open(path, encoding="utf-8") as f:
+                head = [f.readline() for _ in range(6)]
+        except (OSError, UnicodeDecodeError):
+            head = []
+        if any(line.startswith(("# run: ", "<!-- run: ")) for line in head):
+            return None
+    else:
+        try:
+            import numpy as np  # only for an NPZ: the CLI's start stays light
+
+            with np.load(path, allow_pickle=False) as npz:
+                meta = json.loads(str(npz["metadata"][()])) if "metadata" in npz.files else {}
+            if isinstance(meta, dict) and meta.get("written_by") == "dbnslam":
+                return None
+        except Exception:  # noqa: BLE001 - unreadable as ours is not ours
+            pass
+    return "exists and is not a file dbnslam wrote"

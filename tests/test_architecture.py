@@ -158,7 +158,8 @@ def test_the_cycle_check_sees_function_level_imports(tmp_path):
 #: The only module that imports dbnslam modules inside functions: the command line imports the
 #: heavy parts (numpy, pandas, gtsam, matplotlib) inside its commands, so that ``--help`` is
 #: quick and a Ctrl-C during start-up is handled like one at any other moment.
-LATE_IMPORTS_ALLOWED = {"dbnslam.cli"}
+# the command line: its modules import the heavy ones inside the commands (a fast --help)
+LATE_IMPORTS_ALLOWED = {"dbnslam.cli", "dbnslam.cli_files", "dbnslam.cliinputs"}
 
 
 def test_late_imports_only_where_allowed():

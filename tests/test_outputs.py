@@ -113,7 +113,7 @@ def test_estimate_never_writes_over_its_input_or_a_users_file(tmp_path, monkeypa
     assert (tmp_path / "mydata.csv").read_bytes() == before
     (tmp_path / "results.csv").write_text("my results")
     assert cli.main([*args, "results.csv"]) == 1
-    assert "not an estimate file dbnslam wrote" in capsys.readouterr().err
+    assert "not a file dbnslam wrote" in capsys.readouterr().err
     assert (tmp_path / "results.csv").read_text() == "my results"
     (tmp_path / "results.csv").unlink()
     (tmp_path / "results.landmarks.csv").write_text("my landmarks")

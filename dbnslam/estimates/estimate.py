@@ -25,6 +25,7 @@ import pandas as pd
 
 from ..datasets import UNKNOWN
 from ..errors import EstimateError
+from ..exports import export_estimate
 from ..joint import JointGaussian
 from ..numerics import covariance_problem, first_bad_covariance
 from ..tables import landmark_table, pose_table
@@ -344,14 +345,10 @@ class Estimate:
         """Write the poses as a TUM file evo reads, and their covariances to the sidecar
         ``path.cov.csv`` when every one was computed (:mod:`dbnslam.exports`); ``stamps``
         ``(P,)`` are the timestamps (default: the pose ids).  Returns the paths written."""
-        from ..exports import export_estimate
-
         return export_estimate(self, path, "tum", stamps)
 
     def to_kitti(self, path) -> list[Path]:
         """Write the poses as a KITTI pose file (:mod:`dbnslam.exports`)."""
-        from ..exports import export_estimate
-
         return export_estimate(self, path, "kitti")
 
     def save(self, path) -> None:

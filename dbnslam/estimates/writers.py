@@ -15,12 +15,13 @@ import numpy as np
 
 from ..datasets.textio import atomic_write_bytes, atomic_write_text, comment_text
 from ..errors import EstimateError
+from ..outputs import replace_problem
 from .formats import CSV_LANDMARK_COLUMNS, CSV_NIS_COLUMNS, CSV_POSE_COLUMNS, landmarks_path
 
 if TYPE_CHECKING:  # the type only: the estimate module imports this one
     from .estimate import Estimate
 
-__all__ = ["save_estimate", "write_estimate_csv", "write_estimate_npz"]
+__all__ = ["replace_problem", "save_estimate", "write_estimate_csv", "write_estimate_npz"]
 
 
 def write_estimate_npz(estimate: Estimate, path: str | os.PathLike) -> Path:
@@ -130,35 +131,6 @@ def write_estimate_csv(
     if not len(estimate.landmark_ids) and _written_by_us(lm_path):
         lm_path.unlink()  # a stale companion of an earlier save, never a user's file
     return written
-
-
-def replace_problem(path: str | os.PathLike) -> str | None:
-    """Why the writers must not replace ``path``, or ``None``: it does not exist, or it is a
-    file this toolkit wrote (a text file, CSV estimate, export or page, with its ``# run:`` or
-    ``<!-- run:`` token in its first lines; an NPZ whose metadata says so).  A user's file, a
-    folder or anything else is refused."""
-    path = Path(path)
-    if not path.exists() and not path.is_symlink():
-        return None
-    if path.is_symlink() or not path.is_file():
-        return "exists and is not a regular file"
-    if path.suffix.lower() != ".npz":  # text: the CSV estimates, the exports (TUM, KITTI, g2o)
-        try:
-            with open(path, encoding="utf-8") as f:
-                head = [f.readline() for _ in range(6)]
-        except (OSError, UnicodeDecodeError):
-            head = []
-        if any(line.startswith(("# run: ", "<!-- run: ")) for line in head):
-            return None
-    else:
-        try:
-            with np.load(path, allow_pickle=False) as npz:
-                meta = json.loads(str(npz["metadata"][()])) if "metadata" in npz.files else {}
-            if isinstance(meta, dict) and meta.get("written_by") == "dbnslam":
-                return None
-        except Exception:  # noqa: BLE001 - unreadable as ours is not ours
-            pass
-    return "exists and is not a file dbnslam wrote"
 
 
 def _written_by_us(path: Path) -> bool:
