@@ -43,6 +43,8 @@ __all__ = [
     "ekf",
     "estimates",
     "explorer",
+    "explorer_page",
+    "exports",
     "graph",
     "load_estimate",
     "models",
@@ -60,6 +62,8 @@ _SUBMODULES = {
     "ekf",
     "estimates",
     "explorer",
+    "explorer_page",
+    "exports",
     "graph",
     "joint",
     "models",
@@ -70,6 +74,7 @@ _SUBMODULES = {
     "scenes",
     "spatial",
     "stage",
+    "webpage",
 }
 _FROM = {"Estimate": "estimates", "load_estimate": "estimates"}
 
