@@ -9,6 +9,7 @@ exclude_docs: |
   *.py
 theme:
   name: material
+  font: false  # the system's fonts: the site requests nothing from the network
   features:
     - navigation.sections
     - content.code.copy

@@ -39,6 +39,7 @@ __all__ = [
     "SpatialError",
     "__version__",
     "compare",
+    "bound",
     "datasets",
     "ekf",
     "estimates",
@@ -56,6 +57,7 @@ __all__ = [
 ]
 
 _SUBMODULES = {
+    "bound",
     "checks",
     "compare",
     "datasets",

@@ -25,6 +25,7 @@ ESTIMATORS = (
     "ekf-jcbb",
     "isam2",
     "fixed-lag",
+    "batch-fixed-lag",
     "prefix-batch",
     "batch",
 )

@@ -88,7 +88,7 @@ def explorer_stages(world="dissertation", steps: int | None = None, seed: int = 
             for name in [f"dbn-{v}" for v in _DBN_VIEWS] + list(_PANELS):
                 fig, ax = plt.subplots(figsize=(5.6, 4.4), layout="constrained")
                 explorer.draw_panel(ax, name)
-                images[name] = embedded_png(fig)
+                images[name] = embedded_png(fig, dpi=90)
             stages.append(
                 {
                     "index": i,

@@ -159,3 +159,40 @@ def test_bad_exports_are_named(tmp_path):
     with pytest.raises(DbnslamError, match="timestamps must increase"):
         exports.export_estimate(est, tmp_path / "a.tum", stamps=np.zeros(est.num_poses))
     assert not list(tmp_path.iterdir())
+
+
+def test_the_export_command_writes_each_kind_and_names_what_is_wrong(tmp_path, capsys):
+    from dbnslam import cli
+
+    out = tmp_path / "ekf.tum"
+    assert cli.main(["export", "--dataset", "loop", "--estimator", "ekf", "--out", str(out)]) == 0
+    assert capsys.readouterr().out.split() == [str(out), str(out) + ".cov.csv"]
+    saved = tmp_path / "ekf.npz"
+    data = datasets.load("loop")
+    ds.ekf.run(data).estimate().save(saved)
+    k = tmp_path / "ekf.kitti"
+    args = ["export", "--estimate", f"mine={saved}", "--format", "kitti", "--out", str(k)]
+    assert cli.main(args) == 0
+    assert len(file_interface.read_kitti_poses_file(k).poses_se3) == data.num_poses
+    g = tmp_path / "loop.g2o"
+    assert cli.main(["export", "--dataset", "loop", "--format", "g2o", "--out", str(g)]) == 0
+    assert datasets.read_g2o(g).num_measurements == data.num_measurements
+    capsys.readouterr()
+    bad = {
+        ("--dataset", "loop", "--format", "csv", "--truth"): "unknown format 'csv'; choose from",
+        ("--dataset", "loop"): "say what to export as tum: --estimator NAME, --truth",
+        ("--dataset", "loop", "--truth", "--estimator", "ekf"): "--estimator or --truth, not both",
+        ("--estimate", f"mine={saved}", "--truth"): "go with --dataset, not --estimate",
+        ("--dataset", "victoria-park-1k", "--truth"): "has no ground truth",
+        ("--dataset", "loop", "--truth", "--format", "g2o"): "g2o holds a dataset's DBN",
+    }
+    for extra, message in bad.items():
+        assert cli.main(["export", *extra, "--out", str(tmp_path / "x.tum")]) == 1, extra
+        err = capsys.readouterr().err
+        assert err.startswith("dbnslam: error: ") and message in err and err.count("\n") == 1
+    user = tmp_path / "notes.txt"
+    user.write_text("mine\n")
+    assert cli.main(["export", "--dataset", "loop", "--truth", "--out", str(user)]) == 1
+    assert "notes.txt: exists and is not a file dbnslam wrote" in capsys.readouterr().err
+    assert user.read_text() == "mine\n"
+    assert not (tmp_path / "x.tum").exists()

@@ -52,6 +52,7 @@ __all__ = [
 SMOOTHERS = {
     "isam2": graph.ISAM2Params,
     "fixed-lag": graph.FixedLagParams,
+    "batch-fixed-lag": graph.BatchFixedLagParams,
     "prefix-batch": graph.PrefixBatchParams,
     "batch": graph.BatchParams,
 }

@@ -42,9 +42,9 @@ EKF_VARIANTS = ekf_.VARIANTS
 #: approximation); for a smoothed one, the batch smoother; for the final joint, the first of
 #: these that ran.
 REFERENCES = {
-    "filtering": ("prefix-batch", "isam2", "fixed-lag"),
+    "filtering": ("prefix-batch", "isam2", "fixed-lag", "batch-fixed-lag"),
     "smoothed": ("batch",),
-    "joint": ("batch", "isam2", "fixed-lag"),
+    "joint": ("batch", "isam2", "fixed-lag", "batch-fixed-lag"),
 }
 
 

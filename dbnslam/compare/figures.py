@@ -39,6 +39,7 @@ COLORS = {
     "isam2": "tab:blue",
     "batch": "tab:green",
     "fixed-lag": "tab:purple",
+    "batch-fixed-lag": "tab:brown",
 }
 _SPARE = ("tab:orange", "tab:cyan", "tab:pink", "tab:olive", "tab:gray", "tab:brown")
 

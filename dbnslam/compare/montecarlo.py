@@ -23,8 +23,9 @@ from ..parallel import run_tasks
 from . import metrics
 from .association import ERRORS, OUTCOMES
 from .builtins import CompareError, check_options, plan
+from .efficiency import efficiency_table
 from .estimators import check_names
-from .montecarlo_run import one_run
+from .montecarlo_run import BOUND, one_run
 from .verdict import monte_carlo_verdict, nci_under_consistency
 
 __all__ = ["MAX_RUNS", "MonteCarloResult", "monte_carlo", "run_seeds"]
@@ -72,6 +73,8 @@ class MonteCarloResult:
     # {estimator: (runs, len(OUTCOMES))} association outcome counts per run (NaN: no log)
     association: dict | None = None
     known_association: bool | None = None  # whether the world's measurements carry ids
+    # (runs, K + 1, 3, 3) each run's information bound on the pose (dbnslam.bound), or None
+    bounds: np.ndarray | None = None
 
     def __repr__(self) -> str:
         names = ", ".join(self.nees)
@@ -239,6 +242,18 @@ class MonteCarloResult:
             )
         return pd.DataFrame(rows).set_index("estimator")
 
+    def efficiency(self, skip_first: bool = True) -> tuple[pd.DataFrame, pd.DataFrame]:
+        """``(per_step, overall)``: each estimator's mean squared position error against the
+        information bound, per step and over the run (1 = efficient), and where its claimed
+        covariance lies below the bound (:mod:`.efficiency`)."""
+        if self.bounds is None:
+            raise CompareError(
+                f"monte_carlo {self.world}: no information bound for these runs (it exists for "
+                "simulated worlds without clutter and with a relative-position or range-bearing "
+                "sensor: dbnslam.bound)"
+            )
+        return efficiency_table(self, skip_first)
+
     def credibility(self, skip_first: bool = True) -> pd.DataFrame:
         """Per estimator: the average NEES over steps and runs, the share of steps outside the
         band, and Li & Zhao's non-credibility index and inclination indicator
@@ -381,6 +396,8 @@ def monte_carlo(
         {name: np.stack([r[name][i] for r in results]) for name in names} for i in range(7)
     )
     band = metrics.chi2_band(3, runs, confidence)
+    bounds = [r[BOUND] for r in results]
+    bounds = None if any(b is None for b in bounds) else np.stack(bounds)
     mc = MonteCarloResult(
         world,
         runs,
@@ -395,6 +412,7 @@ def monte_carlo(
         ok,
         assoc,
         sample.known_association,
+        bounds,
     )
     failed = mc.failed_runs()
     for name, g in failed.groupby("estimator", sort=False):

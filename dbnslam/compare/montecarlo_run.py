@@ -7,13 +7,17 @@ from __future__ import annotations
 import numpy as np
 
 from .. import datasets
+from ..bound import BoundError, filtering_bound
 from ..estimates import align, correspondence
 from . import metrics
 from .association import OUTCOMES, association_outcomes
 from .builtins import run_builtins
 from .estimators import external_estimate
 
-__all__ = ["one_run"]
+__all__ = ["BOUND", "one_run"]
+
+#: The key of a run's information bound in :func:`one_run`'s result (not an estimator's name).
+BOUND = " information bound"
 
 
 def one_run(
@@ -30,7 +34,9 @@ def one_run(
     filtering distribution (``batch``: the smoothed one), run as :func:`compare` runs them
     (:func:`~dbnslam.compare.builtins.run_builtins`, with ``options``); each of
     ``external``'s factories is called once with the simulated
-    :class:`~dbnslam.datasets.Dataset`."""
+    :class:`~dbnslam.datasets.Dataset`.  Under :data:`BOUND`: the run's information bound on
+    the pose ``(K + 1, 3, 3)`` (:func:`dbnslam.bound.filtering_bound`), or ``None`` where it
+    does not exist (clutter, range-only)."""
     data = datasets.simulate(world, seed=seed, **world_options)
     estimates = dict(run_builtins(estimators, data, options, progress=False).estimates)
     for name, factory in (external or {}).items():
@@ -48,6 +54,10 @@ def one_run(
         ok = np.nan if check is None else float(bool(check["ok"]))
         out[name] = (nees, error, cov, float(est.runtime_s), _map_nees(data, est), ok)
         out[name] += (_association_counts(data, est),)
+    try:  # the conditional PCRB of this run's truth (dbnslam.bound), where it exists
+        out[BOUND] = filtering_bound(data).pose_cov
+    except BoundError:
+        out[BOUND] = None
     return out
 
 

@@ -22,8 +22,15 @@ from .factors import (
 )
 from .frames import global_to_tangent, tangent_to_global
 from .information import information_pattern
+from .information_bound import smoothing_bound
 from .levenberg import LMResult, levenberg_marquardt
-from .params import BatchParams, FixedLagParams, ISAM2Params, PrefixBatchParams
+from .params import (
+    BatchFixedLagParams,
+    BatchParams,
+    FixedLagParams,
+    ISAM2Params,
+    PrefixBatchParams,
+)
 from .result import SmootherResult
 from .smooth import METHODS, smooth
 from .whitened import trajectory_nees
@@ -33,6 +40,7 @@ __all__ = [
     "BAYES_TREE_ORDERINGS",
     "METHODS",
     "BatchParams",
+    "BatchFixedLagParams",
     "FixedLagParams",
     "ISAM2Params",
     "PrefixBatchParams",
@@ -63,6 +71,7 @@ __all__ = [
     "relative_position_factor",
     "sighting_factor",
     "smooth",
+    "smoothing_bound",
     "step_factors",
     "tangent_to_global",
 ]

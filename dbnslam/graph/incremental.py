@@ -9,6 +9,12 @@ filtering estimate and marginal of ``x_k``.  What differs is in the adapters:
 * :class:`FixedLagSolver`: ``gtsam.IncrementalFixedLagSmoother``; every landmark is re-stamped
   at every step, so only poses older than the window leave it (their estimate as they left is
   kept); the final marginals come from the smoother.
+* :class:`~.batch_lag.BatchFixedLagSolver`: ``gtsam.BatchFixedLagSmoother``, the same window
+  solved by Levenberg-Marquardt at every step; marginals from ``gtsam.Marginals`` of its graph.
+
+A solver provides ``solver`` (the GTSAM object: ``update``, ``calculateEstimatePose2``),
+``method``, ``keeps_joints``, ``update``, ``pose_leaving``, ``linearization_point``,
+``marginal`` and ``finish``.
 """
 
 from __future__ import annotations
@@ -50,7 +56,19 @@ class Smoothed:
     objects: dict
 
 
-class ISAM2Solver:
+class _OnISAM2:
+    """What the step loop reads from a solver built on ``gtsam.ISAM2`` (``self.isam2``)."""
+
+    def linearization_point(self):
+        """The Values the solver linearizes at (held alive by the loop, see there)."""
+        return self.isam2.getLinearizationPoint()
+
+    def marginal(self, key) -> np.ndarray:
+        """The tangent-space marginal covariance of ``key`` after the last update."""
+        return self.solver.marginalCovariance(key)
+
+
+class ISAM2Solver(_OnISAM2):
     """``gtsam.ISAM2`` with :class:`~.params.ISAM2Params`."""
 
     method = "isam2"
@@ -121,7 +139,7 @@ class ISAM2Solver:
         )
 
 
-class FixedLagSolver:
+class FixedLagSolver(_OnISAM2):
     """``gtsam.IncrementalFixedLagSmoother`` with :class:`~.params.FixedLagParams`."""
 
     method = "fixed-lag"
@@ -229,7 +247,7 @@ class _HeldRanges:
 
 def smooth_incremental(
     data: Dataset,
-    solver: ISAM2Solver | FixedLagSolver,
+    solver,
     landmarks: np.ndarray,
     initial,
     keep: set[int],
@@ -248,7 +266,7 @@ def smooth_incremental(
     # Keep a Python wrapper of iSAM2's linearization point alive: pybind11 then hands that
     # same object to every CustomFactor callback instead of copying the whole Values per call
     # (which made each relinearization O(number of variables)).
-    anchor = solver.isam2.getLinearizationPoint()  # noqa: F841 - held for its side effect
+    anchor = solver.linearization_point()  # noqa: F841 - held for its side effect
     full_graph = gtsam.NonlinearFactorGraph()
     filt_mean, filt_cov = np.empty((K + 1, 3)), np.empty((K + 1, 3, 3))
     step_seconds, filter_seconds = np.zeros(K + 1), np.zeros(K + 1)
@@ -309,7 +327,7 @@ def smooth_incremental(
             pose_k = pose_vector(solver.solver.calculateEstimatePose2(X(k)))
             estimate_seconds[k] = time.perf_counter() - t_estimate
             filt_mean[k] = pose_k
-            cov = solver.solver.marginalCovariance(X(k))
+            cov = solver.marginal(X(k))
             filt_cov[k] = tangent_to_global(cov, [pose_k[2]])
             filter_seconds[k] = time.perf_counter() - t_filter
             if solver.keeps_joints and k in keep:

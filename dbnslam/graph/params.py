@@ -9,7 +9,14 @@ import gtsam
 
 from ..errors import InvalidArgument
 
-__all__ = ["BatchParams", "FixedLagParams", "ISAM2Params", "PrefixBatchParams", "params_for"]
+__all__ = [
+    "BatchFixedLagParams",
+    "BatchParams",
+    "FixedLagParams",
+    "ISAM2Params",
+    "PrefixBatchParams",
+    "params_for",
+]
 
 
 def _positive(value, name: str, where: str, integer: bool = False) -> None:
@@ -115,6 +122,23 @@ class FixedLagParams(ISAM2Params):
 
 
 @dataclass(frozen=True)
+class BatchFixedLagParams:
+    """``gtsam.BatchFixedLagSmoother`` over a window of ``lag`` steps: Levenberg-Marquardt on
+    the window's graph at every step (at most ``max_iterations`` iterations), the poses that
+    leave it marginalized into a prior on what they touched."""
+
+    lag: float = 50.0
+    max_iterations: int = 100
+
+    def __post_init__(self) -> None:
+        _positive(self.lag, "lag", "BatchFixedLagParams")
+        _positive(self.max_iterations, "max_iterations", "BatchFixedLagParams", integer=True)
+
+    def gtsam(self) -> gtsam.LevenbergMarquardtParams:
+        return BatchParams(max_iterations=int(self.max_iterations)).gtsam()
+
+
+@dataclass(frozen=True)
 class PrefixBatchParams:
     """The exact MAP filtering estimate (``method="prefix-batch"``): batch Levenberg-Marquardt
     on the data up to step ``k`` (at most ``max_iterations`` iterations, started from the
@@ -137,6 +161,7 @@ _BY_METHOD = {
     "batch": BatchParams,
     "isam2": ISAM2Params,
     "fixed-lag": FixedLagParams,
+    "batch-fixed-lag": BatchFixedLagParams,
     "prefix-batch": PrefixBatchParams,
 }
 

@@ -15,24 +15,41 @@ from ..datasets import UNKNOWN, Dataset, check_dataset
 from ..errors import GraphOptionError, InvalidArgument
 from ..joint import select_steps
 from .batch import smooth_batch
+from .batch_lag import BatchFixedLagSolver
 from .build import explain_indeterminant, measurement_landmarks
 from .incremental import FixedLagSolver, ISAM2Solver, smooth_incremental
-from .params import BatchParams, FixedLagParams, ISAM2Params, PrefixBatchParams, params_for
+from .params import (
+    BatchFixedLagParams,
+    BatchParams,
+    FixedLagParams,
+    ISAM2Params,
+    PrefixBatchParams,
+    params_for,
+)
 from .prefix import smooth_prefix_batch
 from .result import SmootherResult
 from .stack import check_size, deep_stack
 
 __all__ = ["METHODS", "smooth"]
 
-METHODS = ("batch", "isam2", "fixed-lag", "prefix-batch")
-_SOLVERS = {"isam2": ISAM2Solver, "fixed-lag": FixedLagSolver}
+METHODS = ("batch", "isam2", "fixed-lag", "batch-fixed-lag", "prefix-batch")
+_SOLVERS = {
+    "isam2": ISAM2Solver,
+    "fixed-lag": FixedLagSolver,
+    "batch-fixed-lag": BatchFixedLagSolver,
+}
 
 
 def smooth(
     data: Dataset,
     method: str = "batch",
     *,
-    params: BatchParams | ISAM2Params | FixedLagParams | PrefixBatchParams | None = None,
+    params: BatchParams
+    | ISAM2Params
+    | FixedLagParams
+    | BatchFixedLagParams
+    | PrefixBatchParams
+    | None = None,
     steps: int | None = None,
     initial=None,
     association=None,
@@ -49,15 +66,20 @@ def smooth(
     method
         ``"batch"`` (Levenberg-Marquardt on the whole graph, then ``gtsam.Marginals``),
         ``"isam2"`` (one update per step; records the filtering marginal of ``x_k`` after every
-        step) or ``"fixed-lag"`` (``gtsam.IncrementalFixedLagSmoother`` with a window of ``lag``
+        step), ``"fixed-lag"`` (``gtsam.IncrementalFixedLagSmoother`` with a window of ``lag``
         steps; every landmark is re-stamped at every step, so the map is never marginalized
-        away and only poses older than the window leave it), or ``"prefix-batch"`` (batch on
-        the data up to each step: the exact MAP filtering marginal of ``x_k``, the reference
-        iSAM2 approximates; quadratic in the run's length, :mod:`.prefix`).
+        away and only poses older than the window leave it), ``"batch-fixed-lag"``
+        (``gtsam.BatchFixedLagSmoother``: the same window solved by Levenberg-Marquardt at every
+        step, its marginals from ``gtsam.Marginals`` of the window's graph), or
+        ``"prefix-batch"`` (batch on the data up to each step: the exact MAP filtering marginal
+        of ``x_k``, the reference iSAM2 approximates; quadratic in the run's length,
+        :mod:`.prefix`).
     params
         The method's options: :class:`~.params.BatchParams` (``max_iterations``, default 100),
         :class:`~.params.ISAM2Params` (``relinearize_threshold`` 0.1, ``relinearize_skip`` 10)
-        or :class:`~.params.FixedLagParams` (those and ``lag`` 50 steps); exactly the method's
+        or :class:`~.params.FixedLagParams` (those and ``lag`` 50 steps),
+        :class:`~.params.BatchFixedLagParams` (``lag`` 50 steps, ``max_iterations``); exactly the
+        method's
         type (a ``FixedLagParams`` is refused for ``isam2``: its ``lag`` would not apply).
     steps, initial, association
         As in :func:`dbnslam.graph.build`.
