@@ -60,13 +60,14 @@ class FilteringBound:
     ``pose_cov`` ``(K + 1, 3, 3)``: the bound on the pose at every step (m^2, rad^2; global
     frame, as every covariance of the toolkit); ``landmark_ids`` ``(n,)`` in order of first
     sighting; ``final``: the bound over ``(x_K, map)`` at the last step, its mean the truth;
-    ``trace_xy`` ``(K + 1,)``: the trace of the position block (m^2), what efficiencies divide
-    by."""
+    ``information``: see :func:`filtering_bound`; ``trace_xy`` ``(K + 1,)``: the trace of the
+    position block (m^2)."""
 
     dataset: str
     pose_cov: np.ndarray
     landmark_ids: np.ndarray
     final: JointGaussian
+    information: np.ndarray | None = None
 
     @property
     def trace_xy(self) -> np.ndarray:
@@ -120,9 +121,15 @@ def check_bound_exists(data: Dataset, where: str) -> np.ndarray:
     return np.asarray(labels)
 
 
-def filtering_bound(data: Dataset) -> FilteringBound:
+def filtering_bound(data: Dataset, information: bool = False) -> FilteringBound:
     """The conditional posterior Cramér-Rao bound of ``data``'s filtering problem at every step
-    (module docstring); raises :class:`BoundError` where it does not exist."""
+    (module docstring); raises :class:`BoundError` where it does not exist.
+
+    ``information=True`` also keeps the Fisher information over ``(x_k, every landmark of the
+    truth)`` at every step, ``(K + 1, 3 + 2L, 3 + 2L)``, landmarks in the order of
+    ``data.truth.landmark_ids`` and zero for those not yet seen (NaN at a step whose bound is
+    singular, such as a prior known exactly): averaged over Monte Carlo runs and inverted, it
+    gives the unconditional PCRB (:mod:`dbnslam.compare.efficiency`)."""
     labels = check_bound_exists(data, "filtering_bound")
     sensor = models.sensor_model(data.sensor)
     truth = data.truth.poses
@@ -131,6 +138,8 @@ def filtering_bound(data: Dataset) -> FilteringBound:
     P = np.array(data.prior_cov, dtype=float)  # eq. 2.16: the state starts as the pose
     order: list[int] = []
     pose_cov = np.empty((K + 1, 3, 3))
+    L = len(data.truth.landmark_ids)
+    info = np.zeros((K + 1, 3 + 2 * L, 3 + 2 * L)) if information else None
     for k in range(K + 1):
         x = truth[k]
         if k:  # eqs. 2.20-2.22 at the true pose and the true control
@@ -164,7 +173,14 @@ def filtering_bound(data: Dataset) -> FilteringBound:
             P = P - gain @ PHt.T
             P = 0.5 * (P + P.T)
         pose_cov[k] = P[:3, :3]
+        if info is not None:
+            index = np.r_[0:3, [3 + 2 * where[j] + a for j in order for a in (0, 1)]].astype(int)
+            try:
+                root = np.linalg.inv(np.linalg.cholesky(P))  # P^-1 = root^T root
+                info[k][np.ix_(index, index)] = root.T @ root
+            except np.linalg.LinAlgError:  # singular: some state known exactly
+                info[k] = np.nan
     ids = np.array(order, dtype=int)
     mean = np.concatenate([truth[K]] + [data.truth.landmarks[where[j]] for j in order])
     final = JointGaussian(K, mean, P, ids)
-    return FilteringBound(data.name, pose_cov, ids, final)
+    return FilteringBound(data.name, pose_cov, ids, final, info)

@@ -40,9 +40,13 @@ def main() -> None:
         out = (nees > mc.band[1]) | (nees < mc.band[0])
         flagged = steps["flagged"].to_numpy()
         both = np.sum(out[1:] & flagged[1:])
+        ratio = steps["claimed_ratio"].to_numpy()[1:]
+        eff = steps["efficiency"].to_numpy()[1:]
         print(
-            f"{name}: NEES outside the band at {out[1:].sum()} steps, claimed below the bound at "
-            f"{flagged[1:].sum()}, both at {both}"
+            f"{name}: NEES outside the band at {out[1:].sum()} steps, flagged (claim below the "
+            f"bound by more than the margin) at {flagged[1:].sum()}, both at {both}; "
+            f"claimed_ratio per step {np.nanmin(ratio):.3f} .. {np.nanmax(ratio):.3f}; "
+            f"efficiency per step {np.nanmin(eff):.2f} .. {np.nanmax(eff):.2f}"
         )
     fig, ax = plt.subplots(figsize=(9, 4.5), layout="constrained")
     colors = ds.compare.figures.estimate_colors(estimators)

@@ -128,8 +128,17 @@ def test_where_the_bound_does_not_exist_it_says_why():
 def _mc(errors, covs, bounds) -> MonteCarloResult:
     runs, steps = errors.shape[:2]
     nees = np.zeros((runs, steps))
+    info = np.linalg.inv(bounds)  # every run the same information: the bound is B itself
     return MonteCarloResult(
-        "w", runs, 0, 0.95, {"a": nees}, (0, 1), {"a": errors}, {"a": covs}, bounds=bounds
+        "w",
+        runs,
+        0,
+        0.95,
+        {"a": nees},
+        (0, 1),
+        {"a": errors},
+        {"a": covs},
+        bound_information=info,
     )
 
 
@@ -146,10 +155,13 @@ def test_errors_drawn_from_the_bound_are_efficient_and_a_halved_claim_is_flagged
     eff = per_step["efficiency"].to_numpy()
     se = per_step["efficiency_se"].to_numpy()
     assert np.all(np.abs(eff - 1) < 4 * se)  # an efficient estimator, within Monte Carlo error
-    assert np.all(per_step["claimed_below"] == 1) and per_step["flagged"].all()
+    assert per_step["flagged"].all()
+    np.testing.assert_allclose(per_step["claimed_ratio"], 0.5, rtol=1e-9)  # half, everywhere
+    np.testing.assert_allclose(per_step["bound_xy"], B[:, 0, 0] + B[:, 1, 1], rtol=1e-9)
     assert abs(overall.loc["a", "efficiency"] - 1) < 4 * overall.loc["a", "efficiency_se"]
     per_step, overall = efficiency_table(_mc(2 * errors, 2.0 * bounds, bounds))
-    assert np.all(per_step["claimed_below"] == 0)  # an honest claim above the bound
+    assert not per_step["flagged"].any()  # an honest claim above the bound
+    np.testing.assert_allclose(per_step["claimed_ratio"], 2.0, rtol=1e-9)
     assert np.all(np.abs(per_step["efficiency"] - 4) < 4 * 4 * se)  # twice the error: 4x MSE
 
 
@@ -164,3 +176,13 @@ def test_the_smoothing_bound_ends_where_the_filtering_bound_ends_and_is_below_it
         assert gap.min() > -1e-9 * np.abs(filtering.pose_cov[k]).max()  # rounding only
     with pytest.raises(DbnslamError, match="has no ground truth"):
         graph.smoothing_bound(datasets.load("victoria-park-1k"))
+
+
+def test_the_monte_carlo_bound_averages_information_not_bounds():
+    # two runs whose information differs: the unconditional PCRB inverts the average
+    J1, J2 = np.diag([4.0, 1.0, 2.0]), np.diag([1.0, 4.0, 2.0])
+    info = np.stack([J1, J2])[:, None]  # (runs, 1 step, 3, 3)
+    from dbnslam.compare.efficiency import pcrb
+
+    np.testing.assert_allclose(pcrb(info)[0], np.diag([0.4, 0.4, 0.5]), rtol=1e-12)
+    # the average of the runs' bounds, (1/4 + 1) / 2 = 0.625 per axis, is larger (Jensen)

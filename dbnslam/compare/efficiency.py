@@ -1,23 +1,28 @@
 """Efficiency over Monte Carlo runs: how close each estimator's accuracy is to the information
 bound (:mod:`dbnslam.bound`), and where its claimed covariance is below it.
 
-Per step ``k`` and estimator, over the ``R`` runs (each with its own true trajectory, and so its
-own conditional bound ``B_r,k``):
+The bound of the Monte Carlo problem (trajectories random, as the simulator draws them) is the
+unconditional posterior Cramér-Rao bound: the inverse of the *average* over the runs of each
+run's Fisher information over ``(x_k, map)`` (Tichavský et al. 1998; each run's information is
+its conditional bound's inverse, :func:`dbnslam.bound.filtering_bound`).  Averaging the
+information, not the bounds, matters: by Jensen's inequality the average of the runs'
+conditional bounds is larger, and an efficient estimator's error falls below it.
 
-* ``mse_xy`` = mean over runs of ``|p_true - p_est|^2`` (m^2), the position error;
-* ``bound_xy`` = mean over runs of ``tr(B_r,k)`` over the position block (m^2).  Each run's
-  error covariance is at least its bound, so their average is at least the average bound: the
-  Monte Carlo bound of the problem, with its standard error over the runs (``bound_se``);
+Per step ``k`` and estimator, over the ``R`` runs:
+
+* ``mse_xy`` = mean of ``|p_true - p_est|^2`` (m^2), the position error;
+* ``bound_xy`` = the trace of the position block of that bound (m^2), ``bound_se`` its Monte
+  Carlo standard error (bootstrap over the runs);
 * ``efficiency`` = ``mse_xy / bound_xy`` (1 = efficient; above 1, accuracy left on the table),
-  with its Monte Carlo standard error ``efficiency_se`` (delta method, the two means' errors
-  and their correlation over the runs);
-* ``claimed_below`` = the share of runs in which the estimator's claimed pose covariance lies
-  below that run's bound in some direction (smallest generalized eigenvalue of
-  ``(P_claimed, B)`` below ``1 - 1e-9``): a claim no estimator can honour.  ``flagged`` marks the
-  steps where it holds in at least half the runs.
+  ``efficiency_se`` its Monte Carlo standard error (the same bootstrap, runs resampled with
+  their errors and their information);
+* ``claimed_ratio`` = the smallest generalized eigenvalue of (the estimator's average claimed
+  pose covariance, the bound's pose block): how far below the bound the claim reaches in its
+  worst direction (1: at the bound; 0.5: half the variance any estimator can have there);
+  ``flagged`` the steps where it is below ``1 - CLAIM_MARGIN`` (the margin covers the bound's
+  Monte Carlo error), a claim no estimator can honour.
 
-``overall``: the same sums over the steps (step 0 skipped by default: the prior), per
-estimator.
+``overall``: the same over every step (step 0, the prior, skipped by default), per estimator.
 """
 
 from __future__ import annotations
@@ -26,80 +31,97 @@ import numpy as np
 import pandas as pd
 from scipy import linalg
 
-__all__ = ["CLAIM_TOLERANCE", "efficiency_table"]
+__all__ = ["BOOTSTRAP", "CLAIM_MARGIN", "efficiency_table", "pcrb"]
 
-#: How far below the bound a claimed covariance must be, relatively, to be flagged.
-CLAIM_TOLERANCE = 1e-9
+#: How far below the bound (relatively, in the worst direction) an average claimed covariance
+#: must reach to be flagged.
+CLAIM_MARGIN = 0.1
+#: Bootstrap resamples of the runs for the Monte Carlo errors.
+BOOTSTRAP = 200
 
 
-def _below(P: np.ndarray, B: np.ndarray) -> np.ndarray:
-    """``(runs,)`` whether ``P`` lies below ``B`` in some direction, per run (NaN: not
-    claimed or no bound)."""
-    out = np.full(len(P), np.nan)
-    for r, (p, b) in enumerate(zip(P, B, strict=True)):
-        if not (np.all(np.isfinite(p)) and np.all(np.isfinite(b))):
-            continue
-        keep = np.diag(b) > 0  # a component the bound pins exactly (a known prior) is left out
-        if not np.any(keep):
-            continue
-        b, p = b[np.ix_(keep, keep)], p[np.ix_(keep, keep)]
-        try:
-            out[r] = float(linalg.eigvalsh(p, b)[0] < 1.0 - CLAIM_TOLERANCE)
-        except linalg.LinAlgError:  # a bound that is singular where its diagonal is not
-            continue
+def pcrb(information: np.ndarray) -> np.ndarray:
+    """``(K + 1, 3, 3)``: the pose block of the inverse of the runs' average information
+    ``information`` ``(runs, K + 1, d, d)`` (NaN where a run's is NaN); states no run has seen
+    yet (zero rows) are left out."""
+    J = information.mean(axis=0)  # (K + 1, d, d)
+    unseen = np.all(J == 0, axis=2)
+    J = J.copy()
+    J[unseen] = 0.0
+    idx = np.nonzero(unseen)
+    J[idx[0], idx[1], idx[1]] = 1.0  # decoupled: the pose block is not touched
+    out = np.full((len(J), 3, 3), np.nan)
+    ok = np.all(np.isfinite(J), axis=(1, 2))
+    out[ok] = np.linalg.inv(J[ok])[:, :3, :3]
     return out
 
 
-def _ratio_se(a: np.ndarray, b: np.ndarray) -> float:
-    """Standard error of ``mean(a) / mean(b)`` over paired runs (delta method)."""
-    n = len(a)
-    if n < 2:
+def _worst_ratio(P: np.ndarray, B: np.ndarray) -> float:
+    """The smallest generalized eigenvalue of ``(P, B)``: ``P``'s variance over ``B``'s in the
+    direction where it is smallest (NaN: not claimed, or no bound)."""
+    if not (np.all(np.isfinite(P)) and np.all(np.isfinite(B))):
         return np.nan
-    ma, mb = a.mean(), b.mean()
-    cov = np.cov(a, b)
-    var = (cov[0, 0] / mb**2 - 2 * ma * cov[0, 1] / mb**3 + ma**2 * cov[1, 1] / mb**4) / n
-    return float(np.sqrt(max(var, 0.0)))
+    keep = np.diag(B) > 0  # a component the bound pins exactly (a known prior) is left out
+    if not np.any(keep):
+        return np.nan
+    try:
+        return float(linalg.eigvalsh(P[np.ix_(keep, keep)], B[np.ix_(keep, keep)])[0])
+    except linalg.LinAlgError:
+        return np.nan
 
 
 def efficiency_table(mc, skip_first: bool = True) -> tuple[pd.DataFrame, pd.DataFrame]:
     """``(per_step, overall)`` of :class:`~dbnslam.compare.montecarlo.MonteCarloResult` ``mc``
     (the module docstring defines every column)."""
-    bound_xy = mc.bounds[:, :, 0, 0] + mc.bounds[:, :, 1, 1]  # (runs, K + 1)
+    info = mc.bound_information
+    bound = pcrb(info)
+    bxy = bound[:, 0, 0] + bound[:, 1, 1]
+    rng = np.random.default_rng(0)
+    resample = rng.integers(0, mc.runs, size=(BOOTSTRAP, mc.runs))
+    boot = np.stack([pcrb(info[r]) for r in resample])  # (B, K + 1, 3, 3)
+    boot_xy = boot[..., 0, 0] + boot[..., 1, 1]
     first = 1 if skip_first else 0
+    valid = np.isfinite(bxy) & (bxy > 0)
     steps, overall = [], []
     for name, errors in mc.errors.items():
         sq = np.sum(errors[..., :2] ** 2, axis=-1)  # (runs, K + 1)
-        below = np.stack([_below(mc.covs[name][:, k], mc.bounds[:, k]) for k in range(sq.shape[1])])
+        mse = sq.mean(axis=0)
+        boot_mse = np.stack([sq[r].mean(axis=0) for r in resample])
         with np.errstate(invalid="ignore", divide="ignore"):
-            mse, bnd = sq.mean(axis=0), bound_xy.mean(axis=0)
-            share = np.nanmean(below, axis=1) if np.any(np.isfinite(below)) else below[:, 0]
-        se = [_ratio_se(sq[:, k], bound_xy[:, k]) for k in range(sq.shape[1])]
+            eff = np.where(valid, mse / np.where(valid, bxy, 1.0), np.nan)
+            boot_eff = boot_mse / boot_xy
+        claim = mc.covs[name].mean(axis=0)
+        ratio = np.array([_worst_ratio(claim[k], bound[k]) for k in range(len(bound))])
+        flagged = np.isfinite(ratio) & (ratio < 1.0 - CLAIM_MARGIN)
         steps.append(
             pd.DataFrame(
                 {
                     "estimator": name,
-                    "step": np.arange(sq.shape[1]),
+                    "step": np.arange(len(mse)),
                     "mse_xy": mse,
-                    "bound_xy": bnd,
-                    "bound_se": bound_xy.std(axis=0, ddof=1) / np.sqrt(mc.runs),
-                    "efficiency": mse / bnd,
-                    "efficiency_se": se,
-                    "claimed_below": share,
-                    "flagged": share >= 0.5,
+                    "bound_xy": bxy,
+                    "bound_se": np.where(valid, boot_xy.std(axis=0, ddof=1), np.nan),
+                    "efficiency": eff,
+                    "efficiency_se": np.where(valid, boot_eff.std(axis=0, ddof=1), np.nan),
+                    "claimed_ratio": ratio,
+                    "flagged": flagged,
                 }
             )
         )
-        total_sq, total_b = sq[:, first:].sum(axis=1), bound_xy[:, first:].sum(axis=1)
+        use = valid.copy()
+        use[:first] = False
+        total = mse[use].sum() / bxy[use].sum()
+        boot_total = boot_mse[:, use].sum(axis=1) / boot_xy[:, use].sum(axis=1)
         overall.append(
             {
                 "estimator": name,
                 "runs": mc.runs,
-                "efficiency": float(total_sq.mean() / total_b.mean()),
-                "efficiency_se": _ratio_se(total_sq, total_b),
-                "rmse_xy": float(np.sqrt(sq[:, first:].mean())),
-                "bound_rmse_xy": float(np.sqrt(bound_xy[:, first:].mean())),
-                "steps_flagged": int(np.sum(share[first:] >= 0.5)),
-                "claimed_below": float(np.nanmean(below[first:])),
+                "efficiency": float(total),
+                "efficiency_se": float(boot_total.std(ddof=1)),
+                "rmse_xy": float(np.sqrt(mse[use].mean())),
+                "bound_rmse_xy": float(np.sqrt(bxy[use].mean())),
+                "steps_flagged": int(np.sum(flagged[use])),
+                "claimed_ratio_median": float(np.nanmedian(ratio[use])),
             }
         )
     return pd.concat(steps, ignore_index=True), pd.DataFrame(overall).set_index("estimator")

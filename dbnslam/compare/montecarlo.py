@@ -73,8 +73,9 @@ class MonteCarloResult:
     # {estimator: (runs, len(OUTCOMES))} association outcome counts per run (NaN: no log)
     association: dict | None = None
     known_association: bool | None = None  # whether the world's measurements carry ids
-    # (runs, K + 1, 3, 3) each run's information bound on the pose (dbnslam.bound), or None
-    bounds: np.ndarray | None = None
+    # (runs, K + 1, d, d) each run's Fisher information over (x_k, map) at the truth
+    # (dbnslam.bound), or None where the bound does not exist
+    bound_information: np.ndarray | None = None
 
     def __repr__(self) -> str:
         names = ", ".join(self.nees)
@@ -244,9 +245,10 @@ class MonteCarloResult:
 
     def efficiency(self, skip_first: bool = True) -> tuple[pd.DataFrame, pd.DataFrame]:
         """``(per_step, overall)``: each estimator's mean squared position error against the
-        information bound, per step and over the run (1 = efficient), and where its claimed
-        covariance lies below the bound (:mod:`.efficiency`)."""
-        if self.bounds is None:
+        unconditional information bound (the inverse of the runs' average information), per
+        step and over the run (1 = efficient), and where its claimed covariance lies below the
+        bound (:mod:`.efficiency`)."""
+        if self.bound_information is None:
             raise CompareError(
                 f"monte_carlo {self.world}: no information bound for these runs (it exists for "
                 "simulated worlds without clutter and with a relative-position or range-bearing "

@@ -34,9 +34,9 @@ def one_run(
     filtering distribution (``batch``: the smoothed one), run as :func:`compare` runs them
     (:func:`~dbnslam.compare.builtins.run_builtins`, with ``options``); each of
     ``external``'s factories is called once with the simulated
-    :class:`~dbnslam.datasets.Dataset`.  Under :data:`BOUND`: the run's information bound on
-    the pose ``(K + 1, 3, 3)`` (:func:`dbnslam.bound.filtering_bound`), or ``None`` where it
-    does not exist (clutter, range-only)."""
+    :class:`~dbnslam.datasets.Dataset`.  Under :data:`BOUND`: the run's Fisher information over
+    ``(x_k, map)`` at the truth, ``(K + 1, d, d)`` (:func:`dbnslam.bound.filtering_bound`), or
+    ``None`` where the bound does not exist (clutter, range-only)."""
     data = datasets.simulate(world, seed=seed, **world_options)
     estimates = dict(run_builtins(estimators, data, options, progress=False).estimates)
     for name, factory in (external or {}).items():
@@ -55,7 +55,7 @@ def one_run(
         out[name] = (nees, error, cov, float(est.runtime_s), _map_nees(data, est), ok)
         out[name] += (_association_counts(data, est),)
     try:  # the conditional PCRB of this run's truth (dbnslam.bound), where it exists
-        out[BOUND] = filtering_bound(data).pose_cov
+        out[BOUND] = filtering_bound(data, information=True).information
     except BoundError:
         out[BOUND] = None
     return out
