@@ -42,7 +42,12 @@ def _design() -> str:
 
 
 def _examples() -> str:
-    lines = ["# Examples", "", "Each example runs when the site is built; its output is below it.", ""]
+    lines = [
+        "# Examples",
+        "",
+        "Each example runs when the site is built; its output is below it.",
+        "",
+    ]
     env = {**os.environ, "MPLBACKEND": "Agg"}
     for path in sorted((ROOT / "examples").glob("*.py")):
         done = subprocess.run(

@@ -1,5 +1,6 @@
-"""The README's range-only comparison: EKF, iSAM2 and batch on Plaza1 and Plaza2 against the RTK
-truth, with the ATE also after the best rigid alignment (a rotation of the whole map about the
+"""The range-only comparison of docs/datasets.md: the EKF (fit-and-insert and stochastic-cloning
+initializations), iSAM2 and batch on Plaza1 and Plaza2 against the RTK truth, with the ATE also
+after the best rigid alignment (a rotation of the whole map about the
 anchored first pose is not observable from ranges), and the Plaza2 trajectory figure.
 
     python docs/plaza_comparison.py            # writes docs/plaza2_trajectories.png
@@ -13,7 +14,7 @@ import matplotlib
 
 matplotlib.use("Agg")
 
-from dbnslam import compare, datasets  # noqa: E402
+from dbnslam import compare, datasets, ekf  # noqa: E402
 from dbnslam.compare import metrics  # noqa: E402
 
 HERE = Path(__file__).resolve().parent
@@ -28,7 +29,9 @@ def main() -> None:
             f"{[round(s, 4) for s in m['odometry_sigma']]} per step, range sigma "
             f"{m['range_sigma']:.3f} m, range scale {m['range_scale']:.4f}"
         )
-        cmp = compare.compare(data, progress=False)
+        cloning = ekf.EKFOptions(range_initialization="cloning")
+        cloned = ekf.run(data, cloning).estimate("ekf (cloning)")
+        cmp = compare.compare(data, external={"ekf (cloning)": cloned}, progress=False)
         s = cmp.summary
         print(
             "| estimator | ATE RMSE | ATE RMSE aligned | landmark RMSE | pose NEES "

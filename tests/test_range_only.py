@@ -236,3 +236,40 @@ def test_a_plaza_comparison_is_saved_and_loaded_with_the_same_tables(tmp_path):
     numbers = cmp.summary.select_dtypes("number").columns
     np.testing.assert_array_equal(back.summary[numbers], cmp.summary[numbers])
     assert back.data.sensor == "range" and len(back.per_step) == len(cmp.per_step)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(
+    "world, options",
+    [("loop", {"max_range": 20.0}), ("loop", {}), ("esde", {})],
+)
+def test_cloning_makes_the_range_only_ekf_the_smoother_on_noise_free_data(world, options):
+    # started at the truth, noise-free: both linearize at the truth, so with every range used
+    # once and the correlations kept the EKF is the smoother (the exactness test of DESIGN.md)
+    data = datasets.simulate(world, sensor="range", noise=False, **options)
+    cloned = ekf.run(data, ekf.EKFOptions(range_initialization="cloning"))
+    isam2 = graph.smooth(data, "isam2")
+    batch = graph.smooth(data, "batch")
+    est, ref = cloned.estimate(), isam2.estimate()
+    assert set(cloned.landmark_ids.tolist()) == set(isam2.landmark_ids.tolist())
+    np.testing.assert_allclose(est.pose_cov, ref.pose_cov, rtol=0, atol=1e-8)
+    joint = batch.final.reordered(cloned.landmark_ids)
+    np.testing.assert_allclose(cloned.final.cov, joint.cov, rtol=0, atol=1e-8)
+    # the fit-and-insert initialization is not: it drops correlations and buffered ranges
+    fitted = ekf.run(data)
+    assert np.abs(fitted.final.cov - batch.final.reordered(fitted.landmark_ids).cov).max() > 1e-3
+
+
+def test_clones_stay_out_of_what_the_filter_reports():
+    data = datasets.simulate("loop", sensor="range", noise=False).prefix(12)
+    stepper = ekf.Stepper(data, ekf.EKFOptions(range_initialization="cloning"))
+    for view in stepper:  # while beacons wait, their clones are in the state, never reported
+        assert np.all(view.landmark_ids >= 0)
+        assert view.joint.cov.shape == (3 + 2 * len(view.landmark_ids),) * 2
+    result = ekf.run(data, ekf.EKFOptions(range_initialization="cloning"))
+    assert np.all(result.landmark_ids >= 0)
+
+
+def test_an_unknown_range_initialization_is_named():
+    with pytest.raises(EKFOptionError, match="unknown range_initialization 'magic'"):
+        ekf.EKFOptions(range_initialization="magic")

@@ -22,6 +22,7 @@ from ..errors import EKFError, EKFOptionError
 from ..joint import JointGaussian
 from ..stage import Stage
 from .association import AssociationRecord, Decision, LandmarkIds, associate
+from .cloning import ClonedRanges
 from .delayed import DelayedRanges, insert_landmark
 from .linearization import Linearization
 from .options import EKFOptions
@@ -102,12 +103,20 @@ class Filter:
                 f"{self.options.association!r}): a single range cannot tell which beacon it "
                 "came from"
             )
+        if self.options.range_initialization == "cloning":  # the poses wait in the state
+            return ClonedRanges()
         return DelayedRanges()  # a landmark waits for its ranges to place it (trilateration)
 
     def joint(self, k: int) -> JointGaussian:
-        """A copy of the state as the joint Gaussian after step ``k``."""
+        """A copy of the state as the joint Gaussian after step ``k`` (the clones of
+        range-only landmarks still waiting, :mod:`.cloning`, marginalized out)."""
         s = self.state
-        return JointGaussian(k, s.mean.copy(), s.cov.copy(), np.array(s.landmark_ids, dtype=int))
+        ids = np.array(s.landmark_ids, dtype=int)
+        if isinstance(self._delayed, ClonedRanges) and np.any(ids < 0):
+            kept = ids[ids >= 0]
+            rows = np.r_[0:3, [s.landmark_start(j) + a for j in kept for a in (0, 1)]].astype(int)
+            return JointGaussian(k, s.mean[rows], s.cov[np.ix_(rows, rows)], kept)
+        return JointGaussian(k, s.mean.copy(), s.cov.copy(), ids)
 
     # ------------------------------------------------------------------------- one step
 
@@ -118,6 +127,8 @@ class Filter:
         ``(Stage.INITIALIZATION, [Initialization])``.  The step is finished, and the state
         checked, when the generator is exhausted."""
         laps = _Laps(self.stage_seconds[k])
+        if isinstance(self._delayed, ClonedRanges):  # what the clones' placement test uses
+            self._previous_rr = self.state.cov[0:2, 0:2].copy()
         if k:
             prediction = self._predict(k)
             laps.lap(0)
@@ -195,9 +206,14 @@ class Filter:
         for i in (i for i, r in enumerate(records) if r.decision is Decision.NEW):
             lm = records[i].landmark
             if self._delayed is not None:
-                if (placed := self._delayed.add(self.state, lm, z[i], R[i])) is not None:
-                    insert_landmark(self.state, lm, placed)
-                    lin.added(lm, placed.mean)
+                if isinstance(self._delayed, ClonedRanges):
+                    placed = self._delayed.add(self.state, lm, z[i], R[i], k, self._previous_rr)
+                else:
+                    placed = self._delayed.add(self.state, lm, z[i], R[i])
+                    if placed is not None:
+                        insert_landmark(self.state, lm, placed)
+                if placed is not None:
+                    lin.added(lm, self.state.mean[self.state.landmark_slice(lm)].copy())
                     out.append(placed)
                 continue
             if lm in seen:

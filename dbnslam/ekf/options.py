@@ -19,12 +19,17 @@ from .association import ASSOCIATION_METHODS, AssociationOptions
 from .linearization import LINEARIZATIONS
 from .stages import COVARIANCE_FORMS, PROPAGATIONS
 
-__all__ = ["UPDATES", "VARIANTS", "EKFOptions", "variant_options"]
+__all__ = ["RANGE_INITIALIZATIONS", "UPDATES", "VARIANTS", "EKFOptions", "variant_options"]
 
 #: The update stage's forms (:mod:`dbnslam.ekf.updates`): the dissertation's (eqs. 2.23-2.29),
 #: iterated to convergence (Bell & Cathey 1993), unscented (Martinez-Cantin & Castellanos
 #: 2005) and right-invariant (Barrau & Bonnabel 2015).
 UPDATES = ("standard", "iterated", "unscented", "invariant")
+
+#: How range-only landmarks join the state (:mod:`dbnslam.ekf.delayed`,
+#: :mod:`dbnslam.ekf.cloning`): placed by the fit of their buffered ranges without
+#: cross-covariance, or by stochastic cloning with every buffered range applied.
+RANGE_INITIALIZATIONS = ("fit", "cloning")
 
 #: Defaults of the iterated update's own options.
 ITERATED_DEFAULTS = {"iterations": 10, "tolerance": 1e-10}
@@ -75,6 +80,12 @@ class EKFOptions:
         ``"unscented"`` (UKF-SLAM, Martinez-Cantin & Castellanos 2005; needs
         ``propagation="unscented"``) or ``"invariant"`` (the right-invariant EKF of Barrau &
         Bonnabel 2015, reported in global coordinates; needs first-order propagation).
+    range_initialization
+        Range-only data: ``"fit"`` (default; a beacon joins the state with the fit of its
+        buffered ranges and no cross-covariance, :mod:`dbnslam.ekf.delayed`) or ``"cloning"``
+        (the robot's position at every buffered range stays in the state as a clone until the
+        beacon is placed; then every buffered range is applied as a proper update and the clones
+        are marginalized, :mod:`dbnslam.ekf.cloning`).  Other sensors ignore it.
     iterations, tolerance
         The iterated update's: at most ``iterations`` linearizations (default 10), stopping when
         the step is below ``tolerance`` (default 1e-10).  Given with another update they are
@@ -98,6 +109,7 @@ class EKFOptions:
     update: str = "standard"
     iterations: int | None = None
     tolerance: float | None = None
+    range_initialization: str = "fit"
 
     def __post_init__(self) -> None:
         for name, choices in (
@@ -105,6 +117,7 @@ class EKFOptions:
             ("covariance_form", COVARIANCE_FORMS),
             ("linearization", LINEARIZATIONS),
             ("update", UPDATES),
+            ("range_initialization", RANGE_INITIALIZATIONS),
         ):
             if getattr(self, name) not in choices:
                 raise EKFOptionError(

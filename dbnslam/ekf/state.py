@@ -91,6 +91,21 @@ class EKFState:
         self.landmark_ids.append(landmark_id)
         return n
 
+    def remove_landmarks(self, landmark_ids) -> None:
+        """Marginalize the landmarks ``landmark_ids`` out of the state: their rows and columns
+        go, the others keep their order (a Gaussian's marginal is its sub-block)."""
+        gone = set(landmark_ids)
+        if not gone:
+            return
+        keep_ids = [j for j in self.landmark_ids if j not in gone]
+        rows = np.r_[0:3, [self._slot[j] + a for j in keep_ids for a in (0, 1)]].astype(int)
+        n = len(rows)
+        self._x[:n] = self._x[rows]
+        self._P[:n, :n] = self._P[np.ix_(rows, rows)]
+        self._size = n
+        self.landmark_ids = keep_ids
+        self._slot = {j: 3 + 2 * i for i, j in enumerate(keep_ids)}
+
     def add_symmetric(self, a: np.ndarray, b: np.ndarray) -> None:
         """``P <- P + a b^T + b a^T`` for ``a``, ``b`` ``(n,)``, in place like
         :meth:`subtract_outer` (a symmetric rank-2 change)."""

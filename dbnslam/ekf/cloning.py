@@ -1,0 +1,131 @@
+"""Range-only landmarks by stochastic cloning (Roumeliotis & Burdick 2002): the EKF keeps its
+correlations and uses every range once.
+
+A range cannot place a landmark, so its first ranges wait.  With ``range_initialization=
+"cloning"`` the robot's position at each waiting range is *cloned* into the state: a copy of
+the position rows, fully correlated with the robot then, and static afterwards (later updates
+move it and its cross-covariances as they would any state).  Clones are stored as two-row
+blocks with negative ids (:data:`CLONE_IDS`), which no landmark has; :meth:`Filter.joint
+<dbnslam.ekf.Filter.joint>` leaves them out.
+
+When :func:`~dbnslam.trilateration.trilaterate` finds the landmark determined by its ranges
+(from the clones' current means; position covariances as the smoothers' ``_HeldRanges`` take
+them: a range's own step's filtering covariance, the previous step's for the current step's
+ranges, none at step 0),
+every buffered range ``r_i = |m - c_i| + n_i`` is linearized at the clones and the fit
+``m0``, whitened by its standard deviation, and split by the QR factorization of its landmark
+Jacobian ``H_m = [Q1 Q2] [R1; 0]``:
+
+* ``Q1^T`` (two rows) places the landmark: ``m = m0 + R1^-1 Q1^T (r - h - H_c dc)``, a linear
+  function of the clones and of the noise, so the landmark joins with its cross-covariance to
+  everything the clones are correlated with (the eq. 2.19 of a two-dimensional measurement);
+* ``Q2^T`` (the other ``n - 2`` rows) does not involve the landmark: an EKF update of the state
+  (clones included, and through them the new landmark), with noise ``I``.
+
+This is the linearized batch problem reparametrized, so every range counts once; then the
+clones are marginalized (their rows dropped).  On noise-free data started at the truth the
+filter equals the smoother (tested), unlike the fit-and-insert initialization
+(:mod:`.delayed`).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..trilateration import Trilateration, trilaterate
+from .state import EKFState
+
+__all__ = ["CLONE_IDS", "ClonedRanges"]
+
+#: The first clone id; clone ids count down from it, far below every landmark id (>= 0).
+CLONE_IDS = -(2**40)
+
+
+class ClonedRanges:
+    """The clones and ranges of landmarks not yet in the state, until each can be placed."""
+
+    def __init__(self):
+        # landmark -> [(clone id, range, variance, step, position covariance when cloned)]
+        self._waiting: dict[int, list[tuple[int, float, float, int, np.ndarray]]] = {}
+        self._next = CLONE_IDS
+
+    def clone_ids(self) -> list[int]:
+        """The ids of every clone in the state now."""
+        return [r[0] for ranges in self._waiting.values() for r in ranges]
+
+    def waiting(self) -> dict[int, int]:
+        """``{landmark: buffered ranges}`` of the landmarks not placed yet."""
+        return {j: len(r) for j, r in self._waiting.items()}
+
+    def add(
+        self, state: EKFState, landmark: int, z, R, step: int, previous_cov: np.ndarray
+    ) -> Trilateration | None:
+        """Clone the robot's position for range ``z`` ``(1,)`` (variance ``R`` ``(1, 1)``) of
+        ``landmark`` at ``step``; once its ranges determine it, place it (module docstring) and
+        return the fit, else ``None``.  ``previous_cov`` ``(2, 2)``: the robot's position
+        covariance at the end of the previous step."""
+        clone = self._next
+        self._next -= 1
+        n = state.size
+        start = state.append_landmark(clone)
+        x, P = state.mean, state.cov
+        x[start : start + 2] = x[0:2]
+        P[start : start + 2, :n] = P[0:2, :n]
+        P[:n, start : start + 2] = P[:n, 0:2]
+        P[start : start + 2, start : start + 2] = P[0:2, 0:2]
+        ranges = self._waiting.setdefault(int(landmark), [])
+        ranges.append((clone, float(z[0]), float(R[0, 0]), int(step), P[0:2, 0:2].copy()))
+        rows = [state.landmark_start(r[0]) for r in ranges]
+        covs = np.array([previous_cov if r[3] == step else r[4] for r in ranges])
+        placed = trilaterate(
+            np.array([x[s : s + 2] for s in rows]),
+            [r[1] for r in ranges],
+            [r[2] for r in ranges],
+            covs if step else None,
+        )
+        if placed is not None:
+            _place(state, int(landmark), placed.mean, ranges)
+            state.remove_landmarks([r[0] for r in ranges])
+            del self._waiting[int(landmark)]
+        return placed
+
+
+def _place(state: EKFState, landmark: int, m0: np.ndarray, ranges) -> None:
+    """Join ``landmark`` from its clones' ``ranges`` at the fit ``m0`` (module docstring)."""
+    x, P = state.mean, state.cov
+    n, count = state.size, len(ranges)
+    H = np.zeros((count, n))  # whitened Jacobian of the ranges w.r.t. the state
+    Hm = np.empty((count, 2))
+    e = np.empty(count)  # whitened residual r - h at the linearization point
+    for i, (clone, r, var, _, _) in enumerate(ranges):
+        s = state.landmark_start(clone)
+        d = m0 - x[s : s + 2]
+        h = float(np.hypot(d[0], d[1]))
+        w = 1.0 / np.sqrt(var)
+        u = d / h
+        H[i, s : s + 2] = -u * w
+        Hm[i] = u * w
+        e[i] = (r - h) * w
+    Q, Rm = np.linalg.qr(Hm, mode="complete")
+    Q1, Q2, R1 = Q[:, :2], Q[:, 2:], Rm[:2, :2]
+    A = -np.linalg.solve(R1, Q1.T @ H)  # dm = A dx + R1^-1 Q1^T (e - n)
+    mean = m0 + np.linalg.solve(R1, Q1.T @ e)
+    R1inv = np.linalg.inv(R1)
+    cross = A @ P  # (2, n)
+    block = cross @ A.T + R1inv @ R1inv.T
+    start = state.append_landmark(landmark)
+    x, P = state.mean, state.cov
+    x[start : start + 2] = mean
+    P[start : start + 2, :n] = cross
+    P[:n, start : start + 2] = cross.T
+    P[start : start + 2, start : start + 2] = 0.5 * (block + block.T)
+    if count > 2:  # the ranges beyond the two that placed it: an update with noise I
+        H2 = np.zeros((count - 2, n + 2))
+        H2[:, :n] = Q2.T @ H
+        e2 = Q2.T @ e
+        PHt = P @ H2.T
+        S = H2 @ PHt + np.eye(count - 2)
+        gain = np.linalg.solve(S, PHt.T).T
+        x += gain @ e2
+        P -= gain @ PHt.T
+        P[:] = 0.5 * (P + P.T)
