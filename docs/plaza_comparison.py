@@ -30,8 +30,8 @@ def main() -> None:
             f"{m['range_sigma']:.3f} m, range scale {m['range_scale']:.4f}"
         )
         cloning = ekf.EKFOptions(range_initialization="cloning")
-        cloned = ekf.run(data, cloning).estimate("ekf (cloning)")
-        cmp = compare.compare(data, external={"ekf (cloning)": cloned}, progress=False)
+        cloned = ekf.run(data, cloning).estimate("ekf-cloning")
+        cmp = compare.compare(data, external={"ekf-cloning": cloned}, progress=False)
         s = cmp.summary
         print(
             "| estimator | ATE RMSE | ATE RMSE aligned | landmark RMSE | pose NEES "
