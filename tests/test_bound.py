@@ -186,3 +186,32 @@ def test_the_monte_carlo_bound_averages_information_not_bounds():
 
     np.testing.assert_allclose(pcrb(info)[0], np.diag([0.4, 0.4, 0.5]), rtol=1e-12)
     # the average of the runs' bounds, (1/4 + 1) / 2 = 0.625 per axis, is larger (Jensen)
+
+
+@pytest.mark.slow
+def test_a_monte_carlo_run_carries_its_bound_and_says_when_there_is_none():
+    from dbnslam import compare
+
+    mc = compare.monte_carlo("loop", runs=3, seed=1, estimators=("ekf",), executor="serial")
+    per_step, overall = mc.efficiency()
+    assert mc.bound_information.shape[:2] == (3, 101)
+    assert np.isfinite(overall.loc["ekf", "efficiency"]) and overall.loc["ekf", "efficiency"] > 0
+    # each run's bound is that of the world its seed simulates (the plumbing, not the math)
+    seeds = compare.run_seeds(1, 3)
+    info = np.stack(
+        [
+            bound.filtering_bound(datasets.simulate("loop", seed=s), information=True).information
+            for s in seeds
+        ]
+    )
+    np.testing.assert_array_equal(mc.bound_information, info)
+    from dbnslam.compare.efficiency import pcrb
+
+    B = pcrb(info)
+    ekf_rows = per_step[per_step.estimator == "ekf"]
+    np.testing.assert_allclose(ekf_rows["bound_xy"][1:], (B[:, 0, 0] + B[:, 1, 1])[1:], rtol=1e-12)
+    cluttered = compare.monte_carlo(
+        "loop", runs=2, seed=1, estimators=("ekf",), executor="serial", clutter_rate=0.5
+    )
+    with pytest.raises(DbnslamError, match="no information bound for these runs"):
+        cluttered.efficiency()
