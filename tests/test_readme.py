@@ -41,6 +41,7 @@ SHORTER = (
     ("--runs 50", "--runs 4"),
     ("runs=50", "runs=4"),
     ("heading-sigma=1,2,5,10", "heading-sigma=1,5"),
+    ("fixed-lag.lag=5,10,20,50", "fixed-lag.lag=5,50"),  # both fixed-lag sweeps
 )
 
 
