@@ -8,8 +8,9 @@ the landmark determined and unique (Kantor & Singh 2002: delayed batch initializ
 the state with the fit's mean and covariance and no cross-covariance, and later ranges update
 it as usual.  The buffered ranges are used for the fit only (not again as updates), and the
 correlation between the fit and the robot is dropped: the two approximations of the method,
-which is why on range-only data the EKF does not reproduce the smoother exactly, unlike with
-the other sensors.
+which is why with this initialization the EKF does not reproduce the smoother exactly on
+range-only data, unlike with the other sensors.  ``EKFOptions(range_initialization="cloning")``
+(:mod:`.cloning`) keeps both and does.
 """
 
 from __future__ import annotations
