@@ -252,7 +252,8 @@ class MonteCarloResult:
             raise CompareError(
                 f"monte_carlo {self.world}: no information bound for these runs (it exists for "
                 "simulated worlds without clutter and with a relative-position or range-bearing "
-                "sensor: dbnslam.bound)"
+                "sensor, dbnslam.bound, and is kept for worlds whose information over the run "
+                "has at most 4 million entries)"
             )
         return efficiency_table(self, skip_first)
 

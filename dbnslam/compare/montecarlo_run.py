@@ -18,6 +18,10 @@ __all__ = ["BOUND", "one_run"]
 
 #: The key of a run's information bound in :func:`one_run`'s result (not an estimator's name).
 BOUND = " information bound"
+#: The most entries of a run's information ``(K + 1) x d x d`` kept for the Monte Carlo bound
+#: (32 MB per run): the esde world needs 0.44 million, the grid world (1000 landmarks) 17
+#: billion, for which the bound is not computed.
+MAX_BOUND_ENTRIES = 4_000_000
 
 
 def one_run(
@@ -54,11 +58,20 @@ def one_run(
         ok = np.nan if check is None else float(bool(check["ok"]))
         out[name] = (nees, error, cov, float(est.runtime_s), _map_nees(data, est), ok)
         out[name] += (_association_counts(data, est),)
-    try:  # the conditional PCRB of this run's truth (dbnslam.bound), where it exists
-        out[BOUND] = filtering_bound(data, information=True).information
-    except BoundError:
-        out[BOUND] = None
+    out[BOUND] = _bound_information(data)
     return out
+
+
+def _bound_information(data) -> np.ndarray | None:
+    """The run's Fisher information at the truth (:func:`dbnslam.bound.filtering_bound`), or
+    ``None`` where the bound does not exist or would exceed :data:`MAX_BOUND_ENTRIES`."""
+    d = 3 + 2 * len(data.truth.landmark_ids)
+    if data.num_poses * d * d > MAX_BOUND_ENTRIES:
+        return None
+    try:
+        return filtering_bound(data, information=True).information
+    except BoundError:
+        return None
 
 
 def _association_counts(data, est) -> np.ndarray:
