@@ -41,7 +41,9 @@ SHORTER = (
     ("--runs 50", "--runs 4"),
     ("runs=50", "runs=4"),
     ("heading-sigma=1,2,5,10", "heading-sigma=1,5"),
-    ("fixed-lag.lag=5,10,20,50", "fixed-lag.lag=5,50"),  # both fixed-lag sweeps
+    ("fixed-lag.lag=5,10,20,50", "fixed-lag.lag=5"),  # both fixed-lag sweeps
+    ("city-trees-1k", "loop"),  # the tour and the exports: the same calls on a smaller world
+    ("explore --out explorer.html", "explore --steps 1 --out explorer.html"),
 )
 
 
