@@ -149,29 +149,28 @@ def filtering_bound(data: Dataset, information: bool = False) -> FilteringBound:
             P[:, :3] = P[:, :3] @ F.T
             P[:3, :3] += G @ data.odometry_cov[k - 1] @ G.T
         rows = data.measurement_slice(k)
+        known = set(order)  # the sightings of mapped landmarks: one stacked update (2.23-2.29)
+        stacked = [i for i in range(rows.start, rows.stop) if int(labels[i]) in known]
+        if stacked:
+            P = _update(P, sensor, x, data, labels, where, order, stacked)
+        column = {j: 3 + 2 * c for c, j in enumerate(order)}
         for i in range(rows.start, rows.stop):
             j = int(labels[i])
-            m = data.truth.landmarks[where[j]]
-            R = data.measurement_cov[i]
-            n = len(P)
-            if j not in order:  # eqs. 2.17-2.19: a landmark of zero prior information
-                z = sensor.predict(x, m)
-                Gx, Gz = sensor.inverse_jacobians(x, z)
+            if j in known:
+                continue
+            if j not in column:  # eqs. 2.17-2.19: a landmark of zero prior information
+                m, R, n = data.truth.landmarks[where[j]], data.measurement_cov[i], len(P)
+                Gx, Gz = sensor.inverse_jacobians(x, sensor.predict(x, m))
                 grown = np.zeros((n + 2, n + 2))
                 grown[:n, :n] = P
                 cross = Gx @ P[:3, :]
                 grown[n:, :n], grown[:n, n:] = cross, cross.T
                 grown[n:, n:] = Gx @ P[:3, :3] @ Gx.T + Gz @ R @ Gz.T
                 P = grown
+                column[j] = n
                 order.append(j)
-                continue
-            Hx, Hm = sensor.jacobians(x, m)  # eqs. 2.23-2.29 at the truth
-            col = 3 + 2 * order.index(j)
-            PHt = P[:, :3] @ Hx.T + P[:, col : col + 2] @ Hm.T
-            S = Hx @ PHt[:3] + Hm @ PHt[col : col + 2] + R
-            gain = np.linalg.solve(S, PHt.T).T
-            P = P - gain @ PHt.T
-            P = 0.5 * (P + P.T)
+            else:  # seen again in the step that placed it
+                P = _update(P, sensor, x, data, labels, where, order, [i])
         pose_cov[k] = P[:3, :3]
         if info is not None:
             index = np.r_[0:3, [3 + 2 * where[j] + a for j in order for a in (0, 1)]].astype(int)
@@ -184,3 +183,23 @@ def filtering_bound(data: Dataset, information: bool = False) -> FilteringBound:
     mean = np.concatenate([truth[K]] + [data.truth.landmarks[where[j]] for j in order])
     final = JointGaussian(K, mean, P, ids)
     return FilteringBound(data.name, pose_cov, ids, final, info)
+
+
+def _update(P, sensor, x, data, labels, where, order, rows) -> np.ndarray:
+    """``P`` after the sightings ``rows`` (of landmarks in the state), stacked, with every
+    Jacobian at the truth (eqs. 2.23-2.29; the information adds the same in any order)."""
+    n, d = len(P), sensor.dim
+    H = np.zeros((d * len(rows), n))
+    R = np.zeros((d * len(rows), d * len(rows)))
+    for r, i in enumerate(rows):
+        j = int(labels[i])
+        Hx, Hm = sensor.jacobians(x, data.truth.landmarks[where[j]])
+        col = 3 + 2 * order.index(j)
+        H[d * r : d * r + d, :3] = Hx
+        H[d * r : d * r + d, col : col + 2] = Hm
+        R[d * r : d * r + d, d * r : d * r + d] = data.measurement_cov[i]
+    PHt = P @ H.T
+    S = H @ PHt + R
+    gain = np.linalg.solve(S, PHt.T).T
+    P = P - gain @ PHt.T
+    return 0.5 * (P + P.T)

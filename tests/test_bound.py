@@ -215,3 +215,8 @@ def test_a_monte_carlo_run_carries_its_bound_and_says_when_there_is_none():
     )
     with pytest.raises(DbnslamError, match="no information bound for these runs"):
         cluttered.efficiency()
+    skipped = compare.monte_carlo(
+        "loop", runs=2, seed=1, estimators=("ekf",), executor="serial", bound=False
+    )
+    with pytest.raises(DbnslamError, match=r"run monte_carlo\(\.\.\., bound=True\)"):
+        skipped.efficiency()

@@ -294,6 +294,7 @@ def consistency(
             external=external,
             progress=progress,
             description=f"consistency {world}{point}",
+            bound=False,  # the lab's tables do not use it; a third of an EKF run each
             **opts,
         )
         results[value] = mc

@@ -250,7 +250,8 @@ class MonteCarloResult:
         bound (:mod:`.efficiency`)."""
         if self.bound_information is None:
             raise CompareError(
-                f"monte_carlo {self.world}: no information bound for these runs (it exists for "
+                f"monte_carlo {self.world}: no information bound for these runs (run "
+                "monte_carlo(..., bound=True), the default; the bound exists for "
                 "simulated worlds without clutter and with a relative-position or range-bearing "
                 "sensor, dbnslam.bound, and is kept for worlds whose information over the run "
                 "has at most 4 million entries)"
@@ -340,6 +341,7 @@ def monte_carlo(
     options: Mapping | None = None,
     progress: bool | None = None,
     description: str | None = None,
+    bound: bool = True,
     **world_options,
 ) -> MonteCarloResult:
     """Average pose NEES per step over ``runs`` simulations of ``world``.
@@ -357,7 +359,9 @@ def monte_carlo(
     ``concurrent.futures.Executor``, or a Dask ``distributed.Client``.  ``world_options`` go
     to :func:`dbnslam.datasets.simulate`.  ``progress``: one bar over the runs on stderr,
     counting each as it finishes (default: only on a terminal); ``description`` its label.
-    Interrupted (Ctrl-C, SIGTERM), it stops every worker at once and re-raises.
+    ``bound``: also compute each run's information bound (:mod:`dbnslam.bound`, about a third
+    of an EKF run), which :meth:`MonteCarloResult.efficiency` needs.  Interrupted (Ctrl-C,
+    SIGTERM), it stops every worker at once and re-raises.
     """
     estimators, external = check_names(estimators, external, "monte_carlo")
     if isinstance(seed, bool) or not isinstance(seed, int | np.integer) or seed < 0:
@@ -379,7 +383,8 @@ def monte_carlo(
     sample = datasets.simulate(world, noise=False, **world_options)  # fail fast on bad options
     options = check_options(plan(estimators, sample, "monte_carlo"), options, "monte_carlo")
     tasks = [
-        (world, s, estimators, world_options, external, options) for s in run_seeds(seed, runs)
+        (world, s, estimators, world_options, external, options, bound)
+        for s in run_seeds(seed, runs)
     ]
     dask = hasattr(executor, "gather") and hasattr(executor, "map")
     if executor not in (None, "serial") and not dask and not hasattr(executor, "submit"):

@@ -31,6 +31,7 @@ def one_run(
     world_options: dict,
     external: dict | None = None,
     options: dict | None = None,
+    bound: bool = True,
 ) -> dict[str, np.ndarray]:
     """Per-step pose NEES ``(K + 1,)``, error ``(K + 1, 3)`` (truth - estimate) and claimed
     covariance ``(K + 1, 3, 3)`` of each estimate in one simulated run (NaN at the steps an
@@ -58,7 +59,7 @@ def one_run(
         ok = np.nan if check is None else float(bool(check["ok"]))
         out[name] = (nees, error, cov, float(est.runtime_s), _map_nees(data, est), ok)
         out[name] += (_association_counts(data, est),)
-    out[BOUND] = _bound_information(data)
+    out[BOUND] = _bound_information(data) if bound else None
     return out
 
 
