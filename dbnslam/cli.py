@@ -106,7 +106,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
                 "dataset and cannot be rerun on each simulated world)"
             )
     print(_time_split(cmp, external, seconds))
-    print(f"report written to {out}/report.md")
+    print(f"report written to {out}/report.md and {out}/report.html (opens offline)")
     return 0
 
 

@@ -39,6 +39,7 @@ from .text import printable
 
 __all__ = [
     "FORMATS",
+    "ExportError",
     "cov_sidecar_path",
     "export_estimate",
     "export_truth",

@@ -49,6 +49,7 @@ def test_the_page_loads_nothing_from_elsewhere(report):
     assert "<script src" not in text and "<link" not in text and '<img src="http' not in text
 
 
+@pytest.mark.slow
 def test_the_victoria_park_page_stays_within_its_budget(tmp_path):
     data = datasets.load("victoria-park")
     est = ekf.run(data).estimate()  # three estimates of its size, as compare's default has

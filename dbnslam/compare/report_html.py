@@ -26,6 +26,7 @@ from importlib import resources
 from pathlib import Path
 
 import numpy as np
+from matplotlib.colors import to_hex
 from scipy import stats
 
 from ..webpage import page, read_page_data
@@ -84,8 +85,6 @@ def _state_labels(est) -> list[str]:
 def _data(cmp) -> dict:
     names = list(cmp.estimates)
     colors = estimate_colors(names)
-    from matplotlib.colors import to_hex
-
     per_step = {
         name: _columns(group, PER_STEP_COLUMNS)
         for name, group in cmp.per_step.groupby("estimator", sort=False)
