@@ -38,7 +38,7 @@ from .marginal_tables import joint, marginal_tables, pose_vector
 from .params import FixedLagParams, ISAM2Params
 from .result import SmootherResult
 
-__all__ = ["FixedLagSolver", "ISAM2Solver", "smooth_incremental"]
+__all__ = ["FixedLagSolver", "ISAM2Solver", "WindowSolver", "smooth_incremental"]
 
 
 @dataclass(frozen=True)
@@ -139,20 +139,15 @@ class ISAM2Solver(_OnISAM2):
         )
 
 
-class FixedLagSolver(_OnISAM2):
-    """``gtsam.IncrementalFixedLagSmoother`` with :class:`~.params.FixedLagParams`."""
+class WindowSolver:
+    """What the fixed-lag solvers share (``self.solver`` a GTSAM fixed-lag smoother, ``self.lag``
+    steps): every landmark re-stamped at every step, so the map stays and only poses leave the
+    window; the pose leaving at each step; and the read-out at the end."""
 
-    method = "fixed-lag"
     keeps_joints = False
 
-    def __init__(self, params: FixedLagParams):
-        self.lag = float(params.lag)
-        self.solver = gtsam.IncrementalFixedLagSmoother(self.lag, params.gtsam())
-        self.isam2 = self.solver.getISAM2()
-
     def update(self, k: int, graph, values, stamps: dict, seen: list[int]) -> None:
-        # re-stamp every landmark: the map stays, only poses leave the window
-        stamps.update({L(j): float(k) for j in seen})
+        stamps.update({L(j): float(k) for j in seen})  # the map stays; only poses leave
         self.solver.update(graph, values, stamps)
 
     def pose_leaving(self, k: int) -> int | None:
@@ -160,7 +155,10 @@ class FixedLagSolver(_OnISAM2):
         old = k - self.lag
         return int(old) if old >= 0 and float(old).is_integer() else None
 
-    def finish(self, data: Dataset, full_graph, seen, pose_marginals: bool, left) -> Smoothed:
+    def _finish_window(self, data, seen, pose_marginals, left, source, joint_source) -> Smoothed:
+        """The poses (those that left the window as they left it), landmarks and final joint;
+        marginals from ``source``, the joint from ``joint_source`` (``marginalCovariance`` /
+        ``jointMarginalCovariance``)."""
         estimate = self.solver.calculateEstimate()
         t0 = time.perf_counter()
         poses = left.copy()
@@ -169,15 +167,14 @@ class FixedLagSolver(_OnISAM2):
             if estimate.exists(X(k)):
                 poses[k] = pose_vector(estimate.atPose2(X(k)))
                 if pose_marginals:
-                    cov = self.solver.marginalCovariance(X(k))
+                    cov = source.marginalCovariance(X(k))
                     pose_cov[k] = tangent_to_global(cov, [poses[k, 2]])
         kept = [j for j in seen if estimate.exists(L(j))]
         lm_mean = np.array([estimate.atPoint2(L(j)) for j in kept]).reshape(-1, 2)
-        lm_cov = np.array([self.solver.marginalCovariance(L(j)) for j in kept]).reshape(-1, 2, 2)
+        lm_cov = np.array([source.marginalCovariance(L(j)) for j in kept]).reshape(-1, 2, 2)
         K = data.num_steps
-        final = joint(self.isam2, K, poses[K], kept, estimate.atPoint2)
-        objects = {"graph": self.solver.getFactors(), "values": estimate}
-        objects["smoother"] = self.solver
+        final = joint(joint_source, K, poses[K], kept, estimate.atPoint2)
+        objects = {"graph": self.solver.getFactors(), "values": estimate, "smoother": self.solver}
         return Smoothed(
             poses,
             pose_cov,
@@ -189,6 +186,20 @@ class FixedLagSolver(_OnISAM2):
             time.perf_counter() - t0,
             objects,
         )
+
+
+class FixedLagSolver(_OnISAM2, WindowSolver):
+    """``gtsam.IncrementalFixedLagSmoother`` with :class:`~.params.FixedLagParams`."""
+
+    method = "fixed-lag"
+
+    def __init__(self, params: FixedLagParams):
+        self.lag = float(params.lag)
+        self.solver = gtsam.IncrementalFixedLagSmoother(self.lag, params.gtsam())
+        self.isam2 = self.solver.getISAM2()
+
+    def finish(self, data: Dataset, full_graph, seen, pose_marginals: bool, left) -> Smoothed:
+        return self._finish_window(data, seen, pose_marginals, left, self.solver, self.isam2)
 
 
 class _HeldRanges:
