@@ -176,6 +176,8 @@ def run_builtins(
     if gap_steps and "isam2" in order and "prefix-batch" not in order and exact_possible:
         every = max(1, -(-data.num_steps // int(gap_steps)))  # ceil: about gap_steps steps
         isam2 = options.get("isam2", graph.ISAM2Params())
+        covered = isam2.filter_every  # checked where iSAM2 keeps its filtering marginal
+        every = -(-every // covered) * covered
         if isam2.error_every is None and not isam2.converge:
             options["isam2"] = replace(isam2, error_every=every)
     results, estimates, seconds = {}, {}, {}
@@ -219,8 +221,10 @@ def _with_gap(data, isam2: Estimate, every: int, association, start: Estimate | 
         progress=False,
     )
     mine = {int(k): v for k, v in isam2.metadata.get("step_error", {}).items()}
-    steps = [k for k in np.flatnonzero(np.isfinite(exact.step_error)).tolist() if k in mine]
     rows = {int(s): i for i, s in enumerate(align(isam2, data))}  # step -> row
+    steps = [  # iSAM2's error recorded and its filtering marginal kept (filter_every)
+        k for k in np.flatnonzero(np.isfinite(exact.step_error)).tolist() if k in mine and k in rows
+    ]
     gap = {}
     for k in steps:
         e = wrapped_difference(isam2.pose_mean[rows[k]], exact.filter_mean[k])

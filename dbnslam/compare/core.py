@@ -85,12 +85,18 @@ class Comparison:
     @property
     def notes(self) -> dict[str, str]:
         """``{estimator: note}`` for estimates whose landmark and joint columns are empty
-        because their landmarks could not be matched to the dataset's, and why."""
+        because their landmarks could not be matched to the dataset's, and why; and for
+        estimates whose per-step rows cover only some of the poses (``filter_every``,
+        ``prefix-batch``'s ``every``), how many."""
         out = {
             name: f"landmark and joint columns empty: {c.reason}"
             for name, c in self.correspondences.items()
             if not c.available and len(c.ids)
         }
+        for name, est in self.estimates.items():
+            if est.num_poses < self.data.num_poses:
+                covered = f"per-step rows cover {est.num_poses} of {self.data.num_poses} poses"
+                out[name] = f"{out[name]}; {covered}" if name in out else covered
         if "joint_problem" in self.summary:
             for name, why in self.summary["joint_problem"].dropna().items():
                 out[name] = f"{out[name]}; {why}" if name in out else why

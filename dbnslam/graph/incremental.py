@@ -286,6 +286,8 @@ def smooth_incremental(
     step_error = np.full(K + 1, np.nan)
     params = getattr(solver, "params", None)
     every = None if params is None else (1 if params.converge else params.error_every)
+    filter_every = int(getattr(params, "filter_every", 1))
+    pose_k = None  # the newest pose's estimate: the next pose starts from it
     joints: dict[int, JointGaussian] = {}
     seen: list[int] = []  # landmarks in order of first sighting
     in_map: set[int] = set()
@@ -304,9 +306,7 @@ def smooth_incremental(
             if given:
                 guess = poses0[k]
             else:
-                guess = (
-                    data.prior_mean if k == 0 else compound(filt_mean[k - 1], data.odometry[k - 1])
-                )
+                guess = data.prior_mean if k == 0 else compound(pose_k, data.odometry[k - 1])
             new_values.insert(X(k), gtsam.Pose2(*guess))
             stamps[X(k)] = float(k)
             if delayed is not None:
@@ -337,9 +337,13 @@ def smooth_incremental(
             t_estimate = time.perf_counter()
             pose_k = pose_vector(solver.solver.calculateEstimatePose2(X(k)))
             estimate_seconds[k] = time.perf_counter() - t_estimate
-            filt_mean[k] = pose_k
-            cov = solver.marginal(X(k))
-            filt_cov[k] = tangent_to_global(cov, [pose_k[2]])
+            # ISAM2Params.filter_every: the steps covered (range-only placement reads them all)
+            if k % filter_every == 0 or k == K or delayed is not None:
+                filt_mean[k] = pose_k
+                cov = solver.marginal(X(k))
+                filt_cov[k] = tangent_to_global(cov, [pose_k[2]])
+            else:
+                filt_mean[k], filt_cov[k] = np.nan, np.nan
             filter_seconds[k] = time.perf_counter() - t_filter
             if solver.keeps_joints and k in keep:
                 point_of = solver.solver.calculateEstimatePoint2
@@ -347,6 +351,9 @@ def smooth_incremental(
             bar.update()
     finally:
         bar.close()
+    if filter_every > 1:  # the steps not covered, also where range-only placement read them
+        skipped = (np.arange(K + 1) % filter_every != 0) & (np.arange(K + 1) != K)
+        filt_mean[skipped], filt_cov[skipped] = np.nan, np.nan
     out = solver.finish(data, full_graph, seen, pose_marginals, left)
     if not solver.keeps_joints or K not in joints:
         joints[K] = out.final

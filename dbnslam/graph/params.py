@@ -63,6 +63,15 @@ class ISAM2Params:
     last) in :attr:`SmootherResult.step_error <dbnslam.graph.SmootherResult>`, to measure how
     far iSAM2's per-step estimate is from the optimum of the same data (``prefix-batch``); one
     evaluation of the whole graph's error each.
+
+    ``filter_every=N``: record the filtering estimate and marginal of ``x_k`` only after every
+    ``N``-th step and the last (for long runs: the newest pose's marginal is the part of a step
+    that grows with the cliques a loop closure enlarges).  The steps in between are NaN in
+    :attr:`SmootherResult.filter_mean <dbnslam.graph.SmootherResult>` and left out of the
+    per-step tables; at the steps covered the numbers are those of ``filter_every=1``, bit for
+    bit, because the estimate is still read after every update: the next pose starts from it,
+    and the read brings iSAM2's solution up to date (its ``delta``), which a later
+    relinearization check uses.  The default, 1, covers every step.
     """
 
     relinearize_threshold: float = 0.1
@@ -71,6 +80,7 @@ class ISAM2Params:
     converge_tolerance: float | None = None
     max_updates: int | None = None
     error_every: int | None = None
+    filter_every: int = 1
 
     def __post_init__(self) -> None:
         where = type(self).__name__
@@ -87,6 +97,7 @@ class ISAM2Params:
             _positive(self.max_updates, "max_updates", where, integer=True)
         if self.error_every is not None:
             _positive(self.error_every, "error_every", where, integer=True)
+        _positive(self.filter_every, "filter_every", where, integer=True)
 
     @property
     def updates_cap(self) -> int:
@@ -115,9 +126,10 @@ class FixedLagParams(ISAM2Params):
     def __post_init__(self) -> None:
         super().__post_init__()
         _positive(self.lag, "lag", "FixedLagParams")
-        if self.converge or self.error_every is not None:
+        if self.converge or self.error_every is not None or self.filter_every != 1:
             raise InvalidArgument(
-                "FixedLagParams: converge and error_every apply to iSAM2 (ISAM2Params) only"
+                "FixedLagParams: converge, error_every and filter_every apply to iSAM2 "
+                "(ISAM2Params) only"
             )
 
 
