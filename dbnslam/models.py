@@ -257,14 +257,16 @@ class RangeBearingSensor(Sensor):
     def linearize(self, x, m):
         """``(predict, *jacobians)`` from one pass of the point in the robot frame."""
         q, Q_x, Q_m = spatial.relative_point_linearization(x, m)
-        r2 = q[..., 0] ** 2 + q[..., 1] ** 2
-        if np.any(r2 == 0.0):
+        qx, qy = q[..., 0], q[..., 1]
+        r2 = qx**2 + qy**2
+        if not np.all(r2):  # r2 >= 0: a zero is a landmark at the robot
             raise ModelError("range-bearing Jacobian is undefined for a landmark at the robot")
         r = np.sqrt(r2)
-        D = np.zeros(q.shape[:-1] + (2, 2))  # d[bearing, range] / d q
-        D[..., 0, 0], D[..., 0, 1] = -q[..., 1] / r2, q[..., 0] / r2
-        D[..., 1, 0], D[..., 1, 1] = q[..., 0] / r, q[..., 1] / r
-        z_hat = np.stack([np.arctan2(q[..., 1], q[..., 0]), np.hypot(q[..., 0], q[..., 1])], -1)
+        D = np.empty(q.shape[:-1] + (2, 2))  # d[bearing, range] / d q
+        D[..., 0, 0], D[..., 0, 1] = -qy / r2, qx / r2
+        D[..., 1, 0], D[..., 1, 1] = qx / r, qy / r
+        z_hat = np.empty(q.shape)
+        z_hat[..., 0], z_hat[..., 1] = np.arctan2(qy, qx), np.hypot(qx, qy)
         return z_hat, D @ Q_x, D @ Q_m
 
     @staticmethod

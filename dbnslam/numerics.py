@@ -26,6 +26,7 @@ __all__ = [
     "covariance_problem",
     "first_bad_covariance",
     "mahalanobis2",
+    "pinv_symmetric",
     "wrapped_difference",
 ]
 
@@ -44,7 +45,10 @@ MAX_VARIANCE = 1e24
 def wrapped_difference(a, b, angles=(2,)) -> np.ndarray:
     """``a - b`` ``(..., d)`` with the components in ``angles`` wrapped to (-pi, pi]."""
     d = np.asarray(a, dtype=float) - np.asarray(b, dtype=float)
-    if angles:
+    if len(angles) == 1:  # one angle component (a pose's heading, a bearing): a plain view
+        i = angles[0]
+        d[..., i] = wrap_angle(d[..., i])
+    elif angles:
         idx = list(angles)
         d[..., idx] = wrap_angle(d[..., idx])
     return d
@@ -83,6 +87,24 @@ def mahalanobis2(e, S, singular: float = np.nan) -> np.ndarray:
         result[pd] = np.sum(y * y, axis=-1)
     out[ok] = result
     return out
+
+
+def pinv_symmetric(A: np.ndarray) -> np.ndarray:
+    """Pseudo-inverse of one symmetric matrix ``A`` ``(n, n)``: the same numbers as
+    ``np.linalg.pinv(A, hermitian=True)`` (its steps: ``eigh``, singular values ``|w|`` in
+    descending order with the signs moved into ``V^T``, those at most ``1e-15 * max`` set to
+    zero) without its generic wrapping, which costs 8x the eigendecomposition of the small
+    matrices the unscented filter inverts at every step."""
+    w, U = np.linalg.eigh(A)
+    sign = np.copysign(1.0, w)
+    s = np.abs(w)
+    order = np.argsort(s)[::-1]
+    sign, s, U = sign[order], s[order], U[:, order]
+    Vt = (U * sign).T
+    large = s > 1e-15 * np.max(s, initial=0.0)
+    s = np.divide(1.0, s, where=large, out=s)
+    s[~large] = 0.0
+    return Vt.T @ (s[:, None] * U.T)
 
 
 def congruence(J, S) -> np.ndarray:

@@ -10,13 +10,14 @@ result carries the cross-covariance between output and inputs, which landmark in
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
 
 from . import checks
 from .errors import SpatialError
-from .numerics import wrapped_difference
+from .numerics import COVARIANCE_TOLERANCE, wrapped_difference
 from .spatial import RELATIONSHIPS, Relationship
 
 __all__ = [
@@ -114,6 +115,28 @@ def propagate_unscented(
     """
     rel = _resolve(relationship)
     mean, cov = _check_gaussian(rel, mean, cov)
+    return unscented_transform(rel, mean, cov, alpha, beta, kappa)
+
+
+def unscented_transform(
+    rel: Relationship,
+    mean: np.ndarray,
+    cov: np.ndarray,
+    alpha: float = 1.0,
+    beta: float = 0.0,
+    kappa: float | None = None,
+) -> Propagated:
+    """:func:`propagate_unscented` without its argument checks, for callers whose ``mean``
+    ``(n,)`` and ``cov`` ``(n, n)`` have the right shapes and are symmetric by construction
+    (the unscented filter's state and a dataset checked once at entry).  What can still go
+    wrong there is refused with :class:`~dbnslam.errors.SpatialError` from the numbers it
+    computes anyway: a mean or covariance that is not finite, and an eigenvalue below
+    ``-COVARIANCE_TOLERANCE * trace`` (not positive semi-definite, the test of
+    :func:`~dbnslam.numerics.covariance_problem`)."""
+    if not math.isfinite(float(mean.sum() + cov.sum())) and not (
+        np.isfinite(mean).all() and np.isfinite(cov).all()
+    ):  # (the sum is the fast test: finite entries, unless it overflowed)
+        raise SpatialError(f"{rel.name}: input mean or covariance is not finite")
     n = rel.input_dim
     kappa = 3.0 - n if kappa is None else kappa
     lam = alpha**2 * (n + kappa) - n
@@ -121,6 +144,8 @@ def propagate_unscented(
         raise SpatialError(f"unscented transform needs alpha**2 (n + kappa) > 0, got {n + lam}")
     # A symmetric square root tolerates a singular (PSD) covariance, unlike Cholesky.
     w, V = np.linalg.eigh((n + lam) * cov)
+    if w[0] < -COVARIANCE_TOLERANCE * max(float(np.sum(w)), 0.0):  # eigh: ascending
+        raise SpatialError(f"{rel.name}: input covariance is not positive semi-definite")
     root = V * np.sqrt(np.clip(w, 0.0, None))
     sigma = np.vstack([mean, mean + root.T, mean - root.T])
     wm = np.full(2 * n + 1, 1.0 / (2.0 * (n + lam)))

@@ -322,7 +322,11 @@ class Relationship:
 
     def split(self, stacked: np.ndarray) -> list[np.ndarray]:
         """Cut a stacked input ``(..., input_dim)`` into the per-argument arrays."""
-        return np.split(stacked, np.cumsum(self.input_dims)[:-1], axis=-1)
+        out, start = [], 0
+        for d in self.input_dims:  # views, as np.split gives, at a tenth of its cost
+            out.append(stacked[..., start : start + d])
+            start += d
+        return out
 
     def __call__(self, stacked) -> np.ndarray:
         return self.function(*self.split(np.asarray(stacked, dtype=float)))

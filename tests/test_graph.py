@@ -46,6 +46,19 @@ def test_tangent_to_global_against_monte_carlo_of_retract(seed):
     assert np.allclose(np.cov(d.T), expected, atol=4e-6, rtol=0.03)
 
 
+@pytest.mark.parametrize("heading", [0.0, 0.3, -2.9, math.pi])
+def test_one_pose_converts_as_the_pose_block_of_a_joint(heading):
+    # the one-pose path (each step's filtering marginal) against the general block path
+    rng = np.random.default_rng(5)
+    A = rng.normal(size=(5, 5))
+    joint_t = A @ A.T
+    one = graph.tangent_to_global(joint_t[:3, :3], [heading])
+    np.testing.assert_allclose(
+        one, graph.tangent_to_global(joint_t, [heading, None])[:3, :3], rtol=0, atol=1e-15
+    )
+    assert np.array_equal(one, one.T) or np.allclose(one, one.T, rtol=0, atol=1e-15)
+
+
 def test_frame_conversion_checks_shapes():
     with pytest.raises(GraphError, match="does not match the variables"):
         graph.tangent_to_global(np.eye(4), [0.0, None])

@@ -103,3 +103,36 @@ def test_the_covariance_check_is_relative_not_absolute():
     assert numerics.covariance_problem(asymmetric) == "is not symmetric"
     assert numerics.covariance_problem(1e16 * asymmetric) == "is not symmetric"
     assert numerics.first_bad_covariance(np.stack([tiny, 1e16 * tiny])) is None
+
+
+def test_pinv_symmetric_is_numpys_hermitian_pinv_bit_for_bit():
+    # the unscented filter's pseudo-inverse, against numpy's own on full-rank, rank-deficient
+    # and anchored (zero rows, as a prior with covariance zero gives) matrices of all scales
+    rng = np.random.default_rng(11)
+    for trial in range(600):
+        n = int(rng.integers(1, 22))
+        B = rng.standard_normal((n, int(rng.integers(0, n + 1)))) * 10.0 ** rng.uniform(-8, 3)
+        A = B @ B.T
+        if trial % 3 == 0:
+            A[: min(3, n)], A[:, : min(3, n)] = 0.0, 0.0
+        assert np.array_equal(numerics.pinv_symmetric(A), np.linalg.pinv(A, hermitian=True))
+    assert np.array_equal(numerics.pinv_symmetric(np.zeros((3, 3))), np.zeros((3, 3)))
+
+
+def test_the_unchecked_unscented_transform_still_refuses_what_it_cannot_take():
+    from dbnslam import spatial
+    from dbnslam.errors import SpatialError
+    from dbnslam.propagation import propagate_unscented, unscented_transform
+
+    rel, mean = spatial.COMPOUND, np.array([1.0, 2.0, 0.3, 0.5, 0.1, 0.2])
+    cov = np.diag([0.1, 0.2, 0.01, 0.05, 0.05, 0.02])
+    a, b = unscented_transform(rel, mean, cov), propagate_unscented(rel, mean, cov)
+    assert np.array_equal(a.mean, b.mean) and np.array_equal(a.cov, b.cov)
+    with pytest.raises(SpatialError, match="not finite"):
+        unscented_transform(rel, np.full(6, np.nan), cov)
+    with pytest.raises(SpatialError, match="not finite"):
+        unscented_transform(rel, mean, np.full((6, 6), np.inf))
+    negative = cov.copy()
+    negative[2, 2] = -0.01  # a negative variance
+    with pytest.raises(SpatialError, match="not positive semi-definite"):
+        unscented_transform(rel, mean, negative)

@@ -57,8 +57,9 @@ def one_run(
         nees[steps] = metrics.nees(data.truth.poses[steps], est.pose_mean, est.pose_cov)
         check = est.metadata.get("reference_check")
         ok = np.nan if check is None else float(bool(check["ok"]))
-        out[name] = (nees, error, cov, float(est.runtime_s), _map_nees(data, est), ok)
-        out[name] += (_association_counts(data, est),)
+        match = correspondence(est, data)  # once: the map NEES and the outcomes use it
+        out[name] = (nees, error, cov, float(est.runtime_s), _map_nees(data, est, match), ok)
+        out[name] += (_association_counts(data, est, match),)
     out[BOUND] = _bound_information(data) if bound else None
     return out
 
@@ -75,23 +76,23 @@ def _bound_information(data) -> np.ndarray | None:
         return None
 
 
-def _association_counts(data, est) -> np.ndarray:
+def _association_counts(data, est, match) -> np.ndarray:
     """``(len(OUTCOMES),)`` how many of the run's measurements had each association outcome
-    (:mod:`dbnslam.compare.association`); NaN when the estimate has no association log."""
-    outcomes = association_outcomes(est, data, correspondence(est, data))
+    (:mod:`dbnslam.compare.association`, ``match`` the estimate's correspondence); NaN when the
+    estimate has no association log."""
+    outcomes = association_outcomes(est, data, match)
     if outcomes is None:
         return np.full(len(OUTCOMES), np.nan)
     return np.bincount(outcomes.astype(int), minlength=len(OUTCOMES)).astype(float)
 
 
-def _map_nees(data, est) -> np.ndarray:
+def _map_nees(data, est, match) -> np.ndarray:
     """``[mean landmark NEES, map-block NEES, its dof]`` of one run: the NEES (2 dof) of every
     landmark matched to a true one (:func:`~dbnslam.estimates.correspondence`: through the
     measurements it absorbed, never by raw id) averaged, and the NEES of the final joint over
     (last pose, each true landmark's primary estimate) against the truth (NaN without a final
     joint)."""
     t = data.truth
-    match = correspondence(est, data)
     rows = np.flatnonzero(match.labels >= 0)
     if not rows.size:
         return np.array([np.nan, np.nan, np.nan])

@@ -14,9 +14,9 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
-from scipy import linalg
 from scipy.linalg import lapack
 
 from .. import checks, models, spatial
@@ -27,8 +27,8 @@ from ..errors import (
     InvalidType,
     ModelError,
 )
-from ..numerics import mahalanobis2, wrapped_difference
-from ..propagation import propagate_unscented
+from ..numerics import mahalanobis2, pinv_symmetric, wrapped_difference
+from ..propagation import unscented_transform
 from .state import ROBOT, EKFState
 
 __all__ = [
@@ -52,9 +52,17 @@ def _check_propagation(propagation: str) -> None:
         raise EKFOptionError(f"unknown propagation {propagation!r}; choose from {PROPAGATIONS}")
 
 
+def _block_diagonal(A: np.ndarray, B: np.ndarray) -> np.ndarray:
+    """``blkdiag(A, B)`` (``scipy.linalg.block_diag``'s numbers at a fifth of its cost)."""
+    a, b = len(A), len(B)
+    out = np.zeros((a + b, a + b))
+    out[:a, :a], out[a:, a:] = A, B
+    return out
+
+
 def _regression(cross_r: np.ndarray, P_rr: np.ndarray) -> np.ndarray:
     """Statistical linearization ``Cov(y, x_r) P_rr^+`` (the unscented stand-in for a Jacobian)."""
-    return cross_r @ np.linalg.pinv(P_rr, hermitian=True)
+    return cross_r @ pinv_symmetric(P_rr)
 
 
 # -------------------------------------------------------------------------- prediction
@@ -102,8 +110,8 @@ def _predict(state: EKFState, u, Q, propagation: str, jacobians=None) -> Predict
             F, G = jacobians
         P_rr = F @ P[ROBOT, ROBOT] @ F.T + G @ Q @ G.T  # (2.22), top-left block
     else:
-        joint = linalg.block_diag(P[ROBOT, ROBOT], Q)
-        out = propagate_unscented(spatial.COMPOUND, np.concatenate([x_r, u]), joint)
+        joint = _block_diagonal(P[ROBOT, ROBOT], Q)
+        out = unscented_transform(spatial.COMPOUND, np.concatenate([x_r, u]), joint)
         F, G = _regression(out.cross[:, :3], P[ROBOT, ROBOT]), None
         x[ROBOT], P_rr = out.mean, out.cov
     P[ROBOT, 3:] = F @ P[ROBOT, 3:]  # (2.22): Sigma_{x1 m} = grad1(+) Sigma_{x0 m}
@@ -177,8 +185,8 @@ def _initialize(
             G_x, G_z = sensor.inverse_jacobians(*((x_r, z) if jacobian_at is None else jacobian_at))
             P_mm = G_x @ P_rr @ G_x.T + G_z @ R @ G_z.T  # (2.19), diagonal block
         else:
-            joint = linalg.block_diag(P_rr, R)
-            out = propagate_unscented(
+            joint = _block_diagonal(P_rr, R)
+            out = unscented_transform(
                 _inverse_relationship(sensor), np.concatenate([x_r, z]), joint
             )
             m, P_mm = out.mean, out.cov
@@ -222,7 +230,13 @@ class Update:
 
 
 def measurement_jacobian(
-    state: EKFState, sensor: models.Sensor, landmarks, mean=None, at=None, nullspace=None
+    state: EKFState,
+    sensor: models.Sensor,
+    landmarks,
+    mean=None,
+    at=None,
+    nullspace=None,
+    layout: _Layout | None = None,
 ) -> tuple:
     """Predicted measurements ``(p, d)``, the non-zero columns of ``grad h`` and ``grad h``
     restricted to them ``(dp, c)``, for the landmarks ``landmarks`` (ids, ``p`` of them).
@@ -232,14 +246,12 @@ def measurement_jacobian(
     mean (the variants of :mod:`dbnslam.ekf.linearization`); ``h`` is always at the mean.
     ``nullspace`` ``(p, 5, 3)``: per measurement, the unobservable directions over (robot,
     landmark) that ``[H_x, H_m]`` is projected to respect, ``H <- H (I - N (N^T N)^-1 N^T)``
-    (the observability-constrained EKF)."""
+    (the observability-constrained EKF).  ``layout``: :func:`_layout` of these landmarks,
+    when the caller linearizes them more than once."""
     x = state.mean if mean is None else mean
-    starts = [state.landmark_start(j) for j in landmarks]
-    first: dict[int, int] = {}  # unique landmark rows in order of appearance
-    where = [first.setdefault(s, len(first)) for s in starts]
-    rows_of = np.add.outer(list(first), _PAIR)  # (u, 2) state rows of the unique landmarks
-    m = x[rows_of[where]]
+    lay = _layout(state, landmarks) if layout is None else layout
     x_r = x[ROBOT]
+    m = x[lay.rows]
     if at is None:
         z_hat, H_x, H_m = sensor.linearize(x_r, m)
     else:
@@ -249,13 +261,33 @@ def measurement_jacobian(
         N = np.asarray(nullspace, dtype=float)
         Hi = Hi - Hi @ N @ np.linalg.solve(np.swapaxes(N, 1, 2) @ N, np.swapaxes(N, 1, 2))
         H_x, H_m = Hi[..., :3], Hi[..., 3:]
-    p, d = len(starts), sensor.dim
-    H = np.zeros((d * p, 3 + 2 * len(first)))
+    p, d = len(lay.rows), sensor.dim
+    H = np.zeros((d * p, len(lay.columns)))
     H[:, :3] = H_x.reshape(d * p, 3)
-    for i, w in enumerate(where):
-        H[d * i : d * i + d, 3 + 2 * w : 5 + 2 * w] = H_m[i]
+    H.reshape(p, d, -1)[lay.each[:, None], :, lay.h_columns] = np.swapaxes(H_m, 1, 2)
+    return z_hat, lay.columns, H
+
+
+class _Layout(NamedTuple):
+    """Where ``p`` sightings sit in the state (:func:`_layout`): ``rows`` ``(p, 2)`` the state
+    rows of each sighting's landmark, ``columns`` the non-zero columns of ``grad h`` (the robot,
+    then each landmark once, in order of appearance), ``h_columns`` ``(p, 2)`` each sighting's
+    landmark columns within them, ``each`` ``arange(p)``."""
+
+    rows: np.ndarray
+    columns: np.ndarray
+    h_columns: np.ndarray
+    each: np.ndarray
+
+
+def _layout(state: EKFState, landmarks) -> _Layout:
+    """The :class:`_Layout` of sightings of ``landmarks`` (ids in the state)."""
+    slot = state._slot
+    first: dict[int, int] = {}  # unique landmark rows in order of appearance
+    where = np.array([first.setdefault(slot[j], len(first)) for j in landmarks])
+    rows_of = np.array(list(first))[:, None] + _PAIR  # (u, 2) state rows of the landmarks
     columns = np.concatenate([_ROBOT_COLUMNS, rows_of.ravel()])
-    return z_hat, columns, H
+    return _Layout(rows_of[where], columns, 3 + 2 * where[:, None] + _PAIR, np.arange(len(where)))
 
 
 _PAIR = np.arange(2)  # a landmark's two state rows, from its first
@@ -312,20 +344,20 @@ def update(
     return _update(state, sensor, z, R, landmarks, form)
 
 
-def _gain(state, sensor, z, R, landmarks, mean=None, at=None, nullspace=None):
+def _gain(state, sensor, z, R, landmarks, mean=None, at=None, nullspace=None, layout=None):
     """``(z_hat, columns, H, nu, S, W, L_inv)`` of one linearization: (2.23), (2.24), and
-    ``W = P grad h^T``, ``S = L L^T``."""
+    ``W = P grad h^T``, ``S = L L^T`` (``layout``: see :func:`measurement_jacobian`)."""
+    lay = _layout(state, landmarks) if layout is None else layout
     try:
-        z_hat, cols, H = measurement_jacobian(state, sensor, landmarks, mean, at, nullspace)
+        z_hat, cols, H = measurement_jacobian(state, sensor, landmarks, mean, at, nullspace, lay)
     except ModelError as exc:
         raise EKFError(f"landmarks {list(landmarks)}: {exc}") from None
     P = state.cov
     nu = sensor.residual(z, z_hat).ravel()  # (2.23), measured - predicted
     W = P[:, cols] @ H.T  # P grad h^T, (n, 2p), from the non-zero columns only
     S = H @ W[cols]  # (2.24): grad h P grad h^T + R
-    d = sensor.dim
-    for i, R_i in enumerate(R):
-        S[d * i : d * i + d, d * i : d * i + d] += R_i
+    d, p = sensor.dim, len(R)
+    S.reshape(p, d, p, d)[lay.each, :, lay.each, :] += R  # measurement i's block, + R_i
     S = 0.5 * (S + S.T)
     if not math.isfinite(nu.sum() + S.sum()) and not (
         np.isfinite(nu).all() and np.isfinite(S).all()
@@ -361,8 +393,9 @@ def _update(
     ``x_{i+1} = x + K_i (z - h(x_i) - grad h_i (x - x_i))`` with ``K_i`` at ``x_i``, until the
     step is below ``tol``; the covariance is updated with the last ``K_i`` (the Joseph form at
     the last iterate).  One iteration is the dissertation's update."""
+    layout = _layout(state, landmarks)
     z_hat, cols, H, nu, S, W, L_inv = _gain(
-        state, sensor, z, R, landmarks, at=at, nullspace=nullspace
+        state, sensor, z, R, landmarks, at=at, nullspace=nullspace, layout=layout
     )
     x, P = state.mean, state.cov
     y = L_inv @ nu  # the NIS is that of the prior innovation, whatever the iterations
@@ -372,7 +405,9 @@ def _update(
         iterate = prior + W @ (L_inv.T @ y)
         for _ in range(iterations - 1):
             iterate[2] = spatial.wrap_angle(iterate[2])
-            _, cols, H, nu_i, S, W, L_inv = _gain(state, sensor, z, R, landmarks, mean=iterate)
+            _, cols, H, nu_i, S, W, L_inv = _gain(
+                state, sensor, z, R, landmarks, mean=iterate, layout=layout
+            )
             delta = wrapped_difference(prior[cols], iterate[cols], (2,))  # x - x_i
             new = prior + W @ (L_inv.T @ (L_inv @ (nu_i - H @ delta)))
             step = float(np.max(np.abs(wrapped_difference(new, iterate, (2,)))))

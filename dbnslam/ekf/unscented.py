@@ -6,7 +6,8 @@ import numpy as np
 
 from .. import spatial
 from ..errors import EKFError, ModelError, SpatialError
-from ..propagation import propagate_unscented
+from ..numerics import pinv_symmetric
+from ..propagation import unscented_transform
 from .stages import Update
 
 __all__ = ["unscented_update"]
@@ -43,7 +44,7 @@ def unscented_update(state, sensor, z, R, landmarks) -> Update:
     x, P = state.mean, state.cov
     P_ss = P[np.ix_(cols, cols)]
     try:
-        out = propagate_unscented(rel, x[cols], P_ss)
+        out = unscented_transform(rel, x[cols], P_ss)
     except (ModelError, SpatialError) as exc:
         raise EKFError(f"landmarks {list(landmarks)}: {exc}") from None
     z_hat = out.mean.reshape(p, d)
@@ -55,7 +56,7 @@ def unscented_update(state, sensor, z, R, landmarks) -> Update:
     P_sz = out.cross.T  # Cov(x_s, z), (c, dp)
     # the regression through the sigma-point rows; a pseudo-inverse because P_ss is singular
     # where the prior anchors the robot (covariance zero)
-    regression = np.linalg.pinv(P_ss, hermitian=True) @ P_sz  # (c, dp)
+    regression = pinv_symmetric(P_ss) @ P_sz  # (c, dp)
     W = P[:, cols] @ regression
     try:
         L = np.linalg.cholesky(S)

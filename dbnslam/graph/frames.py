@@ -51,6 +51,10 @@ def tangent_to_global(cov, headings: Sequence[float | None]) -> np.ndarray:
     estimated heading (rad) for a Pose2, ``None`` for a Point2.
     """
     cov = _check(cov, headings)
+    if len(headings) == 1 and headings[0] is not None:  # one pose (each step's marginal)
+        c, s = np.cos(float(headings[0])), np.sin(float(headings[0]))  # as spatial.rotation
+        J = np.array(((c, -s, 0.0), (s, c, 0.0), (0.0, 0.0, 1.0)))
+        return J @ cov @ J.T
     return congruence(_jacobian(headings), cov)
 
 
