@@ -1,14 +1,17 @@
-"""The consistency lab's cost: Monte Carlo runs of every built-in filter variant and iSAM2 on the
-esde range-bearing preset of the README, on local processes.
+"""The consistency lab's cost: ``dbnslam consistency`` with every built-in filter variant and
+iSAM2 on the esde range-bearing preset of the docs, 50 runs on local processes
+(``compare.consistency``, what the command runs, without writing its report).
 
-Prints, from one run: the wall time of the whole table, and per estimator its mean time per run
-and runs per second (one process), so that the cost of each variant beside the standard EKF is
-a ratio measured in the same run.  ``python benchmarks/consistency.py [runs]`` (default 50).
+Prints, from one run: the wall time of the whole table (goal 40 s on an idle 2-core machine),
+the load average, and per estimator its mean time per run and runs per second (one process), so
+that the cost of each variant beside the standard EKF is a ratio measured in the same run.
+``python benchmarks/consistency.py [runs]`` (default 50).
 """
 
 from __future__ import annotations
 
 import math
+import os
 import sys
 import time
 
@@ -24,10 +27,17 @@ ESTIMATORS = ("ekf", "ideal-ekf", "fej-ekf", "oc-ekf", "iekf", "ukf", "invariant
 
 def main() -> None:
     runs = int(sys.argv[1]) if len(sys.argv) > 1 else 50
+    load = os.getloadavg()[0]
     t0 = time.perf_counter()
-    mc = compare.monte_carlo("esde", runs=runs, seed=2026, estimators=ESTIMATORS, **PRESET)
+    lab = compare.consistency(
+        "esde", runs=runs, seed=2026, estimators=ESTIMATORS, progress=False, **PRESET
+    )
     wall = time.perf_counter() - t0
-    print(f"{runs} runs x {len(ESTIMATORS)} estimators on esde (range-bearing): {wall:.1f} s wall")
+    mc = lab.results[None]
+    print(
+        f"{runs} runs x {len(ESTIMATORS)} estimators on esde (range-bearing): {wall:.1f} s wall "
+        f"(goal 40 s; load average {load:.2f} before)"
+    )
     base = mc.seconds["ekf"].mean()
     for name in ESTIMATORS:
         per_run = mc.seconds[name].mean()

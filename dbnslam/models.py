@@ -259,7 +259,7 @@ class RangeBearingSensor(Sensor):
         q, Q_x, Q_m = spatial.relative_point_linearization(x, m)
         qx, qy = q[..., 0], q[..., 1]
         r2 = qx**2 + qy**2
-        if not np.all(r2):  # r2 >= 0: a zero is a landmark at the robot
+        if not r2.all():  # r2 >= 0: a zero is a landmark at the robot
             raise ModelError("range-bearing Jacobian is undefined for a landmark at the robot")
         r = np.sqrt(r2)
         D = np.empty(q.shape[:-1] + (2, 2))  # d[bearing, range] / d q

@@ -284,7 +284,7 @@ def relative_point_linearization(x, m) -> tuple[np.ndarray, np.ndarray, np.ndarr
     else:
         c, s = np.cos(x[..., 2]), np.sin(x[..., 2])
     dx, dy = m[..., 0] - x[..., 0], m[..., 1] - x[..., 1]
-    shape = np.broadcast_shapes(x.shape[:-1], m.shape[:-1])
+    shape = dx.shape  # x and m broadcast
     z = np.empty(shape + (2,))
     z[..., 0] = c * dx + s * dy
     z[..., 1] = -s * dx + c * dy
