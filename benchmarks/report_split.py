@@ -23,6 +23,7 @@ from threadpoolctl import threadpool_limits  # noqa: E402
 
 from dbnslam import compare, datasets  # noqa: E402
 from dbnslam.compare.report import FIGURES  # noqa: E402
+from dbnslam.plotting import save_png  # noqa: E402
 
 
 def main(name: str) -> None:
@@ -43,7 +44,7 @@ def main(name: str) -> None:
         for figure in FIGURES:  # drawn and saved as the report does
             t0 = time.perf_counter()
             for shown, fig in cmp.figures([figure]).items():
-                fig.savefig(Path(tmp) / f"{shown}.png", dpi=110)
+                save_png(fig, Path(tmp) / f"{shown}.png")
                 plt.close(fig)
             figures[figure] = time.perf_counter() - t0
         t0 = time.perf_counter()

@@ -269,6 +269,7 @@ def cmd_dbn(args: argparse.Namespace) -> int:
     import matplotlib.pyplot as plt
 
     from . import datasets, scenes
+    from .plotting import save_png
     from .progress import progress_bar
 
     check_signals()  # the imports are done: a swallowed Ctrl-C ends here
@@ -288,7 +289,7 @@ def cmd_dbn(args: argparse.Namespace) -> int:
         with progress_bar(len(figures), "figures of section 2.2", None, "figure") as bar:
             for number, fig in figures.items():
                 name = f"figure_{number.replace('.', '_')}.png"
-                fig.savefig(tmp / name, dpi=110)
+                save_png(fig, tmp / name)
                 plt.close(fig)
                 lines += [
                     f"![Figure {number}]({name})",

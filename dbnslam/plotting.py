@@ -35,7 +35,7 @@ from .gaussian_plots import (
     plot_information_spy_on_axes,
     plot_state_matrix_on_axes,
 )
-from .graph.bayes_tree import bayes_tree
+from .graph.bayes_tree import bayes_tree_top
 from .graph.dbn import StageGraph, dbn, ekf_stage_graphs
 from .stage import Stage
 from .text import printable
@@ -56,7 +56,16 @@ __all__ = [
     "plot_fill_in_on_axes",
     "plot_information_spy_on_axes",
     "plot_state_matrix_on_axes",
+    "save_png",
 ]
+
+
+def save_png(fig, path, dpi: int = 110) -> None:
+    """Write ``fig`` as the toolkit's PNGs are written: ``dpi`` 110, and zlib level 1 (the
+    heatmaps of a large joint are noise to a compressor: level 6, Pillow's default, made the
+    file 3 % smaller at 1.25x the time of the whole save)."""
+    fig.savefig(path, dpi=dpi, pil_kwargs={"compress_level": 1})
+
 
 CAPTIONS = {
     "2.5": "A DBN of the SLAM problem of duration {n}: motion measurements u, robot x, "
@@ -313,9 +322,14 @@ def plot_bayes_tree_on_axes(
     trees of at most 12 cliques); ``vmax``: the clique size at the top of the colour scale
     (default the largest here), to compare trees on one scale.  A tree of more than ``most``
     cliques is summarized: the ``most`` nearest the root are drawn, each undrawn subtree is a
-    grey triangle under its parent, and the title says how many are shown."""
-    total, largest = tree.number_of_nodes(), tree.graph["largest"]
-    tree, hidden = top_of_tree(tree, most)
+    grey triangle under its parent, and the title says how many are shown.  A tree from
+    :func:`dbnslam.graph.bayes_tree_top` is that summary already (``most`` is its own)."""
+    largest = tree.graph["largest"]
+    if "hidden" in tree.graph:  # summarized where it was built
+        total, hidden = tree.graph["cliques"], tree.graph["hidden"]
+    else:
+        total = tree.number_of_nodes()
+        tree, hidden = top_of_tree(tree, most)
     pos = _tree_layout(tree)
     sizes = [tree.nodes[v]["size"] for v in tree]
     labels = tree.number_of_nodes() <= 12 if labels is None else labels
@@ -373,7 +387,10 @@ def bayes_tree_figure(data: Dataset, association=None):
     """GTSAM's Bayes tree of ``data``'s factor graph for the filter's order (past poses first,
     landmarks last) beside COLAMD's: the filter's order ends in one dense root clique (the
     EKF's full covariance), COLAMD's cliques stay small."""
-    trees = [bayes_tree(data, ordering, association) for ordering in ("filter", "colamd")]
+    trees = [
+        bayes_tree_top(data, ordering, association, READABLE_CLIQUES, READABLE_LEVELS)
+        for ordering in ("filter", "colamd")
+    ]  # only what is drawn is labelled (time in proportion to it)
     top = max(t.graph["largest"] for t in trees)
     fig, axes = plt.subplots(1, 2, figsize=(12, 5), layout="constrained")
     for ax, tree in zip(axes, trees, strict=True):

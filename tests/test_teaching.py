@@ -165,6 +165,26 @@ def test_bayes_tree_by_ordering(name):
         graph.bayes_tree(data, "amd")
 
 
+@pytest.mark.parametrize("ordering", ["filter", "colamd"])
+@pytest.mark.parametrize("most, levels", [(300, 24), (12, 3), (10**6, 10**6)])
+def test_the_drawn_top_of_a_bayes_tree_is_the_whole_trees_top(ordering, most, levels):
+    # built without labelling the rest, against the whole tree cut by top_of_tree
+    from dbnslam.plotting import top_of_tree
+
+    data = datasets.load("city-trees-1k")
+    whole = graph.bayes_tree(data, ordering)
+    expected, hidden = top_of_tree(whole, most, levels)
+    top = graph.bayes_tree_top(data, ordering, most=most, levels=levels)
+    assert dict(top.nodes(data=True)) == dict(expected.nodes(data=True))
+    assert set(top.edges()) == set(expected.edges())
+    for v in top:  # children in the whole tree's order (the layout reads it)
+        assert list(top.successors(v)) == [c for c in whole.successors(v) if c in top]
+    assert top.graph["hidden"] == hidden  # GTSAM's treeSize against networkx's descendants
+    assert top.graph["cliques"] == whole.number_of_nodes()
+    assert top.graph["largest"] == whole.graph["largest"]
+    assert (top.number_of_nodes() < whole.number_of_nodes()) == bool(hidden)
+
+
 def test_range_only_scenes_draw_the_beacons_once_placed():
     data = datasets.simulate("loop", seed=6, sensor="range").prefix(40)
     assert models.sensor_model(data.sensor).kind == "range"

@@ -15,6 +15,7 @@ from pathlib import Path
 import matplotlib.pyplot as plt
 
 from ..outputs import write_folder
+from ..plotting import save_png
 from ..progress import progress_bar
 from ..text import printable
 from .core import Comparison
@@ -165,7 +166,7 @@ def write_report(
                     figs = cmp.figures([name])
                 try:
                     for shown, fig in figs.items():
-                        fig.savefig(tmp / f"{shown}.png", dpi=110)
+                        save_png(fig, tmp / f"{shown}.png")
                         written.append(shown)
                 finally:
                     for fig in figs.values():
@@ -219,7 +220,7 @@ def write_consistency_report(lab, out: str | os.PathLike) -> Path:
         figs = lab.figures()
         try:
             for name, fig in figs.items():
-                fig.savefig(tmp / f"{name}.png", dpi=110)
+                save_png(fig, tmp / f"{name}.png")
         finally:
             for fig in figs.values():
                 plt.close(fig)

@@ -7,7 +7,7 @@
 """
 
 from ..errors import GraphError
-from .bayes_tree import BAYES_TREE_ORDERINGS, bayes_tree, factor_graph
+from .bayes_tree import BAYES_TREE_ORDERINGS, bayes_tree, bayes_tree_top, factor_graph
 from .build import build, check_determined, key_name, measurement_landmarks, step_factors
 from .dbn import StageGraph, dbn, ekf_stage_graphs, eliminate, hidden_moral_graph, moralize
 from .elimination import elimination_table
@@ -51,6 +51,7 @@ __all__ = [
     "StageGraph",
     "X",
     "bayes_tree",
+    "bayes_tree_top",
     "build",
     "check_determined",
     "dbn",

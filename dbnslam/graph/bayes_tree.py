@@ -20,7 +20,7 @@ from .elimination import FILTER_ORDER, _orderings, _symbolic_graph
 from .factors import is_pose, key_dim
 from .stack import deep_stack
 
-__all__ = ["BAYES_TREE_ORDERINGS", "bayes_tree", "factor_graph"]
+__all__ = ["BAYES_TREE_ORDERINGS", "bayes_tree", "bayes_tree_top", "factor_graph"]
 
 #: Orderings by short name: ``"filter"`` (chronological poses, then landmarks: the EKF's),
 #: ``"colamd"`` and ``"metis"`` (GTSAM's fill-reducing orderings).
@@ -48,6 +48,49 @@ def bayes_tree(data: Dataset, ordering: str = "colamd", association=None) -> nx.
     GraphError
         for an unknown ordering (or METIS missing from the GTSAM wheel).
     """
+    tree, keys = _eliminated(data, ordering, association)
+    return _labelled(data, ordering, tree, keys, _Skeleton(tree, keys))[0]
+
+
+@deep_stack
+def bayes_tree_top(
+    data: Dataset,
+    ordering: str = "colamd",
+    association=None,
+    most: int = 300,
+    levels: int = 24,
+) -> nx.DiGraph:
+    """The part of :func:`bayes_tree` a figure can show: the ``most`` cliques nearest the root
+    (breadth first, at most ``levels`` levels below it), labelled as there, without labelling
+    the others (in the filter's order each of thousands of cliques names every landmark in its
+    separator).  Graph attributes as :func:`bayes_tree`'s (``largest`` over the whole tree),
+    plus ``cliques``, the whole tree's count, and ``hidden``: for each drawn clique whose
+    children are not all drawn, how many cliques hang below it undrawn (GTSAM's
+    ``treeSize``).  The same nodes, order and edges as the whole tree's top
+    (``plotting.top_of_tree``)."""
+    tree, keys = _eliminated(data, ordering, association)
+    skeleton = _Skeleton(tree, keys)
+    roots = [v for v in skeleton.order if v not in skeleton.parent]
+    kept, queue = set(), [(v, 0) for v in roots]
+    for v, depth in queue:  # breadth first; the queue grows as it is read
+        if len(kept) >= most:
+            break
+        if depth >= levels:
+            continue
+        kept.add(v)
+        queue.extend((c, depth + 1) for c in skeleton.children[v])
+    out, label_of = _labelled(data, ordering, tree, keys, skeleton, kept)
+    out.graph["cliques"] = len(skeleton.order)
+    hidden = {}
+    for v in kept:
+        if below := [c for c in skeleton.children[v] if c not in kept]:
+            hidden[label_of[v]] = sum(tree[c].treeSize() for c in below)
+    out.graph["hidden"] = hidden
+    return out
+
+
+def _eliminated(data: Dataset, ordering: str, association):
+    """GTSAM's symbolic Bayes tree of ``data`` in ``ordering`` and the variables' keys."""
     if ordering not in BAYES_TREE_ORDERINGS:
         raise GraphError(
             f"bayes_tree: unknown ordering {ordering!r}; choose from {BAYES_TREE_ORDERINGS}"
@@ -57,17 +100,57 @@ def bayes_tree(data: Dataset, ordering: str = "colamd", association=None) -> nx.
     by_name = _orderings(data, sfg, keys, only=long)
     if long not in by_name:  # pragma: no cover - a wheel without METIS
         raise GraphError("bayes_tree: this GTSAM has no METIS ordering")
-    tree = sfg.eliminateMultifrontal(by_name[long])
+    return sfg.eliminateMultifrontal(by_name[long]), keys
+
+
+class _Skeleton:
+    """The shape of a Bayes tree without its labels, a clique named by its first frontal key:
+    ``order`` (the order in which walking the variables meets the cliques, child before
+    parent), ``parent``, ``children`` (in the order they are met), ``largest`` clique size
+    (variables).  Reads only counts and one key per clique from GTSAM."""
+
+    def __init__(self, tree, keys):
+        self.order: list[int] = []
+        self.parent: dict[int, int] = {}
+        self.children: dict[int, list[int]] = {}
+        self.largest = 0
+        done: set[int] = set()  # cliques whose parent is known (or that are roots)
+        for key in keys:  # every variable is a frontal of exactly one clique
+            clique = tree[key]
+            c = clique.conditional()
+            child = c.firstFrontalKey()
+            if child in done:
+                continue
+            done.add(child)
+            if child not in self.children:
+                self._meet(child, c)
+            if clique.isRoot():
+                continue
+            up = clique.parent().conditional()
+            parent = up.firstFrontalKey()
+            if parent not in self.children:
+                self._meet(parent, up)
+            self.parent[child] = parent
+            self.children[parent].append(child)
+
+    def _meet(self, first: int, conditional) -> None:
+        self.order.append(first)
+        self.children[first] = []
+        self.largest = max(self.largest, conditional.nrFrontals() + conditional.nrParents())
+
+
+def _labelled(data: Dataset, ordering: str, tree, keys, skeleton: _Skeleton, kept=None):
+    """``(graph, labels)``: the cliques of ``tree`` in ``kept`` (first frontal keys; default
+    all) as networkx nodes ``"frontals : separator"`` with their attributes (:func:`bayes_tree`),
+    in the skeleton's order, and the edges between them, parent to child; ``labels`` the node
+    of each clique."""
     out = nx.DiGraph(ordering=ordering, dataset=data.name)
     names = {k: _name(k) for k in keys}  # once per variable, not once per clique it is in
     dims = {k: key_dim(k) for k in keys}
-    labels: dict[int, str] = {}  # a clique's label by its first frontal variable
-
-    def label(clique) -> str:
-        c = clique.conditional()
-        first = c.firstFrontalKey()
-        if (name := labels.get(first)) is not None:
-            return name
+    cliques = [v for v in skeleton.order if kept is None or v in kept]
+    label_of: dict[int, str] = {}
+    for first in cliques:
+        c = tree[first].conditional()
         ks = list(c.keys())
         front, sep = (
             [names[k] for k in ks[: c.nrFrontals()]],
@@ -77,16 +160,13 @@ def bayes_tree(data: Dataset, ordering: str = "colamd", association=None) -> nx.
         out.add_node(
             name, frontals=front, separator=sep, size=len(ks), dim=sum(dims[k] for k in ks)
         )
-        labels[first] = name
-        return name
-
-    for key in keys:  # every variable is a frontal of exactly one clique
-        clique = tree[key]
-        child = label(clique)
-        if not clique.isRoot():
-            out.add_edge(label(clique.parent()), child)
-    out.graph["largest"] = max(d["size"] for _, d in out.nodes(data=True))
-    return out
+        label_of[first] = name
+    for first in cliques:
+        for child in skeleton.children[first]:
+            if child in label_of:
+                out.add_edge(label_of[first], label_of[child])
+    out.graph["largest"] = skeleton.largest
+    return out, label_of
 
 
 def factor_graph(data: Dataset, steps: int | None = None, association=None) -> nx.Graph:

@@ -69,11 +69,10 @@ def elimination_table(data: Dataset, association=None) -> pd.DataFrame:
         nnz, largest = 0, 0
         for i in range(bn.size()):
             c = bn.at(i)
-            ks = list(c.keys())
-            front, parents = ks[: c.nrFrontals()], ks[c.nrFrontals() :]
-            df = sum(dim[k] for k in front)
-            nnz += df * (df + 1) // 2 + df * sum(dim[k] for k in parents)
-            largest = max(largest, len(ks))
+            dims = list(map(dim.__getitem__, c.keys()))  # (map: up to every landmark each)
+            df = sum(dims[: c.nrFrontals()])
+            nnz += df * (df + 1) // 2 + df * sum(dims[c.nrFrontals() :])
+            largest = max(largest, len(dims))
         tree = sfg.eliminateMultifrontal(ordering)
         rows.append(
             {
