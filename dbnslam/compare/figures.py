@@ -258,9 +258,10 @@ def _covariance_figure(cmp, ref_name: str, ref, tested: list[str]):
         e = cmp.estimates[n].final
         panels.append((n, e.reordered([pairs[n][c] for c in common]).cov))
     cols = len(panels)
-    fig, axes = plt.subplots(
-        2, cols, figsize=(4.8 * cols + 0.4, 9), layout="constrained", squeeze=False
-    )
+    # a fixed layout: the constrained layout engine doubled the time of this figure (its
+    # tick labels measured on every pass), and equal square panels need no engine
+    fig, axes = plt.subplots(2, cols, figsize=(4.8 * cols + 0.4, 9), squeeze=False)
+    fig.subplots_adjust(left=0.05, right=0.93, bottom=0.06, top=0.95, wspace=0.3, hspace=0.25)
     vmax = float(max(np.abs(c).max() for _, c in panels))
     for i, (title, cov) in enumerate(panels):
         plot_covariance_on_axes(axes[0, i], cov, f"{title}: joint covariance", vmax, False)
