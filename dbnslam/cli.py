@@ -80,8 +80,12 @@ def cmd_compare(args: argparse.Namespace) -> int:
         )
         seconds["Monte Carlo"] = time.perf_counter() - started - seconds["compare"]
     started = time.perf_counter()
-    out = compare.write_report(cmp, args.out, monte_carlo=mc, progress=progress)
+    report_split: dict = {}
+    out = compare.write_report(
+        cmp, args.out, monte_carlo=mc, progress=progress, timings=report_split
+    )
     seconds["report"] = time.perf_counter() - started
+    seconds.update({f"report {k}": v for k, v in report_split.items()})
     with pd.option_context(
         "display.width", 200, "display.max_columns", 30, "display.float_format", "{:.4g}".format
     ):
@@ -112,13 +116,15 @@ def cmd_compare(args: argparse.Namespace) -> int:
 
 def _time_split(cmp, external: dict, seconds: dict) -> str:
     """``time: ekf 1.1 s, isam2 16.3 s, ...``: each estimator run here, the rest of the
-    comparison (marginals, references, metrics), the Monte Carlo and the report folder."""
+    comparison (marginals, references, metrics), the Monte Carlo, and the report folder's
+    figures (drawn and saved) and its tables and pages."""
     ran = {n: e.runtime_s for n, e in cmp.estimates.items() if n not in external}
     parts = [f"{printable(n)} {t:.1f} s" for n, t in ran.items()]
     parts.append(f"references and metrics {max(seconds['compare'] - sum(ran.values()), 0):.1f} s")
     if "Monte Carlo" in seconds:
         parts.append(f"Monte Carlo {seconds['Monte Carlo']:.1f} s")
-    parts.append(f"report folder (figures and tables) {seconds['report']:.1f} s")
+    parts.append(f"figures {seconds['report figures']:.1f} s")
+    parts.append(f"tables and pages {seconds['report tables and pages']:.1f} s")
     return "time: " + ", ".join(parts)
 
 

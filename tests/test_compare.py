@@ -189,11 +189,12 @@ def test_cli_compare_prints_the_summary_and_writes_the_report(tmp_path, capsys):
     out = capsys.readouterr().out
     assert "reference: truth" in out and "joint_kl" in out
     assert (tmp_path / "r" / "report.md").is_file()
-    # where the time went, one line: each estimator, the rest of compare, the report folder
+    # where the time went, one line: each estimator, the rest of compare, the report's figures
+    # and its tables and pages
     (split,) = [line for line in out.splitlines() if line.startswith("time: ")]
     parts = dict(p.rsplit(" ", 2)[0:2] for p in split[len("time: ") :].split(", "))
     assert list(parts)[:3] == ["ekf", "isam2", "batch"], split
-    assert "references and metrics" in parts and "report folder (figures and tables)" in parts
+    assert list(parts)[3:] == ["references and metrics", "figures", "tables and pages"], split
     assert all(float(v) >= 0 for v in parts.values())
 
 

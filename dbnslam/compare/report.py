@@ -10,6 +10,7 @@ own file or folder is never replaced.
 from __future__ import annotations
 
 import os
+import time
 from pathlib import Path
 
 import matplotlib.pyplot as plt
@@ -138,15 +139,22 @@ def _markdown(cmp: Comparison, names: list[str], mc) -> str:
 
 
 def write_report(
-    cmp: Comparison, out: str | os.PathLike, monte_carlo=None, progress: bool | None = None
+    cmp: Comparison,
+    out: str | os.PathLike,
+    monte_carlo=None,
+    progress: bool | None = None,
+    timings: dict | None = None,
 ) -> Path:
     """Write the report of ``cmp`` (and a Monte Carlo result) to the folder ``out``;
     ``progress``: a bar over the tables and figures as each is written (default: only on a
-    terminal).
+    terminal); ``timings``: a dict that receives the seconds spent on ``"figures"`` (drawn and
+    saved) and on ``"tables and pages"`` (the CSVs, report.md and report.html).
 
     Raises :class:`~dbnslam.outputs.OutputError` (before writing anything) when ``out`` exists
     and is not a report folder the toolkit wrote, or cannot be written."""
     names = [*FIGURES, *(["monte_carlo"] if monte_carlo is not None else [])]
+
+    spent = {"figures": 0.0}
 
     def fill(tmp: Path) -> None:
         written = []
@@ -159,6 +167,7 @@ def write_report(
             bar.update()
             for name in names:  # one figure at a time: drawn, saved, closed
                 bar.set_postfix_str(name)
+                started = time.perf_counter()
                 if name == "monte_carlo":
                     figs = {name: _monte_carlo_figure(monte_carlo)}
                     monte_carlo.average.to_csv(tmp / "monte_carlo.csv", index=False)
@@ -171,11 +180,17 @@ def write_report(
                 finally:
                     for fig in figs.values():
                         plt.close(fig)
+                spent["figures"] += time.perf_counter() - started
                 bar.update()
         (tmp / "report.md").write_text(_markdown(cmp, written, monte_carlo), encoding="utf-8")
         (tmp / "report.html").write_text(html_report(cmp, _verdicts(cmp)), encoding="utf-8")
 
-    return write_folder(out, fill, "report")
+    started = time.perf_counter()
+    folder = write_folder(out, fill, "report")
+    if timings is not None:
+        timings["figures"] = spent["figures"]
+        timings["tables and pages"] = time.perf_counter() - started - spent["figures"]
+    return folder
 
 
 def _verdicts(cmp: Comparison) -> dict[str, str]:
