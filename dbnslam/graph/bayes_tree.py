@@ -16,7 +16,7 @@ import networkx as nx
 from ..datasets import Dataset
 from ..errors import GraphError
 from .build import build
-from .elimination import FILTER_ORDER, _orderings, _symbolic_graph
+from .elimination import FILTER_ORDER, structure
 from .factors import is_pose, key_dim
 from .stack import deep_stack
 
@@ -95,12 +95,11 @@ def _eliminated(data: Dataset, ordering: str, association):
         raise GraphError(
             f"bayes_tree: unknown ordering {ordering!r}; choose from {BAYES_TREE_ORDERINGS}"
         )
-    sfg, keys = _symbolic_graph(data, association)
+    shape = structure(data, association)  # shared with the fill-in table of the same data
     long = {"filter": FILTER_ORDER, "colamd": "COLAMD", "metis": "METIS"}[ordering]
-    by_name = _orderings(data, sfg, keys, only=long)
-    if long not in by_name:  # pragma: no cover - a wheel without METIS
+    if long not in shape.orderings(long):  # pragma: no cover - a wheel without METIS
         raise GraphError("bayes_tree: this GTSAM has no METIS ordering")
-    return sfg.eliminateMultifrontal(by_name[long]), keys
+    return shape.tree(long), shape.keys
 
 
 class _Skeleton:

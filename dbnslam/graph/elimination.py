@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import gtsam
+import numpy as np
 import pandas as pd
 
 from ..datasets import UNKNOWN, Dataset
@@ -53,6 +54,52 @@ def _orderings(data: Dataset, sfg, keys, only: str | None = None) -> dict:
     return out
 
 
+class _Structure:
+    """One dataset's symbolic factor graph (:func:`_symbolic_graph`), its orderings and their
+    multifrontal Bayes trees, each computed once, when first asked for."""
+
+    def __init__(self, data: Dataset, association):
+        self.data = data
+        self.association = None if association is None else np.array(association, copy=True)
+        self.sfg, self.keys = _symbolic_graph(data, association)
+        self._orderings: dict = {}
+        self._trees: dict = {}
+
+    def is_for(self, data: Dataset, association) -> bool:
+        if self.data is not data:
+            return False
+        if association is None or self.association is None:
+            return association is None and self.association is None
+        return np.array_equal(self.association, association)
+
+    def orderings(self, only: str | None = None) -> dict:
+        """:func:`_orderings` of this graph (``only``: that one), each computed once."""
+        names = (FILTER_ORDER, "COLAMD", "METIS") if only is None else (only,)
+        for name in names:
+            if name not in self._orderings:
+                self._orderings.update(_orderings(self.data, self.sfg, self.keys, only=name))
+        return {n: self._orderings[n] for n in names if n in self._orderings}
+
+    def tree(self, name: str):
+        """GTSAM's multifrontal Bayes tree in ordering ``name``."""
+        if name not in self._trees:
+            self._trees[name] = self.sfg.eliminateMultifrontal(self.orderings(name)[name])
+        return self._trees[name]
+
+
+_LAST: list[_Structure] = []  # the last dataset's: a report's fill-in and Bayes-tree figures
+
+
+def structure(data: Dataset, association=None) -> _Structure:
+    """The :class:`_Structure` of ``data`` (with ``association``), the one kept from the last
+    call when it was for the same dataset object and association (datasets are immutable),
+    else a new one, which is then kept."""
+    if _LAST and _LAST[0].is_for(data, association):
+        return _LAST[0]
+    _LAST[:] = [_Structure(data, association)]
+    return _LAST[0]
+
+
 @deep_stack  # symbolic elimination recurses over the tree too (.stack)
 def elimination_table(data: Dataset, association=None) -> pd.DataFrame:
     """Fill-in of GTSAM's symbolic elimination for the filter's order, COLAMD and METIS.
@@ -61,10 +108,11 @@ def elimination_table(data: Dataset, association=None) -> pd.DataFrame:
     landmarks 2 dimensions), the largest clique (variables; for an elimination the largest
     clique is ``1 + parents`` of some conditional) and the number of Bayes-tree cliques.
     """
-    sfg, keys = _symbolic_graph(data, association)
+    shape = structure(data, association)
+    sfg, keys = shape.sfg, shape.keys
     dim = {k: key_dim(k) for k in keys}
     rows = []
-    for name, ordering in _orderings(data, sfg, keys).items():
+    for name, ordering in shape.orderings().items():
         bn = sfg.eliminateSequential(ordering)
         nnz, largest = 0, 0
         for i in range(bn.size()):
@@ -73,7 +121,7 @@ def elimination_table(data: Dataset, association=None) -> pd.DataFrame:
             df = sum(dims[: c.nrFrontals()])
             nnz += df * (df + 1) // 2 + df * sum(dims[c.nrFrontals() :])
             largest = max(largest, len(dims))
-        tree = sfg.eliminateMultifrontal(ordering)
+        tree = shape.tree(name)
         rows.append(
             {
                 "dataset": data.name,
