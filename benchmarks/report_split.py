@@ -23,6 +23,7 @@ from threadpoolctl import threadpool_limits  # noqa: E402
 
 from dbnslam import compare, datasets  # noqa: E402
 from dbnslam.compare.report import FIGURES  # noqa: E402
+from dbnslam.graph.elimination import _LAST as structure_cache  # noqa: E402
 from dbnslam.plotting import save_png  # noqa: E402
 
 
@@ -47,6 +48,7 @@ def main(name: str) -> None:
                 save_png(fig, Path(tmp) / f"{shown}.png")
                 plt.close(fig)
             figures[figure] = time.perf_counter() - t0
+        structure_cache.clear()  # the report computes its symbolic structure itself
         t0 = time.perf_counter()
         compare.write_report(cmp, Path(tmp) / "report", progress=False)
         t_report = time.perf_counter() - t0

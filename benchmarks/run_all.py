@@ -26,6 +26,7 @@ BENCHMARKS = (
     ("trajectory_nees.py", [], None),
     ("association_scoring.py", [], None),
     ("consistency.py", [], None),
+    ("end_to_end.py", [], None),
 )
 
 
