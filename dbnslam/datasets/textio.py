@@ -7,6 +7,7 @@ interrupted write never leaves a half-written file behind.
 
 from __future__ import annotations
 
+import functools
 import gzip
 import os
 import re
@@ -154,16 +155,22 @@ class LineParser:
         return out
 
 
+@functools.cache
+def _upper(dim: int) -> tuple[np.ndarray, np.ndarray]:
+    """``np.triu_indices(dim)``, computed once per size (a reader asks for it on every line)."""
+    return np.triu_indices(dim)
+
+
 def upper_triangle_to_matrix(entries, dim: int) -> np.ndarray:
     """Symmetric ``(dim, dim)`` matrix from its upper triangle listed row by row."""
     M = np.zeros((dim, dim))
-    M[np.triu_indices(dim)] = entries
+    M[_upper(dim)] = entries
     return M + np.triu(M, 1).T
 
 
 def matrix_to_upper_triangle(M: np.ndarray) -> np.ndarray:
     """Row-by-row upper triangle of a square matrix."""
-    return M[np.triu_indices(M.shape[0])]
+    return M[_upper(M.shape[0])]
 
 
 def covariance_from_information(p: LineParser, entries, dim: int, kind: str) -> np.ndarray:
@@ -175,7 +182,7 @@ def covariance_from_information(p: LineParser, entries, dim: int, kind: str) -> 
         info = upper_triangle_to_matrix(entries, dim)
     else:
         U = np.zeros((dim, dim))
-        U[np.triu_indices(dim)] = entries
+        U[_upper(dim)] = entries
         info = U.T @ U
     w = np.linalg.eigvalsh(info)
     if w[0] <= 1e-12 * max(w[-1], 1e-300):
