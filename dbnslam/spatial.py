@@ -211,22 +211,19 @@ def compound_jacobians(a, b) -> tuple[np.ndarray, np.ndarray]:
     return J_a, J_b
 
 
-_EYE3 = np.eye(3)
+_Z1 = (0.0, 0.0, 1.0)  # the heading row of both Jacobians of compounding
 
 
 def compound_linearization(a, b) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """``(a (+) b, grad1(+), grad2(+))`` in one pass: :func:`compound` and
     :func:`compound_jacobians` (the EKF's prediction needs both: eqs. 2.21-2.22)."""
     a, b = _as(a, 3, "pose a"), _as(b, 3, "pose b")
-    if a.ndim == b.ndim == 1:  # one pose each: scalar arithmetic, the filter's hot path
-        c, s = math.cos(a[2]), math.sin(a[2])
-        b0, b1 = float(b[0]), float(b[1])
-        mean = np.array(
-            [a[0] + c * b0 - s * b1, a[1] + s * b0 + c * b1, float(wrap_angle(a[2] + b[2]))]
-        )
-        J_a, J_b = _EYE3.copy(), _EYE3.copy()
-        J_a[0, 2], J_a[1, 2] = -s * b0 - c * b1, c * b0 - s * b1
-        J_b[0, 0], J_b[0, 1], J_b[1, 0], J_b[1, 1] = c, -s, s, c
+    if a.ndim == b.ndim == 1:  # one pose each: Python floats, the filter's hot path
+        (a0, a1, a2), (b0, b1, b2) = a.tolist(), b.tolist()
+        c, s = math.cos(a2), math.sin(a2)
+        mean = np.array([a0 + c * b0 - s * b1, a1 + s * b0 + c * b1, float(wrap_angle(a2 + b2))])
+        J_a = np.array(((1.0, 0.0, -s * b0 - c * b1), (0.0, 1.0, c * b0 - s * b1), _Z1))
+        J_b = np.array(((c, -s, 0.0), (s, c, 0.0), _Z1))
         return mean, J_a, J_b
     return (compound(a, b), *compound_jacobians(a, b))
 

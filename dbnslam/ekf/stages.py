@@ -12,6 +12,7 @@ covariance update, ``O(n^2 p)`` for ``p`` measurements; no ``n x n x n`` product
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 from typing import NamedTuple
@@ -283,11 +284,24 @@ class _Layout(NamedTuple):
 def _layout(state: EKFState, landmarks) -> _Layout:
     """The :class:`_Layout` of sightings of ``landmarks`` (ids in the state)."""
     slot = state._slot
+    starts = [slot[j] for j in landmarks]
+    if len(set(starts)) == len(starts):  # each landmark seen once (the usual step)
+        rows = np.array(starts)[:, None] + _PAIR
+        return _Layout(rows, np.concatenate([_ROBOT_COLUMNS, rows.ravel()]), *_own(len(starts)))
     first: dict[int, int] = {}  # unique landmark rows in order of appearance
-    where = np.array([first.setdefault(slot[j], len(first)) for j in landmarks])
+    where = np.array([first.setdefault(s, len(first)) for s in starts])
     rows_of = np.array(list(first))[:, None] + _PAIR  # (u, 2) state rows of the landmarks
     columns = np.concatenate([_ROBOT_COLUMNS, rows_of.ravel()])
     return _Layout(rows_of[where], columns, 3 + 2 * where[:, None] + _PAIR, np.arange(len(where)))
+
+
+@functools.cache
+def _own(p: int) -> tuple[np.ndarray, np.ndarray]:
+    """``(h_columns, each)`` of ``p`` sightings of ``p`` different landmarks (read-only)."""
+    each = np.arange(p)
+    h_columns = 3 + 2 * each[:, None] + _PAIR
+    each.flags.writeable = h_columns.flags.writeable = False
+    return h_columns, each
 
 
 _PAIR = np.arange(2)  # a landmark's two state rows, from its first
