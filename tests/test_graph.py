@@ -12,7 +12,7 @@ from helpers import central_difference
 from scipy import stats
 
 from dbnslam import datasets, ekf, graph, models, spatial
-from dbnslam.errors import GraphError
+from dbnslam.errors import GraphError, InvalidArgument
 from dbnslam.graph import L, X
 
 # ------------------------------------------------------------------------------ frames
@@ -416,3 +416,17 @@ def test_the_batch_optimum_test_counts_residuals_minus_variables_and_holds_in_mo
     )
     with pytest.raises(GraphError, match="optimum_test needs a batch result"):
         graph.smooth(data, "isam2", pose_marginals=False).optimum_test()
+
+
+def test_sightings_with_one_covariance_share_one_noise_model_of_that_covariance():
+    from dbnslam.graph.factors import noise_model
+
+    R = np.array([[0.04, 0.01], [0.01, 0.09]])
+    first = noise_model(R, "a", validated=True)
+    assert noise_model(R.copy(), "b") is first  # the same bytes: GTSAM's model, once
+    np.testing.assert_allclose(first.covariance(), R, rtol=1e-12)
+    other = noise_model(R * 2.0, "c")
+    assert other is not first
+    np.testing.assert_allclose(other.covariance(), 2.0 * R, rtol=1e-12)
+    with pytest.raises(InvalidArgument):  # a matrix never seen is still checked
+        noise_model(np.array([[0.04, 0.05], [0.05, 0.04]]), "d")

@@ -52,17 +52,32 @@ def noise_model(cov, where: str, validated: bool = False) -> gtsam.noiseModel.Ba
     every covariance once when it was made (the graph builders skip the check per factor,
     which cost 1.6 s on Victoria Park)."""
     cov = np.asarray(cov, dtype=float)
+    key = (cov.shape, cov.tobytes())
+    if (model := _MODELS.get(key)) is not None:  # this very matrix made a model before
+        return model
     if not validated:
         d = cov.shape[0] if cov.ndim else 1
         cov = checks.covariance(cov, d, "cov", f"noise_model({where})")
     w = np.linalg.eigvalsh(cov)
     if w[0] > 1e-12 * max(w[-1], 1e-300):
-        return gtsam.noiseModel.Gaussian.Covariance(cov)
-    if np.count_nonzero(cov - np.diag(np.diag(cov))) == 0:
+        model = gtsam.noiseModel.Gaussian.Covariance(cov)
+    elif np.count_nonzero(cov - np.diag(np.diag(cov))) == 0:
         sigmas = np.sqrt(np.clip(np.diag(cov), 0, None))
         # GTSAM's default penalty weight for the constrained rows (as in C++ MixedSigmas(sigmas))
-        return gtsam.noiseModel.Constrained.MixedSigmas(np.full(len(sigmas), 1000.0), sigmas)
-    raise GraphError(f"{where}: covariance is singular and not diagonal; GTSAM cannot model it")
+        model = gtsam.noiseModel.Constrained.MixedSigmas(np.full(len(sigmas), 1000.0), sigmas)
+    else:
+        raise GraphError(f"{where}: covariance is singular and not diagonal; GTSAM cannot model it")
+    if len(_MODELS) >= _MOST_MODELS:
+        _MODELS.clear()
+    _MODELS[key] = model
+    return model
+
+
+#: Noise models by the exact bytes of their covariance: a simulated world's sightings share one
+#: ``R``, and GTSAM's noise models are immutable, so factors may share one model (its
+#: eigendecomposition was an eighth of iSAM2's time on esde).  At most :data:`_MOST_MODELS`.
+_MODELS: dict = {}
+_MOST_MODELS = 4096
 
 
 def prior_factor(data_prior_mean, data_prior_cov) -> gtsam.PriorFactorPose2:
