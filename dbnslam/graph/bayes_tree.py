@@ -66,8 +66,8 @@ def bayes_tree_top(
     separator).  Graph attributes as :func:`bayes_tree`'s (``largest`` over the whole tree),
     plus ``cliques``, the whole tree's count, and ``hidden``: for each drawn clique whose
     children are not all drawn, how many cliques hang below it undrawn (GTSAM's
-    ``treeSize``).  The same nodes, order and edges as the whole tree's top
-    (``plotting.top_of_tree``)."""
+    ``treeSize``).  The same nodes, attributes and edges as the whole tree cut by
+    ``plotting.top_of_tree``, each clique's children in the whole tree's order (tested)."""
     tree, keys = _eliminated(data, ordering, association)
     skeleton = _Skeleton(tree, keys)
     roots = [v for v in skeleton.order if v not in skeleton.parent]
