@@ -286,11 +286,13 @@ def _layout(state: EKFState, landmarks) -> _Layout:
     slot = state._slot
     starts = [slot[j] for j in landmarks]
     if len(set(starts)) == len(starts):  # each landmark seen once (the usual step)
-        rows = np.array(starts)[:, None] + _PAIR
+        rows = np.array(starts, dtype=int)[:, None] + _PAIR
         return _Layout(rows, np.concatenate([_ROBOT_COLUMNS, rows.ravel()]), *_own(len(starts)))
     first: dict[int, int] = {}  # unique landmark rows in order of appearance
-    where = np.array([first.setdefault(s, len(first)) for s in starts])
-    rows_of = np.array(list(first))[:, None] + _PAIR  # (u, 2) state rows of the landmarks
+    where = np.array([first.setdefault(s, len(first)) for s in starts], dtype=int)
+    rows_of = (
+        np.array(list(first), dtype=int)[:, None] + _PAIR
+    )  # (u, 2) state rows of the landmarks
     columns = np.concatenate([_ROBOT_COLUMNS, rows_of.ravel()])
     return _Layout(rows_of[where], columns, 3 + 2 * where[:, None] + _PAIR, np.arange(len(where)))
 
