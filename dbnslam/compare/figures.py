@@ -276,7 +276,12 @@ def _information_figure(cmp, ref_name: str | None, tested: list[str]):
     """Each tested estimate's normalized information over (pose, landmarks), and the
     smoother's exactly sparse information over every pose and landmark."""
     cols = len(tested) + (ref_name is not None)
-    fig, axes = plt.subplots(1, cols, figsize=(5 * cols, 5), layout="constrained", squeeze=False)
+    fig, axes = plt.subplots(1, cols, figsize=(5 * cols, 5), squeeze=False)
+    # square spy panels with two-line titles: a fixed layout (as the covariance figure's)
+    width = 5.0 * cols  # inches: room for four-digit tick labels on the left
+    fig.subplots_adjust(
+        left=0.6 / width, right=1 - 0.15 / width, bottom=0.06, top=0.86, wspace=0.25
+    )
     for ax, n in zip(axes[0], tested, strict=False):
         info = np.linalg.inv(cmp.estimates[n].final.cov)
         sd = np.sqrt(np.abs(np.diag(info)))
