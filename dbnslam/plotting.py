@@ -35,7 +35,7 @@ from .gaussian_plots import (
     plot_information_spy_on_axes,
     plot_state_matrix_on_axes,
 )
-from .graph.bayes_tree import bayes_tree_top
+from .graph.bayes_tree import bayes_tree_top, nearest_the_roots
 from .graph.dbn import StageGraph, dbn, ekf_stage_graphs
 from .stage import Stage
 from .text import printable
@@ -294,14 +294,7 @@ def top_of_tree(tree: nx.DiGraph, most: int, levels: int = READABLE_LEVELS):
     a tree, and for each drawn clique whose children are not all drawn, how many cliques hang
     below it undrawn."""
     roots = [v for v in tree if tree.in_degree(v) == 0]
-    kept, queue = set(), [(v, 0) for v in roots]
-    for v, depth in queue:  # breadth first; the queue grows as it is read
-        if len(kept) >= most:
-            break
-        if depth >= levels:
-            continue
-        kept.add(v)
-        queue.extend((c, depth + 1) for c in tree.successors(v))
+    kept = nearest_the_roots(roots, tree.successors, most, levels)
     hidden = {}
     for v in kept:
         below = [c for c in tree.successors(v) if c not in kept]

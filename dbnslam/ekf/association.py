@@ -34,7 +34,7 @@ from scipy import linalg, stats
 from .. import models
 from ..errors import AssociationWarning, EKFError, EKFOptionError, ModelError
 from ..numerics import mahalanobis2
-from .stages import measurement_jacobian
+from .sightings import measurement_jacobian
 from .state import ROBOT, EKFState
 
 __all__ = [

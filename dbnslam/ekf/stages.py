@@ -12,10 +12,8 @@ covariance update, ``O(n^2 p)`` for ``p`` measurements; no ``n x n x n`` product
 
 from __future__ import annotations
 
-import functools
 import math
 from dataclasses import dataclass
-from typing import NamedTuple
 
 import numpy as np
 from scipy.linalg import lapack
@@ -30,6 +28,7 @@ from ..errors import (
 )
 from ..numerics import mahalanobis2, pinv_symmetric, wrapped_difference
 from ..propagation import unscented_transform
+from .sightings import measurement_jacobian, sightings_layout
 from .state import ROBOT, EKFState
 
 __all__ = [
@@ -230,86 +229,6 @@ class Update:
     H: np.ndarray | None = None
 
 
-def measurement_jacobian(
-    state: EKFState,
-    sensor: models.Sensor,
-    landmarks,
-    mean=None,
-    at=None,
-    nullspace=None,
-    layout: _Layout | None = None,
-) -> tuple:
-    """Predicted measurements ``(p, d)``, the non-zero columns of ``grad h`` and ``grad h``
-    restricted to them ``(dp, c)``, for the landmarks ``landmarks`` (ids, ``p`` of them).
-
-    ``mean`` replaces the state's mean (an iterate of the iterated update); ``at`` =
-    ``(pose (3,), landmark positions (p, 2))`` is where ``grad h`` is evaluated instead of the
-    mean (the variants of :mod:`dbnslam.ekf.linearization`); ``h`` is always at the mean.
-    ``nullspace`` ``(p, 5, 3)``: per measurement, the unobservable directions over (robot,
-    landmark) that ``[H_x, H_m]`` is projected to respect, ``H <- H (I - N (N^T N)^-1 N^T)``
-    (the observability-constrained EKF).  ``layout``: :func:`_layout` of these landmarks,
-    when the caller linearizes them more than once."""
-    x = state.mean if mean is None else mean
-    lay = _layout(state, landmarks) if layout is None else layout
-    x_r = x[ROBOT]
-    m = x[lay.rows]
-    if at is None:
-        z_hat, H_x, H_m = sensor.linearize(x_r, m)
-    else:
-        z_hat, (H_x, H_m) = sensor.predict(x_r, m), sensor.jacobians(*at)
-    if nullspace is not None:
-        Hi = np.concatenate([H_x, H_m], axis=-1)  # (p, d, 5)
-        N = np.asarray(nullspace, dtype=float)
-        Hi = Hi - Hi @ N @ np.linalg.solve(np.swapaxes(N, 1, 2) @ N, np.swapaxes(N, 1, 2))
-        H_x, H_m = Hi[..., :3], Hi[..., 3:]
-    p, d = len(lay.rows), sensor.dim
-    H = np.zeros((d * p, len(lay.columns)))
-    H[:, :3] = H_x.reshape(d * p, 3)
-    H.reshape(p, d, -1)[lay.each[:, None], :, lay.h_columns] = np.swapaxes(H_m, 1, 2)
-    return z_hat, lay.columns, H
-
-
-class _Layout(NamedTuple):
-    """Where ``p`` sightings sit in the state (:func:`_layout`): ``rows`` ``(p, 2)`` the state
-    rows of each sighting's landmark, ``columns`` the non-zero columns of ``grad h`` (the robot,
-    then each landmark once, in order of appearance), ``h_columns`` ``(p, 2)`` each sighting's
-    landmark columns within them, ``each`` ``arange(p)``."""
-
-    rows: np.ndarray
-    columns: np.ndarray
-    h_columns: np.ndarray
-    each: np.ndarray
-
-
-def _layout(state: EKFState, landmarks) -> _Layout:
-    """The :class:`_Layout` of sightings of ``landmarks`` (ids in the state)."""
-    slot = state._slot
-    starts = [slot[j] for j in landmarks]
-    if len(set(starts)) == len(starts):  # each landmark seen once (the usual step)
-        rows = np.array(starts, dtype=int)[:, None] + _PAIR
-        return _Layout(rows, np.concatenate([_ROBOT_COLUMNS, rows.ravel()]), *_own(len(starts)))
-    first: dict[int, int] = {}  # unique landmark rows in order of appearance
-    where = np.array([first.setdefault(s, len(first)) for s in starts], dtype=int)
-    rows_of = (
-        np.array(list(first), dtype=int)[:, None] + _PAIR
-    )  # (u, 2) state rows of the landmarks
-    columns = np.concatenate([_ROBOT_COLUMNS, rows_of.ravel()])
-    return _Layout(rows_of[where], columns, 3 + 2 * where[:, None] + _PAIR, np.arange(len(where)))
-
-
-@functools.cache
-def _own(p: int) -> tuple[np.ndarray, np.ndarray]:
-    """``(h_columns, each)`` of ``p`` sightings of ``p`` different landmarks (read-only)."""
-    each = np.arange(p)
-    h_columns = 3 + 2 * each[:, None] + _PAIR
-    each.flags.writeable = h_columns.flags.writeable = False
-    return h_columns, each
-
-
-_PAIR = np.arange(2)  # a landmark's two state rows, from its first
-_ROBOT_COLUMNS = np.arange(3)
-
-
 def update(
     state: EKFState,
     sensor: models.Sensor,
@@ -363,7 +282,7 @@ def update(
 def _gain(state, sensor, z, R, landmarks, mean=None, at=None, nullspace=None, layout=None):
     """``(z_hat, columns, H, nu, S, W, L_inv)`` of one linearization: (2.23), (2.24), and
     ``W = P grad h^T``, ``S = L L^T`` (``layout``: see :func:`measurement_jacobian`)."""
-    lay = _layout(state, landmarks) if layout is None else layout
+    lay = sightings_layout(state, landmarks) if layout is None else layout
     try:
         z_hat, cols, H = measurement_jacobian(state, sensor, landmarks, mean, at, nullspace, lay)
     except ModelError as exc:
@@ -409,7 +328,7 @@ def _update(
     ``x_{i+1} = x + K_i (z - h(x_i) - grad h_i (x - x_i))`` with ``K_i`` at ``x_i``, until the
     step is below ``tol``; the covariance is updated with the last ``K_i`` (the Joseph form at
     the last iterate).  One iteration is the dissertation's update."""
-    layout = _layout(state, landmarks)
+    layout = sightings_layout(state, landmarks)
     z_hat, cols, H, nu, S, W, L_inv = _gain(
         state, sensor, z, R, landmarks, at=at, nullspace=nullspace, layout=layout
     )

@@ -71,14 +71,7 @@ def bayes_tree_top(
     tree, keys = _eliminated(data, ordering, association)
     skeleton = _Skeleton(tree, keys)
     roots = [v for v in skeleton.order if v not in skeleton.parent]
-    kept, queue = set(), [(v, 0) for v in roots]
-    for v, depth in queue:  # breadth first; the queue grows as it is read
-        if len(kept) >= most:
-            break
-        if depth >= levels:
-            continue
-        kept.add(v)
-        queue.extend((c, depth + 1) for c in skeleton.children[v])
+    kept = nearest_the_roots(roots, skeleton.children.__getitem__, most, levels)
     out, label_of = _labelled(data, ordering, tree, keys, skeleton, kept)
     out.graph["cliques"] = len(skeleton.order)
     hidden = {}
@@ -87,6 +80,20 @@ def bayes_tree_top(
             hidden[label_of[v]] = sum(tree[c].treeSize() for c in below)
     out.graph["hidden"] = hidden
     return out
+
+
+def nearest_the_roots(roots, children, most: int, levels: int) -> set:
+    """The ``most`` nodes nearest ``roots`` of a tree, breadth first, at most ``levels`` levels
+    below them (``children(v)``: ``v``'s children in order): what a tree figure can show."""
+    kept, queue = set(), [(v, 0) for v in roots]
+    for v, depth in queue:  # breadth first; the queue grows as it is read
+        if len(kept) >= most:
+            break
+        if depth >= levels:
+            continue
+        kept.add(v)
+        queue.extend((c, depth + 1) for c in children(v))
+    return kept
 
 
 def _eliminated(data: Dataset, ordering: str, association):
