@@ -11,14 +11,15 @@ import os
 import signal
 import sys
 import time
+import traceback
 import warnings
 from pathlib import Path
 
 from . import cliargs
 from .catalogue import datasets_table
 from .cli_files import cmd_explore, cmd_export
-from .cliinputs import _load_data, _options
-from .errors import AssociationWarning, DbnslamError, ReferenceWarning
+from .cliinputs import _load_data, _options, outside_estimators
+from .errors import AssociationWarning, DbnslamError, ReferenceWarning, RunWarning
 from .interrupts import ACTIVE, EXIT_CODES, HungUp, Signals, Terminated, check_signals
 from .outputs import check_target, write_folder
 from .text import printable
@@ -55,9 +56,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
     data, world, simulated = _load_data(args)
     if args.runs and not simulated:
         raise compare.CompareError(f"--runs needs a simulated world, not {args.dataset!r}")
-    external = dict(args.estimate or [])
-    if len(external) != len(args.estimate or []):
-        raise compare.CompareError("--estimate: two estimates have the same NAME")
+    external = outside_estimators(args, "compare", rerun=False)
     progress = False if args.no_progress else None
     options = _options(args)
     started = time.perf_counter()
@@ -166,7 +165,6 @@ def cmd_consistency(args: argparse.Namespace) -> int:
 
     from . import compare, datasets
     from .compare.consistency import parse_sweep
-    from .compare.estimators import import_factory
 
     if args.runs < 4:
         raise compare.CompareError(f"--runs must be at least 4 (credibility), got {args.runs}")
@@ -177,11 +175,7 @@ def cmd_consistency(args: argparse.Namespace) -> int:
         )
     sweep = parse_sweep(args.sweep) if args.sweep else None
     estimator_options = _options(args)
-    external = {}
-    for name, spec in args.estimate or []:
-        if name in external:
-            raise compare.CompareError(f"--estimate: two estimates are named {name!r}")
-        external[name] = import_factory(spec, name)
+    external = outside_estimators(args, "consistency", rerun=True)
     check_signals()  # the imports are done: a swallowed Ctrl-C ends here
     check_target(args.out, "consistency")  # before the runs, not after
     options = {} if args.sensor is None else {"sensor": args.sensor}
@@ -215,7 +209,9 @@ def cmd_consistency(args: argparse.Namespace) -> int:
     with pd.option_context("display.width", 200, "display.max_columns", 30):
         print(printable(lab.table.to_string(index=False, float_format=lambda v: f"{v:.4g}")))
     print(f"report written to {out}/report.md")
-    return 0
+    for value, why in lab.errors.items():  # the table is written; the failed points said
+        print(printable(f"dbnslam: error: {lab.sweep}={value}: {why}"), file=sys.stderr)
+    return 1 if lab.errors else 0
 
 
 def cmd_estimate(args: argparse.Namespace) -> int:
@@ -250,15 +246,14 @@ def cmd_estimate(args: argparse.Namespace) -> int:
 def cmd_check(args: argparse.Namespace) -> int:
     """The same-DBN check of a filter; exit status 1 when its model differs."""
     from . import compare, datasets
-    from .compare.estimators import import_factory
 
     if args.world not in datasets.WORLDS:
         raise compare.CompareError(
             f"--world {args.world!r} is not a simulated world; choose from "
             f"{sorted(datasets.WORLDS)}"
         )
-    name, spec = args.estimate
-    factory = import_factory(spec, name)
+    args.estimate = [args.estimate]
+    ((name, factory),) = outside_estimators(args, "check", rerun=True).items()
     check_signals()
     result = compare.model_check(factory, args.world, name=name)
     print(result.table.to_string(float_format=lambda v: f"{v:.6g}"))
@@ -328,6 +323,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    args = None
     with Signals() as signals:
         ACTIVE.append(signals)
         try:
@@ -340,15 +336,20 @@ def main(argv: list[str] | None = None) -> int:
             with warnings.catch_warnings(record=True) as caught:
                 warnings.simplefilter("always", ReferenceWarning)
                 warnings.simplefilter("always", AssociationWarning)
+                warnings.simplefilter("always", RunWarning)
                 code = args.func(args)
             for w in caught:  # the toolkit's warnings as one line each, others as Python's
-                if issubclass(w.category, ReferenceWarning | AssociationWarning):
+                if issubclass(w.category, ReferenceWarning | AssociationWarning | RunWarning):
                     print(printable(f"dbnslam: warning: {w.message}"), file=sys.stderr)
+                    if getattr(args, "debug", False) and getattr(w.message, "traceback", ""):
+                        print(w.message.traceback, file=sys.stderr, end="")
                 else:
                     warnings.showwarning(w.message, w.category, w.filename, w.lineno)
             signals.check()  # a signal swallowed on its way still ends the command
             return code
         except DbnslamError as exc:
+            if getattr(args, "debug", False):
+                traceback.print_exc()
             print(printable(f"dbnslam: error: {exc}"), file=sys.stderr)
             return 1
         except KeyboardInterrupt:

@@ -33,12 +33,31 @@ def _parse_estimate(text: str) -> tuple[str, str]:
     return name.strip(), path
 
 
-def _parse_factory(text: str) -> tuple[str, str]:
-    """``NAME=MODULE:FUNCTION`` of ``consistency --estimate``."""
+def _parse_estimator(text: str) -> tuple[str, str]:
+    """``NAME=PATH`` (an estimate file) or ``NAME=MODULE:FUNCTION`` (a function ``Dataset ->
+    Estimate``, imported and run) of the ``--estimate`` of ``compare``, ``consistency``,
+    ``check`` and ``validate``: which of the two is decided by :func:`estimator_spec`."""
     name, sep, spec = text.partition("=")
-    if not sep or not name.strip() or ":" not in spec:
-        raise argparse.ArgumentTypeError(f"expected NAME=MODULE:FUNCTION, got {text!r}")
-    return name.strip(), spec
+    if not sep or not name.strip() or not spec.strip():
+        raise argparse.ArgumentTypeError(
+            f"expected NAME=PATH (an .npz or .csv estimate) or NAME=MODULE:FUNCTION, got {text!r}"
+        )
+    return name.strip(), spec.strip()
+
+
+#: The suffixes of estimate files (:func:`dbnslam.estimates.load_estimate`).
+ESTIMATE_SUFFIXES = (".npz", ".csv")
+
+
+def estimator_spec(spec: str) -> str:
+    """``"path"`` or ``"factory"``: an estimate file (it exists, or ends in .npz / .csv), or
+    ``MODULE:FUNCTION``."""
+    from pathlib import Path
+
+    if Path(spec).suffix.lower() in ESTIMATE_SUFFIXES or Path(spec).is_file():
+        return "path"
+    module, sep, function = spec.partition(":")
+    return "factory" if sep and module and function else "path"
 
 
 def add_option_argument(p: argparse.ArgumentParser) -> None:
@@ -93,10 +112,12 @@ def build_parser(commands: dict[str, Callable]) -> argparse.ArgumentParser:
     p.add_argument(
         "--estimate",
         action="append",
-        type=_parse_estimate,
-        metavar="NAME=PATH",
+        type=_parse_estimator,
+        metavar="NAME=PATH|MODULE:FUNCTION",
         help="add an estimate written by another program (.npz, or .csv with poses and beside "
-        "it <stem>.landmarks.csv); repeatable",
+        "it <stem>.landmarks.csv), or your own estimator: a function Dataset -> "
+        "dbnslam.Estimate, imported from MODULE (the current folder included) and run on the "
+        "dataset (this runs your code); repeatable",
     )
     p.add_argument("--out", default="dbnslam-report", help="report folder (default: %(default)s)")
     add_without_ids_argument(p)
@@ -188,10 +209,12 @@ def build_parser(commands: dict[str, Callable]) -> argparse.ArgumentParser:
     p.add_argument(
         "--estimate",
         action="append",
-        type=_parse_factory,
+        type=_parse_estimator,
         metavar="NAME=MODULE:FUNCTION",
         help="add your own estimator: a function Dataset -> dbnslam.Estimate, imported from "
-        "MODULE (the current folder included) and called on every simulated run; repeatable",
+        "MODULE (the current folder included) and called on every simulated run (this runs "
+        "your code; an estimate file, NAME=PATH, is of one dataset and cannot be rerun); "
+        "repeatable",
     )
     p.add_argument(
         "--scheduler",
@@ -217,16 +240,22 @@ def build_parser(commands: dict[str, Callable]) -> argparse.ArgumentParser:
     p.add_argument(
         "--estimate",
         required=True,
-        type=_parse_factory,
+        type=_parse_estimator,
         metavar="NAME=MODULE:FUNCTION",
         help="your filter: a function Dataset -> dbnslam.Estimate, imported from MODULE (the "
-        "current folder included)",
+        "current folder included) and run on the noise-free world (this runs your code)",
     )
     p.add_argument(
         "--world", default="loop", help="a simulated world, run noise-free (default: %(default)s)"
     )
     p.set_defaults(func=commands["check"])
     _add_export_commands(sub, commands)
+    for command in sub.choices.values():
+        command.add_argument(
+            "--debug",
+            action="store_true",
+            help="print the traceback behind an error, and behind each failed run of an estimator",
+        )
     return parser
 
 

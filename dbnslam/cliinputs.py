@@ -8,7 +8,7 @@ import argparse
 
 from .errors import DbnslamError
 
-__all__ = ["_load_data", "_options"]
+__all__ = ["_load_data", "_options", "outside_estimators"]
 
 
 def _load_data(args: argparse.Namespace):
@@ -31,3 +31,29 @@ def _options(args: argparse.Namespace) -> dict:
     from .compare.builtins import options_from_text
 
     return options_from_text(args.option or [])
+
+
+def outside_estimators(args: argparse.Namespace, command: str, rerun: bool) -> dict:
+    """``{name: path or callable}`` from ``--estimate NAME=PATH|MODULE:FUNCTION``: a path to an
+    estimate file as it is, ``MODULE:FUNCTION`` imported (this runs the user's module).
+    ``rerun``: the command calls each estimator on worlds of its own (Monte Carlo, the
+    noise-free twin), so an estimate file, which is of one dataset, is refused."""
+    from .cliargs import estimator_spec
+    from .compare import CompareError
+    from .compare.estimators import import_factory
+
+    out: dict = {}
+    for name, spec in getattr(args, "estimate", None) or []:
+        if name in out:
+            raise CompareError(f"--estimate: two estimates are named {name!r}")
+        if estimator_spec(spec) == "factory":
+            out[name] = import_factory(spec, name)
+        elif rerun:
+            raise CompareError(
+                f"--estimate {name}={spec}: {command} runs the estimator on worlds of its own, "
+                "and an estimate file is of one dataset; give MODULE:FUNCTION, a function "
+                "Dataset -> Estimate"
+            )
+        else:
+            out[name] = spec
+    return out

@@ -64,3 +64,14 @@ class ReferenceWarning(UserWarning):
 class AssociationWarning(UserWarning):
     """Data association stopped short of what it was asked: JCBB's search hit its limit
     (``EKFOptions.jcbb_max_nodes``) and kept the best hypothesis it had tried."""
+
+
+class RunWarning(UserWarning):
+    """An estimator raised in some runs of a Monte Carlo experiment: those runs are counted as
+    failed (``MonteCarloResult.failed_runs()``, with the seed to rerun each and the traceback)
+    and left out of the estimator's averages, instead of ending the whole table.  ``traceback``:
+    the first failure's (the command line prints it with ``--debug``)."""
+
+    def __init__(self, message: str, traceback: str = ""):
+        super().__init__(message)
+        self.traceback = traceback

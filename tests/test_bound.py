@@ -97,7 +97,7 @@ def _gtsam_bound(data: Dataset, k: int, ids):
     g, values = graph.build(data, steps=k, initial=(truth[: k + 1], lms))
     marginals = gtsam.Marginals(g, values)
     seen = [j for j in ids if values.exists(graph.L(j))]
-    return joint(marginals, k, truth[k], seen, values.atPoint2), marginals
+    return joint(marginals, k, truth[k], seen, values.atPoint2, values), marginals
 
 
 @pytest.mark.parametrize("sensor", ["relative-position", "range-bearing"])

@@ -23,7 +23,8 @@ EVO_APE = Path(sys.executable).with_name("evo_ape")
 @pytest.fixture(scope="module", params=["loop", "city-trees-1k"])
 def compared(request):
     data = datasets.load(request.param)
-    return data, compare.compare(data, ("ekf", "isam2"), progress=False)
+    # the exports only: no reference check (on city-trees-1k it replaces iSAM2, test_reference)
+    return data, compare.compare(data, ("ekf", "isam2"), progress=False, reference_gap_steps=0)
 
 
 def _evo_ape(truth_file, est_file, align: bool) -> float:

@@ -252,7 +252,10 @@ def test_compare_reports_how_far_isam2_is_from_the_optimum_by_default():
     row = cmp.summary.loc["isam2"]
     assert row["error_gap_max"] >= row["error_gap_mean"] >= -1e-9
     sampled = cmp.estimates["isam2"].metadata["reference_gap"]
-    assert sorted(map(int, sampled)) == [0, 12, 24, 36, 48]  # about 4 steps, and the last
+    # about 4 evenly spaced steps and the last, and the 2 steps of iSAM2's largest updates
+    update = cmp.results["isam2"].step_update
+    largest = set(np.argsort(np.nan_to_num(update))[-2:].tolist())
+    assert set(map(int, sampled)) == {0, 12, 24, 36, 48} | largest
     # at the last step the exact filtering marginal is the batch smoother's of all the data
     K = data.num_steps
     batch = cmp.results["batch"]

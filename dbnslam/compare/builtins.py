@@ -23,6 +23,7 @@ So :func:`~dbnslam.compare.compare`, each run of :func:`~dbnslam.compare.monte_c
 from __future__ import annotations
 
 import time
+import traceback
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from dataclasses import fields as dataclass_fields
@@ -34,8 +35,8 @@ from .. import graph
 from ..datasets import Dataset, check_dataset
 from ..datasets.textio import parse_float, parse_int
 from ..errors import DbnslamError
-from ..estimates import Estimate, align
-from ..numerics import mahalanobis2, wrapped_difference
+from ..estimates import Estimate
+from .reference_gap import start_from, with_reference_gap
 
 __all__ = [
     "ESTIMATORS",
@@ -43,6 +44,7 @@ __all__ = [
     "BuiltinRuns",
     "CompareError",
     "check_options",
+    "failure",
     "options_from_text",
     "plan",
     "run_builtins",
@@ -146,6 +148,7 @@ def run_builtins(
     *,
     gap_steps: int = 0,
     where: str = "run_builtins",
+    failures: dict | None = None,
 ) -> BuiltinRuns:
     """Run the built-in estimators ``names`` (any of :data:`ESTIMATORS`) on ``data``, each
     with its options object from ``options`` (``{name: EKFOptions | ISAM2Params |
@@ -156,16 +159,25 @@ def run_builtins(
     ``gap_steps > 0``: when ``isam2`` runs without ``prefix-batch`` (and the sensor places a
     landmark from one measurement: not range-only data), also measure how far its
     per-step estimate is from the optimum of the same data at about ``gap_steps`` evenly spaced
-    steps (and the last): iSAM2 records its graph error there (``error_every``, which changes
-    no estimate), ``prefix-batch`` solves those prefixes (started from batch's estimate, else
-    the EKF's), and the iSAM2 estimate's metadata ``reference_gap`` holds, per step, the error
-    gap and the Mahalanobis distance of iSAM2's filtering mean under the exact marginal.
+    steps (and the last) and at the steps of its largest updates: iSAM2 records its graph
+    error at the evenly spaced ones (``error_every``, which changes no estimate),
+    ``prefix-batch`` solves those prefixes (started from batch's estimate, else the EKF's), and
+    the iSAM2 estimate's metadata ``reference_gap`` holds, per step, the error gap, the
+    Mahalanobis distance of iSAM2's filtering mean under the exact marginal, and the
+    covariance's ratio eigenvalues and KL against it (:mod:`.reference_gap`).
+
+    ``failures``: a dict to record, instead of raising, the error of an estimator that fails
+    (``{name: failure(exc)}``, :func:`failure`); it is then left out of the result, and so are
+    the estimators that need it (a smoother replaying the EKF's association, batch starting
+    from the EKF's estimate).  Monte Carlo runs use it: one estimator's failure is a failed
+    run of that estimator, not the end of the table.
 
     Raises
     ------
     CompareError
         for an unknown or repeated name, or options that do not apply (module
-        :func:`check_options`); the estimators' own errors as they raise them.
+        :func:`check_options`); the estimators' own errors as they raise them (unless
+        ``failures`` records them).
     """
     check_dataset(data, where)
     names = tuple(names)
@@ -184,66 +196,63 @@ def run_builtins(
     filt, association = None, None
     for name in order:
         t0 = time.perf_counter()
-        if name in ekf_.VARIANTS:
-            result = ekf_.run(data, options.get(name, ekf_.VARIANTS[name]), progress=progress)
-            estimate = result.estimate(name)
-            if name == "ekf":
-                filt = estimate
-                association = None if data.known_association else filt.association
-        else:
-            result, estimate = _smooth(name, data, options.get(name), association, filt, progress)
+        try:
+            if name in ekf_.VARIANTS:
+                result = ekf_.run(data, options.get(name, ekf_.VARIANTS[name]), progress=progress)
+                estimate = result.estimate(name)
+                if name == "ekf":
+                    filt = estimate
+                    association = None if data.known_association else filt.association
+            else:
+                needs = _needs_ekf(name, data)
+                if needs and failures and "ekf" in failures:
+                    raise CompareError(f"{name} {needs}, which failed")
+                result, estimate = _smooth(
+                    name, data, options.get(name), association, filt, progress
+                )
+        except Exception as exc:  # noqa: BLE001 - recorded per estimator when asked to
+            if failures is None:
+                raise
+            failures[name] = failure(exc)
+            continue
         seconds[name] = time.perf_counter() - t0
         results[name], estimates[name] = result, estimate
-    if every is not None:
+    if every is not None and "isam2" in estimates:
         start = estimates.get("batch", filt)
-        estimates["isam2"] = _with_gap(data, estimates["isam2"], every, association, start)
+        estimates["isam2"] = with_reference_gap(
+            data, estimates["isam2"], results["isam2"], every, association, start
+        )
     return BuiltinRuns(
-        {n: estimates[n] for n in names},
-        {n: results[n] for n in names},
+        {n: estimates[n] for n in names if n in estimates},
+        {n: results[n] for n in names if n in results},
         seconds,
         tuple(order),
         association,
     )
 
 
-def _with_gap(data, isam2: Estimate, every: int, association, start: Estimate | None):
-    """``isam2`` with metadata ``reference_gap``: at the prefix-batch steps ``0, every, ...,
-    K``, iSAM2's graph error minus the optimum's, and the Mahalanobis distance of iSAM2's
-    filtering mean under the exact filtering marginal (:func:`run_builtins`)."""
-    initial = None if start is None else _start(start)
-    exact = graph.smooth(
-        data,
-        "prefix-batch",
-        params=graph.PrefixBatchParams(every=every),
-        association=association,
-        initial=initial,
-        pose_marginals=False,
-        progress=False,
-    )
-    mine = {int(k): v for k, v in isam2.metadata.get("step_error", {}).items()}
-    rows = {int(s): i for i, s in enumerate(align(isam2, data))}  # step -> row
-    steps = [  # iSAM2's error recorded and its filtering marginal kept (filter_every)
-        k for k in np.flatnonzero(np.isfinite(exact.step_error)).tolist() if k in mine and k in rows
-    ]
-    gap = {}
-    for k in steps:
-        e = wrapped_difference(isam2.pose_mean[rows[k]], exact.filter_mean[k])
-        d2 = float(mahalanobis2(e, exact.filter_cov[k]))  # NaN where anchored (covariance 0)
-        gap[str(k)] = {"error_gap": mine[k] - float(exact.step_error[k]), "mahalanobis": d2**0.5}
-    return replace(isam2, metadata={**isam2.metadata, "reference_gap": gap})
+def _needs_ekf(name: str, data: Dataset) -> str | None:
+    """What smoother ``name`` takes from the EKF on ``data`` (said in words), or ``None``."""
+    if not data.known_association:
+        return "replays the EKF's association"
+    if name == "batch":
+        return "starts from the EKF's estimate"
+    return None
 
 
-def _start(estimate: Estimate) -> tuple:
-    """``(poses (K + 1, 3), {landmark id: xy})`` of an estimate over every pose (a start)."""
-    guess = dict(zip(estimate.landmark_ids.tolist(), estimate.landmark_mean, strict=True))
-    return estimate.pose_mean, guess
+def failure(exc: BaseException) -> dict:
+    """``{"error": "Type: message" (one line), "traceback": the formatted traceback}`` of an
+    estimator's exception, picklable and kept by Monte Carlo results."""
+    message = str(exc).strip().splitlines()[0] if str(exc).strip() else ""
+    text = f"{type(exc).__name__}: {message}" if message else type(exc).__name__
+    return {"error": text, "traceback": "".join(traceback.format_exception(exc))}
 
 
 def _smooth(name, data, params, association, start: Estimate | None, progress):
     """One smoother: batch from the EKF's estimate, every smoother replaying ``association``."""
     initial = None
     if name == "batch" and start is not None:
-        initial = _start(start)
+        initial = start_from(start)
     result = graph.smooth(
         data,
         name,

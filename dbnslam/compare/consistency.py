@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 
 import matplotlib.pyplot as plt
 import numpy as np
@@ -133,12 +133,15 @@ def _options_at(world: str, options: dict, name: str, value: float) -> dict:
 class ConsistencyResult:
     """``table``: one row per estimator (and sweep value), :data:`COLUMNS`; ``results``: the
     :class:`MonteCarloResult` of each grid point (``{value: result}``, key ``None`` without a
-    sweep); ``sweep``: the parameter's name or ``None``."""
+    sweep); ``sweep``: the parameter's name or ``None``; ``errors``: ``{value: why}`` for the
+    grid points that failed as a whole (their rows carry the ``error`` column and nothing
+    else; the other points are complete)."""
 
     world: str
     table: pd.DataFrame
     results: dict
     sweep: str | None
+    errors: dict = field(default_factory=dict)
 
     @property
     def map_table(self) -> pd.DataFrame:
@@ -281,22 +284,32 @@ def consistency(
             )
     else:
         name, grid = None, [(None, world_options, options)]
-    results, frames = {}, []
+    results, frames, errors = {}, [], {}
     for i, (value, opts, estimator_options) in enumerate(grid):
         point = "" if name is None else f", {name}={value} ({i + 1}/{len(grid)})"
-        mc = monte_carlo(
-            world,
-            runs,
-            seed,
-            estimators,
-            executor,
-            options=estimator_options,
-            external=external,
-            progress=progress,
-            description=f"consistency {world}{point}",
-            bound=False,  # the lab's tables do not use it; a third of an EKF run each
-            **opts,
-        )
+        try:
+            mc = monte_carlo(
+                world,
+                runs,
+                seed,
+                estimators,
+                executor,
+                options=estimator_options,
+                external=external,
+                progress=progress,
+                description=f"consistency {world}{point}",
+                bound=False,  # the lab's tables do not use it; a third of an EKF run each
+                **opts,
+            )
+        except DbnslamError as exc:  # this grid point fails; the others still run
+            if name is None:
+                raise
+            errors[value] = f"{type(exc).__name__}: {exc}"
+            frame = pd.DataFrame({"estimator": [*estimators, *(external or {})]})
+            frame["error"] = errors[value]
+            frame.insert(0, name, value)
+            frames.append(frame)
+            continue
         results[value] = mc
         frame = mc.credibility().reset_index()
         verdicts = mc.verdicts()[["verdict", "nci_consistent"]].reset_index()
@@ -309,7 +322,13 @@ def consistency(
         if name is not None:
             frame.insert(0, name, value)
         frames.append(frame)
+    if not results:
+        raise CompareError(
+            "consistency: every grid point failed: "
+            + "; ".join(f"{name}={v}: {why}" for v, why in errors.items())
+        )
     table = pd.concat(frames, ignore_index=True)
     extra = [c for c in ASSOCIATION_COLUMNS if c in table]
-    order = ([name] if name else []) + list(COLUMNS) + extra
-    return ConsistencyResult(world, table[order], results, name)
+    order = ([name] if name else []) + list(COLUMNS) + extra + (["error"] if errors else [])
+    table = table.reindex(columns=order)
+    return ConsistencyResult(world, table, results, name, errors)

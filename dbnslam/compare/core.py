@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import json
 import os
+import time
 import warnings
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, replace
@@ -31,6 +32,7 @@ from .association import association_outcomes, association_summary
 from .builtins import ESTIMATORS, CompareError, check_options, plan, run_builtins
 from .estimators import check_names, external_estimate, reference_names
 from .figures import FIGURES, comparison_figures
+from .reference_gap import covariance_problem, exact_reference
 from .tables import landmark_table, per_step_table, reference_poses, summary_table
 
 __all__ = ["ESTIMATORS", "Comparison", "CompareError", "compare"]
@@ -97,6 +99,9 @@ class Comparison:
             if est.num_poses < self.data.num_poses:
                 covered = f"per-step rows cover {est.num_poses} of {self.data.num_poses} poses"
                 out[name] = f"{out[name]}; {covered}" if name in out else covered
+        for name, est in self.estimates.items():
+            if (note := est.metadata.get("comparison_note")) is not None:
+                out[name] = f"{out[name]}; {note}" if name in out else note
         if "joint_problem" in self.summary:
             for name, why in self.summary["joint_problem"].dropna().items():
                 out[name] = f"{out[name]}; {why}" if name in out else why
@@ -161,13 +166,18 @@ class Comparison:
     @property
     def reference_problems(self) -> dict[str, str]:
         """``{estimator: why}`` for every built-in batch estimate whose optimum failed its check
-        (:meth:`dbnslam.graph.SmootherResult.reference_check`); empty when all passed.  The
-        summary's ``reference_ok`` column holds the same verdict."""
+        (:meth:`dbnslam.graph.SmootherResult.reference_check`; the summary's ``reference_ok``
+        column holds the same verdict), and for iSAM2 when its per-step covariance differs from
+        the exact filtering marginal at a sampled step (:mod:`.reference_gap`; then
+        ``prefix-batch`` is the per-step reference, see :attr:`notes`); empty when all
+        passed."""
         out = {}
         for name, est in self.estimates.items():
             check = est.metadata.get("reference_check")
             if check is not None and not check["ok"]:
                 out[name] = f"the batch optimum failed its check: {check['reason']}"
+            if (why := covariance_problem(est)) is not None:
+                out[name] = f"{out[name]}; {why}" if name in out else why
         return out
 
     def figures(self, names=None, progress: bool | None = None) -> dict:
@@ -255,10 +265,17 @@ def compare(
         name: _with_trajectory_nees(data, est, runs.results.get(name), runs.association)
         for name, est in runs.estimates.items()
     }
+    if "isam2" in builtin and "prefix-batch" not in builtin:  # the reference rule
+        if (why := covariance_problem(builtin["isam2"])) is not None:
+            t0 = time.perf_counter()
+            builtin["prefix-batch"] = exact_reference(
+                data, builtin["isam2"], runs.association, builtin.get("batch"), why
+            )
+            seconds["prefix-batch"] = time.perf_counter() - t0
     estimates = {**builtin, **estimates}
     for name, est in estimates.items():
         seconds.setdefault(name, est.runtime_s)
-    refs = reference_names(estimates, set(runs.estimates))
+    refs = reference_names(estimates, set(builtin))
     cmp = _tabulate(data, estimates, refs, runs.association, runs.results, seconds)
     for name, reason in cmp.reference_problems.items():
         warnings.warn(f"compare: {name}: {reason}", ReferenceWarning, stacklevel=2)

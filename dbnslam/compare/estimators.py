@@ -58,7 +58,14 @@ def external_estimate(name: str, spec, data: Dataset) -> Estimate:
         estimate = load_estimate(spec, name=name)
     elif callable(spec):
         t0 = time.perf_counter()
-        estimate = spec(data)
+        try:
+            estimate = spec(data)
+        except Exception as exc:  # noqa: BLE001 - the user's code: one line naming it
+            first = str(exc).strip().splitlines()[0] if str(exc).strip() else ""
+            raise CompareError(
+                f"external estimator {name!r} raised {type(exc).__name__}"
+                + (f": {first}" if first else "")
+            ) from exc
         seconds = time.perf_counter() - t0
         if not isinstance(estimate, Estimate):
             raise CompareError(

@@ -18,14 +18,14 @@ import pandas as pd
 from scipy import stats
 
 from .. import datasets
-from ..errors import DbnslamError, ReferenceWarning
+from ..errors import DbnslamError, ReferenceWarning, RunWarning
 from ..parallel import run_tasks
 from . import metrics
 from .association import ERRORS, OUTCOMES
 from .builtins import CompareError, check_options, plan
 from .efficiency import efficiency_table
 from .estimators import check_names
-from .montecarlo_run import BOUND, one_run
+from .montecarlo_run import BOUND, FAILURES, one_run
 from .verdict import monte_carlo_verdict, nci_under_consistency
 
 __all__ = ["MAX_RUNS", "MonteCarloResult", "monte_carlo", "run_seeds"]
@@ -76,6 +76,9 @@ class MonteCarloResult:
     # (runs, K + 1, d, d) each run's Fisher information over (x_k, map) at the truth
     # (dbnslam.bound), or None where the bound does not exist
     bound_information: np.ndarray | None = None
+    # {estimator: {run: {"error": one line, "traceback": text}}}: the runs an estimator failed
+    # (it raised; its entries are NaN and left out of every average)
+    failures: dict | None = None
 
     def __repr__(self) -> str:
         names = ", ".join(self.nees)
@@ -95,17 +98,38 @@ class MonteCarloResult:
         return f"<p>{self!r}</p>" + table.to_html(float_format=lambda v: f"{v:.4g}")
 
     def failed_runs(self) -> pd.DataFrame:
-        """One row per run whose batch optimum failed its check
-        (:meth:`dbnslam.graph.SmootherResult.reference_check`): ``estimator``, ``run``, ``seed``
-        (of :func:`dbnslam.datasets.simulate`, to rerun it) and that run's average NEES.  Such
-        runs are counted in :meth:`credibility` (``failed_runs``), never averaged silently."""
+        """One row per estimator and run that failed: ``estimator``, ``run``, ``seed`` (of
+        :func:`dbnslam.datasets.simulate`, to rerun it), that run's average NEES and
+        ``reason``.  A run fails when its batch optimum failed its check
+        (:meth:`dbnslam.graph.SmootherResult.reference_check`; counted, and its numbers kept in
+        the averages) or when the estimator raised (its numbers NaN, left out of every
+        average; ``traceback`` holds where).  Both are counted in :meth:`credibility`
+        (``failed_runs``), never averaged silently."""
         rows = []
         seeds = run_seeds(self.seed, self.runs)
         for name, ok in (self.reference_ok or {}).items():
             for i in np.flatnonzero(ok == 0):
                 anees = float(np.nanmean(self.nees[name][i, 1:]))
-                rows.append({"estimator": name, "run": int(i), "seed": seeds[i], "anees": anees})
-        return pd.DataFrame(rows, columns=["estimator", "run", "seed", "anees"])
+                reason = "the batch optimum failed its check"
+                rows.append(
+                    {"estimator": name, "run": int(i), "seed": seeds[i], "anees": anees}
+                    | {"reason": reason, "traceback": ""}
+                )
+        for name, runs in (self.failures or {}).items():
+            for i, why in sorted(runs.items()):
+                rows.append(
+                    {"estimator": name, "run": int(i), "seed": seeds[i], "anees": np.nan}
+                    | {"reason": why["error"], "traceback": why["traceback"]}
+                )
+        columns = ["estimator", "run", "seed", "anees", "reason", "traceback"]
+        return pd.DataFrame(rows, columns=columns)
+
+    def _failed_count(self, name: str) -> int:
+        """How many runs of ``name`` failed (its reference check, or it raised)."""
+        count = 0
+        if self.reference_ok is not None and name in self.reference_ok:
+            count += int(np.sum(self.reference_ok[name] == 0))
+        return count + len((self.failures or {}).get(name, {}))
 
     def per_run(self, skip_first: bool = True) -> pd.DataFrame:
         """One row per estimator and run: ``run``, ``seed``, the run's average pose NEES over
@@ -193,8 +217,9 @@ class MonteCarloResult:
         cred = self.credibility() if self.errors is not None and self.runs > 3 else None
         rows = []
         for name, nees in self.nees.items():
-            maps = None if self.maps is None else self.maps[name]
-            verdict, reason = monte_carlo_verdict(nees, maps)
+            ran = self.ran(name)
+            maps = None if self.maps is None else self.maps[name][ran]
+            verdict, reason = monte_carlo_verdict(nees[ran], maps)
             rows.append(
                 {
                     "estimator": name,
@@ -269,11 +294,12 @@ class MonteCarloResult:
         rows = []
         for name, nees in self.nees.items():
             first = 1 if skip_first else 0
-            e, P = self.errors[name][:, first:], self.covs[name][:, first:]
+            ran = self.ran(name)
+            e, P = self.errors[name][ran, first:], self.covs[name][ran, first:]
             values = [
                 metrics.credibility(e[:, k], P[:, k])
                 for k in range(e.shape[1])
-                if np.all(np.isfinite(e[:, k])) and np.all(np.isfinite(P[:, k]))
+                if len(e) and np.all(np.isfinite(e[:, k])) and np.all(np.isfinite(P[:, k]))
             ]
             nci, inc = np.mean(values, axis=0) if values else (np.nan, np.nan)
             rows.append(
@@ -291,12 +317,17 @@ class MonteCarloResult:
                     "runtime_s": float(np.mean(self.seconds[name]))
                     if self.seconds is not None
                     else np.nan,
-                    "failed_runs": int(np.sum(self.reference_ok[name] == 0))
-                    if self.reference_ok is not None
-                    else 0,
+                    "failed_runs": self._failed_count(name),
                 }
             )
         return pd.DataFrame(rows).set_index("estimator")
+
+    def ran(self, name: str) -> np.ndarray:
+        """``(runs,)`` whether estimator ``name`` ran in each run (did not raise)."""
+        out = np.ones(self.runs, dtype=bool)
+        failed = list((self.failures or {}).get(name, {}))
+        out[np.array(failed, dtype=int)] = False
+        return out
 
     @property
     def average(self) -> pd.DataFrame:
@@ -403,6 +434,11 @@ def monte_carlo(
     nees, errors, covs, seconds, maps, ok, assoc = (
         {name: np.stack([r[name][i] for r in results]) for name in names} for i in range(7)
     )
+    failures = {
+        name: {i: r[FAILURES][name] for i, r in enumerate(results) if name in r[FAILURES]}
+        for name in names
+    }
+    failures = {name: runs for name, runs in failures.items() if runs}
     band = metrics.chi2_band(3, runs, confidence)
     bounds = [r[BOUND] for r in results]
     bounds = None if any(b is None for b in bounds) else np.stack(bounds)
@@ -421,9 +457,11 @@ def monte_carlo(
         assoc,
         sample.known_association,
         bounds,
+        failures,
     )
     failed = mc.failed_runs()
-    for name, g in failed.groupby("estimator", sort=False):
+    checked = failed[failed["traceback"] == ""]
+    for name, g in checked.groupby("estimator", sort=False):
         warnings.warn(
             f"monte_carlo: {name}: the batch optimum failed its check in {len(g)} of {runs} "
             f"runs (seeds {', '.join(map(str, g['seed']))}); counted in failed_runs, and its "
@@ -431,6 +469,14 @@ def monte_carlo(
             ReferenceWarning,
             stacklevel=2,
         )
+    for name, g in failed[failed["traceback"] != ""].groupby("estimator", sort=False):
+        first = g.iloc[0]
+        message = (
+            f"monte_carlo: {name} failed in {len(g)} of {runs} runs, first in run "
+            f"{first['run']} (seed {first['seed']}): {first['reason']}; those runs are counted "
+            "in failed_runs and left out of its averages"
+        )
+        warnings.warn(RunWarning(message, first["traceback"]), stacklevel=2)
     return mc
 
 

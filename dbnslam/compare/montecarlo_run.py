@@ -11,13 +11,15 @@ from ..bound import BoundError, filtering_bound
 from ..estimates import align, correspondence
 from . import metrics
 from .association import OUTCOMES, association_outcomes
-from .builtins import run_builtins
+from .builtins import failure, run_builtins
 from .estimators import external_estimate
 
-__all__ = ["BOUND", "one_run"]
+__all__ = ["BOUND", "FAILURES", "one_run"]
 
 #: The key of a run's information bound in :func:`one_run`'s result (not an estimator's name).
 BOUND = " information bound"
+#: The key of a run's failed estimators, ``{name: {"error", "traceback"}}``, in that result.
+FAILURES = " failures"
 #: The most entries of a run's information ``(K + 1) x d x d`` kept for the Monte Carlo bound
 #: (32 MB per run): the esde world needs 0.44 million, the grid world (1000 landmarks) 17
 #: billion, for which the bound is not computed.
@@ -41,12 +43,21 @@ def one_run(
     ``external``'s factories is called once with the simulated
     :class:`~dbnslam.datasets.Dataset`.  Under :data:`BOUND`: the run's Fisher information over
     ``(x_k, map)`` at the truth, ``(K + 1, d, d)`` (:func:`dbnslam.bound.filtering_bound`), or
-    ``None`` where the bound does not exist (clutter, range-only)."""
+    ``None`` where the bound does not exist (clutter, range-only).  An estimator that raises
+    (a built-in one, or the user's factory) fails this run only: its entries are NaN and its
+    error is under :data:`FAILURES`."""
     data = datasets.simulate(world, seed=seed, **world_options)
-    estimates = dict(run_builtins(estimators, data, options, progress=False).estimates)
+    failures: dict = {}
+    runs = run_builtins(estimators, data, options, progress=False, failures=failures)
+    estimates = dict(runs.estimates)
     for name, factory in (external or {}).items():
-        estimates[name] = external_estimate(name, factory, data)
+        try:
+            estimates[name] = external_estimate(name, factory, data)
+        except Exception as exc:  # noqa: BLE001 - the user's code: a failed run, not a crash
+            failures[name] = failure(exc)
     out = {}
+    for name in failures:
+        out[name] = _failed(data.num_poses)
     for name, est in estimates.items():
         nees = np.full(data.num_poses, np.nan)
         error = np.full((data.num_poses, 3), np.nan)
@@ -61,7 +72,22 @@ def one_run(
         out[name] = (nees, error, cov, float(est.runtime_s), _map_nees(data, est, match), ok)
         out[name] += (_association_counts(data, est, match),)
     out[BOUND] = _bound_information(data) if bound else None
+    out[FAILURES] = failures
     return out
+
+
+def _failed(num_poses: int) -> tuple:
+    """The entries of an estimator that failed in this run: NaN everywhere."""
+    nan = np.full(num_poses, np.nan)
+    return (
+        nan,
+        np.full((num_poses, 3), np.nan),
+        np.full((num_poses, 3, 3), np.nan),
+        np.nan,
+        np.full(3, np.nan),
+        np.nan,
+        np.full(len(OUTCOMES), np.nan),
+    )
 
 
 def _bound_information(data) -> np.ndarray | None:

@@ -14,6 +14,7 @@ import time
 from pathlib import Path
 
 import matplotlib.pyplot as plt
+import pandas as pd
 
 from ..outputs import write_folder
 from ..plotting import save_png
@@ -232,6 +233,11 @@ def write_consistency_report(lab, out: str | os.PathLike) -> Path:
 
     def fill(tmp: Path) -> None:
         lab.table.to_csv(tmp / "consistency.csv", index=False)
+        failed = [
+            mc.failed_runs().drop(columns="traceback").assign(**{lab.sweep or "point": value})
+            for value, mc in lab.results.items()
+        ]
+        pd.concat(failed, ignore_index=True).to_csv(tmp / "failed_runs.csv", index=False)
         figs = lab.figures()
         try:
             for name, fig in figs.items():
@@ -250,7 +256,13 @@ def write_consistency_report(lab, out: str | os.PathLike) -> Path:
             "and `inclination` Li & Zhao's non-credibility index and inclination indicator "
             "(dB; above 0: over-confident); `pos_rmse` (m), `heading_rmse` (rad), `runtime_s` "
             "per run; `failed_runs` the runs whose batch optimum failed its check (counted, not "
-            "left out of the averages).",
+            "left out of the averages) or in which the estimator raised (counted, and left out "
+            "of its averages: `failed_runs.csv` has the seed of each, to rerun it)"
+            + (
+                "; `error` why a grid point failed as a whole (the others are complete)."
+                if lab.errors
+                else "."
+            ),
             "",
             "```",
             lab.table.to_string(index=False, float_format=lambda v: f"{v:.4g}"),

@@ -215,6 +215,26 @@ def summary_table(
     return pd.DataFrame(rows).set_index("estimator")
 
 
+def reference_gap_columns(sampled: dict) -> dict:
+    """The summary's columns of the per-step reference checked against the exact filtering
+    marginal at the sampled steps (:mod:`.reference_gap`): ``error_gap_mean`` / ``_max``,
+    ``exact_mahalanobis_max``, ``reference_cov_ratio_min`` / ``_max``, ``reference_kl_max``."""
+
+    def column(key, reduce):
+        values = np.array([g.get(key, np.nan) for g in sampled.values()], dtype=float)
+        return float(reduce(values)) if np.any(np.isfinite(values)) else np.nan
+
+    return {
+        "error_gap_mean": column("error_gap", np.nanmean),
+        "error_gap_max": column("error_gap", np.nanmax),
+        "exact_mahalanobis_max": column("mahalanobis", np.nanmax),
+        "reference_cov_ratio_min": column("cov_ratio_min", np.nanmin),
+        "reference_cov_ratio_max": column("cov_ratio_max", np.nanmax),
+        "reference_kl_max": column("kl", np.nanmax),
+        "reference_steps_checked": len(sampled),
+    }
+
+
 def against_reference(est: Estimate, steps, estimates, refs, matches) -> dict:
     """Mahalanobis distance of the estimate's poses under the reference smoother's per-step
     marginal of the same distribution, and the KL divergence / covariance-ratio eigenvalues of
@@ -239,10 +259,7 @@ def against_reference(est: Estimate, steps, estimates, refs, matches) -> dict:
             gap = np.array([mine_errors[k] - ref_errors[k] for k in shared])
             out["error_gap_mean"], out["error_gap_max"] = float(gap.mean()), float(gap.max())
     if sampled := est.metadata.get("reference_gap"):  # iSAM2 against the exact, sampled
-        gap = np.array([g["error_gap"] for g in sampled.values()])
-        d = np.array([g["mahalanobis"] for g in sampled.values()])
-        out["error_gap_mean"], out["error_gap_max"] = float(gap.mean()), float(gap.max())
-        out["exact_mahalanobis_max"] = float(np.nanmax(d)) if np.any(np.isfinite(d)) else np.nan
+        out.update(reference_gap_columns(sampled))
     joint_name = refs.get("joint")
     mine, theirs = est.final, None if joint_name is None else estimates[joint_name].final
     same_pose = (

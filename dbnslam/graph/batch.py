@@ -71,7 +71,7 @@ def batch_result(
         data.num_poses, marginals, estimate, ids, pose_marginals
     )
     K = data.num_steps
-    final = joint(marginals, K, poses[K], ids, estimate.atPoint2)
+    final = joint(marginals, K, poses[K], ids, estimate.atPoint2, estimate)
     return SmootherResult(
         **{"method": "batch", **fields},
         dataset=data.name,

@@ -12,7 +12,6 @@ which holds the marginal factors of the poses that left.
 from __future__ import annotations
 
 import gtsam
-import numpy as np
 
 from ..datasets import Dataset
 from .incremental import WindowSolver
@@ -26,10 +25,10 @@ class BatchFixedLagSolver(WindowSolver):
 
     method = "batch-fixed-lag"
 
-    def __init__(self, params: BatchFixedLagParams):
+    def __init__(self, params: BatchFixedLagParams, constrained: bool = False):
         self.lag = float(params.lag)
         self.solver = gtsam.BatchFixedLagSmoother(self.lag, params.gtsam())
-        self._marginals: gtsam.Marginals | None = None
+        self._marginals: tuple | None = None
 
     def linearization_point(self):
         return self.solver.getLinearizationPoint()
@@ -38,20 +37,18 @@ class BatchFixedLagSolver(WindowSolver):
         super().update(k, graph, values, stamps, seen)
         self._marginals = None
 
-    def _current(self) -> gtsam.Marginals:
+    def marginals(self) -> tuple[gtsam.Marginals, gtsam.Values]:
+        """``(gtsam.Marginals of the window's graph now, the estimate it is linearized at)``
+        (built once per update)."""
         if self._marginals is None:
             graph = gtsam.NonlinearFactorGraph()
             for i in range(self.solver.getFactors().size()):
                 factor = self.solver.getFactors().at(i)
                 if factor is not None:  # the slots of marginalized factors are empty
                     graph.add(factor)
-            self._marginals = gtsam.Marginals(graph, self.solver.calculateEstimate())
+            at = self.solver.calculateEstimate()
+            self._marginals = (gtsam.Marginals(graph, at), at)
         return self._marginals
 
-    def marginal(self, key) -> np.ndarray:
-        """The tangent-space marginal covariance of ``key`` on the window's graph now."""
-        return self._current().marginalCovariance(key)
-
     def finish(self, data: Dataset, full_graph, seen, pose_marginals: bool, left):
-        marginals = self._current()
-        return self._finish_window(data, seen, pose_marginals, left, marginals, marginals)
+        return self._finish_window(data, seen, pose_marginals, left)

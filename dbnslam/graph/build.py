@@ -20,7 +20,14 @@ from ..errors import GraphError
 from ..trilateration import trilaterate
 from .factors import L, X, between_factor, prior_factor, sighting_factor
 
-__all__ = ["build", "check_determined", "key_name", "measurement_landmarks", "step_factors"]
+__all__ = [
+    "build",
+    "check_determined",
+    "has_constraints",
+    "key_name",
+    "measurement_landmarks",
+    "step_factors",
+]
 
 
 def key_name(key: int) -> str:
@@ -53,6 +60,20 @@ def measurement_landmarks(data: Dataset, association=None) -> np.ndarray:
     if ids.shape != (M,):
         raise GraphError(f"association has {len(ids)} entries for {M} measurements")
     return ids
+
+
+def has_constraints(data: Dataset) -> bool:
+    """Whether a covariance of ``data`` is singular, so that its factor gets a constrained noise
+    model (:func:`~.factors.noise_model`): an exact anchor, noise-free odometry or sightings."""
+
+    def singular(covs) -> bool:
+        covs = np.asarray(covs, dtype=float).reshape(-1, *np.shape(covs)[-2:])
+        if not len(covs):
+            return False
+        w = np.linalg.eigvalsh(covs)
+        return bool(np.any(w[:, 0] <= 1e-12 * np.maximum(w[:, -1], 1e-300)))
+
+    return singular(data.prior_cov) or singular(data.odometry_cov) or singular(data.measurement_cov)
 
 
 def step_factors(data: Dataset, k: int, landmarks: np.ndarray) -> list[gtsam.NonlinearFactor]:

@@ -14,7 +14,9 @@ filtering estimate and marginal of ``x_k``.  What differs is in the adapters:
 
 A solver provides ``solver`` (the GTSAM object: ``update``, ``calculateEstimatePose2``),
 ``method``, ``keeps_joints``, ``update``, ``pose_leaving``, ``linearization_point``,
-``marginal`` and ``finish``.
+``marginals`` (where its marginals come from, and the point GTSAM linearized them at: the
+conversion to global coordinates is done there, :func:`~.frames.global_marginal`) and
+``finish``.
 """
 
 from __future__ import annotations
@@ -28,12 +30,13 @@ import numpy as np
 from .. import models
 from ..datasets import UNKNOWN, Dataset
 from ..joint import JointGaussian
+from ..numerics import mahalanobis2, wrapped_difference
 from ..progress import progress_bar
 from ..spatial import compound
 from ..trilateration import trilaterate
 from .build import check_determined, initial_values, step_factors
 from .factors import L, X
-from .frames import tangent_to_global
+from .frames import global_marginal
 from .marginal_tables import joint, marginal_tables, pose_vector
 from .params import FixedLagParams, ISAM2Params
 from .result import SmootherResult
@@ -63,9 +66,11 @@ class _OnISAM2:
         """The Values the solver linearizes at (held alive by the loop, see there)."""
         return self.isam2.getLinearizationPoint()
 
-    def marginal(self, key) -> np.ndarray:
-        """The tangent-space marginal covariance of ``key`` after the last update."""
-        return self.solver.marginalCovariance(key)
+    def marginals(self):
+        """``(source, linearized_at)``: iSAM2 itself, and its linearization point, where its
+        marginals' tangent spaces are (a new variable's is its initial guess until it is
+        relinearized, not the estimate)."""
+        return self.isam2, self.isam2.getLinearizationPoint()
 
 
 class ISAM2Solver(_OnISAM2):
@@ -74,8 +79,8 @@ class ISAM2Solver(_OnISAM2):
     method = "isam2"
     keeps_joints = True
 
-    def __init__(self, params: ISAM2Params):
-        self.solver = gtsam.ISAM2(params.gtsam())
+    def __init__(self, params: ISAM2Params, constrained: bool = False):
+        self.solver = gtsam.ISAM2(params.gtsam(constrained))
         self.isam2 = self.solver
         self.params = params
         self.extra_updates: list[int] = []  # per step, with converge
@@ -123,7 +128,7 @@ class ISAM2Solver(_OnISAM2):
             data.num_poses, marginals, estimate, seen, pose_marginals
         )
         K = data.num_steps
-        final = joint(marginals, K, poses[K], seen, estimate.atPoint2)
+        final = joint(marginals, K, poses[K], seen, estimate.atPoint2, estimate)
         objects = {"graph": full_graph, "values": estimate, "isam2": self.solver}
         objects["marginals"] = marginals
         return Smoothed(
@@ -155,25 +160,24 @@ class WindowSolver:
         old = k - self.lag
         return int(old) if old >= 0 and float(old).is_integer() else None
 
-    def _finish_window(self, data, seen, pose_marginals, left, source, joint_source) -> Smoothed:
-        """The poses (those that left the window as they left it), landmarks and final joint;
-        marginals from ``source``, the joint from ``joint_source`` (``marginalCovariance`` /
-        ``jointMarginalCovariance``)."""
+    def _finish_window(self, data, seen, pose_marginals, left) -> Smoothed:
+        """The poses (those that left the window as they left it), landmarks and final joint,
+        the marginals from :meth:`marginals`."""
         estimate = self.solver.calculateEstimate()
         t0 = time.perf_counter()
+        source, at = self.marginals()
         poses = left.copy()
         pose_cov = np.full((data.num_poses, 3, 3), np.nan)
         for k in range(data.num_poses):
             if estimate.exists(X(k)):
                 poses[k] = pose_vector(estimate.atPose2(X(k)))
                 if pose_marginals:
-                    cov = source.marginalCovariance(X(k))
-                    pose_cov[k] = tangent_to_global(cov, [poses[k, 2]])
+                    pose_cov[k] = global_marginal(source, [X(k)], at)
         kept = [j for j in seen if estimate.exists(L(j))]
         lm_mean = np.array([estimate.atPoint2(L(j)) for j in kept]).reshape(-1, 2)
         lm_cov = np.array([source.marginalCovariance(L(j)) for j in kept]).reshape(-1, 2, 2)
         K = data.num_steps
-        final = joint(joint_source, K, poses[K], kept, estimate.atPoint2)
+        final = joint(source, K, poses[K], kept, estimate.atPoint2, at)
         objects = {"graph": self.solver.getFactors(), "values": estimate, "smoother": self.solver}
         return Smoothed(
             poses,
@@ -193,13 +197,13 @@ class FixedLagSolver(_OnISAM2, WindowSolver):
 
     method = "fixed-lag"
 
-    def __init__(self, params: FixedLagParams):
+    def __init__(self, params: FixedLagParams, constrained: bool = False):
         self.lag = float(params.lag)
-        self.solver = gtsam.IncrementalFixedLagSmoother(self.lag, params.gtsam())
+        self.solver = gtsam.IncrementalFixedLagSmoother(self.lag, params.gtsam(constrained))
         self.isam2 = self.solver.getISAM2()
 
     def finish(self, data: Dataset, full_graph, seen, pose_marginals: bool, left) -> Smoothed:
-        return self._finish_window(data, seen, pose_marginals, left, self.solver, self.isam2)
+        return self._finish_window(data, seen, pose_marginals, left)
 
 
 class _HeldRanges:
@@ -284,6 +288,7 @@ def smooth_incremental(
     estimate_seconds = np.zeros(K + 1)
     left = np.full((K + 1, 3), np.nan)
     step_error = np.full(K + 1, np.nan)
+    linearized = np.full((K + 1, 3), np.nan)  # where GTSAM linearized x_k at step k
     params = getattr(solver, "params", None)
     every = None if params is None else (1 if params.converge else params.error_every)
     filter_every = int(getattr(params, "filter_every", 1))
@@ -340,20 +345,25 @@ def smooth_incremental(
             # ISAM2Params.filter_every: the steps covered (range-only placement reads them all)
             if k % filter_every == 0 or k == K or delayed is not None:
                 filt_mean[k] = pose_k
-                cov = solver.marginal(X(k))
-                filt_cov[k] = tangent_to_global(cov, [pose_k[2]])
+                source, at = solver.marginals()
+                filt_cov[k] = global_marginal(source, [X(k)], at)
+                linearized[k] = pose_vector(at.atPose2(X(k)))
             else:
                 filt_mean[k], filt_cov[k] = np.nan, np.nan
             filter_seconds[k] = time.perf_counter() - t_filter
             if solver.keeps_joints and k in keep:
                 point_of = solver.solver.calculateEstimatePoint2
-                joints[k] = joint(solver.solver, k, pose_k, list(seen), point_of)
+                source, at = solver.marginals()
+                joints[k] = joint(source, k, pose_k, list(seen), point_of, at)
             bar.update()
     finally:
         bar.close()
     if filter_every > 1:  # the steps not covered, also where range-only placement read them
         skipped = (np.arange(K + 1) % filter_every != 0) & (np.arange(K + 1) != K)
         filt_mean[skipped], filt_cov[skipped] = np.nan, np.nan
+        linearized[skipped] = np.nan
+    # how far each step's single update moved the newest pose from where it was linearized
+    update = np.sqrt(mahalanobis2(wrapped_difference(filt_mean, linearized), filt_cov))
     out = solver.finish(data, full_graph, seen, pose_marginals, left)
     if not solver.keeps_joints or K not in joints:
         joints[K] = out.final
@@ -376,6 +386,7 @@ def smooth_incremental(
         filter_seconds=filter_seconds,
         estimate_seconds=estimate_seconds,
         step_error=None if every is None else step_error,
+        step_update=update,
         extra_updates=None
         if not getattr(params, "converge", False)
         else np.array(solver.extra_updates),

@@ -31,5 +31,5 @@ def smoothing_bound(data: Dataset) -> SmoothingBound:
     ids = list(seen)
     _, pose_cov, _, lm_cov = marginal_tables(data.num_poses, marginals, values, ids, True)
     K = data.num_steps
-    final = joint(marginals, K, truth.poses[K], ids, values.atPoint2)
+    final = joint(marginals, K, truth.poses[K], ids, values.atPoint2, values)
     return SmoothingBound(data.name, pose_cov, np.array(ids, dtype=int), lm_cov, final)

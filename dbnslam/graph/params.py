@@ -109,10 +109,19 @@ class ISAM2Params:
         """The error change that ends the extra updates (``converge``)."""
         return float(self.converge_tolerance or 1e-3)
 
-    def gtsam(self) -> gtsam.ISAM2Params:
+    def gtsam(self, constrained: bool = False) -> gtsam.ISAM2Params:
+        """GTSAM's parameters; ``constrained``: the graph holds a constrained noise model (a
+        zero variance, such as an exact anchor), so iSAM2 factorizes by QR, which GTSAM needs
+        for constrained factors.  With its default Cholesky the marginal of a variable in a
+        clique eliminated over the anchor's constrained conditional can be reported
+        indeterminate (``converge=True`` on the esde preset's exact anchor at 10 deg/step: 1
+        of 50 runs, at step 28; the same data with a prior of 1e-6 passes).  On esde QR costs
+        what Cholesky does."""
         params = gtsam.ISAM2Params()
         params.setRelinearizeThreshold(float(self.relinearize_threshold))
         params.relinearizeSkip = int(self.relinearize_skip)
+        if constrained:
+            params.setFactorization("QR")
         return params
 
 
@@ -155,15 +164,38 @@ class PrefixBatchParams:
     """The exact MAP filtering estimate (``method="prefix-batch"``): batch Levenberg-Marquardt
     on the data up to step ``k`` (at most ``max_iterations`` iterations, started from the
     previous step's optimum), and ``gtsam.Marginals`` of ``x_k`` on that graph, at every
-    ``every``-th step and the last.  Its cost grows with the square of the run's length (one
+    ``every``-th step and the last, or at ``steps`` (a tuple of step indices; the last is
+    always covered) instead.  Its cost grows with the square of the run's length (one
     whole-graph solve and marginal per covered step): the reference iSAM2 approximates."""
 
     every: int = 1
     max_iterations: int = 100
+    steps: tuple[int, ...] | None = None
 
     def __post_init__(self) -> None:
         _positive(self.every, "every", "PrefixBatchParams", integer=True)
         _positive(self.max_iterations, "max_iterations", "PrefixBatchParams", integer=True)
+        if self.steps is not None:
+            if self.every != 1:
+                raise InvalidArgument("PrefixBatchParams: give every or steps, not both")
+            ok = isinstance(self.steps, tuple) and all(
+                isinstance(k, int) and not isinstance(k, bool) and k >= 0 for k in self.steps
+            )
+            if not ok:
+                raise InvalidArgument(
+                    f"PrefixBatchParams: steps must be a tuple of step indices >= 0, "
+                    f"got {self.steps!r}"
+                )
+
+    def covered(self, num_steps: int) -> list[int]:
+        """The steps solved exactly, in order, for a run of ``num_steps`` steps (``K``)."""
+        if self.steps is not None:
+            if bad := [k for k in self.steps if k > num_steps]:
+                raise InvalidArgument(
+                    f"PrefixBatchParams: steps {bad} are past the run's last step {num_steps}"
+                )
+            return sorted(set(self.steps) | {num_steps})
+        return sorted(set(range(0, num_steps + 1, int(self.every))) | {num_steps})
 
     def batch(self) -> BatchParams:
         return BatchParams(max_iterations=int(self.max_iterations))

@@ -71,7 +71,7 @@ def smooth_prefix_batch(
     sensor = models.sensor_model(data.sensor)
     K = data.num_steps
     start = None if initial is None else initial_values(data, landmarks, initial)
-    covered = sorted(set(range(0, K + 1, int(params.every))) | {K})
+    covered = params.covered(K)
     filt_mean, filt_cov = np.full((K + 1, 3), np.nan), np.full((K + 1, 3, 3), np.nan)
     step_error = np.full(K + 1, np.nan)
     graph, values = gtsam.NonlinearFactorGraph(), gtsam.Values()
@@ -93,7 +93,7 @@ def smooth_prefix_batch(
             filt_mean[k] = pose_vector(values.atPose2(X(k)))
             step_error[k] = lm.error
             ids = landmark_order(used)
-            final = joint(marginals, k, filt_mean[k], ids, values.atPoint2)
+            final = joint(marginals, k, filt_mean[k], ids, values.atPoint2, values)
             filt_cov[k] = final.cov[:3, :3]
             bar.update()
     # the last covered step is K: its solve is the batch solution of all the data

@@ -74,6 +74,12 @@ class SmootherResult:
         (the optimum), ``isam2`` with ``converge`` (every step) or ``error_every``; else
         ``None``.  iSAM2's minus prefix batch's is how far the per-step reference is from the
         optimum of the same data.
+    step_update
+        ``(K + 1,)`` (incremental methods) how far step ``k``'s update moved the newest pose
+        from the point GTSAM linearized it at (its initial guess, for a pose not yet
+        relinearized), as a Mahalanobis distance under its filtering marginal: large where one
+        Gauss-Newton step had far to go (a loop closure), so where the per-step reference is
+        checked (:func:`dbnslam.compare.compare`); NaN at steps not covered; else ``None``.
     extra_updates
         ``(K + 1,)`` the updates without new factors iSAM2 made after each step to converge
         (``ISAM2Params(converge=True)``), else ``None``.
@@ -105,6 +111,7 @@ class SmootherResult:
     filter_seconds: np.ndarray | None = None
     estimate_seconds: np.ndarray | None = None
     step_error: np.ndarray | None = None
+    step_update: np.ndarray | None = None
     extra_updates: np.ndarray | None = None
     gtsam: dict[str, Any] = field(default_factory=dict)
 

@@ -16,7 +16,7 @@ from ..errors import GraphOptionError, InvalidArgument
 from ..joint import select_steps
 from .batch import smooth_batch
 from .batch_lag import BatchFixedLagSolver
-from .build import explain_indeterminant, measurement_landmarks
+from .build import explain_indeterminant, has_constraints, measurement_landmarks
 from .incremental import FixedLagSolver, ISAM2Solver, smooth_incremental
 from .params import (
     BatchFixedLagParams,
@@ -124,7 +124,7 @@ def _solve(method, data, landmarks, initial, options, keep, pose_marginals, prog
             return smooth_batch(data, landmarks, initial, options, pose_marginals)
         if method == "prefix-batch":
             return smooth_prefix_batch(data, landmarks, options, pose_marginals, progress, initial)
-        solver = _SOLVERS[method](options)
+        solver = _SOLVERS[method](options, has_constraints(data))
         return smooth_incremental(data, solver, landmarks, initial, keep, pose_marginals, progress)
     except RuntimeError as exc:
         if "ndetermina" in str(exc):  # GTSAM's IndeterminantLinearSystemException

@@ -1,0 +1,72 @@
+"""The per-step reference checked in every comparison (issue: iSAM2's marginal was rotated
+with the estimate's heading), and iSAM2's ``converge`` on an exact anchor."""
+
+from __future__ import annotations
+
+import math
+import warnings
+
+import numpy as np
+import pytest
+
+import dbnslam as ds
+from dbnslam import compare, graph
+from dbnslam.compare.reference_gap import COV_RATIO_TOLERANCE, KL_TOLERANCE
+from dbnslam.errors import ReferenceWarning
+from dbnslam.graph import incremental
+from dbnslam.graph.build import has_constraints
+
+#: The esde preset at 10 deg/step of heading noise (docs/reference_at_10deg.py)
+WORLD = {
+    "sensor": "range-bearing",
+    "measurement_sigma": (math.radians(5.0), 0.05),
+    "odometry_sigma": (0.025, 0.01, math.radians(10.0)),
+}
+
+
+def _preset(run: int):
+    return ds.datasets.simulate("esde", seed=compare.run_seeds(2026, 50)[run], **WORLD)
+
+
+@pytest.mark.slow
+def test_a_correct_isam2_passes_and_one_rotated_with_the_estimates_heading_is_replaced(
+    monkeypatch,
+):
+    data = _preset(24)  # the worst run of the 50 (per-run ANEES 10.2 for the exact filter)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", ReferenceWarning)
+        cmp = compare.compare(data, ("ekf", "isam2"), progress=False)
+    row = cmp.summary.loc["isam2"]
+    lo, hi = COV_RATIO_TOLERANCE
+    assert lo <= row["reference_cov_ratio_min"] <= row["reference_cov_ratio_max"] <= hi
+    assert row["reference_kl_max"] <= KL_TOLERANCE
+    assert cmp.references["filtering"] == "isam2" and "prefix-batch" not in cmp.estimates
+    # the old conversion, planted: the marginal rotated with the estimate's heading
+    monkeypatch.setattr(
+        incremental._OnISAM2, "marginals", lambda self: (self.isam2, self.isam2.calculateEstimate())
+    )
+    with pytest.warns(ReferenceWarning, match="per-step covariance differs from the exact"):
+        wrong = compare.compare(data, ("ekf", "isam2"), progress=False)
+    assert wrong.summary.loc["isam2", "reference_cov_ratio_min"] < lo
+    # the reference rule: the filters are judged against prefix batch, and the notes say so
+    assert wrong.references["filtering"] == "prefix-batch"
+    assert wrong.summary.loc["ekf", "per_step_reference"] == "prefix-batch"
+    assert "instead of iSAM2" in wrong.notes["prefix-batch"]
+    exact = graph.smooth(data, "prefix-batch", progress=False, pose_marginals=False)
+    est = wrong.estimates["prefix-batch"]
+    steps = ds.estimates.align(est, data)
+    # the same optima, reached from two starts, to LM's stopping tolerance
+    np.testing.assert_allclose(est.pose_cov, exact.filter_cov[steps], rtol=1e-3, atol=1e-12)
+
+
+def test_converge_runs_on_an_exact_anchor():
+    # run 33 of the preset: with iSAM2's default Cholesky, the marginal at step 28 after the
+    # extra updates was "under-determined near X(0)", the anchor's constrained prior
+    data = _preset(33)
+    assert np.all(data.prior_cov == 0)
+    assert has_constraints(data)
+    result = graph.smooth(
+        data.prefix(60), "isam2", params=graph.ISAM2Params(converge=True), progress=False
+    )
+    assert result.gtsam["isam2"].params().getFactorization() == "QR"
+    assert np.all(np.isfinite(result.filter_cov[1:]))
