@@ -55,8 +55,10 @@ def test_a_correct_isam2_passes_and_one_rotated_with_the_estimates_heading_is_re
     exact = graph.smooth(data, "prefix-batch", progress=False, pose_marginals=False)
     est = wrong.estimates["prefix-batch"]
     steps = ds.estimates.align(est, data)
-    # the same optima, reached from two starts, to LM's stopping tolerance
-    np.testing.assert_allclose(est.pose_cov, exact.filter_cov[steps], rtol=1e-3, atol=1e-12)
+    # the same optima, reached from two starts, to LM's stopping tolerance (step 0: anchored)
+    for P, P_exact in zip(est.pose_cov[1:], exact.filter_cov[steps][1:], strict=True):
+        w = np.linalg.eigvals(np.linalg.solve(P_exact, P)).real
+        np.testing.assert_allclose(w, 1.0, atol=1e-3)
 
 
 def test_converge_runs_on_an_exact_anchor():

@@ -144,13 +144,15 @@ class MonteCarloResult:
             covered = np.isfinite(v).sum(axis=1)  # an estimate may cover some steps only
             with np.errstate(invalid="ignore", divide="ignore"):
                 outside = ((v < lo) | (v > hi)).sum(axis=1) / covered
+            anees = np.full(self.runs, np.nan)  # NaN for a failed run (covers no step)
+            anees[covered > 0] = np.nanmean(v[covered > 0], axis=1)
             frames.append(
                 pd.DataFrame(
                     {
                         "estimator": name,
                         "run": np.arange(self.runs),
                         "seed": seeds,
-                        "anees": np.nanmean(v, axis=1),
+                        "anees": anees,
                         "share_outside": outside,
                     }
                 )
@@ -299,7 +301,7 @@ class MonteCarloResult:
             values = [
                 metrics.credibility(e[:, k], P[:, k])
                 for k in range(e.shape[1])
-                if len(e) and np.all(np.isfinite(e[:, k])) and np.all(np.isfinite(P[:, k]))
+                if len(e) > 3 and np.all(np.isfinite(e[:, k])) and np.all(np.isfinite(P[:, k]))
             ]
             nci, inc = np.mean(values, axis=0) if values else (np.nan, np.nan)
             rows.append(
