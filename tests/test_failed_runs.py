@@ -93,7 +93,8 @@ def test_a_grid_point_that_fails_as_a_whole_leaves_the_others(tmp_path, monkeypa
     assert failed["error"].str.contains("the scheduler went away").all()
     assert failed["anees"].isna().all()
     assert table[table["isam2.relinearize_threshold"] != 0.01]["anees"].notna().all()
-    assert "isam2.relinearize_threshold=0.01: CompareError: the scheduler" in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert "isam2.relinearize_threshold=0.01: CompareError: the scheduler" in err
 
 
 def test_compare_takes_an_estimator_as_module_function_and_says_when_it_raises(
@@ -107,7 +108,8 @@ def test_compare_takes_an_estimator_as_module_function_and_says_when_it_raises(
     monkeypatch.chdir(tmp_path)
     base = ["compare", "--dataset", "dissertation", "--estimators", "ekf", "--no-progress"]
     assert cli.main([*base, "--estimate", "mine=mine_cmp:good", "--out", "r"]) == 0
-    assert "mine" in __import__("pandas").read_csv(tmp_path / "r" / "summary.csv")["estimator"].values
+    summary = __import__("pandas").read_csv(tmp_path / "r" / "summary.csv")
+    assert "mine" in summary["estimator"].values
     capsys.readouterr()
     assert cli.main([*base, "--estimate", "mine=mine_cmp:bad", "--out", "r2"]) == 1
     err = capsys.readouterr().err.strip().splitlines()

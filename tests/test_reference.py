@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from dbnslam import cli, compare, datasets, graph
+from dbnslam import cli, compare, datasets, ekf, graph
 from dbnslam.compare.builtins import run_builtins
-from dbnslam.errors import ReferenceWarning
+from dbnslam.errors import DbnslamError, ReferenceWarning
 
 #: The esde range-bearing preset at 10 deg/step of heading noise, and the run (seed 2026's
 #: 21st) on which batch Levenberg-Marquardt from dead reckoning lands in a wrong minimum.
@@ -26,7 +26,8 @@ WRONG_MINIMUM_SEED = compare.run_seeds(2026, 50)[20]
 @pytest.mark.slow
 def test_the_run_that_found_a_wrong_minimum_now_starts_from_the_ekf_and_passes():
     data = datasets.simulate("esde", seed=WRONG_MINIMUM_SEED, **PRESET)
-    blind = graph.smooth(data, "batch", pose_marginals=False)  # from dead reckoning
+    with pytest.warns(ReferenceWarning, match="started from dead reckoning"):  # said at once
+        blind = graph.smooth(data, "batch", pose_marginals=False)  # from dead reckoning
     check = blind.reference_check()
     assert not check["ok"] and "times its" in check["reason"]
     assert 2 * blind.error > 50 * blind.dof  # the wrong minimum: ~606,000 against ~7,000
@@ -281,3 +282,53 @@ def test_the_runs_share_outside_counts_only_the_steps_an_estimate_covers():
     shares = mc.per_run()["share_outside"].to_numpy()
     assert shares[0] == pytest.approx(0.5)  # 20 outside, 1 inside the 1-step band [0.22, 9.35]
     assert shares[1] == pytest.approx(0.0)
+
+
+def test_a_smoother_called_directly_warns_when_its_optimum_fails_its_check():
+    data = datasets.simulate("loop", seed=1, steps=30)
+    with pytest.warns(ReferenceWarning, match=r"graph.smooth\('batch'\).*iteration limit"):
+        graph.smooth(data, "batch", params=graph.BatchParams(max_iterations=1))
+    with pytest.warns(ReferenceWarning, match="optimum failed its check"):
+        graph.smooth(data, "prefix-batch", params=graph.PrefixBatchParams(max_iterations=1))
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", ReferenceWarning)
+        graph.smooth(data, "batch", params=graph.BatchParams(max_iterations=1), check=False)
+        fine = graph.smooth(data, "batch")
+    assert fine.reference_check()["ok"]
+
+
+def test_a_smoother_starts_from_an_estimate_as_compare_does():
+    data = datasets.simulate("loop", seed=2, steps=30)
+    ekf_estimate = ekf.run(data).estimate()
+    mine = graph.smooth(data, "batch", initial=ekf_estimate)
+    theirs = run_builtins(["batch"], data).results["batch"]
+    np.testing.assert_array_equal(mine.pose_mean, theirs.pose_mean)
+    assert mine.iterations == theirs.iterations
+    with pytest.raises(DbnslamError, match="covers 11 poses, not the 31"):
+        graph.smooth(data, "batch", initial=ekf.run(data.prefix(10)).estimate())
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_levenberg_marquardt_reaches_the_optimums_nees_from_a_perturbed_start(seed):
+    # GTSAM's default tolerance (1e-5 relative) stopped up to 4e-5 short in this NEES; the
+    # reference's stopping rule (BatchParams: 1e-9) reaches it to well under 5e-6
+    data = datasets.simulate(
+        "loop", seed=seed, steps=60, odometry_sigma=(0.05, 0.05, np.radians(5.0))
+    )
+    start = ekf.run(data).estimate()
+    tight = graph.BatchParams(relative_error_tol=1e-13, absolute_error_tol=1e-13)
+    optimum = graph.smooth(data, "batch", initial=start, params=tight)
+
+    def nees(r):
+        return float(np.mean(compare.metrics.nees(data.truth.poses[1:], r.pose_mean[1:],
+                                                  r.pose_cov[1:])))  # fmt: skip
+
+    rng = np.random.default_rng(seed)
+    for _ in range(3):
+        poses = start.pose_mean + rng.normal(0, [0.3, 0.3, 0.1], start.pose_mean.shape)
+        pairs = zip(start.landmark_ids, start.landmark_mean, strict=True)
+        lms = {int(j): m + rng.normal(0, 0.3, 2) for j, m in pairs}
+        r = graph.smooth(data, "batch", initial=(poses, lms))
+        assert abs(nees(r) / nees(optimum) - 1) < 5e-6

@@ -261,6 +261,7 @@ def _smooth(name, data, params, association, start: Estimate | None, progress):
         association=association,
         pose_marginals=name == "batch",  # what the estimate holds (module docstring)
         progress=progress,
+        check=False,  # compare and monte_carlo report a failed check themselves
     )
     estimate = result.estimate()
     if association is not None:

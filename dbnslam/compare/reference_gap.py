@@ -86,6 +86,7 @@ def with_reference_gap(
         initial=initial,
         pose_marginals=False,
         progress=False,
+        check=False,
     )
     mine = {int(k): v for k, v in isam2.metadata.get("step_error", {}).items()}
     gap = {}
@@ -161,6 +162,7 @@ def exact_reference(data, isam2: Estimate, association, start: Estimate | None, 
         initial=None if start is None else start_from(start),
         pose_marginals=False,
         progress=False,
+        check=False,
     )
     estimate = result.estimate("prefix-batch")
     if association is not None:

@@ -31,16 +31,31 @@ def _positive(value, name: str, where: str, integer: bool = False) -> None:
 @dataclass(frozen=True)
 class BatchParams:
     """Batch Levenberg-Marquardt (``gtsam.LevenbergMarquardtParams`` with these changes):
-    ``max_iterations`` outer iterations at most."""
+    ``max_iterations`` outer iterations at most; it stops when an iteration decreases the
+    error (``0.5 chi^2``) by less than ``relative_error_tol`` times the error or by less than
+    ``absolute_error_tol`` (GTSAM's ``checkConvergence``).
+
+    The tolerances are 1e-9, not GTSAM's 1e-5: the batch optimum is the reference smoothed
+    estimates and the final joint are judged against, and at 1e-5 a start perturbed by 0.3 m
+    and 0.1 rad stops up to 4e-5 short in the optimum's own NEES (relative; the loop world, 60
+    steps, 5 deg/step), 1e-9 reaches it to 5e-7; it costs one Levenberg-Marquardt iteration
+    more (Victoria Park from the EKF's estimate: 5 iterations and 1.57 s against 4 and 1.46 s).
+    """
 
     max_iterations: int = 100
+    relative_error_tol: float = 1e-9
+    absolute_error_tol: float = 1e-9
 
     def __post_init__(self) -> None:
         _positive(self.max_iterations, "max_iterations", "BatchParams", integer=True)
+        _positive(self.relative_error_tol, "relative_error_tol", "BatchParams")
+        _positive(self.absolute_error_tol, "absolute_error_tol", "BatchParams")
 
     def gtsam(self) -> gtsam.LevenbergMarquardtParams:
         params = gtsam.LevenbergMarquardtParams()
         params.setMaxIterations(int(self.max_iterations))
+        params.setRelativeErrorTol(float(self.relative_error_tol))
+        params.setAbsoluteErrorTol(float(self.absolute_error_tol))
         return params
 
 

@@ -8,11 +8,15 @@ once, and hands over to :func:`~.batch.smooth_batch` or the incremental step loo
 from __future__ import annotations
 
 import time
+import warnings
 from collections.abc import Iterable
 from dataclasses import replace
 
+import numpy as np
+
 from ..datasets import UNKNOWN, Dataset, check_dataset
-from ..errors import GraphOptionError, InvalidArgument
+from ..errors import GraphOptionError, InvalidArgument, ReferenceWarning
+from ..estimates import Estimate
 from ..joint import select_steps
 from .batch import smooth_batch
 from .batch_lag import BatchFixedLagSolver
@@ -57,6 +61,7 @@ def smooth(
     joint_steps: Iterable[int] | None = None,
     pose_marginals: bool = True,
     progress: bool | None = None,
+    check: bool = True,
     **unknown,
 ) -> SmootherResult:
     """Smooth the DBN of ``data`` with GTSAM.
@@ -81,8 +86,20 @@ def smooth(
         :class:`~.params.BatchFixedLagParams` (``lag`` 50 steps, ``max_iterations``); exactly the
         method's
         type (a ``FixedLagParams`` is refused for ``isam2``: its ``lag`` would not apply).
-    steps, initial, association
+    steps, association
         As in :func:`dbnslam.graph.build`.
+    initial
+        Where Levenberg-Marquardt (``batch``, ``prefix-batch``) starts, and where the
+        incremental methods' new variables start: an :class:`~dbnslam.estimates.Estimate`
+        over every pose (e.g. ``ds.ekf.run(data).estimate()``), ``gtsam.Values``, or
+        ``(poses (K + 1, 3), {landmark id: xy})``.  **The default is dead reckoning and each
+        landmark's first sighting, not what** :func:`dbnslam.compare.compare` **uses**: compare
+        starts batch from the EKF's estimate, which ``graph`` cannot run (the EKF and the graph
+        never import each other, DESIGN.md).  From dead reckoning, a long run or large heading
+        noise can end in a wrong local minimum; the result's
+        :meth:`~dbnslam.graph.SmootherResult.reference_check` then fails and this function
+        warns.  For compare's start: ``initial=ds.ekf.run(data).estimate()``, or
+        ``ds.compare.run_builtins(["batch"], data)``.
     joint_every, joint_steps
         ``isam2``: also keep the joint over ``x_k`` and the landmarks seen so far every
         ``joint_every`` steps and at ``joint_steps`` (the final joint is always kept).
@@ -90,6 +107,11 @@ def smooth(
         Recover the smoothed marginal of every pose (``False`` leaves them NaN, faster).
     progress
         Progress bar on stderr (incremental methods); default: only on a terminal.
+    check
+        ``batch`` and ``prefix-batch``: warn (:class:`~dbnslam.errors.ReferenceWarning`) when
+        the optimum fails :meth:`~dbnslam.graph.SmootherResult.reference_check` (LM stopped on
+        its iteration limit, or an error far above its chi-square bound: a wrong minimum);
+        ``False`` for callers that report it themselves (``compare``, ``monte_carlo``).
 
     Raises
     ------
@@ -103,6 +125,8 @@ def smooth(
         raise GraphOptionError(f"unknown method {method!r}; choose from {METHODS}")
     options = params_for(method, params, unknown)
     landmarks = measurement_landmarks(data, association)  # once per call
+    if isinstance(initial, Estimate):
+        initial = _start_of(initial, data)
     if steps is not None:
         landmarks = landmarks[: data.measurement_slice(steps).stop]
         data = data.prefix(steps)
@@ -113,7 +137,31 @@ def smooth(
     check_size(data.num_poses + len(set(landmarks.tolist()) - {UNKNOWN}), "graph.smooth")
     started = time.perf_counter()
     result = _solve(method, data, landmarks, initial, options, keep, pose_marginals, progress)
-    return replace(result, seconds=time.perf_counter() - started)
+    result = replace(result, seconds=time.perf_counter() - started)
+    if check and result.dof is not None and not (verdict := result.reference_check())["ok"]:
+        warnings.warn(
+            f"graph.smooth({method!r}) on {data.name}: the optimum failed its check: "
+            f"{verdict['reason']}"
+            + (
+                ""
+                if initial is not None
+                else "; it started from dead reckoning: try initial=ds.ekf.run(data).estimate()"
+            ),
+            ReferenceWarning,
+            stacklevel=2,
+        )
+    return result
+
+
+def _start_of(estimate: Estimate, data: Dataset) -> tuple:
+    """``(poses, {landmark id: xy})`` of an estimate over every pose of ``data``."""
+    if estimate.num_poses != data.num_poses or not np.array_equal(estimate.pose_ids, data.pose_ids):
+        raise GraphOptionError(
+            f"smooth: initial estimate {estimate.name!r} covers {estimate.num_poses} poses, "
+            f"not the {data.num_poses} of {data.name}: a start needs every pose"
+        )
+    ids = estimate.landmark_ids.tolist()
+    return estimate.pose_mean, dict(zip(ids, estimate.landmark_mean, strict=True))
 
 
 @deep_stack  # GTSAM's recursion over a long chain's Bayes tree needs a deep stack (.stack)
