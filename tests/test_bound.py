@@ -220,3 +220,20 @@ def test_a_monte_carlo_run_carries_its_bound_and_says_when_there_is_none():
     )
     with pytest.raises(DbnslamError, match=r"run monte_carlo\(\.\.\., bound=True\)"):
         skipped.efficiency()
+
+
+@pytest.mark.parametrize("sensor", ["relative-position", "range-bearing"])
+def test_the_smoothing_bound_of_noisy_data_is_the_information_at_the_truth(sensor):
+    # the filtering bound (numpy, every Jacobian at the truth, the noise drawn never read) is at
+    # each step k the smoothing bound of the data up to k at x_k: on noisy data too; built from
+    # the measured odometry the two differed by 0.07-0.37 %
+    noisy = datasets.simulate("loop", seed=7, sensor=sensor).prefix(60)
+    filtering = bound.filtering_bound(noisy)
+    scale = np.abs(filtering.final.cov).max()
+    whole = graph.smoothing_bound(noisy)
+    np.testing.assert_allclose(whole.final.cov, filtering.final.cov, rtol=0, atol=1e-10 * scale)
+    for k in (5, 23, 41):
+        prefix = graph.smoothing_bound(noisy.prefix(k))
+        np.testing.assert_allclose(
+            prefix.final.cov[:3, :3], filtering.pose_cov[k], rtol=0, atol=1e-10 * scale
+        )

@@ -1,31 +1,71 @@
 """The smoothing bound: the inverse of the batch information of the whole DBN at the truth,
 by GTSAM (``gtsam.Marginals`` of the factor graph linearized at the true states).
 
-Where the odometry noise is zero the factors' information at the truth is the DBN's exactly;
-otherwise GTSAM's ``BetweenFactorPose2`` puts the odometry noise in the tangent space of the
-measured relative pose (DESIGN.md), which agrees with the DBN's density to first order.
+The information at the truth is that of the DBN's densities with every derivative taken at the
+true states, whatever was measured: so the graph is built from the dataset's *noise-free twin
+at the truth* (odometry the true relative poses, the prior's mean the true start, each
+measurement its noiseless prediction), with the dataset's own covariances, and linearized
+there.  A factor's Jacobians then do not depend on the draw of the noise: GTSAM's
+``BetweenFactorPose2`` at a measured relative pose that is the true one has error zero and the
+DBN's Jacobians, and its noise, converted to the tangent space at that relative pose, gives
+exactly the DBN's information (DESIGN.md); the sensors' Jacobians do not depend on the
+measurement at all.  Built from the noisy measurements instead, the odometry factors' error at
+the truth is the noise itself, and their Jacobians (and the conversion of their noise) move with
+it: 0.6-4.3 % off on noisy worlds.
 """
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import gtsam
 import numpy as np
 
+from .. import models
 from ..bound import SmoothingBound, check_bound_exists
 from ..datasets import Dataset
+from ..spatial import compound, inverse
 from .build import build
 from .marginal_tables import joint, marginal_tables
 
-__all__ = ["smoothing_bound"]
+__all__ = ["at_the_truth", "smoothing_bound"]
+
+
+def at_the_truth(data: Dataset, labels: np.ndarray) -> Dataset:
+    """``data``'s noise-free twin at its ground truth (``labels``: the true landmark of every
+    measurement): the true relative poses as odometry, the true start as the prior's mean, every
+    measurement its prediction from the true pose and landmark; the covariances unchanged."""
+    truth = data.truth
+    poses = truth.poses
+    odometry = np.array(
+        [compound(inverse(a), b) for a, b in zip(poses[:-1], poses[1:], strict=True)]
+    )
+    where = {int(j): i for i, j in enumerate(truth.landmark_ids)}
+    sensor = models.sensor_model(data.sensor)
+    values = np.array(
+        [
+            sensor.predict(poses[k], truth.landmarks[where[int(j)]])
+            for k, j in zip(data.measurement_step, labels, strict=True)
+        ]
+    ).reshape(data.measurement_value.shape)
+    return replace(
+        data,
+        prior_mean=poses[0].copy(),
+        odometry=odometry.reshape(data.odometry.shape),
+        measurement_value=values,
+        measurement_landmark=np.asarray(labels).copy(),
+    )
 
 
 def smoothing_bound(data: Dataset) -> SmoothingBound:
     """The smoothing bound of ``data`` (every pose and landmark given all the data), in global
-    coordinates; raises :class:`~dbnslam.bound.BoundError` where the bound does not exist."""
+    coordinates: the inverse of the DBN's information at the truth (module docstring); raises
+    :class:`~dbnslam.bound.BoundError` where the bound does not exist."""
     labels = check_bound_exists(data, "smoothing_bound")
     truth = data.truth
     lms = {int(j): m for j, m in zip(truth.landmark_ids, truth.landmarks, strict=True)}
-    graph, values = build(data, initial=(truth.poses, lms), association=labels)
+    twin = at_the_truth(data, labels)
+    graph, values = build(twin, initial=(truth.poses, lms), association=labels)
     marginals = gtsam.Marginals(graph, values)
     seen: dict[int, None] = dict.fromkeys(int(j) for j in labels)
     ids = list(seen)
