@@ -80,13 +80,14 @@ class SmoothingBound:
     inverse of the batch information at the truth (:func:`dbnslam.graph.smoothing_bound`).
     ``pose_cov`` ``(K + 1, 3, 3)``, ``landmark_cov`` ``(n, 2, 2)`` for ``landmark_ids``, and
     ``final`` over ``(x_K, map)`` (the filtering bound's at the last step: both condition on the
-    same data)."""
+    same data); ``information``: see :func:`dbnslam.graph.smoothing_bound`."""
 
     dataset: str
     pose_cov: np.ndarray
     landmark_ids: np.ndarray
     landmark_cov: np.ndarray
     final: JointGaussian
+    information: np.ndarray | None = None
 
 
 def check_bound_exists(data: Dataset, where: str) -> np.ndarray:

@@ -8,7 +8,7 @@ import gtsam
 import numpy as np
 import pytest
 
-from dbnslam import bound, datasets, graph
+from dbnslam import bound, compare, datasets, graph
 from dbnslam.compare.efficiency import efficiency_table
 from dbnslam.compare.montecarlo import MonteCarloResult
 from dbnslam.datasets import Dataset, GroundTruth
@@ -237,3 +237,29 @@ def test_the_smoothing_bound_of_noisy_data_is_the_information_at_the_truth(senso
         np.testing.assert_allclose(
             prefix.final.cov[:3, :3], filtering.pose_cov[k], rtol=0, atol=1e-10 * scale
         )
+
+
+@pytest.mark.slow
+def test_a_smoothed_estimate_is_judged_against_the_smoothing_bound():
+    # the issue: a correct batch smoother judged against the filtering bound looked "below the
+    # bound" at most steps; each run's information given all its data is at least that given
+    # the data so far, so the smoothing bound is below the filtering one at every step
+    from dataclasses import replace as replaced
+
+    mc = compare.monte_carlo(
+        "loop", runs=12, seed=4, estimators=("ekf", "batch"), executor="serial", steps=60,
+        odometry_sigma=(0.05, 0.05, np.radians(5.0)),
+    )  # fmt: skip
+    per_step, overall = mc.efficiency()
+    assert (
+        overall.loc["ekf", "bound"] == "filtering" and overall.loc["batch", "bound"] == "smoothed"
+    )
+    smoothing = per_step[per_step.estimator == "batch"]["bound_xy"].to_numpy()[1:]
+    filtering = per_step[per_step.estimator == "ekf"]["bound_xy"].to_numpy()[1:]
+    assert np.all(smoothing <= filtering * (1 + 1e-12))
+    assert np.mean(smoothing) < 0.9 * np.mean(filtering)
+    wrong = replaced(mc, distributions={**mc.distributions, "batch": "filtering"})
+    _, as_if_filtering = wrong.efficiency()
+    assert as_if_filtering.loc["batch", "steps_flagged"] > 3 * max(
+        overall.loc["batch", "steps_flagged"], 1
+    )

@@ -8,6 +8,14 @@ its conditional bound's inverse, :func:`dbnslam.bound.filtering_bound`).  Averag
 information, not the bounds, matters: by Jensen's inequality the average of the runs'
 conditional bounds is larger, and an efficient estimator's error falls below it.
 
+Each estimate is held against the bound of the distribution it claims: a filtering estimate
+(``x_k`` given the data up to ``k``) against the filtering bound, a smoothed one (batch's:
+``x_k`` given all the data) against the smoothing bound, each run's information over ``(x_k,
+map)`` given all its data (:func:`dbnslam.graph.smoothing_bound`), averaged the same way.  A
+smoothed estimate beats the filtering bound wherever later data help (a correct batch smoother
+on the esde preset: efficiency 0.63 against it, "below the bound" at 55 of 60 steps), so judged
+against it its efficiency would say nothing; each row's ``bound`` says which bound it is.
+
 Per step ``k`` and estimator, over the ``R`` runs:
 
 * ``mse_xy`` = mean of ``|p_true - p_est|^2`` (m^2), the position error;
@@ -30,6 +38,8 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 from scipy import linalg
+
+from .builtins import CompareError
 
 __all__ = ["BOOTSTRAP", "CLAIM_MARGIN", "efficiency_table", "pcrb"]
 
@@ -70,54 +80,82 @@ def _worst_ratio(P: np.ndarray, B: np.ndarray) -> float:
         return np.nan
 
 
+def _bounds(info: np.ndarray, runs: int):
+    """The bound's pose blocks ``(K + 1, 3, 3)`` from the runs' information ``info``, the
+    bootstrap's trace of the position block ``(B, K + 1)``, and its resampling of the runs
+    ``(B, runs)``."""
+    bound = pcrb(info)
+    rng = np.random.default_rng(0)
+    resample = rng.integers(0, runs, size=(BOOTSTRAP, runs))
+    boot = np.stack([pcrb(info[r]) for r in resample])  # (B, K + 1, 3, 3)
+    return bound, boot[..., 0, 0] + boot[..., 1, 1], resample
+
+
 def efficiency_table(mc, skip_first: bool = True) -> tuple[pd.DataFrame, pd.DataFrame]:
     """``(per_step, overall)`` of :class:`~dbnslam.compare.montecarlo.MonteCarloResult` ``mc``
-    (the module docstring defines every column)."""
-    info = mc.bound_information
-    bound = pcrb(info)
-    bxy = bound[:, 0, 0] + bound[:, 1, 1]
-    rng = np.random.default_rng(0)
-    resample = rng.integers(0, mc.runs, size=(BOOTSTRAP, mc.runs))
-    boot = np.stack([pcrb(info[r]) for r in resample])  # (B, K + 1, 3, 3)
-    boot_xy = boot[..., 0, 0] + boot[..., 1, 1]
+    (the module docstring defines every column).  A filtering estimate is held against the
+    filtering bound, a smoothed one (batch's) against the smoothing bound
+    (:func:`smoothing_pcrb`); each row's ``bound`` says which.  The runs an estimator failed are
+    left out of its rows (its bound is then over the runs it ran)."""
+    distributions = mc.distributions or {}
     first = 1 if skip_first else 0
-    valid = np.isfinite(bxy) & (bxy > 0)
     steps, overall = [], []
+    cache: dict = {}
     for name, errors in mc.errors.items():
-        sq = np.sum(errors[..., :2] ** 2, axis=-1)  # (runs, K + 1)
+        kind = distributions.get(name, "filtering")
+        info = mc.bound_information if kind == "filtering" else mc.smoothing_information
+        if info is None:
+            raise CompareError(
+                f"efficiency: {name} is a {kind} estimate and these runs hold no {kind} bound "
+                "(monte_carlo(..., bound=True) keeps the smoothing one when a smoothed "
+                "estimator runs)"
+            )
+        ran = np.flatnonzero(mc.ran(name))
+        key = (kind, ran.tobytes())
+        if key not in cache:
+            cache[key] = _bounds(info[ran], len(ran))
+        bound, boot_xy, resample = cache[key]
+        bxy = bound[:, 0, 0] + bound[:, 1, 1]
+        valid = np.isfinite(bxy) & (bxy > 0)
+        sq = np.sum(errors[ran][..., :2] ** 2, axis=-1)  # (runs it ran, K + 1)
         mse = sq.mean(axis=0)
         boot_mse = np.stack([sq[r].mean(axis=0) for r in resample])
         with np.errstate(invalid="ignore", divide="ignore"):
-            eff = np.where(valid, mse / np.where(valid, bxy, 1.0), np.nan)
             boot_eff = boot_mse / boot_xy
-        claim = mc.covs[name].mean(axis=0)
+        bound_se, eff_se = boot_xy.std(axis=0, ddof=1), boot_eff.std(axis=0, ddof=1)
+        use = valid.copy()
+        use[:first] = False
+        boot_total = boot_mse[:, use].sum(axis=1) / boot_xy[:, use].sum(axis=1)
+        total_se = float(boot_total.std(ddof=1))
+        with np.errstate(invalid="ignore", divide="ignore"):
+            eff = np.where(valid, mse / np.where(valid, bxy, 1.0), np.nan)
+        claim = mc.covs[name][ran].mean(axis=0)
         ratio = np.array([_worst_ratio(claim[k], bound[k]) for k in range(len(bound))])
         flagged = np.isfinite(ratio) & (ratio < 1.0 - CLAIM_MARGIN)
         steps.append(
             pd.DataFrame(
                 {
                     "estimator": name,
+                    "bound": kind,
                     "step": np.arange(len(mse)),
                     "mse_xy": mse,
                     "bound_xy": bxy,
-                    "bound_se": np.where(valid, boot_xy.std(axis=0, ddof=1), np.nan),
+                    "bound_se": np.where(valid, bound_se, np.nan),
                     "efficiency": eff,
-                    "efficiency_se": np.where(valid, boot_eff.std(axis=0, ddof=1), np.nan),
+                    "efficiency_se": np.where(valid, eff_se, np.nan),
                     "claimed_ratio": ratio,
                     "flagged": flagged,
                 }
             )
         )
-        use = valid.copy()
-        use[:first] = False
         total = mse[use].sum() / bxy[use].sum()
-        boot_total = boot_mse[:, use].sum(axis=1) / boot_xy[:, use].sum(axis=1)
         overall.append(
             {
                 "estimator": name,
-                "runs": mc.runs,
+                "bound": kind,
+                "runs": len(ran),
                 "efficiency": float(total),
-                "efficiency_se": float(boot_total.std(ddof=1)),
+                "efficiency_se": total_se,
                 "rmse_xy": float(np.sqrt(mse[use].mean())),
                 "bound_rmse_xy": float(np.sqrt(bxy[use].mean())),
                 "steps_flagged": int(np.sum(flagged[use])),

@@ -25,7 +25,7 @@ from .association import ERRORS, OUTCOMES
 from .builtins import CompareError, check_options, plan
 from .efficiency import efficiency_table
 from .estimators import check_names
-from .montecarlo_run import BOUND, FAILURES, one_run
+from .montecarlo_run import BOUND, DISTRIBUTIONS, FAILURES, SMOOTHING, one_run
 from .verdict import monte_carlo_verdict, nci_under_consistency
 
 __all__ = ["MAX_RUNS", "MonteCarloResult", "monte_carlo", "run_seeds"]
@@ -79,6 +79,12 @@ class MonteCarloResult:
     # {estimator: {run: {"error": one line, "traceback": text}}}: the runs an estimator failed
     # (it raised; its entries are NaN and left out of every average)
     failures: dict | None = None
+    # {estimator: "filtering" | "smoothed"}: the distribution each estimate claims (which bound
+    # efficiency() holds it against)
+    distributions: dict | None = None
+    # (runs, K + 1, d, d) each run's information over (x_k, map) given all its data, at the
+    # truth (graph.smoothing_bound), where a smoothed estimator ran and the bound exists
+    smoothing_information: np.ndarray | None = None
 
     def __repr__(self) -> str:
         names = ", ".join(self.nees)
@@ -441,6 +447,11 @@ def monte_carlo(
         for name in names
     }
     failures = {name: runs for name, runs in failures.items() if runs}
+    distributions = {}
+    for r in results:
+        distributions.update(r[DISTRIBUTIONS])
+    smoothing = [r[SMOOTHING] for r in results]
+    smoothing = None if any(s is None for s in smoothing) else np.stack(smoothing)
     band = metrics.chi2_band(3, runs, confidence)
     bounds = [r[BOUND] for r in results]
     bounds = None if any(b is None for b in bounds) else np.stack(bounds)
@@ -460,6 +471,8 @@ def monte_carlo(
         sample.known_association,
         bounds,
         failures,
+        distributions,
+        smoothing,
     )
     failed = mc.failed_runs()
     checked = failed[failed["traceback"] == ""]

@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .. import datasets
+from .. import datasets, graph
 from ..bound import BoundError, filtering_bound
 from ..estimates import align, correspondence
 from . import metrics
@@ -14,10 +14,14 @@ from .association import OUTCOMES, association_outcomes
 from .builtins import failure, run_builtins
 from .estimators import external_estimate
 
-__all__ = ["BOUND", "FAILURES", "one_run"]
+__all__ = ["BOUND", "DISTRIBUTIONS", "FAILURES", "SMOOTHING", "one_run"]
 
 #: The key of a run's information bound in :func:`one_run`'s result (not an estimator's name).
 BOUND = " information bound"
+#: The key of a run's smoothing information (when a smoothed estimate ran), and of each
+#: estimate's distribution (``filtering`` / ``smoothed``).
+SMOOTHING = " smoothing information"
+DISTRIBUTIONS = " distributions"
 #: The key of a run's failed estimators, ``{name: {"error", "traceback"}}``, in that result.
 FAILURES = " failures"
 #: The most entries of a run's information ``(K + 1) x d x d`` kept for the Monte Carlo bound
@@ -72,8 +76,24 @@ def one_run(
         out[name] = (nees, error, cov, float(est.runtime_s), _map_nees(data, est, match), ok)
         out[name] += (_association_counts(data, est, match),)
     out[BOUND] = _bound_information(data) if bound else None
+    smoothed = any(est.distribution == "smoothed" for est in estimates.values())
+    out[SMOOTHING] = _smoothing_information(data) if bound and smoothed else None
     out[FAILURES] = failures
+    out[DISTRIBUTIONS] = {name: est.distribution for name, est in estimates.items()}
     return out
+
+
+def _smoothing_information(data) -> np.ndarray | None:
+    """The run's information over ``(x_k, map)`` given all its data, at the truth
+    (:func:`dbnslam.graph.smoothing_bound`), or ``None`` where the bound does not exist or would
+    exceed :data:`MAX_BOUND_ENTRIES`."""
+    d = 3 + 2 * len(data.truth.landmark_ids)
+    if data.num_poses * d * d > MAX_BOUND_ENTRIES:
+        return None
+    try:
+        return graph.smoothing_bound(data, information=True).information
+    except BoundError:
+        return None
 
 
 def _failed(num_poses: int) -> tuple:

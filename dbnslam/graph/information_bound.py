@@ -26,6 +26,8 @@ from ..bound import SmoothingBound, check_bound_exists
 from ..datasets import Dataset
 from ..spatial import compound, inverse
 from .build import build
+from .factors import L, X
+from .frames import global_marginal
 from .marginal_tables import joint, marginal_tables
 
 __all__ = ["at_the_truth", "smoothing_bound"]
@@ -57,10 +59,17 @@ def at_the_truth(data: Dataset, labels: np.ndarray) -> Dataset:
     )
 
 
-def smoothing_bound(data: Dataset) -> SmoothingBound:
+def smoothing_bound(data: Dataset, information: bool = False) -> SmoothingBound:
     """The smoothing bound of ``data`` (every pose and landmark given all the data), in global
     coordinates: the inverse of the DBN's information at the truth (module docstring); raises
-    :class:`~dbnslam.bound.BoundError` where the bound does not exist."""
+    :class:`~dbnslam.bound.BoundError` where the bound does not exist.
+
+    ``information=True`` also keeps, at every step ``k``, the information over ``(x_k, every
+    landmark of the truth)`` given all the data: the inverse of the bound's joint over them,
+    ``(K + 1, 3 + 2L, 3 + 2L)``, landmarks in the order of ``data.truth.landmark_ids`` and zero
+    for those never seen (NaN at a step whose bound is singular, such as a prior known
+    exactly) - the smoothing counterpart of :func:`dbnslam.bound.filtering_bound`'s, averaged
+    over Monte Carlo runs the same way (:mod:`dbnslam.compare.efficiency`)."""
     labels = check_bound_exists(data, "smoothing_bound")
     truth = data.truth
     lms = {int(j): m for j, m in zip(truth.landmark_ids, truth.landmarks, strict=True)}
@@ -72,4 +81,23 @@ def smoothing_bound(data: Dataset) -> SmoothingBound:
     _, pose_cov, _, lm_cov = marginal_tables(data.num_poses, marginals, values, ids, True)
     K = data.num_steps
     final = joint(marginals, K, truth.poses[K], ids, values.atPoint2, values)
-    return SmoothingBound(data.name, pose_cov, np.array(ids, dtype=int), lm_cov, final)
+    info = _step_information(data, marginals, values, ids) if information else None
+    return SmoothingBound(data.name, pose_cov, np.array(ids, dtype=int), lm_cov, final, info)
+
+
+def _step_information(data: Dataset, marginals, values, ids: list[int]) -> np.ndarray:
+    """``(K + 1, d, d)``: the inverse of the joint over ``(x_k, landmarks ids)`` at every step,
+    placed in the truth's landmark order (see :func:`smoothing_bound`)."""
+    order = {int(j): i for i, j in enumerate(data.truth.landmark_ids)}
+    d = 3 + 2 * len(order)
+    index = np.r_[0:3, [3 + 2 * order[j] + a for j in ids for a in (0, 1)]].astype(int)
+    keys = [L(j) for j in ids]
+    out = np.zeros((data.num_poses, d, d))
+    for k in range(data.num_poses):
+        cov = global_marginal(marginals, [X(k), *keys], values)
+        try:
+            root = np.linalg.inv(np.linalg.cholesky(cov))  # cov^-1 = root^T root
+            out[k][np.ix_(index, index)] = root.T @ root
+        except np.linalg.LinAlgError:  # singular: some state known exactly
+            out[k] = np.nan
+    return out
