@@ -1,5 +1,6 @@
 """The range-only comparison of docs/datasets.md: the EKF (fit-and-insert and stochastic-cloning
-initializations), iSAM2 and batch on Plaza1 and Plaza2 against the RTK truth, with the ATE also
+initializations; the cloning EKF also with first-estimates Jacobians and with the right-invariant
+update), iSAM2 and batch on Plaza1 and Plaza2 against the RTK truth, with the ATE also
 after the best rigid alignment (a rotation of the whole map about the
 anchored first pose is not observable from ranges), and the Plaza2 trajectory figure.
 
@@ -29,9 +30,17 @@ def main() -> None:
             f"{[round(s, 4) for s in m['odometry_sigma']]} per step, range sigma "
             f"{m['range_sigma']:.3f} m, range scale {m['range_scale']:.4f}"
         )
-        cloning = ekf.EKFOptions(range_initialization="cloning")
-        cloned = ekf.run(data, cloning).estimate("ekf-cloning")
-        cmp = compare.compare(data, external={"ekf-cloning": cloned}, progress=False)
+        variants = {
+            "ekf-cloning": ekf.EKFOptions(range_initialization="cloning"),
+            "fej-ekf-cloning": ekf.EKFOptions(
+                range_initialization="cloning", linearization="first-estimates"
+            ),
+            "invariant-ekf-cloning": ekf.EKFOptions(
+                range_initialization="cloning", update="invariant"
+            ),
+        }
+        external = {name: ekf.run(data, o).estimate(name) for name, o in variants.items()}
+        cmp = compare.compare(data, external=external, progress=False)
         s = cmp.summary
         print(
             "| estimator | ATE RMSE | ATE RMSE aligned | landmark RMSE | pose NEES "

@@ -232,10 +232,10 @@ def test_bad_method_is_named():
 # ------------------------------------------------- Levenberg-Marquardt driven from Python
 
 
-def _gtsam_lm(graph, values, max_iterations=100):
-    params = gtsam.LevenbergMarquardtParams()
-    params.setMaxIterations(max_iterations)
-    optimizer = gtsam.LevenbergMarquardtOptimizer(graph, values, params)
+def _gtsam_lm(factor_graph, values, max_iterations=100):
+    # GTSAM's own optimizer with the toolkit's stopping rule (graph.BatchParams)
+    params = graph.BatchParams(max_iterations=max_iterations).gtsam()
+    optimizer = gtsam.LevenbergMarquardtOptimizer(factor_graph, values, params)
     return optimizer.optimize(), optimizer.iterations()
 
 
@@ -309,7 +309,7 @@ def test_batch_smoother_result_is_gtsams_optimum_with_the_same_marginal():
         [pose.theta()] + [None] * len(batch.landmark_ids),
     )
     # the two optima agree to about 1e-7 m (both stop where the error changes by less than a
-    # relative 1e-5, along slightly different round-off paths), and a marginal is smooth in its
+    # relative 1e-9, along slightly different round-off paths), and a marginal is smooth in its
     # linearization point: changes of the same relative order, far below 1e-6 of its norm
     assert _max_difference(batch.gtsam["values"], theirs) < 1e-6
     assert np.linalg.norm(batch.final.cov - cov) <= 1e-6 * np.linalg.norm(cov)
