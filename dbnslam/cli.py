@@ -261,6 +261,68 @@ def cmd_check(args: argparse.Namespace) -> int:
     return 0 if result.verdict == "same model" else 1
 
 
+def cmd_validate(args: argparse.Namespace) -> int:
+    """Validate a filter; exit 0 when it passes, 1 on a finding, 2 on bad input."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import pandas as pd
+
+    from . import compare, datasets
+    from .compare.validation import ValidationInputError, validate
+
+    if args.world is not None and args.world not in datasets.WORLDS:
+        return _bad_input(f"--world {args.world!r} is not a simulated world; choose from "
+                          f"{sorted(datasets.WORLDS)}")  # fmt: skip
+    if args.runs < 0 or 0 < args.runs < 4:
+        return _bad_input(f"--runs must be 0 or at least 4, got {args.runs}")
+    if not args.timeout > 0:
+        return _bad_input(f"--timeout must be a positive number of seconds, got {args.timeout}")
+    try:
+        args.estimate = [args.estimate]
+        ((name, spec),) = outside_estimators(args, "validate", rerun=False).items()
+        data = None
+        if args.dataset is not None:
+            data = datasets.load(args.dataset)
+        check_signals()
+        check_target(args.out, "validation")
+        result = validate(
+            spec,
+            data,
+            world=args.world,
+            runs=args.runs,
+            seed=args.seed,
+            name=name,
+            calibrated=args.fix_noise,
+            timeout=args.timeout,
+            progress=False if args.no_progress else None,
+        )
+    except (ValidationInputError, compare.CompareError, datasets.DatasetError) as exc:
+        return _bad_input(str(exc))
+    out = result.write(args.out)
+    print(printable(f"{name}: {result.verdict}"))
+    with pd.option_context("display.width", 200, "display.max_colwidth", 200):
+        for _, f in result.findings.iterrows():
+            print(printable(f"  {f['stage']}: {f['finding']} [{f['test']}]"))
+    if result.recalibrated is not None:
+        before = result.comparison.summary
+        after = result.recalibrated.summary
+        for est in after.index:
+            if est in before.index:
+                print(printable(
+                    f"  with the calibrated noise, {est}: {before.loc[est, 'verdict']} -> "
+                    f"{after.loc[est, 'verdict']}"
+                ))  # fmt: skip
+    print(f"report written to {out}/report.md")
+    return 0 if result.verdict == "passes" else 1
+
+
+def _bad_input(message: str) -> int:
+    """Bad input to ``validate``: one line, exit status 2, nothing written."""
+    print(printable(f"dbnslam: error: {message}"), file=sys.stderr)
+    return 2
+
+
 def cmd_dbn(args: argparse.Namespace) -> int:
     """Regenerate the figures of the duration-n example (Wang 2004, figs. 2.4-2.13): the DBN
     stage graphs and the spatial scenes drawn from the EKF's states."""
@@ -316,6 +378,7 @@ def build_parser() -> argparse.ArgumentParser:
         "consistency": cmd_consistency,
         "dbn": cmd_dbn,
         "check": cmd_check,
+        "validate": cmd_validate,
         "export": cmd_export,
         "explore": cmd_explore,
     }

@@ -81,6 +81,47 @@ def add_without_ids_argument(p) -> None:
     )
 
 
+def _add_validate_command(sub, commands) -> None:
+    p = sub.add_parser(
+        "validate",
+        help="validate your filter: probes per stage, Monte Carlo, the noise from the smoother; "
+        "says which stage is wrong (exit 0 passes, 1 a finding, 2 bad input)",
+    )
+    p.add_argument(
+        "--estimate",
+        required=True,
+        type=_parse_estimator,
+        metavar="NAME=MODULE:FUNCTION|PATH",
+        help="your filter: a function Dataset -> dbnslam.Estimate, imported from MODULE (the "
+        "current folder included) and run on the probe worlds, the simulated runs and the "
+        "dataset (this runs your code); or an estimate file of --dataset (.npz/.csv), for the "
+        "checks that need no re-run",
+    )
+    p.add_argument(
+        "--dataset",
+        default=None,
+        help="your dataset (a name from 'dbnslam datasets' or a path): the single-run verdict "
+        "and the noise calibration run on it, the probes and the runs take its sensor and noise",
+    )
+    p.add_argument("--world", default=None, help="the simulated world of the Monte Carlo")
+    p.add_argument("--runs", type=int, default=20, help="Monte Carlo runs (default 20; 0: none)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the runs (default 0)")
+    p.add_argument(
+        "--timeout",
+        type=float,
+        default=600.0,
+        help="seconds each call of your filter may take (default 600)",
+    )
+    p.add_argument(
+        "--fix-noise",
+        action="store_true",
+        help="also compare on the dataset with the calibrated noise, and show what changes",
+    )
+    p.add_argument("--no-progress", action="store_true", help="no progress bars")
+    p.add_argument("--out", default="dbnslam-validation", help="folder (default %(default)s)")
+    p.set_defaults(func=commands["validate"])
+
+
 def build_parser(commands: dict[str, Callable]) -> argparse.ArgumentParser:
     """The parser of every command; ``commands`` maps each command's name to the function
     that runs it (``args.func``)."""
@@ -249,6 +290,7 @@ def build_parser(commands: dict[str, Callable]) -> argparse.ArgumentParser:
         "--world", default="loop", help="a simulated world, run noise-free (default: %(default)s)"
     )
     p.set_defaults(func=commands["check"])
+    _add_validate_command(sub, commands)
     _add_export_commands(sub, commands)
     for command in sub.choices.values():
         command.add_argument(

@@ -1,11 +1,23 @@
-"""Many independent runs, on local processes, in this process, on any executor or on a Dask
-cluster - and stopped promptly, leaving no process behind, when the user interrupts.
+"""Many independent runs: on local processes, in this process, or on any executor a user gives
+(a ``concurrent.futures`` executor, a Dask ``distributed.Client`` or scheduler address, a
+submitit executor - SLURM job arrays - or anything with ``submit``) - and a run that dies,
+hangs or raises is a failed run, never a hang or the end of the others.
 
-The local pool's workers ignore SIGINT (a Ctrl-C in a terminal goes to the whole process group:
-only the parent acts on it) and take SIGTERM's default action; on the first KeyboardInterrupt,
-SIGTERM or any error in the parent, pending runs are dropped and running workers terminated
-(``multiprocessing.Pool.terminate``) before the exception goes on, with further Ctrl-C ignored
-while that cleanup runs.  On a Dask cluster or another executor the futures are cancelled.
+Local processes (the default) are the toolkit's own pool: each worker takes one task at a time
+over a pipe, so the parent always knows which task a worker holds.  A worker that exits
+(``sys.exit``, ``os._exit``) or is killed (SIGKILL: what the OOM killer sends) fails its task
+with the reason, and a fresh worker takes the next; a task that runs past ``timeout`` seconds is
+ended by killing its worker.  The workers ignore SIGINT (a Ctrl-C in a terminal goes to the
+whole process group: only the parent acts on it) and take SIGTERM's default action; on the
+first KeyboardInterrupt, SIGTERM or any error in the parent every worker is killed at once and
+the exception goes on, further Ctrl-C ignored while that cleanup runs.
+
+On another executor the futures are waited on as they finish (``done()`` where they have it);
+a ``timeout`` there ends the wait when no task has finished for that long (a lost scheduler
+included): the unfinished tasks fail as timed out and are cancelled.
+
+Every task's outcome is either its result or a :class:`TaskFailure`; the results are the same,
+bit for bit, wherever the tasks ran (they are deterministic functions of their arguments).
 """
 
 from __future__ import annotations
@@ -14,11 +26,43 @@ import multiprocessing
 import os
 import signal
 import threading
-from collections.abc import Callable, Sequence
+import time
+import traceback
+from collections.abc import Callable, Iterator, Sequence
+from dataclasses import dataclass
+from multiprocessing.connection import wait
 
+from .errors import DbnslamError
 from .progress import progress_bar
 
-__all__ = ["run_tasks"]
+__all__ = ["ExecutorError", "TaskFailure", "describe_executor", "iter_tasks", "run_tasks"]
+
+#: How often (s) the wait on an executor's futures looks at them.
+POLL_S = 0.05
+
+
+class ExecutorError(DbnslamError, RuntimeError):
+    """An executor that cannot be used (not an executor, a scheduler that does not answer)."""
+
+
+@dataclass(frozen=True)
+class TaskFailure:
+    """A task that gave no result: ``index`` in the task list, ``kind`` (``"raised"``,
+    ``"died"``, ``"timeout"``, ``"cancelled"``), ``reason`` (one line) and ``traceback`` (where
+    it raised, when it did)."""
+
+    index: int
+    kind: str
+    reason: str
+    traceback: str = ""
+
+
+def _one_line(exc: BaseException) -> str:
+    text = str(exc).strip().splitlines()[0] if str(exc).strip() else ""
+    return f"{type(exc).__name__}: {text}" if text else type(exc).__name__
+
+
+# ------------------------------------------------------------------------- local workers
 
 
 def _worker_signals() -> None:
@@ -27,9 +71,49 @@ def _worker_signals() -> None:
     signal.signal(signal.SIGTERM, signal.SIG_DFL)
 
 
+def _worker(conn, fn: Callable) -> None:
+    """A local worker: one task at a time from ``conn``, its result (or its exception) back."""
+    _worker_signals()
+    try:
+        from threadpoolctl import threadpool_limits
+
+        threadpool_limits(1)  # one BLAS thread per worker: the workers are the parallelism
+    except ImportError:  # pragma: no cover - threadpoolctl is a dependency
+        pass
+    while True:
+        try:
+            message = conn.recv()
+        except (EOFError, OSError):
+            return
+        if message is None:
+            return
+        index, task = message
+        try:
+            out = ("ok", fn(task))
+        except Exception as exc:  # noqa: BLE001 - any exception is the task's failure
+            out = ("raised", (_one_line(exc), "".join(traceback.format_exception(exc))))
+        try:
+            conn.send((index, *out))
+        except Exception as exc:  # noqa: BLE001 - a result that does not pickle
+            conn.send((index, "raised", (f"its result cannot be sent back: {_one_line(exc)}", "")))
+
+
+def _exit_reason(code: int | None) -> str:
+    if code is None:
+        return "the worker running it stopped"
+    if code < 0:
+        try:
+            name = signal.Signals(-code).name
+        except ValueError:
+            name = f"signal {-code}"
+        hint = " (what the out-of-memory killer sends)" if -code == signal.SIGKILL else ""
+        return f"the worker running it was killed by {name}{hint}"
+    return f"the worker running it exited with status {code}"
+
+
 class _Shielded:
     """SIGINT ignored in the main thread while the work is torn down (a second Ctrl-C must not
-    interrupt the termination of the workers)."""
+    interrupt the killing of the workers)."""
 
     def __enter__(self):
         self.previous = None
@@ -43,45 +127,218 @@ class _Shielded:
         return False
 
 
-def _local(fn: Callable, tasks: Sequence, workers: int, bar) -> list:
-    pool = multiprocessing.get_context().Pool(workers, initializer=_worker_signals)
+class _Slot:
+    """One local worker process and the task it holds."""
+
+    def __init__(self, context, fn):
+        parent, child = context.Pipe()
+        self.process = context.Process(target=_worker, args=(child, fn), daemon=True)
+        self.process.start()
+        child.close()
+        self.conn = parent
+        self.index: int | None = None
+        self.deadline = float("inf")
+
+    def give(self, index: int, task, timeout: float | None) -> None:
+        self.index = index
+        self.deadline = time.monotonic() + timeout if timeout else float("inf")
+        self.conn.send((index, task))
+
+    def kill(self) -> None:
+        if self.process.is_alive():
+            self.process.kill()
+        self.process.join(5)
+        self.conn.close()
+
+
+def _local(fn, tasks, workers: int, timeout: float | None) -> Iterator[tuple[int, object]]:
+    context = multiprocessing.get_context()
+    todo = list(range(len(tasks)))[::-1]  # popped from the end: in order
+    slots: list[_Slot] = []
     try:
-        results = []
-        for result in pool.imap(fn, tasks, chunksize=1):  # in order, as they finish
-            results.append(result)
-            bar.update()
-        pool.close()
-        return results
+        for _ in range(min(workers, len(tasks))):
+            slots.append(_Slot(context, fn))
+        for slot in slots:
+            if todo:
+                i = todo.pop()
+                slot.give(i, tasks[i], timeout)
+        while any(s.index is not None for s in slots):
+            busy = [s for s in slots if s.index is not None]
+            deadline = min(s.deadline for s in busy)
+            wait_s = None if deadline == float("inf") else max(0.0, deadline - time.monotonic())
+            ready = wait([s.conn for s in busy] + [s.process.sentinel for s in busy], wait_s)
+            now = time.monotonic()
+            for s in list(busy):
+                outcome = None
+                if s.conn in ready:
+                    try:
+                        index, kind, value = s.conn.recv()
+                        outcome = value if kind == "ok" else TaskFailure(index, kind, *value)
+                    except (EOFError, OSError):  # it died before its answer got through
+                        s.process.join(5)
+                        outcome = TaskFailure(s.index, "died", _exit_reason(s.process.exitcode))
+                elif s.process.sentinel in ready:
+                    s.process.join(5)
+                    outcome = TaskFailure(s.index, "died", _exit_reason(s.process.exitcode))
+                elif now >= s.deadline:
+                    outcome = TaskFailure(
+                        s.index, "timeout", f"it ran past the timeout of {timeout:g} s"
+                    )
+                if outcome is None:
+                    continue
+                index = s.index
+                s.index, s.deadline = None, float("inf")
+                if isinstance(outcome, TaskFailure) and outcome.kind in ("died", "timeout"):
+                    s.kill()  # the worker is gone or stuck: a fresh one takes the next task
+                    slots.remove(s)
+                    if todo:
+                        s = _Slot(context, fn)
+                        slots.append(s)
+                if todo and s in slots:
+                    i = todo.pop()
+                    s.give(i, tasks[i], timeout)
+                yield index, outcome
+        for s in slots:
+            try:
+                s.conn.send(None)
+            except OSError:
+                pass
     except BaseException:
         with _Shielded():
-            pool.terminate()  # SIGTERM to every worker, pending tasks dropped
-            pool.join()
+            for s in slots:
+                s.kill()
         raise
     finally:
-        pool.join()
+        for s in slots:
+            s.process.join(5)
+            if s.process.is_alive():
+                s.kill()
 
 
-def _futures(executor, fn: Callable, tasks: Sequence, dask: bool, bar) -> list:
-    if dask:
-        futures = executor.map(fn, tasks, pure=False)
-    else:
-        futures = [executor.submit(fn, t) for t in tasks]
+# ------------------------------------------------------------------------- other executors
+
+
+def describe_executor(executor) -> str:
+    """What kind of executor ``executor`` is: ``"local"``, ``"serial"``, ``"dask"``,
+    ``"submitit"`` or ``"futures"`` (anything with ``submit``); :class:`ExecutorError`
+    otherwise."""
+    if executor is None:
+        return "local"
+    if isinstance(executor, str):
+        if executor == "serial":
+            return "serial"
+        raise ExecutorError(
+            f"executor {executor!r}: give None (local processes), 'serial', an executor object, "
+            "or use dask_client(address) for a scheduler address"
+        )
+    if hasattr(executor, "map_array") and hasattr(executor, "submit"):
+        return "submitit"
+    if hasattr(executor, "gather") and hasattr(executor, "submit"):
+        return "dask"
+    if hasattr(executor, "submit"):
+        return "futures"
+    raise ExecutorError(
+        f"executor must be None, 'serial', a concurrent.futures Executor, a Dask Client, a "
+        f"submitit executor or anything with submit(), not {type(executor).__name__}"
+    )
+
+
+def _submit(executor, kind: str, fn, tasks):
+    if kind == "submitit":
+        return list(executor.map_array(fn, list(tasks)))  # one job array (SLURM)
+    if kind == "dask":
+        return [executor.submit(fn, t, pure=False) for t in tasks]
+    return [executor.submit(fn, t) for t in tasks]
+
+
+def _outcome(index: int, future):
     try:
-        if dask:
-            from distributed import as_completed  # dask is optional: imported only to use it
-        else:
-            from concurrent.futures import as_completed
-        for _ in as_completed(futures):
-            bar.update()
-        return executor.gather(futures) if dask else [f.result() for f in futures]
+        return future.result()
+    except Exception as exc:  # noqa: BLE001 - the task's failure, as it came back
+        return TaskFailure(
+            index, "raised", _one_line(exc), "".join(traceback.format_exception(exc))
+        )
+
+
+def _cancel(futures) -> None:
+    for f in futures:
+        try:
+            f.cancel()
+        except Exception:  # noqa: BLE001, S110 - cancelling is best effort
+            pass
+
+
+def _futures(executor, kind, fn, tasks, timeout) -> Iterator[tuple[int, object]]:
+    futures = _submit(executor, kind, fn, tasks)
+    pending = dict(enumerate(futures))
+    try:
+        if not all(hasattr(f, "done") for f in futures):  # no way to ask: in order
+            for i, f in pending.items():
+                yield i, _outcome(i, f)
+            return
+        last = time.monotonic()
+        while pending:
+            finished = [i for i, f in pending.items() if f.done()]
+            for i in finished:
+                yield i, _outcome(i, pending.pop(i))
+            if finished:
+                last = time.monotonic()
+                continue
+            if timeout and time.monotonic() - last > timeout:
+                for i in sorted(pending):
+                    yield i, TaskFailure(
+                        i, "timeout", f"no task finished for {timeout:g} s (the executor or its "
+                        "scheduler may be gone)",
+                    )  # fmt: skip
+                _cancel(pending.values())
+                return
+            time.sleep(POLL_S)
     except BaseException:
         with _Shielded():
-            if dask:
-                executor.cancel(futures)
-            else:
-                for f in futures:
-                    f.cancel()
+            _cancel(pending.values())
         raise
+
+
+# ------------------------------------------------------------------------- the entry points
+
+
+def iter_tasks(
+    fn: Callable,
+    tasks: Sequence,
+    executor=None,
+    progress: bool | None = None,
+    description: str = "runs",
+    timeout: float | None = None,
+    workers: int | None = None,
+) -> Iterator[tuple[int, object]]:
+    """``(index, fn(tasks[index]) or TaskFailure)`` as the tasks finish, on ``executor``
+    (module docstring; :func:`describe_executor`).  ``fn`` and the tasks must be picklable
+    except in serial.  ``timeout``: seconds per task (local processes) or without any task
+    finishing (other executors); ``None`` waits as long as it takes.  ``progress``: one bar over
+    the tasks, counting each as it finishes, wherever it runs (default: only on a terminal)."""
+    kind = describe_executor(executor)
+    if timeout is not None and (not isinstance(timeout, int | float) or timeout <= 0):
+        raise ExecutorError(f"timeout must be a positive number of seconds, got {timeout!r}")
+    with progress_bar(len(tasks), description, progress, unit="run") as bar:
+        if kind == "serial":
+            source = ((i, _serial(fn, i, t)) for i, t in enumerate(tasks))
+        elif kind == "local":
+            n = workers or max(1, min(len(tasks), os.cpu_count() or 1))
+            source = _local(fn, tasks, n, timeout)
+        else:
+            source = _futures(executor, kind, fn, tasks, timeout)
+        for item in source:
+            bar.update()
+            yield item
+
+
+def _serial(fn, index, task):
+    try:
+        return fn(task)
+    except (Exception, SystemExit) as exc:  # noqa: BLE001 - the task's failure, as in a worker
+        return TaskFailure(
+            index, "raised", _one_line(exc), "".join(traceback.format_exception(exc))
+        )
 
 
 def run_tasks(
@@ -90,23 +347,11 @@ def run_tasks(
     executor=None,
     progress: bool | None = None,
     description: str = "runs",
+    timeout: float | None = None,
+    workers: int | None = None,
 ) -> list:
-    """``[fn(t) for t in tasks]``, in order, on ``executor``: ``None`` (local processes, as
-    many as cores or tasks), ``"serial"`` (this process), a ``concurrent.futures`` executor
-    (anything with ``submit``), or a Dask ``distributed.Client``.  ``fn`` and the tasks must be
-    picklable except in serial.  ``progress``: one bar over the tasks, counting each as it
-    finishes, wherever it runs (default: only on a terminal).  Interrupted, it stops the work
-    (module docstring) and re-raises."""
-    dask = hasattr(executor, "gather") and hasattr(executor, "map")
-    if executor not in (None, "serial") and not dask and not hasattr(executor, "submit"):
-        raise TypeError(f"not an executor: {type(executor).__name__}")
-    with progress_bar(len(tasks), description, progress, unit="run") as bar:
-        if executor == "serial":
-            results = []
-            for t in tasks:
-                results.append(fn(t))
-                bar.update()
-            return results
-        if executor is None:
-            return _local(fn, tasks, max(1, min(len(tasks), os.cpu_count() or 1)), bar)
-        return _futures(executor, fn, tasks, dask, bar)
+    """``[fn(t) or TaskFailure for t in tasks]``, in order (:func:`iter_tasks`)."""
+    out: list = [None] * len(tasks)
+    for i, value in iter_tasks(fn, tasks, executor, progress, description, timeout, workers):
+        out[i] = value
+    return out

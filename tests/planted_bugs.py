@@ -103,7 +103,7 @@ def run(data, bug: str | None = None, name: str = "textbook"):
             P = IKH @ P @ IKH.T + gain @ R @ gain.T
             P = 0.5 * (P + P.T)
             nis[k], dof[k] = float(nu @ np.linalg.solve(S, nu)), 2 * m
-        base_x, base_P = x.copy(), P.copy()
+        base_x = x.copy()
         for i in new:
             n = len(x)
             pose = base_x[:3] if bug == "same_step" else x[:3]

@@ -170,8 +170,20 @@ def test_monte_carlo_detects_the_over_confident_filter():
 
 
 def test_monte_carlo_factories_must_reach_the_worker_processes():
-    with pytest.raises(compare.CompareError, match="cannot be sent to worker processes"):
-        compare.monte_carlo("loop", runs=2, external={"x": lambda data: None})
+    # the local workers inherit the factories: a lambda runs there
+    mine = compare.monte_carlo(
+        "loop", runs=2, steps=10, estimators=("ekf",),
+        external={"x": lambda data: ekf.run(data).estimate("x")},
+    )  # fmt: skip
+    np.testing.assert_array_equal(mine.nees["x"], mine.nees["ekf"])
+    # another executor is sent them pickled: a lambda cannot go, and the error says so
+    from concurrent.futures import ThreadPoolExecutor
+
+    with (
+        ThreadPoolExecutor(1) as pool,
+        pytest.raises(compare.CompareError, match="cannot be sent to worker processes"),
+    ):
+        compare.monte_carlo("loop", runs=2, executor=pool, external={"x": lambda data: None})
     with pytest.raises(compare.CompareError, match="must be a callable"):
         compare.monte_carlo("loop", runs=2, external={"x": "file.npz"})
 

@@ -8,6 +8,7 @@ local processes, in one process, or on a Dask cluster (``executor=`` a
 
 from __future__ import annotations
 
+import multiprocessing
 import pickle
 import warnings
 from collections.abc import Callable, Mapping, Sequence
@@ -19,13 +20,13 @@ from scipy import stats
 
 from .. import datasets
 from ..errors import DbnslamError, ReferenceWarning, RunWarning
-from ..parallel import run_tasks
+from ..parallel import ExecutorError, TaskFailure, describe_executor, run_tasks
 from . import metrics
 from .association import ERRORS, OUTCOMES
 from .builtins import CompareError, check_options, plan
 from .efficiency import efficiency_table
 from .estimators import check_names
-from .montecarlo_run import BOUND, DISTRIBUTIONS, FAILURES, SMOOTHING, one_run
+from .montecarlo_run import BOUND, DISTRIBUTIONS, FAILURES, SMOOTHING, failed_entries, one_run
 from .verdict import monte_carlo_verdict, nci_under_consistency
 
 __all__ = ["MAX_RUNS", "MonteCarloResult", "monte_carlo", "run_seeds"]
@@ -39,8 +40,24 @@ def run_seeds(seed: int, runs: int) -> list[int]:
     return [int(s.generate_state(1)[0]) for s in np.random.SeedSequence(seed).spawn(runs)]
 
 
-def _star(args):
-    return one_run(*args)
+@dataclass(frozen=True)
+class _Run:
+    """One run's work, the same for every run but its seed: ``fn(seed)`` is
+    :func:`~.montecarlo_run.one_run` of the world with that seed.  The local workers inherit it
+    (the user's factories need not pickle there); another executor pickles it with each task."""
+
+    world: str
+    estimators: tuple
+    world_options: dict
+    external: dict
+    options: dict
+    bound: bool
+
+    def __call__(self, seed: int) -> dict:
+        return one_run(
+            self.world, seed, self.estimators, self.world_options, self.external, self.options,
+            self.bound,
+        )  # fmt: skip
 
 
 def _run_mean(values: np.ndarray) -> np.ndarray:
@@ -381,6 +398,7 @@ def monte_carlo(
     progress: bool | None = None,
     description: str | None = None,
     bound: bool = True,
+    timeout: float | None = None,
     **world_options,
 ) -> MonteCarloResult:
     """Average pose NEES per step over ``runs`` simulations of ``world``.
@@ -393,14 +411,20 @@ def monte_carlo(
     built-in estimators' options objects, ``{name: EKFOptions | ISAM2Params | ...}``, as in
     :func:`~dbnslam.compare.compare`; every run runs the estimators exactly as ``compare`` does
     (batch from the EKF's estimate, the smoothers replaying the EKF's association when the
-    world has no landmark ids).  ``executor`` is ``None`` (local processes; factories must then
-    be picklable, e.g. defined at module level), ``"serial"``, any
-    ``concurrent.futures.Executor``, or a Dask ``distributed.Client``.  ``world_options`` go
+    world has no landmark ids).  ``executor`` is ``None`` (local processes, which inherit the
+    factories: they need not pickle), ``"serial"``, or any executor
+    (:func:`dbnslam.parallel.describe_executor`: a ``concurrent.futures.Executor``, a Dask
+    ``distributed.Client``, a submitit executor, anything with ``submit``), to which the
+    factories are sent pickled (define them at module level).  ``world_options`` go
     to :func:`dbnslam.datasets.simulate`.  ``progress``: one bar over the runs on stderr,
     counting each as it finishes (default: only on a terminal); ``description`` its label.
     ``bound``: also compute each run's information bound (:mod:`dbnslam.bound`, about a third
-    of an EKF run), which :meth:`MonteCarloResult.efficiency` needs.  Interrupted (Ctrl-C,
-    SIGTERM), it stops every worker at once and re-raises.
+    of an EKF run), which :meth:`MonteCarloResult.efficiency` needs.  ``timeout``: seconds a run
+    may take on local processes (beyond it its worker is ended), or without any run finishing
+    on another executor; ``None`` (the default) waits as long as it takes.  A run whose worker
+    dies (``sys.exit``, ``os._exit``, a kill), that times out, or in which an estimator raises is
+    a failed run (:meth:`MonteCarloResult.failed_runs`, with its seed and the reason); the other
+    runs finish.  Interrupted (Ctrl-C, SIGTERM), it stops every worker at once and re-raises.
     """
     estimators, external = check_names(estimators, external, "monte_carlo")
     if isinstance(seed, bool) or not isinstance(seed, int | np.integer) or seed < 0:
@@ -421,24 +445,24 @@ def monte_carlo(
             )
     sample = datasets.simulate(world, noise=False, **world_options)  # fail fast on bad options
     options = check_options(plan(estimators, sample, "monte_carlo"), options, "monte_carlo")
-    tasks = [
-        (world, s, estimators, world_options, external, options, bound)
-        for s in run_seeds(seed, runs)
-    ]
-    dask = hasattr(executor, "gather") and hasattr(executor, "map")
-    if executor not in (None, "serial") and not dask and not hasattr(executor, "submit"):
-        raise CompareError(
-            f"executor must be None, 'serial', an Executor or a Dask Client, "
-            f"not {type(executor).__name__}"
-        )
-    if executor is None:
-        _check_picklable(external)
+    work = _Run(world, estimators, world_options, external, options, bound)
+    tasks = run_seeds(seed, runs)
+    try:
+        kind = describe_executor(executor)
+    except ExecutorError as exc:
+        raise CompareError(f"monte_carlo: {exc}") from None
+    if kind not in ("serial", "local") or multiprocessing.get_start_method() != "fork":
+        _check_picklable(external)  # sent to the workers, not inherited by them
     label = description or (
         f"monte_carlo {world}: {runs} runs of {len(estimators) + len(external)} estimators"
     )
-    # interrupted (Ctrl-C, SIGTERM), the runs stop at once and no worker is left behind
-    results = run_tasks(_star, tasks, executor, progress, label)
+    # interrupted (Ctrl-C, SIGTERM), the runs stop at once and no worker is left behind; a run
+    # whose worker died or ran past the timeout fails for every estimator
     names = (*estimators, *external)
+    results = [
+        _failed_run(r, names, sample.num_poses) if isinstance(r, TaskFailure) else r
+        for r in run_tasks(work, tasks, executor, progress, label, timeout=timeout)
+    ]
     nees, errors, covs, seconds, maps, ok, assoc = (
         {name: np.stack([r[name][i] for r in results]) for name in names} for i in range(7)
     )
@@ -450,11 +474,9 @@ def monte_carlo(
     distributions = {}
     for r in results:
         distributions.update(r[DISTRIBUTIONS])
-    smoothing = [r[SMOOTHING] for r in results]
-    smoothing = None if any(s is None for s in smoothing) else np.stack(smoothing)
+    smoothing = _stack_bounds(results, SMOOTHING)
     band = metrics.chi2_band(3, runs, confidence)
-    bounds = [r[BOUND] for r in results]
-    bounds = None if any(b is None for b in bounds) else np.stack(bounds)
+    bounds = _stack_bounds(results, BOUND)
     mc = MonteCarloResult(
         world,
         runs,
@@ -493,6 +515,28 @@ def monte_carlo(
         )
         warnings.warn(RunWarning(message, first["traceback"]), stacklevel=2)
     return mc
+
+
+def _stack_bounds(results: list[dict], key: str) -> np.ndarray | None:
+    """The runs' bound information under ``key`` stacked, NaN for a run that failed as a whole
+    (``None``: a run where the bound does not exist, or no run had one)."""
+    whole = [not r[DISTRIBUTIONS] and r[key] is None for r in results]  # failed as a whole
+    ran = [r[key] for r, w in zip(results, whole, strict=True) if not w]
+    if not ran or any(b is None for b in ran):
+        return None
+    shape = ran[0].shape
+    return np.stack([np.full(shape, np.nan) if r[key] is None else r[key] for r in results])
+
+
+def _failed_run(failure: TaskFailure, names, num_poses: int) -> dict:
+    """The result of a run that gave none (its worker died, it timed out, or the run itself
+    raised outside any estimator): every estimator failed it, for that reason."""
+    why = {"error": failure.reason, "traceback": failure.traceback}
+    out = {name: failed_entries(num_poses) for name in names}
+    out[BOUND] = out[SMOOTHING] = None
+    out[FAILURES] = dict.fromkeys(names, why)
+    out[DISTRIBUTIONS] = {}
+    return out
 
 
 def _check_picklable(external: dict) -> None:

@@ -14,7 +14,7 @@ from .association import OUTCOMES, association_outcomes
 from .builtins import failure, run_builtins
 from .estimators import external_estimate
 
-__all__ = ["BOUND", "DISTRIBUTIONS", "FAILURES", "SMOOTHING", "one_run"]
+__all__ = ["BOUND", "DISTRIBUTIONS", "FAILURES", "SMOOTHING", "failed_entries", "one_run"]
 
 #: The key of a run's information bound in :func:`one_run`'s result (not an estimator's name).
 BOUND = " information bound"
@@ -61,7 +61,7 @@ def one_run(
             failures[name] = failure(exc)
     out = {}
     for name in failures:
-        out[name] = _failed(data.num_poses)
+        out[name] = failed_entries(data.num_poses)
     for name, est in estimates.items():
         nees = np.full(data.num_poses, np.nan)
         error = np.full((data.num_poses, 3), np.nan)
@@ -96,7 +96,7 @@ def _smoothing_information(data) -> np.ndarray | None:
         return None
 
 
-def _failed(num_poses: int) -> tuple:
+def failed_entries(num_poses: int) -> tuple:
     """The entries of an estimator that failed in this run: NaN everywhere."""
     nan = np.full(num_poses, np.nan)
     return (

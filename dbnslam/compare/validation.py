@@ -33,7 +33,6 @@ from __future__ import annotations
 import math
 import os
 import warnings
-from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -52,7 +51,15 @@ from .diagnosis import diagnose
 from .probes import PROBES, probe_worlds
 from .verdict import MONTE_CARLO_RATE, SINGLE_RUN_RATE
 
-__all__ = ["NOISE_LEVEL", "STAGES", "VERDICTS", "Validation", "validate"]
+__all__ = [
+    "NOISE_LEVEL",
+    "STAGES",
+    "TIMEOUT",
+    "VERDICTS",
+    "Validation",
+    "ValidationInputError",
+    "validate",
+]
 
 #: The stages a finding names.
 STAGES = ("prediction", "initialization", "update", "association", "noise", "numerics")
@@ -62,6 +69,8 @@ VERDICTS = ("passes", "fails", "insufficient data")
 NOISE_LEVEL = 0.01
 #: Runs of the Monte Carlo by default.
 RUNS = 20
+#: Seconds a call of the filter may take by default.
+TIMEOUT = 600.0
 
 FINDING_COLUMNS = ["stage", "finding", "evidence", "test"]
 CHECK_COLUMNS = ["check", "stage", "statistic", "threshold", "outcome", "false_alarm", "note"]
@@ -173,16 +182,15 @@ def _number(value) -> str:
 # ------------------------------------------------------------------------------ running
 
 
-def _run(name: str, estimator: Callable, data: Dataset) -> tuple[Estimate | None, str | None]:
-    """The filter's estimate of ``data``, or ``(None, why it could not)``: it raised, returned
-    something else than an Estimate, or an estimate that does not fit ``data``."""
-    try:
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            estimate = estimator(data)
-    except Exception as exc:  # noqa: BLE001 - the user's code: a finding, not a crash
-        message = str(exc).strip().splitlines()[0] if str(exc).strip() else ""
-        return None, f"it raises {type(exc).__name__}" + (f": {message}" if message else "")
+class ValidationInputError(CompareError):
+    """The filter cannot be validated at all: it cannot run on the user's data (or a first
+    simulated world): it raises, hangs past the timeout, returns something that is not an
+    Estimate, or an estimate of another dataset.  The command line exits with status 2."""
+
+
+def _checked(estimate, data: Dataset) -> tuple[Estimate | None, str | None]:
+    """``(estimate, None)`` when it is an Estimate that fits ``data`` with finite poses, else
+    ``(None, why not)``."""
     if not isinstance(estimate, Estimate):
         return None, f"it returns {type(estimate).__name__}, not a dbnslam Estimate"
     try:
@@ -195,6 +203,37 @@ def _run(name: str, estimator: Callable, data: Dataset) -> tuple[Estimate | None
     return estimate, None
 
 
+def _quiet(estimator):
+    """``estimator`` with the warnings it raises silenced (a worker's are lost anyway)."""
+
+    def call(data):
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            return estimator(data)
+
+    return call
+
+
+def _calls(estimator, worlds: list[Dataset], timeout, executor) -> list[tuple]:
+    """The filter on each of ``worlds``, in worker processes (each call ended after
+    ``timeout`` seconds): ``[(estimate or None, why not)]``."""
+    from ..parallel import TaskFailure, run_tasks
+
+    kind = "serial" if executor == "serial" else None  # the user's own callable: local
+    out = []
+    for world, value in zip(
+        worlds, run_tasks(_quiet(estimator), worlds, kind, False, timeout=timeout), strict=True
+    ):
+        if isinstance(value, TaskFailure):
+            text = value.reason
+            if value.kind == "raised":
+                text = f"it raises {value.reason}"
+            out.append((None, text))
+        else:
+            out.append(_checked(value, world))
+    return out
+
+
 def _noise_template(data: Dataset | None, world: str):
     """``(sensor, R, Q, P0)``: the user's data's (median covariances) or the world's."""
     source = data if data is not None else datasets.simulate(world, noise=False)
@@ -205,17 +244,17 @@ def _noise_template(data: Dataset | None, world: str):
     return source.sensor, R, Q, np.asarray(source.prior_cov, dtype=float)
 
 
-def _probes(name, estimator, sensor, R, Q, P0, progress) -> tuple[list, list, dict]:
-    """The probe checks and findings; the probes' stages in order."""
+def _probes(name, estimator, sensor, R, Q, P0, progress, timeout, executor):
+    """The probe checks and findings, the skipped probes; the probes' stages in order."""
     checks, findings, skipped = [], [], {}
     worlds = probe_worlds(sensor, R, Q, P0)
     ran = {p.name for p in worlds}
     for missing in [p for p in PROBES if p not in ran]:
         skipped[f"probe: {missing}"] = f"not a probe of the {sensor} sensor"
+    answers = _calls(estimator, [p.data for p in worlds], timeout, executor)
     with progress_bar(len(worlds), f"validate {name}: probes", progress, "probe") as bar:
-        for probe in worlds:
+        for probe, (est, problem) in zip(worlds, answers, strict=True):
             bar.set_postfix_str(probe.name)
-            est, problem = _run(name, estimator, probe.data)
             check = f"probe: {probe.name}"
             if est is None:
                 stage = "numerics"
@@ -239,7 +278,7 @@ def _probes(name, estimator, sensor, R, Q, P0, progress) -> tuple[list, list, di
                     result.statistic,
                     result.threshold,
                     "pass" if result.passed else "fail",
-                    "0 (noise-free: the DBN's filter equals the smoother to round-off)",
+                    _PROBE_RATES[probe.offset is None],
                     f"{probe.what}; largest difference at {result.where}",
                 )
             )
@@ -253,6 +292,13 @@ def _probes(name, estimator, sensor, R, Q, P0, progress) -> tuple[list, list, di
     return checks, findings, skipped
 
 
+#: The false-alarm rate of a probe: none (it is deterministic), by how close a correct filter
+#: comes to its threshold.
+_PROBE_RATES = {
+    True: "0 (noise-free: the DBN's filter is the smoother to round-off, about 1e-13)",
+    False: "0 (deterministic: the first-order update and the smoother's optimum differ at second "
+    "order in the offset, about 0.05 % of the move)",
+}
 #: What a covariance that is not positive semi-definite after a probe usually means.
 _HINTS = {
     "same-step landmarks": " (as when landmarks first seen in the same step get no "
@@ -289,7 +335,7 @@ def _world_for(data: Dataset | None, world: str | None) -> tuple[str, dict]:
     return "loop", options
 
 
-def _monte_carlo(name, estimator, world, options, runs, seed, executor, progress):
+def _monte_carlo(name, estimator, world, options, runs, seed, executor, progress, timeout):
     """The Monte Carlo check: the filter's verdict beside the EKF's on the same worlds."""
     from .montecarlo import monte_carlo
 
@@ -297,7 +343,7 @@ def _monte_carlo(name, estimator, world, options, runs, seed, executor, progress
         warnings.simplefilter("ignore")
         mc = monte_carlo(
             world, runs=runs, seed=seed, estimators=("ekf",), executor=executor,
-            external={name: estimator}, progress=progress, bound=False,
+            external={name: estimator}, progress=progress, bound=False, timeout=timeout,
             description=f"validate {name}: Monte Carlo", **options,
         )  # fmt: skip
     verdicts = mc.verdicts()
@@ -320,8 +366,7 @@ def _monte_carlo(name, estimator, world, options, runs, seed, executor, progress
         f"{name}: {mine['verdict']} ({mine['reason']}); the toolkit's EKF on the same worlds: "
         f"{control['verdict']}"
     )
-    checks.append(_check(label, "update", mine["nci"], mine["nci_consistent_hi"], outcome, rate,
-                         note))  # fmt: skip
+    checks.append(_check(label, "update", np.nan, np.nan, outcome, rate, note))
     if outcome == "fail" and control["verdict"] == "consistent":
         findings.append(
             _finding(
@@ -407,6 +452,7 @@ def validate(
     noise: bool = True,
     calibrated: bool = False,
     progress: bool | None = None,
+    timeout: float | None = TIMEOUT,
 ) -> Validation:
     """Validate a filter (module docstring) and say where it is wrong.
 
@@ -430,6 +476,17 @@ def validate(
         comparison with every sigma scaled as the calibration says).
     progress
         A bar per phase on stderr (default: only on a terminal).
+    timeout
+        Seconds each call of the filter may take (default :data:`TIMEOUT`; ``None``: no limit).
+        The filter's calls run in worker processes (``executor="serial"``: in this one, and then
+        without a timeout), so that one that hangs or exits ends its call, not the validation.
+
+    Raises
+    ------
+    ValidationInputError
+        when the filter cannot run on ``data`` (or, without data, on the first simulated world):
+        it raises, hangs past ``timeout``, returns something that is not an Estimate or an
+        estimate of another dataset.  Nothing is validated then.
     """
     if not isinstance(name, str) or not name.strip():
         raise CompareError("validate: name must be a non-empty string")
@@ -460,16 +517,34 @@ def validate(
         align(estimator, data)  # an estimate of another dataset: refused here, one line
     checks, findings, skipped = [], [], {}
     mc = cmp = table = again = None
+    own = None  # the filter's estimate of the user's data
     if is_callable:
+        first = data
+        if first is None:
+            mc_world, options = _world_for(data, world)
+            first = datasets.simulate(mc_world, seed=seed, **options)
+        ((own, problem),) = _calls(estimator, [first], timeout, executor)
         sensor, R, Q, P0 = _noise_template(data, world or "loop")
-        c, f, s = _probes(name, estimator, sensor, R, Q, P0, progress)
+        c, f, s = _probes(name, estimator, sensor, R, Q, P0, progress, timeout, executor)
+        if problem is not None and not any(x["stage"] != "numerics" for x in f):
+            # it fails on the user's data, and no probe says why: nothing can be validated
+            raise ValidationInputError(f"validate: {name!r} on {first.name}: {problem}")
+        if problem is not None:  # a stage is wrong (the probes say which) and it shows here
+            where = f"run on {first.name}"
+            checks.append(_check(where, "numerics", np.nan, np.nan, "error", "0", problem))
+            f.append(_finding("numerics", f"on {first.name} the filter fails: {problem}", "",
+                              where))  # fmt: skip
+        if data is None:
+            own = None
         checks += c
         findings += f
         skipped.update(s)
-        if runs:
+        if runs and problem is not None:
+            skipped["Monte Carlo"] = "the filter fails on the first simulated world"
+        elif runs:
             mc_world, options = _world_for(data, world)
             c, f, mc = _monte_carlo(name, estimator, mc_world, options, runs, seed, executor,
-                                    progress)  # fmt: skip
+                                    progress, timeout)  # fmt: skip
             checks += c
             findings += f
         else:
@@ -478,14 +553,9 @@ def validate(
         skipped["probes"] = "an estimate cannot be rerun on the probe worlds: give a callable"
         skipped["Monte Carlo"] = "an estimate cannot be rerun on simulated worlds"
     if data is not None:
-        spec, problem = estimator, None
-        if is_callable:
-            spec, problem = _run(name, estimator, data)
-        if problem is not None:
-            checks.append(_check(f"single run on {data.name}", "numerics", np.nan, np.nan,
-                                 "error", "0", problem))  # fmt: skip
-            findings.append(_finding("numerics", f"the filter cannot run on {data.name}: "
-                                     f"{problem}", "", f"single run on {data.name}"))  # fmt: skip
+        spec = own if is_callable else estimator
+        if spec is None:
+            skipped["single run"] = "the filter fails on the data (a finding above)"
         else:
             c, f, cmp = _single_run(name, spec, data, progress)
             checks += c
