@@ -39,6 +39,8 @@ __all__ = ["ExecutorError", "TaskFailure", "describe_executor", "iter_tasks", "r
 
 #: How often (s) the wait on an executor's futures looks at them.
 POLL_S = 0.05
+#: No outcome yet (a task's result may be ``None``).
+_NOTHING = object()
 
 
 class ExecutorError(DbnslamError, RuntimeError):
@@ -169,7 +171,7 @@ def _local(fn, tasks, workers: int, timeout: float | None) -> Iterator[tuple[int
             ready = wait([s.conn for s in busy] + [s.process.sentinel for s in busy], wait_s)
             now = time.monotonic()
             for s in list(busy):
-                outcome = None
+                outcome = _NOTHING
                 if s.conn in ready:
                     try:
                         index, kind, value = s.conn.recv()
@@ -184,7 +186,7 @@ def _local(fn, tasks, workers: int, timeout: float | None) -> Iterator[tuple[int
                     outcome = TaskFailure(
                         s.index, "timeout", f"it ran past the timeout of {timeout:g} s"
                     )
-                if outcome is None:
+                if outcome is _NOTHING:
                     continue
                 index = s.index
                 s.index, s.deadline = None, float("inf")
