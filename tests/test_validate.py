@@ -147,4 +147,5 @@ def test_the_command_writes_the_report_and_says_the_finding(tmp_path, monkeypatc
     assert findings.loc[0, "stage"] == "initialization"
     lines = (tmp_path / "v" / "report.md").read_text().splitlines()
     assert sum(line.startswith("| probe:") for line in lines) == 6  # a row per probe
-    np.testing.assert_equal(len(__import__("pandas").read_csv(tmp_path / "v" / "checks.csv")), 7)
+    checks = __import__("pandas").read_csv(tmp_path / "v" / "checks.csv")
+    assert len(checks) == 6  # the six probes: no dataset, no runs
