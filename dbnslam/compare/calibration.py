@@ -44,10 +44,13 @@ __all__ = ["EXACT_LIMIT", "PROBE_VECTORS", "calibrate", "calibrated"]
 #: each); beyond, the stochastic trace estimate (3500 factors: 0.6 s against 5.2 s).
 EXACT_LIMIT = 600
 #: The most batch solves of the iteration, and the relative change of every scale that ends it.
-MAX_ITERATIONS = 6
+MAX_ITERATIONS = 5
 TOLERANCE = 0.01
+#: The over-relaxation of each iteration's step in log scale (the plain iteration, 1, closes
+#: about 55 % of the remaining gap per solve on the loop world with a 2x planted odometry sigma).
+RELAXATION = 1.8
 #: Random-sign probes of the stochastic trace estimate beyond :data:`EXACT_LIMIT`.
-PROBE_VECTORS = 64
+PROBE_VECTORS = 32
 ODOMETRY_COMPONENTS = ("dx [m]", "dy [m]", "dtheta [rad]")
 
 
@@ -106,18 +109,22 @@ def calibrate(
         result, association = runs.results["batch"], runs.association
     if getattr(result, "method", None) != "batch" or "marginals" not in result.gtsam:
         raise CompareError("calibrate: needs a batch smoother result with its GTSAM objects")
-    total = None
+    applied = None  # the multiplier of each sigma of the model the last solve used
     model = data
     for done in range(1, int(iterations) + 1):
         table = _calibrate_once(model, association, result, exact_limit, probes, seed)
-        total = table if total is None else _chain(total, table)
+        total = table if applied is None else _chain(applied, table)
         if done == iterations or np.all(np.abs(table["scale"] - 1) < TOLERANCE):
             break
-        model = calibrated(data, total)
+        # over-relaxed: the plain iteration closes about half the remaining (log) gap a solve
+        step = table.copy()
+        step["scale"] = table["scale"].to_numpy() ** RELAXATION
+        applied = step if applied is None else _chain(applied, step)
+        model = calibrated(data, applied)
         start = (result.pose_mean, dict(zip(result.landmark_ids.tolist(), result.landmark_mean,
                                             strict=True)))  # fmt: skip
         result = graph.smooth(model, "batch", initial=start, association=association,
-                              progress=False, check=False)  # fmt: skip
+                              pose_marginals=False, progress=False, check=False)  # fmt: skip
     total["sigma"] = _row_sigmas(data, total)
     total["iterations"] = done
     return total

@@ -24,7 +24,7 @@ import pandas as pd
 
 from .. import graph
 from ..datasets import Dataset, check_dataset, read_csv_dataset, write_csv_dataset
-from ..errors import ReferenceWarning
+from ..errors import AssociationWarning, DbnslamError, ReferenceWarning
 from ..estimates import Estimate, align, correspondence, read_estimate_npz, write_estimate_npz
 from ..outputs import MANIFEST, write_folder
 from ..progress import progress_bar
@@ -32,6 +32,7 @@ from .association import association_outcomes, association_summary
 from .builtins import ESTIMATORS, CompareError, check_options, plan, run_builtins
 from .estimators import check_names, external_estimate, reference_names
 from .figures import FIGURES, comparison_figures
+from .landmark_ids import checked_ids
 from .reference_gap import covariance_problem, exact_reference
 from .tables import landmark_table, per_step_table, reference_poses, summary_table
 
@@ -272,6 +273,13 @@ def compare(
                 data, builtin["isam2"], runs.association, builtin.get("batch"), why
             )
             seconds["prefix-batch"] = time.perf_counter() - t0
+    needs_joint = any(e.final_cov is not None for e in [*builtin.values(), *estimates.values()])
+    if "batch" not in builtin and needs_joint:  # the verdicts' reference, fixed by rule
+        t0 = time.perf_counter()
+        added = _verdict_reference(data, options, progress)
+        if added is not None:
+            builtin["batch"] = added
+            seconds["batch"] = time.perf_counter() - t0
     estimates = {**builtin, **estimates}
     for name, est in estimates.items():
         seconds.setdefault(name, est.runtime_s)
@@ -279,7 +287,26 @@ def compare(
     cmp = _tabulate(data, estimates, refs, runs.association, runs.results, seconds)
     for name, reason in cmp.reference_problems.items():
         warnings.warn(f"compare: {name}: {reason}", ReferenceWarning, stacklevel=2)
+    for name, match in cmp.correspondences.items():
+        if match.reason.startswith("landmark ids do not match"):
+            warnings.warn(f"compare: {name}: {match.reason}", AssociationWarning, stacklevel=2)
     return cmp
+
+
+def _verdict_reference(data, options, progress) -> Estimate | None:
+    """The batch smoother's estimate, added to a comparison that did not ask for it: every
+    final joint is judged against batch's (:mod:`.verdict`), whatever else runs, so that a
+    verdict means the same beside any other estimators.  Its metadata ``comparison_note`` says
+    why the row is there; ``None`` when batch cannot run on the data (the verdicts then say
+    that the relative test was not made)."""
+    kept = {k: v for k, v in (options or {}).items() if k in ("ekf", "batch")}
+    try:
+        runs = run_builtins(["batch"], data, kept, progress, where="compare")
+    except DbnslamError:
+        return None
+    est = runs.estimates["batch"]
+    note = "added as the reference of the verdicts (every final joint is judged against batch's)"
+    return replace(est, metadata={**est.metadata, "comparison_note": note})
 
 
 def _checked_meta(folder: Path, meta, manifest: dict) -> dict:
@@ -366,7 +393,11 @@ def _tabulate(data, estimates, refs, association, results, seconds) -> Compariso
     else:
         reference = "none"
     ref_poses = reference_poses(data, estimates, refs)
-    matches = {name: correspondence(est, data, association) for name, est in estimates.items()}
+    batch = estimates.get(refs["smoothed"]) if refs.get("smoothed") else None
+    matches = {
+        name: checked_ids(est, correspondence(est, data, association), data.truth, batch)
+        for name, est in estimates.items()
+    }
     scores = {
         name: association_outcomes(est, data, matches[name]) for name, est in estimates.items()
     }

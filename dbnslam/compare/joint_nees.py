@@ -8,7 +8,8 @@ only (a correlation it lost) hides in a large ``d``; the *worst direction* finds
 generalized eigenvectors ``v_i`` of ``(S, S_ref)`` - the directions where the estimate and the
 reference smoother of the same DBN disagree most - each ``z_i^2 = (v_i^T e)^2 / (v_i^T S v_i)``
 is one chi-square(1) draw for a consistent estimate; their largest is compared with the
-Bonferroni bound ``chi2.isf(0.05 / d, 1)`` (at most 5 % of consistent runs exceed it).  The
+Bonferroni bound ``chi2.isf(0.01 / d, 1)`` (at most 1 % of consistent runs exceed it, the
+level of the verdict's other tests).  The
 variable holding most of that direction is named (``pose`` or ``landmark <id>``).
 
 Landmarks are matched to the truth and to the reference through
@@ -24,8 +25,8 @@ from . import metrics
 
 __all__ = ["WORST_FAMILY_RATE", "joint_nees_columns"]
 
-#: The family-wise false-alarm rate of the worst-direction bound.
-WORST_FAMILY_RATE = 0.05
+#: The family-wise false-alarm rate of the worst-direction bound (the verdict's level).
+WORST_FAMILY_RATE = 0.01
 
 
 def joint_nees_columns(data, est, match, ref=None, ref_match=None) -> dict:

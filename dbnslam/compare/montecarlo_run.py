@@ -13,6 +13,7 @@ from . import metrics
 from .association import OUTCOMES, association_outcomes
 from .builtins import failure, run_builtins
 from .estimators import external_estimate
+from .landmark_ids import checked_ids
 
 __all__ = ["BOUND", "DISTRIBUTIONS", "FAILURES", "SMOOTHING", "failed_entries", "one_run"]
 
@@ -72,7 +73,8 @@ def one_run(
         nees[steps] = metrics.nees(data.truth.poses[steps], est.pose_mean, est.pose_cov)
         check = est.metadata.get("reference_check")
         ok = np.nan if check is None else float(bool(check["ok"]))
-        match = correspondence(est, data)  # once: the map NEES and the outcomes use it
+        # once: the map NEES and the outcomes use it; ids checked against the truth
+        match = checked_ids(est, correspondence(est, data), data.truth, None)
         out[name] = (nees, error, cov, float(est.runtime_s), _map_nees(data, est, match), ok)
         out[name] += (_association_counts(data, est, match),)
     out[BOUND] = _bound_information(data) if bound else None

@@ -177,6 +177,10 @@ def summary_table(
             row["pose_nees_outside"] = _share_outside(nees, lo, hi)
             lm_nees = lms["nees"].to_numpy()
             row["landmark_nees"] = _finite_mean(lm_nees)
+            judged = lm_nees[np.isfinite(lm_nees)]
+            if judged.size:  # the verdict's landmark test where there is no final joint
+                row["landmark_nees_max"] = float(judged.max())
+                row["landmarks_judged"] = int(judged.size)
             lo, hi = metrics.chi2_band(2, 1)
             row["landmark_nees_lo"], row["landmark_nees_hi"] = lo, hi
             row["landmark_nees_outside"] = _share_outside(lm_nees, lo, hi)

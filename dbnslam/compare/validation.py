@@ -67,6 +67,10 @@ STAGES = ("prediction", "initialization", "update", "association", "noise", "num
 VERDICTS = ("passes", "fails", "insufficient data")
 #: The level of the noise calibration's test, over all components together (Bonferroni).
 NOISE_LEVEL = 0.01
+#: Batch solves of the noise calibration in ``validate`` (the first reading tests the model;
+#: the second, over-relaxed, sizes the scale to about 5 % on a planted 2x sigma; ``calibrated``
+#: runs it to convergence).
+NOISE_ITERATIONS = 2
 #: Runs of the Monte Carlo by default.
 RUNS = 20
 #: Seconds a call of the filter may take by default.
@@ -380,10 +384,15 @@ def _monte_carlo(name, estimator, world, options, runs, seed, executor, progress
     return checks, findings, mc
 
 
-def _noise(data: Dataset) -> tuple[list, list, pd.DataFrame]:
-    """The noise calibration of the user's data, at level :data:`NOISE_LEVEL` over its
-    components (the reported interval is the 95 % one)."""
-    table = calibrate(data)
+def _noise(data: Dataset, cmp, iterations: int) -> tuple[list, list, pd.DataFrame]:
+    """The noise calibration of the user's data (from the comparison's batch optimum when there
+    is one), at level :data:`NOISE_LEVEL` over its components (the reported interval is the
+    95 % one)."""
+    batch = None if cmp is None else cmp.results.get("batch")
+    if batch is not None and "graph" in batch.gtsam:
+        table = calibrate(data, result=batch, association=cmp.association, iterations=iterations)
+    else:
+        table = calibrate(data, iterations=iterations)
     checks, findings = [], []
     n = len(table)
     for _, r in table.iterrows():
@@ -562,7 +571,7 @@ def validate(
             findings += f
         if noise:
             try:
-                c, f, table = _noise(data)
+                c, f, table = _noise(data, cmp, NOISE_ITERATIONS if not calibrated else 5)
                 checks += c
                 findings += f
             except DbnslamError as exc:

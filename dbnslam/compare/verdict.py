@@ -3,31 +3,40 @@
 One run (:func:`single_run_verdict`, the summary's ``verdict`` and ``verdict_reason``): each
 test that the estimate and the dataset allow, every one at level :data:`LEVEL` (1 %) under a
 consistent estimator, so the verdict "consistent" is wrongly refused in at most
-``LEVEL x (tests run)`` of consistent runs (Bonferroni; :data:`SINGLE_RUN_RATE` = 4 % with all
-four; measured on simulated consistent runs in the test suite):
+``LEVEL x (tests run)`` of consistent runs (Bonferroni; :data:`SINGLE_RUN_RATE` = 4 % with the
+four that can run together; measured on 200 simulated consistent runs in the test suite):
 
 ``joint NEES``
     the final joint against the truth: one chi-square(``d``) draw, two-sided;
 ``worst direction``
     the largest ``z^2`` along the generalized eigenvectors of (``S``, ``S_ref``)
     (:mod:`.joint_nees`) against the Bonferroni bound ``chi2.isf(LEVEL / d, 1)``;
+``landmark NEES``
+    (truth, and no final joint to test) the largest landmark NEES against the Bonferroni bound
+    ``chi2.isf(LEVEL / L, 2)`` over the ``L`` landmarks (valid whatever their correlations);
 ``NIS``
     the sum of the run's NIS: chi-square with the summed degrees of freedom (a consistent
     filter's innovations are independent), two-sided;
 ``whiteness``
     the lag-1 autocorrelation of the standardized NIS against ``z(1 - LEVEL/2) / sqrt(K)``.
 
-One more check applies wherever the estimate has a per-step reference, truth or not; it is
-**not** a test with a derived rate, but a threshold whose false alarms are measured (none in the
-test suite's 200 consistent runs): the estimate's per-step covariance against the smoother of
-the same DBN: ``step_cov_ratio_median_lo`` (the median over the steps of the smallest
-eigenvalue of ``P_ref^-1 P``) below :data:`RELATIVE_FACTOR` (at most steps it claims under 60 %
-of the smoother's variance along some direction: over-confident), or
-``step_cov_ratio_median_hi`` above its inverse (under-confident).
+One more check applies wherever the estimate has a final joint, truth or not; it is **not** a
+test with a derived rate but a threshold whose false alarms are measured (none in the test
+suite's 200 consistent runs): the final joint against the *batch smoother's* final joint, the
+reference fixed by rule (``compare`` adds batch when it was not asked for, so the verdict is
+the same beside any other estimators): eigenvalues of ``S_ref^-1 S`` below
+:data:`JOINT_RATIO` [0] (over-confident relative to the smoother) or above [1]
+(under-confident), or a KL divergence above :data:`JOINT_KL` with the eigenvalues inside
+(``model differs``: the joint's shape, not its size, is wrong - a lost cross-covariance).
 
-Verdicts: ``over-confident``, ``under-confident``, ``innovations not white``, ``consistent``,
-``insufficient data`` (no test applies).  With fewer than :data:`LOW_POWER_DOF` degrees of
-freedom in all, the reason says the power is low.
+The per-step covariance against the smoother (``step_cov_ratio_*``) is reported beside the
+verdict, not in it: its reference is whichever smoother of the estimate's distribution ran.
+
+Verdicts: ``over-confident``, ``under-confident``, ``model differs``, ``innovations not
+white``, ``consistent``, ``insufficient data`` (no test applies).  The reason gives the tests
+behind the verdict first, each failure in words, then the others that failed, then those that
+passed; with fewer than :data:`LOW_POWER_DOF` degrees of freedom in all it says the power is
+low.
 """
 
 from __future__ import annotations
@@ -40,6 +49,8 @@ from scipy import stats
 from .metrics import credibility
 
 __all__ = [
+    "JOINT_KL",
+    "JOINT_RATIO",
     "LEVEL",
     "LOW_POWER_DOF",
     "MONTE_CARLO_RATE",
@@ -55,15 +66,20 @@ __all__ = [
 LEVEL = 0.01
 #: The false-alarm rate of a single-run verdict with all four tests (Bonferroni).
 SINGLE_RUN_RATE = 4 * LEVEL
-#: The per-step covariance ratio against the smoother beyond which an estimate is called over-
-#: (below) or under-confident (above the inverse).
+#: The per-step covariance ratio against the smoother beyond which the report calls an
+#: estimate's per-step covariance off (not part of the verdict; module docstring).
 RELATIVE_FACTOR = 0.6
+#: The band of the eigenvalues of ``S_ref^-1 S`` (final joint against batch's) inside which the
+#: verdict's relative check passes, and the KL above which the joint's shape differs.
+JOINT_RATIO = (0.5, 2.0)
+JOINT_KL = 1.0
 #: Below this many degrees of freedom in all, a "consistent" verdict has little power.
 LOW_POWER_DOF = 35
 VERDICTS = (
     "consistent",
     "over-confident",
     "under-confident",
+    "model differs",
     "innovations not white",
     "insufficient data",
 )
@@ -75,103 +91,157 @@ def _two_sided(value: float, dof: float) -> tuple[float, float, str | None]:
     return float(lo), float(hi), side
 
 
-def single_run_verdict(row: dict) -> tuple[str, str]:
-    """``(verdict, reason)`` of one summary row (a dict of its columns)."""
-    findings: list[tuple[str, str]] = []  # (kind, sentence)
-    passed: list[str] = []
-    dof = 0.0
+def _have(row, key) -> bool:
+    value = row.get(key)
+    return value is not None and isinstance(value, int | float) and np.isfinite(value)
 
-    def have(key):
-        value = row.get(key)
-        return value is not None and np.isfinite(value)
 
-    if have("joint_nees") and have("joint_nees_dof"):
-        d = float(row["joint_nees_dof"])
-        dof += d
-        lo, hi, side = _two_sided(row["joint_nees"], d)
-        if side:
-            bound = hi if side == "over" else lo
-            findings.append(
-                (
-                    f"{side}-confident",
-                    f"joint NEES {row['joint_nees']:.4g} {'above' if side == 'over' else 'below'}"
-                    f" {bound:.4g} (chi2({d:.0f}), level {LEVEL:.0%})",
-                )
-            )
+def _joint_tests(row, findings, passed) -> float:
+    """The final joint against the truth (NEES and its worst direction); its dof."""
+    d = float(row["joint_nees_dof"])
+    lo, hi, side = _two_sided(row["joint_nees"], d)
+    if side == "over":
+        findings.append(("over-confident", f"joint NEES {row['joint_nees']:.4g} above {hi:.4g} "
+                         f"(chi2({d:.0f}), level {LEVEL:.0%}): the final joint's error is larger "
+                         "than its covariance claims"))  # fmt: skip
+    elif side == "under":
+        findings.append(("under-confident", f"joint NEES {row['joint_nees']:.4g} below {lo:.4g} "
+                         f"(chi2({d:.0f}), level {LEVEL:.0%}): the final joint's error is smaller "
+                         "than its covariance claims"))  # fmt: skip
+    else:
+        passed.append(f"joint NEES {row['joint_nees']:.4g} in [{lo:.4g}, {hi:.4g}]")
+    if _have(row, "joint_worst_z2"):
+        bound = float(stats.chi2.isf(LEVEL / d, 1))
+        if row["joint_worst_z2"] > bound:
+            findings.append(("over-confident", f"worst direction z2 {row['joint_worst_z2']:.4g} "
+                             f"above {bound:.4g} (Bonferroni over {d:.0f}, at "
+                             f"{row.get('joint_worst_at', '?')}): one direction of the final "
+                             "joint is over-confident"))  # fmt: skip
         else:
-            passed.append(f"joint NEES {row['joint_nees']:.4g} in [{lo:.4g}, {hi:.4g}]")
-        if have("joint_worst_z2"):
-            bound = float(stats.chi2.isf(LEVEL / d, 1))
-            if row["joint_worst_z2"] > bound:
-                findings.append(
-                    (
-                        "over-confident",
-                        f"worst direction z2 {row['joint_worst_z2']:.4g} above {bound:.4g} "
-                        f"(Bonferroni over {d:.0f}, at {row.get('joint_worst_at', '?')})",
-                    )
-                )
-            else:
-                passed.append(f"worst direction z2 {row['joint_worst_z2']:.4g} <= {bound:.4g}")
-    if have("nis_mean") and have("nis_dof_total"):
-        D = float(row["nis_dof_total"])
-        dof += D
-        lo, hi, side = _two_sided(row["nis_mean"] * D, D)
-        if side:
-            findings.append(
-                (
-                    f"{side}-confident",
-                    f"NIS per dof {row['nis_mean']:.4g} outside [{lo / D:.4g}, {hi / D:.4g}] "
-                    f"(chi2({D:.0f}), level {LEVEL:.0%})",
-                )
+            passed.append(f"worst direction z2 {row['joint_worst_z2']:.4g} <= {bound:.4g}")
+    return d
+
+
+def _landmark_test(row, findings, passed) -> float:
+    """Without a joint: the largest landmark NEES (Bonferroni over the landmarks)."""
+    L = int(row["landmarks_judged"])
+    bound = float(stats.chi2.isf(LEVEL / L, 2))
+    if row["landmark_nees_max"] > bound:
+        findings.append(("over-confident", f"landmark NEES up to {row['landmark_nees_max']:.4g} "
+                         f"above {bound:.4g} (Bonferroni over {L} landmarks): a landmark's error "
+                         "is larger than its covariance claims"))  # fmt: skip
+    else:
+        passed.append(f"landmark NEES <= {bound:.4g} ({L} landmarks)")
+    return 2.0 * L
+
+
+def _nis_tests(row, findings, passed) -> float:
+    D = float(row["nis_dof_total"])
+    lo, hi, side = _two_sided(row["nis_mean"] * D, D)
+    band = f"[{lo / D:.4g}, {hi / D:.4g}] (chi2({D:.0f}), level {LEVEL:.0%})"
+    if side == "over":
+        findings.append(
+            (
+                "over-confident",
+                f"NIS per dof {row['nis_mean']:.4g} above its band "
+                f"{band}: the innovations are larger than the filter's S claims",
             )
-        else:
-            passed.append(f"NIS per dof {row['nis_mean']:.4g} in [{lo / D:.4g}, {hi / D:.4g}]")
-    if have("nis_autocorr") and have("nis_steps"):
+        )
+    elif side == "under":
+        findings.append(
+            (
+                "under-confident",
+                f"NIS per dof {row['nis_mean']:.4g} below its band "
+                f"{band}: the filter claims less certainty than its innovations show",
+            )
+        )
+    else:
+        passed.append(f"NIS per dof {row['nis_mean']:.4g} in {band}")
+    if _have(row, "nis_autocorr") and _have(row, "nis_steps"):
         band = float(stats.norm.ppf(1 - LEVEL / 2) / np.sqrt(row["nis_steps"]))
         if abs(row["nis_autocorr"]) > band:
             findings.append(
                 (
                     "innovations not white",
-                    f"NIS lag-1 autocorrelation {row['nis_autocorr']:.3g} outside +-{band:.3g}",
+                    f"NIS lag-1 autocorrelation "
+                    f"{row['nis_autocorr']:.3g} outside +-{band:.3g}: the innovations "
+                    "are correlated in time (a model error the covariances hide)",
                 )
             )
         else:
             passed.append(f"NIS autocorrelation {row['nis_autocorr']:.3g} within +-{band:.3g}")
-    if have("step_cov_ratio_median_lo"):  # the smoother of the same DBN, step by step
-        lo, hi = row["step_cov_ratio_median_lo"], row["step_cov_ratio_median_hi"]
-        ref = row.get("per_step_reference", "the smoother")
-        if lo < RELATIVE_FACTOR:
-            findings.append(
-                (
-                    "over-confident",
-                    f"relative to {ref}: median over steps of the smallest eigenvalue of "
-                    f"P_ref^-1 P {lo:.3g} "
-                    f"< {RELATIVE_FACTOR:g} (a threshold, not a test)",
-                )
+    return D
+
+
+def _relative_joint(row, findings, passed) -> None:
+    """The final joint against the batch smoother's (a threshold, module docstring)."""
+    ref = row.get("joint_reference")
+    lo, hi = float(row["cov_ratio_min"]), float(row["cov_ratio_max"])
+    kl = float(row.get("joint_kl", np.nan))
+    where = f"relative to {ref}'s final joint"
+    if lo < JOINT_RATIO[0]:
+        findings.append(
+            (
+                "over-confident",
+                f"{where}: eig(S_ref^-1 S) down to {lo:.3g} < "
+                f"{JOINT_RATIO[0]:g}: the final joint claims less variance than the "
+                "smoother's in some direction (a threshold, not a test)",
             )
-        elif hi > 1 / RELATIVE_FACTOR:
-            findings.append(
-                (
-                    "under-confident",
-                    f"relative to {ref}: median over steps of the largest eigenvalue of "
-                    f"P_ref^-1 P {hi:.3g} "
-                    f"> {1 / RELATIVE_FACTOR:g} (a threshold, not a test)",
-                )
+        )
+    elif hi > JOINT_RATIO[1]:
+        findings.append(
+            (
+                "under-confident",
+                f"{where}: eig(S_ref^-1 S) up to {hi:.3g} > "
+                f"{JOINT_RATIO[1]:g}: the final joint claims more variance than the "
+                "smoother's in some direction (a threshold, not a test)",
             )
-        else:
-            passed.append(
-                f"per-step covariance within a factor {1 / RELATIVE_FACTOR:.3g} of {ref}'s"
+        )
+    elif np.isfinite(kl) and kl > JOINT_KL:
+        findings.append(
+            (
+                "model differs",
+                f"{where}: KL {kl:.3g} > {JOINT_KL:g} with "
+                f"eig(S_ref^-1 S) in [{lo:.3g}, {hi:.3g}]: the joint's shape differs (a "
+                "lost cross-covariance, a threshold, not a test)",
             )
+        )
+    else:
+        passed.append(f"final joint within [{JOINT_RATIO[0]:g}, {JOINT_RATIO[1]:g}] of {ref}'s "
+                      f"(KL {kl:.3g})")  # fmt: skip
+
+
+def single_run_verdict(row: dict) -> tuple[str, str]:
+    """``(verdict, reason)`` of one summary row (a dict of its columns; module docstring)."""
+    findings: list[tuple[str, str]] = []  # (kind, sentence)
+    passed: list[str] = []
+    dof = 0.0
+    if _have(row, "joint_nees") and _have(row, "joint_nees_dof"):
+        dof += _joint_tests(row, findings, passed)
+    elif _have(row, "landmark_nees_max") and _have(row, "landmarks_judged"):
+        dof += _landmark_test(row, findings, passed)
+    if _have(row, "nis_mean") and _have(row, "nis_dof_total"):
+        dof += _nis_tests(row, findings, passed)
+    relative = _have(row, "cov_ratio_min") and _have(row, "cov_ratio_max")
+    if relative and row.get("joint_reference") == "batch":
+        _relative_joint(row, findings, passed)
     if not findings and not passed:
-        return "insufficient data", "no truth, no NIS and no per-step reference to test against"
+        return "insufficient data", "no truth, no NIS and no final joint to test against"
     if dof == 0:
         power = "; no truth and no NIS: relative to the smoother only"
     else:
         power = f"; low power: {dof:.0f} dof in all" if dof < LOW_POWER_DOF else ""
     if findings:
-        order = ["over-confident", "under-confident", "innovations not white"]
+        order = ["over-confident", "under-confident", "model differs", "innovations not white"]
         kind = min((k for k, _ in findings), key=order.index)
-        return kind, "; ".join(s for _, s in findings) + power
+        first = [t for k, t in findings if k == kind]
+        others = [f"{k}: {t}" for k, t in findings if k != kind]
+        reason = "; ".join(first)
+        if others:
+            reason += "; also " + "; ".join(others)
+        if passed:
+            reason += "; passed: " + "; ".join(passed)
+        return kind, reason + power
     return "consistent", "; ".join(passed) + power
 
 

@@ -22,7 +22,7 @@ from __future__ import annotations
 import gtsam
 import numpy as np
 
-from .factors import L, X
+from .factors import L, X, key_dim
 from .frames import global_marginal
 from .result import SmootherResult
 
@@ -55,13 +55,13 @@ class CovarianceSolver:
             lin = factor.linearize(values)
             model = factor.noiseModel() if hasattr(factor, "noiseModel") else None
             if model is not None and model.isConstrained():
-                A = [lin.getA(k) for k in range(len(lin.keys()))]  # whitened unit rows
                 keys = list(lin.keys())
-                sigmas = np.maximum(model.sigmas(), 1e-9)
-                rows = np.linalg.solve(np.diag(sigmas), np.eye(len(sigmas)))
-                terms = [(k, rows @ a) for k, a in zip(keys, A, strict=True)]
-                lin = gtsam.JacobianFactor(*_flatten(terms), rows @ lin.getb(),
-                                           gtsam.noiseModel.Unit.Create(len(sigmas)))  # fmt: skip
+                A_all = lin.getA()  # the constraint's rows, unwhitened
+                cuts = np.cumsum([0] + [key_dim(k) for k in keys])
+                rows = np.diag(1.0 / np.maximum(model.sigmas(), 1e-9))
+                terms = [(k, rows @ A_all[:, cuts[i] : cuts[i + 1]]) for i, k in enumerate(keys)]
+                unit = gtsam.noiseModel.Unit.Create(len(rows))
+                lin = gtsam.JacobianFactor(*_flatten(terms), rows @ lin.getb(), unit)
             linear.push_back(lin)
         ordering = gtsam.Ordering.ColamdGaussianFactorGraph(linear)
         self._bayes_net = linear.eliminateSequential(ordering)
