@@ -255,7 +255,8 @@ def plot_fill_in_on_axes(ax, table: pd.DataFrame):
     ax.set_yscale("log")
     ax.set_ylabel("non-zeros of R")
     ax.set_title(
-        f"{table['dataset'].iloc[0]}: fill-in of GTSAM's elimination by ordering", fontsize="small"
+        f"{printable(table['dataset'].iloc[0])}: fill-in of GTSAM's elimination by ordering",
+        fontsize="small",
     )
     ax.legend(loc="lower left", fontsize="small")
     return ax

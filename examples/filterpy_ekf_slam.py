@@ -74,14 +74,15 @@ def _H(x: np.ndarray, col: int) -> np.ndarray:
     return H
 
 
-def filterpy_estimate(data: ds.datasets.Dataset) -> ds.Estimate:
+def filterpy_estimate(data: ds.datasets.Dataset, ekf_class=SlamEKF) -> ds.Estimate:
     """Run the filterpy EKF over ``data`` (relative-position sensor, known association) and
-    return what it claims, step by step, as a dbnslam Estimate."""
+    return what it claims, step by step, as a dbnslam Estimate (``ekf_class``: the filter, a
+    subclass of :class:`SlamEKF` for a variant of it)."""
     started = time.perf_counter()
     ids = [int(j) for j in data.landmark_ids]
     column = {j: 3 + 2 * i for i, j in enumerate(ids)}
     n = 3 + 2 * len(ids)
-    kf = SlamEKF(dim_x=n, dim_z=2)
+    kf = ekf_class(dim_x=n, dim_z=2)
     kf.x = np.zeros((n, 1))
     kf.x[:3, 0] = data.prior_mean
     kf.P = np.eye(n) * DIFFUSE_SD**2

@@ -135,7 +135,8 @@ def test_a_monte_carlo_result_shows_a_summary_and_names_what_it_left_out(tmp_pat
     mine = ekf.run(data).estimate("mine")
     cmp = compare.compare(data, ("ekf", "isam2"), external={"mine": mine}, progress=False)
     report = (compare.write_report(cmp, tmp_path / "r", monte_carlo=mc) / "report.md").read_text()
-    assert "Not in the Monte Carlo: mine" in report
+    left = next(line for line in report.splitlines() if "Not in the Monte Carlo:" in line)
+    assert "mine" in left and "ekf" not in left
 
 
 def test_long_jobs_show_one_bar_that_stays_with_its_count(capsys, tmp_path):

@@ -56,7 +56,7 @@ def unknown_loop():
 def test_joint_columns_match_landmarks_through_the_measurements(unknown_loop, factory):
     data = unknown_loop
     cmp = compare.compare(data, estimators=("ekf", "isam2"), external={"x": factory})
-    mine, ref = cmp.estimates["x"], cmp.estimates["isam2"]
+    mine, ref = cmp.estimates["x"], cmp.estimates[cmp.references["joint"]]  # batch, by rule
     labels = data.truth.association
     m_mine = hand_match(mine.landmark_ids, mine.association, labels)
     m_ref = hand_match(ref.landmark_ids, cmp.association, labels)

@@ -7,12 +7,14 @@
 """
 
 from . import metrics
+from .calibration import calibrate
 from .consistency import ConsistencyResult, consistency
 from .core import Comparison, compare
 from .estimators import ESTIMATORS, REFERENCES, CompareError
 from .model_check import ModelCheck, model_check
 from .montecarlo import MonteCarloResult, monte_carlo, run_seeds
 from .report import write_consistency_report, write_report
+from .validation import Validation, ValidationInputError, validate
 
 __all__ = [
     "ESTIMATORS",
@@ -22,12 +24,16 @@ __all__ = [
     "ModelCheck",
     "MonteCarloResult",
     "REFERENCES",
+    "Validation",
+    "ValidationInputError",
+    "calibrate",
     "compare",
     "consistency",
     "metrics",
     "model_check",
     "monte_carlo",
     "run_seeds",
+    "validate",
     "write_consistency_report",
     "write_report",
 ]

@@ -16,7 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .. import models
+from .. import ekf, models
 from ..estimates import Estimate, align, correspondence
 from ..numerics import wrapped_difference
 from . import metrics
@@ -400,8 +400,6 @@ def _update(probe: Probe, estimate: Estimate, steps) -> tuple[str, str]:
 def _before_last_update(data):
     """The exact joint over (pose, the landmark) right before the last step's update, and the
     landmark's position: the readable EKF's, which on this noise-free probe is the DBN's."""
-    from .. import ekf  # the definition; compare sees both estimators
-
     f = ekf.Filter(data)
     K = data.num_steps
     for k in range(K):

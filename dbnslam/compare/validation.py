@@ -44,10 +44,16 @@ from .. import datasets
 from ..datasets import Dataset
 from ..errors import DbnslamError
 from ..estimates import Estimate, align, load_estimate
+from ..outputs import write_folder
+from ..parallel import TaskFailure, run_tasks
 from ..progress import progress_bar
+from ..text import printable
 from .builtins import CompareError, run_builtins
 from .calibration import calibrate
+from .calibration import calibrated as scaled
+from .core import compare
 from .diagnosis import diagnose
+from .montecarlo import monte_carlo
 from .probes import PROBES, probe_worlds
 from .verdict import MONTE_CARLO_RATE, SINGLE_RUN_RATE
 
@@ -160,7 +166,6 @@ class Validation:
     def write(self, out: str | os.PathLike) -> Path:
         """Write ``report.md``, ``findings.csv``, ``checks.csv`` (and ``calibration.csv``) to the
         folder ``out``, atomically and only over a folder the toolkit wrote."""
-        from ..outputs import write_folder
 
         def fill(tmp: Path) -> None:
             (tmp / "report.md").write_text(f"# dbnslam validate\n\n{self.report}", "utf-8")
@@ -174,8 +179,6 @@ class Validation:
 
 def _text(value) -> str:
     """A value for a Markdown table cell: as text, the pipes and line breaks escaped."""
-    from ..text import printable
-
     return printable(str(value)).replace("|", "\\|").replace("\n", " ")
 
 
@@ -221,8 +224,6 @@ def _quiet(estimator):
 def _calls(estimator, worlds: list[Dataset], timeout, executor) -> list[tuple]:
     """The filter on each of ``worlds``, in worker processes (each call ended after
     ``timeout`` seconds): ``[(estimate or None, why not)]``."""
-    from ..parallel import TaskFailure, run_tasks
-
     kind = "serial" if executor == "serial" else None  # the user's own callable: local
     out = []
     for world, value in zip(
@@ -341,8 +342,6 @@ def _world_for(data: Dataset | None, world: str | None) -> tuple[str, dict]:
 
 def _monte_carlo(name, estimator, world, options, runs, seed, executor, progress, timeout):
     """The Monte Carlo check: the filter's verdict beside the EKF's on the same worlds."""
-    from .montecarlo import monte_carlo
-
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         mc = monte_carlo(
@@ -424,8 +423,6 @@ def _noise(data: Dataset, cmp, iterations: int) -> tuple[list, list, pd.DataFram
 
 def _single_run(name, spec, data, progress):
     """The comparison on the user's data and the estimate's single-run verdict."""
-    from .core import compare
-
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         cmp = compare(data, ("ekf", "isam2", "batch"), external={name: spec}, progress=progress)
@@ -577,9 +574,6 @@ def validate(
             except DbnslamError as exc:
                 skipped["noise calibration"] = str(exc)
             if calibrated and table is not None:
-                from .calibration import calibrated as scaled
-                from .core import compare
-
                 with warnings.catch_warnings():
                     warnings.simplefilter("ignore")
                     again = compare(scaled(data, table), ("ekf", "isam2", "batch"),
@@ -589,7 +583,7 @@ def validate(
     else:
         skipped["single run"] = "no dataset given"
         skipped["noise calibration"] = "no dataset given"
-    findings = _in_stage_order(findings)
+    findings = _in_stage_order(_attributed(findings))
     if findings:
         verdict = "fails"
     elif any(c["outcome"] == "pass" for c in checks):
@@ -607,6 +601,29 @@ def validate(
         mc,
         again,
     )
+
+
+def _attributed(findings: list[dict]) -> list[dict]:
+    """The statistical findings (single run, Monte Carlo) given the stage of the first probe
+    that differs, when one does: they see its effect, it says where it is."""
+    stage = next(
+        (
+            f["stage"]
+            for f in findings
+            if f["test"].startswith("probe") and f["stage"] != "numerics"
+        ),
+        None,
+    )
+    out = []
+    for f in findings:
+        if stage is not None and not f["test"].startswith(("probe", "noise")):
+            f = {**f, "stage": stage, "evidence": f"{f['evidence']} (the {stage} probe's "
+                 "finding above explains it)"}  # fmt: skip
+        elif not f["test"].startswith(("probe", "noise")) and f["stage"] == "update":
+            f = {**f, "evidence": f"{f['evidence']} (every noise-free probe passes: what differs "
+                 "acts only on noisy data, in the update or a linearization point)"}  # fmt: skip
+        out.append(f)
+    return out
 
 
 def _in_stage_order(findings: list[dict]) -> list[dict]:

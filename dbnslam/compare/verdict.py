@@ -203,7 +203,7 @@ def _relative_joint(row, findings, passed) -> None:
                 "model differs",
                 f"{where}: KL {kl:.3g} > {JOINT_KL:g} with "
                 f"eig(S_ref^-1 S) in [{lo:.3g}, {hi:.3g}]: the joint's shape differs (a "
-                "lost cross-covariance, a threshold, not a test)",
+                "lost cross-covariance or a noise in the wrong frame; a threshold, not a test)",
             )
         )
     else:
