@@ -165,37 +165,44 @@ def _calibrate_once(data, association, result, exact_limit, probes, seed) -> pd.
     rows, w_s, Hx, Hm, sig_s = _sensor_terms(data, poses, landmarks, labels)
     n_factors = len(w_o) + len(rows)
     if n_factors <= exact_limit:
-        lev_o, lev_s = _exact_leverage(result, data, Ja, Jb, rows, labels, Hx, Hm)
+        (lev_o, sq_o), (lev_s, sq_s) = _exact_leverage(result, data, Ja, Jb, rows, labels, Hx, Hm)
         se_o, se_s, how = np.zeros(3), np.zeros(w_s.shape[1]), "exact"
     else:
         lev_o, lev_s, se_o, se_s = _stochastic_leverage(
             result, data, Ja, Jb, rows, labels, Hx, Hm, probes, seed
         )
+        sq_o, sq_s = np.full(3, np.nan), np.full(w_s.shape[1], np.nan)
         how = "stochastic"
     sensor = models.sensor_model(data.sensor)
     out = []
-    for name, w, lev, se, sigma, parts in (
-        ("odometry", w_o, lev_o, se_o, sig_o, ODOMETRY_COMPONENTS),
-        (data.sensor, w_s, lev_s, se_s, sig_s, sensor.components),
+    for name, w, lev, sq, se, sigma, parts in (
+        ("odometry", w_o, lev_o, sq_o, se_o, sig_o, ODOMETRY_COMPONENTS),
+        (data.sensor, w_s, lev_s, sq_s, se_s, sig_s, sensor.components),
     ):
         for c, component in enumerate(parts):
             if not len(w):
                 continue
-            out.append(_row(name, component, w[:, c], lev[c], se[c], sigma[:, c], how))
+            out.append(_row(name, component, w[:, c], lev[c], sq[c], se[c], sigma[:, c], how))
     return pd.DataFrame(out)
 
 
-def _row(factor, component, w, lev_sum, lev_se, sigma, how) -> dict:
-    """One calibration row from whitened residuals ``w`` and their summed leverage."""
+def _row(factor, component, w, lev_sum, lev_sq, lev_se, sigma, how) -> dict:
+    """One calibration row from whitened residuals ``w``, their summed leverage and (exact
+    leverage) the sum of ``(1 - lev)^2``."""
     count = len(w)
     dof = max(count - lev_sum, 1e-9)
     ss = float(np.sum(w**2))
     scale = np.sqrt(ss / dof)
-    # the interval: chi-square with dof degrees of freedom, the leverage's own error added
+    # The interval: the sum of squares is scale^2 times a chi-square of nu degrees of freedom
+    # scaled to its mean dof (Satterthwaite: nu = dof^2 / sum (1 - lev)^2, from the residuals'
+    # own variances; nu = dof where only the leverage's sum is known), the leverage's own error
+    # added.  (Correlations between residuals of a class shrink the variance further, so the
+    # interval errs on the wide side.)
+    nu = dof**2 / lev_sq if np.isfinite(lev_sq) and lev_sq > 0 else dof
     lo_dof = max(dof - 2 * lev_se, 1e-9)
     hi_dof = dof + 2 * lev_se
-    lo = np.sqrt(ss / stats.chi2.ppf(0.975, dof) * dof / hi_dof)
-    hi = np.sqrt(ss / stats.chi2.ppf(0.025, dof) * dof / lo_dof)
+    lo = np.sqrt(ss / dof * nu / stats.chi2.ppf(0.975, nu) * dof / hi_dof)
+    hi = np.sqrt(ss / dof * nu / stats.chi2.ppf(0.025, nu) * dof / lo_dof)
     return {
         "factor": factor,
         "component": component,
@@ -211,23 +218,46 @@ def _row(factor, component, w, lev_sum, lev_se, sigma, how) -> dict:
 
 
 def _exact_leverage(result, data, Ja, Jb, rows, labels, Hx, Hm):
-    """Per-component leverage sums from the exact joint marginals of each factor's pair."""
+    """Per class and component, ``(sum of the leverages, tr((I - H_c)^2))``: ``H_c = A_c Sigma
+    A_c^T`` over the class's whitened rows, ``Sigma`` GTSAM's joint marginal of every variable
+    (global coordinates): the first gives the expected sum of squares, the second its variance
+    (Satterthwaite's degrees of freedom, :func:`_row`)."""
+    K1 = data.num_poses
+    ids = [int(j) for j in result.landmark_ids]
+    where = {j: i for i, j in enumerate(ids)}
+    keys = [X(k) for k in range(K1)] + [L(j) for j in ids]
+    Sigma = pair_marginals(result, [tuple(keys)])[0]  # every variable, one joint
+    n = len(Sigma)
+
+    def stats_of(A: np.ndarray) -> tuple[float, float]:
+        H = A @ Sigma @ A.T
+        M = np.eye(len(H)) - H
+        return float(np.trace(H)), float(np.sum(M * M))
+
+    out_o, out_s = (np.zeros(3), np.zeros(3)), (np.zeros(Hx.shape[1]), np.zeros(Hx.shape[1]))
     K = data.num_steps
-    pairs = [(X(k), X(k + 1)) for k in range(K)]
-    lev_o = np.zeros(3)
-    if pairs:
-        S = pair_marginals(result, pairs)  # (K, 6, 6)
-        A = np.concatenate([Ja, Jb], axis=2)  # (K, 3, 6)
-        lev_o = np.einsum("kab,kbc,kac->a", A, S, A)
-    d = Hx.shape[1]
-    lev_s = np.zeros(d)
+    if K:
+        lev, sq = np.zeros(3), np.zeros(3)
+        for c in range(3):
+            A = np.zeros((K, n))
+            for k in range(K):
+                A[k, 3 * k : 3 * k + 3] = Ja[k, c]
+                A[k, 3 * k + 3 : 3 * k + 6] = Jb[k, c]
+            lev[c], sq[c] = stats_of(A)
+        out_o = (lev, sq)
     if len(rows):
+        d = Hx.shape[1]
         steps = data.measurement_step[rows]
-        spairs = [(X(int(k)), L(int(j))) for k, j in zip(steps, labels[rows], strict=True)]
-        S = pair_marginals(result, spairs)  # (M', 5, 5)
-        A = np.concatenate([Hx, Hm], axis=2)
-        lev_s = np.einsum("kab,kbc,kac->a", A, S, A)
-    return lev_o, lev_s
+        cols = [3 * K1 + 2 * where[int(j)] for j in labels[rows]]
+        lev, sq = np.zeros(d), np.zeros(d)
+        for c in range(d):
+            A = np.zeros((len(rows), n))
+            for i, (k, col) in enumerate(zip(steps, cols, strict=True)):
+                A[i, 3 * k : 3 * k + 3] = Hx[i, c]
+                A[i, col : col + 2] = Hm[i, c]
+            lev[c], sq[c] = stats_of(A)
+        out_s = (lev, sq)
+    return out_o, out_s
 
 
 def _stochastic_leverage(result, data, Ja, Jb, rows, labels, Hx, Hm, probes, seed):
