@@ -84,6 +84,7 @@ def calibrate(
     association=None,
     result=None,
     iterations: int = MAX_ITERATIONS,
+    solve_iterations: int | None = None,
     exact_limit: int = EXACT_LIMIT,
     probes: int = PROBE_VECTORS,
     seed: int = 0,
@@ -99,6 +100,10 @@ def calibrate(
     Helmert/Förstner): re-solve batch with the covariances scaled so far, re-read the residuals,
     until every scale changes by less than :data:`TOLERANCE` (relative) or after ``iterations``
     solves; ``scale`` and its interval are the product over the iterations.
+
+    ``solve_iterations``: Levenberg-Marquardt iterations of each re-solve (default: to its
+    optimum; 1, a step from the previous optimum, sizes the scales nearly as well at a fraction
+    of the cost: ``validate`` uses it).
 
     ``result``: a batch :class:`~dbnslam.graph.SmootherResult` of ``data`` to start from
     (default: batch from the EKF's estimate, as :func:`~dbnslam.compare.compare` runs it);
@@ -123,8 +128,10 @@ def calibrate(
         model = calibrated(data, applied)
         start = (result.pose_mean, dict(zip(result.landmark_ids.tolist(), result.landmark_mean,
                                             strict=True)))  # fmt: skip
-        result = graph.smooth(model, "batch", initial=start, association=association,
-                              pose_marginals=False, progress=False, check=False)  # fmt: skip
+        params = None if solve_iterations is None else graph.BatchParams(solve_iterations)
+        result = graph.smooth(model, "batch", params=params, initial=start,
+                              association=association, pose_marginals=False, progress=False,
+                              check=False)  # fmt: skip
     total["sigma"] = _row_sigmas(data, total)
     total["iterations"] = done
     return total

@@ -388,10 +388,12 @@ def _noise(data: Dataset, cmp, iterations: int) -> tuple[list, list, pd.DataFram
     is one), at level :data:`NOISE_LEVEL` over its components (the reported interval is the
     95 % one)."""
     batch = None if cmp is None else cmp.results.get("batch")
+    step = 1 if iterations <= NOISE_ITERATIONS else None  # a step from the optimum suffices
     if batch is not None and "graph" in batch.gtsam:
-        table = calibrate(data, result=batch, association=cmp.association, iterations=iterations)
+        table = calibrate(data, result=batch, association=cmp.association, iterations=iterations,
+                          solve_iterations=step)  # fmt: skip
     else:
-        table = calibrate(data, iterations=iterations)
+        table = calibrate(data, iterations=iterations, solve_iterations=step)
     checks, findings = [], []
     n = len(table)
     for _, r in table.iterrows():
