@@ -45,6 +45,7 @@ nav:
   - Getting started: getting-started.md
   - The teaching path: teaching.md
   - Validate your own filter: validate.md
+  - Find the bug in your filter: find-the-bug.md
   - Unknown data association: association.md
   - The consistency lab: consistency.md
   - Datasets: datasets.md

@@ -206,8 +206,13 @@ def cmd_consistency(args: argparse.Namespace) -> int:
         if executor is not None:
             executor.close()
     out = compare.write_consistency_report(lab, args.out)
+    shown = lab.table.drop(columns=["reason"])  # the reasons below the table, one a line
     with pd.option_context("display.width", 200, "display.max_columns", 30):
-        print(printable(lab.table.to_string(index=False, float_format=lambda v: f"{v:.4g}")))
+        print(printable(shown.to_string(index=False, float_format=lambda v: f"{v:.4g}")))
+    for _, row in lab.table.iterrows():
+        if isinstance(row.get("reason"), str):
+            point = f" ({lab.sweep}={row[lab.sweep]})" if lab.sweep else ""
+            print(printable(f"{row['estimator']}{point}: {row['verdict']} ({row['reason']})"))
     print(f"report written to {out}/report.md")
     for value, why in lab.errors.items():  # the table is written; the failed points said
         print(printable(f"dbnslam: error: {lab.sweep}={value}: {why}"), file=sys.stderr)

@@ -148,3 +148,11 @@ def test_the_command_writes_the_report_and_says_the_finding(tmp_path, monkeypatc
     assert sum(line.startswith("| probe:") for line in lines) == 6  # a row per probe
     checks = __import__("pandas").read_csv(tmp_path / "v" / "checks.csv")
     assert len(checks) == 6  # the six probes: no dataset, no runs
+
+
+def test_the_same_dbn_check_says_model_differs_for_a_singular_landmark_covariance():
+    # esde's prior is exact: a landmark placed without the sensor term has a singular
+    # covariance; the check used to crash with LinAlgError
+    result = ds.compare.model_check(planted_bugs.no_sensor_term, "esde")
+    assert result.verdict == "model differs"
+    assert "its covariance is singular" in result.reason

@@ -93,7 +93,9 @@ def calibrate(
     component with ``factor`` (``odometry`` / the sensor), ``component``, ``sigma`` (the model's
     median standard deviation), ``scale`` (what the data say it should be multiplied by),
     ``lo`` / ``hi`` (95 %), ``count`` (residuals), ``dof`` (``sum (1 - lev)``), ``leverage``
-    (``"exact"`` / ``"stochastic"``), ``leverage_se`` and ``iterations``.
+    (``"exact"`` / ``"stochastic"``), ``leverage_se``, ``iterations`` and ``converged`` (the
+    last solve changed no scale by more than :data:`TOLERANCE`; a component that keeps growing
+    is one the model does not describe: its residuals take whatever noise they are given).
 
     A model that is wrong moves the optimum the residuals are read at (too loose an odometry
     lets the fit bend it), so the scales are found by iterating (variance-component estimation,
@@ -123,7 +125,9 @@ def calibrate(
             break
         # over-relaxed: the plain iteration closes about half the remaining (log) gap a solve
         step = table.copy()
-        step["scale"] = table["scale"].to_numpy() ** RELAXATION
+        scale = table["scale"].to_numpy()
+        # over-relaxed where the step is moderate; a large one (a model far off) taken as it is
+        step["scale"] = np.where(np.abs(np.log(scale)) < np.log(2), scale**RELAXATION, scale)
         applied = step if applied is None else _chain(applied, step)
         model = calibrated(data, applied)
         start = (result.pose_mean, dict(zip(result.landmark_ids.tolist(), result.landmark_mean,
@@ -134,6 +138,7 @@ def calibrate(
                               check=False)  # fmt: skip
     total["sigma"] = _row_sigmas(data, total)
     total["iterations"] = done
+    total["converged"] = bool(np.all(np.abs(table["scale"] - 1) < TOLERANCE))
     return total
 
 

@@ -46,6 +46,7 @@ COLUMNS = (
     "failed_runs",
     "nci_consistent",
     "verdict",
+    "reason",
 )
 
 #: Columns added when estimators associate their measurements (:meth:`MonteCarloResult.
@@ -312,7 +313,7 @@ def consistency(
             continue
         results[value] = mc
         frame = mc.credibility().reset_index()
-        verdicts = mc.verdicts()[["verdict", "nci_consistent"]].reset_index()
+        verdicts = mc.verdicts()[["verdict", "reason", "nci_consistent"]].reset_index()
         frame = frame.merge(verdicts, on="estimator", how="left")
         rates = mc.association_rates()
         if len(rates) and not mc.known_association:  # who associates: error rate and band

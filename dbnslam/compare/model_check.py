@@ -61,12 +61,22 @@ def _final_rows(est: Estimate, ref: Estimate, data) -> dict:
         return {}
     e = est.final.reordered([mine[c] for c in common])
     s = ref.final.reordered([theirs[c] for c in common])
+    names = ["pose"] + [f"landmark {int(mine[c])}" for c in common]
+    singular = _singular_block(e.cov, names)
+    if singular is not None:  # no KL and no ratio exist: the finding is the singular block
+        return {
+            "check": "final joint",
+            "mahalanobis": np.inf,
+            "kl": np.inf,
+            "eigenvalue_min": 0.0,
+            "eigenvalue_max": np.inf,
+            "where": f"{singular}: its covariance is singular",
+        }
     w, V = linalg.eigh(e.cov, s.cov)
     worst = int(np.argmax(np.abs(w - 1)))
     share = np.concatenate(
         [[np.sum(V[:3, worst] ** 2)], np.sum(V[3:, worst].reshape(-1, 2) ** 2, 1)]
     )
-    names = ["pose"] + [f"landmark {int(mine[c])}" for c in common]
     d = metrics.wrapped_difference(s.mean, e.mean, (2,))
     return {
         "check": "final joint",
@@ -76,6 +86,20 @@ def _final_rows(est: Estimate, ref: Estimate, data) -> dict:
         "eigenvalue_max": float(w[-1]),
         "where": names[int(np.argmax(share))],
     }
+
+
+def _singular_block(P: np.ndarray, names: list[str]) -> str | None:
+    """The first block of ``P`` (pose, then each landmark) whose covariance is singular, or
+    ``None`` when ``P`` is positive definite."""
+    w = np.linalg.eigvalsh(P)
+    if w[0] > 1e-12 * max(w[-1], np.finfo(float).tiny):
+        return None
+    cuts = [0, 3] + [3 + 2 * (i + 1) for i in range(len(names) - 1)]
+    for name, a, b in zip(names, cuts[:-1], cuts[1:], strict=True):
+        block = np.linalg.eigvalsh(P[a:b, a:b])
+        if block[0] <= 1e-12 * max(block[-1], np.finfo(float).tiny):
+            return name
+    return "the joint"
 
 
 def model_check(estimator, world: str = "loop", *, name: str = "estimate", **world_options):
@@ -122,4 +146,6 @@ def model_check(estimator, world: str = "loop", *, name: str = "estimate", **wor
         f"eigenvalues of P_ref^-1 P in [{row['eigenvalue_min']:.6g}, {row['eigenvalue_max']:.6g}]"
         f" (tolerance {TOLERANCE:g})"
     )
+    if "singular" in str(row["where"]):  # say it as it is (a landmark placed without R's term)
+        reason = f"{worst}: {row['where']} (the smoother's is not)"
     return ModelCheck(name, world, verdict, reason, table)

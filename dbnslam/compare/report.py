@@ -265,8 +265,22 @@ def write_consistency_report(lab, out: str | os.PathLike) -> Path:
             ),
             "",
             "```",
-            lab.table.to_string(index=False, float_format=lambda v: f"{v:.4g}"),
+            lab.table.drop(columns=["reason"], errors="ignore").to_string(
+                index=False, float_format=lambda v: f"{v:.4g}"
+            ),
             "```",
+            "",
+            "Each verdict with the tests behind it (every step's ANEES against the band of the "
+            "runs, Bonferroni over the steps, and the final map blocks' NEES: at most "
+            "2 % false alarms):",
+            "",
+            *[
+                f"- {printable(str(r['estimator']))}"
+                + (f" ({lab.sweep}={r[lab.sweep]})" if lab.sweep else "")
+                + f": {r['verdict']} ({printable(str(r['reason']))})"
+                for _, r in lab.table.iterrows()
+                if isinstance(r.get("reason"), str)
+            ],
             "",
         ]
         lines += [

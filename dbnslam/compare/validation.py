@@ -73,10 +73,10 @@ STAGES = ("prediction", "initialization", "update", "association", "noise", "num
 VERDICTS = ("passes", "fails", "insufficient data")
 #: The level of the noise calibration's test, over all components together (Bonferroni).
 NOISE_LEVEL = 0.01
-#: Batch solves of the noise calibration in ``validate`` (the first reading tests the model;
-#: the second, over-relaxed, sizes the scale to about 5 % on a planted 2x sigma; ``calibrated``
-#: runs it to convergence).
-NOISE_ITERATIONS = 2
+#: Readings of the noise calibration in ``validate``: one, at the comparison's batch optimum,
+#: which tests the model (its interval is valid under the model); its size is the model's
+#: optimum's, which a far wrong model moves (``calibrated=True`` iterates to convergence).
+NOISE_ITERATIONS = 1
 #: Runs of the Monte Carlo by default.
 RUNS = 20
 #: Seconds a call of the filter may take by default.
@@ -413,10 +413,17 @@ def _noise(data: Dataset, cmp, iterations: int) -> tuple[list, list, pd.DataFram
                     "noise",
                     f"the data say the {r['factor']} {r['component'].split(' [')[0]} sigma should "
                     f"be {r['scale']:.2g}x the model's {r['sigma']:.4g} ({r['lo']:.2g}-"
-                    f"{r['hi']:.2g}, 95 %)",
+                    f"{r['hi']:.2g}, 95 %"
+                    + (", read at the model's own optimum)" if r["iterations"] == 1 else ")"),
                     f"{r['count']} residuals at the batch optimum, leverage-corrected "
                     f"({r['leverage']}); sum of squares {r['scale'] ** 2:.3g} times its "
-                    f"{r['dof']:.0f} degrees of freedom",
+                    f"{r['dof']:.0f} degrees of freedom; {r['iterations']} solves"
+                    + (
+                        ""
+                        if r["converged"]
+                        else ", not converged: the size is a lower "
+                        "estimate where it still grows (ds.compare.calibrate for more)"
+                    ),
                     f"noise calibration, {NOISE_LEVEL:.0%} false alarms over its {n} components",
                 )
             )
