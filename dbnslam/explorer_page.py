@@ -13,6 +13,7 @@ state :class:`~dbnslam.ekf.Stepper` computes, bit for bit.
 
 from __future__ import annotations
 
+import html
 import os
 from pathlib import Path
 
@@ -25,6 +26,7 @@ from .explorer import WORLDS as SHORT
 from .explorer import StageExplorer
 from .outputs import replace_problem
 from .progress import progress_bar
+from .text import printable
 from .webpage import embedded_png, page
 
 __all__ = ["MAX_STAGES", "explorer_stages", "write_explorer_page"]
@@ -118,7 +120,7 @@ def write_explorer_page(
     if (why := replace_problem(out)) is not None:
         raise InvalidArgument(f"{out}: {why}; refusing to replace it (choose another --out)")
     data, stages = explorer_stages(world, steps, seed, progress)
-    body = _BODY.format(name=data.name, last=len(stages) - 1)
+    body = _BODY.format(name=html.escape(printable(data.name)), last=len(stages) - 1)
     text = page(f"dbnslam stage explorer: {data.name}", body, {"stages": stages}, _SCRIPT, _CSS)
     return atomic_write_text(out, text)
 
@@ -172,11 +174,25 @@ function show(i) {
   for (const p of ['scene', 'covariance', 'information', 'factor-graph', 'bayes-tree']) {
     document.getElementById('panel-' + p).src = s.images[p];
   }
-  const rows = names(s).map((n, r) =>
-    '<tr><td>' + n + '</td><td>' + s.mean[r].toPrecision(6) + '</td><td>' +
-    Math.sqrt(Math.max(s.cov[r][r], 0)).toPrecision(4) + '</td></tr>');
-  document.getElementById('state').innerHTML =
-    '<tr><th>state</th><th>mean</th><th>standard deviation</th></tr>' + rows.join('');
+  const table = document.getElementById('state');  // built as text: no markup from the data
+  table.replaceChildren();
+  const head = document.createElement('tr');
+  for (const h of ['state', 'mean', 'standard deviation']) {
+    const th = document.createElement('th');
+    th.textContent = h;
+    head.appendChild(th);
+  }
+  table.appendChild(head);
+  names(s).forEach((n, r) => {
+    const tr = document.createElement('tr');
+    const sd = Math.sqrt(Math.max(s.cov[r][r], 0));
+    for (const v of [n, s.mean[r].toPrecision(6), sd.toPrecision(4)]) {
+      const td = document.createElement('td');
+      td.textContent = v;
+      tr.appendChild(td);
+    }
+    table.appendChild(tr);
+  });
   document.getElementById('previous').disabled = i === 0;
   document.getElementById('next').disabled = i === stages.length - 1;
 }

@@ -3,7 +3,7 @@ terminal, ``report.md``.  Pure Python (the command line imports it before anythi
 
 from __future__ import annotations
 
-__all__ = ["comment_text", "printable", "unescape_comment"]
+__all__ = ["comment_text", "fenced", "markdown_text", "printable", "unescape_comment"]
 
 
 def comment_text(text: str) -> str:
@@ -53,3 +53,22 @@ def unescape_comment(text: str) -> str:
         out.append(ch)
         i += 1
     return "".join(out)
+
+
+def markdown_text(text: str) -> str:
+    """``text`` (a name, a note, a reason) for a Markdown file: no raw HTML reaches a renderer
+    (``&``, ``<`` and ``>`` as HTML entities, shown as typed), control characters as ``\\xNN``
+    (:func:`printable`), line breaks as spaces."""
+    flat = printable(str(text)).replace("\n", " ").replace("\t", " ")
+    return flat.replace("&", "&amp;").replace("<", "&lt;").replace(">", "&gt;")
+
+
+def fenced(content: str, info: str = "") -> list[str]:
+    """``content`` as the lines of a fenced code block whose fence is longer than any run of
+    backticks inside it (CommonMark), so that no name in it can close the block."""
+    longest, run = 0, 0
+    for ch in content:
+        run = run + 1 if ch == "`" else 0
+        longest = max(longest, run)
+    fence = "`" * max(3, longest + 1)
+    return [fence + info, printable(content), fence]

@@ -10,6 +10,7 @@ test or a reader's script can take out again (:func:`read_page_data`).  The firs
 from __future__ import annotations
 
 import base64
+import hashlib
 import html
 import io
 import json
@@ -18,7 +19,7 @@ import re
 import secrets
 from pathlib import Path
 
-__all__ = ["embedded_png", "page", "read_page_data", "to_json"]
+__all__ = ["content_security_policy", "embedded_png", "page", "read_page_data", "to_json"]
 
 _DATA = re.compile(r'<script type="application/json" id="dbnslam-data">(.*?)</script>', re.DOTALL)
 
@@ -35,9 +36,12 @@ def _finite_or_none(value):
 
 
 def to_json(data) -> str:
-    """``data`` as JSON safe inside a ``<script>`` element (no ``</``), NaN as ``null``."""
+    """``data`` as JSON safe inside a ``<script>`` element, NaN as ``null``: every ``<``, ``>``
+    and ``&`` written as its ``\\u`` escape, so that no string (a name holding
+    ``</script>``, ``<!--``) can end the element or start markup; ``json.loads`` reads the
+    same values back."""
     text = json.dumps(_finite_or_none(data), separators=(",", ":"), allow_nan=False)
-    return text.replace("</", "<\\/")
+    return text.replace("<", "\\u003c").replace(">", "\\u003e").replace("&", "\\u0026")
 
 
 def embedded_png(fig, dpi: int = 72) -> str:
@@ -50,20 +54,51 @@ def embedded_png(fig, dpi: int = 72) -> str:
     return "data:image/png;base64," + base64.b64encode(buffer.getvalue()).decode("ascii")
 
 
-def page(title: str, body: str, data, script: str, style: str = "", head: str = "") -> str:
-    """The whole page: ``body`` HTML, ``data`` embedded as JSON, ``script`` run after both,
-    ``head`` extra elements (an inlined library), ``style`` CSS.  No element loads anything
-    from the network."""
+def content_security_policy(scripts: list[str], libraries: tuple[str, ...] = ()) -> str:
+    """The pages' policy: nothing from the network (``default-src 'none'``: no fetch, no
+    frame, no font, no form target), scripts only the page's own (each inline ``script``
+    allowed by its SHA-256, so an injected ``<script>`` or an inline event handler such as
+    ``onerror=`` does not run) and the local ``libraries`` beside it, styles inline (Plotly
+    styles its plots from script), images only ``data:`` and ``blob:`` URLs."""
+    hashes = " ".join(
+        "'sha256-" + base64.b64encode(hashlib.sha256(s.encode("utf-8")).digest()).decode() + "'"
+        for s in scripts
+    )
+    local = " 'self' file:" if libraries else ""
+    return (
+        f"default-src 'none'; script-src {hashes}{local}; style-src 'unsafe-inline'; "
+        "img-src data: blob:; base-uri 'none'; form-action 'none'"
+    )
+
+
+def page(
+    title: str,
+    body: str,
+    data,
+    script: str,
+    style: str = "",
+    head: str = "",
+    libraries: tuple[str, ...] = (),
+) -> str:
+    """The whole page: ``body`` HTML (the toolkit's own markup, no data in it), ``data``
+    embedded as JSON (:func:`to_json`), ``script`` run after both, ``head`` extra elements,
+    ``style`` CSS, and ``libraries``: script files beside the page (relative names, such as
+    the report folder's one copy of Plotly).  No element loads anything from the network,
+    which the page's Content-Security-Policy also forbids (:func:`content_security_policy`)."""
     token = secrets.token_hex(8)
+    code = f"\n{script}\n"
+    policy = content_security_policy([code], libraries)
+    scripts = "".join(f'<script src="{html.escape(lib)}"></script>\n' for lib in libraries)
     return (
         "<!DOCTYPE html>\n"
         f"<!-- run: {token} (written by dbnslam) -->\n"
         '<html lang="en">\n<head>\n<meta charset="utf-8">\n'
+        f'<meta http-equiv="Content-Security-Policy" content="{html.escape(policy)}">\n'
         f"<title>{html.escape(title)}</title>\n"
         '<meta name="viewport" content="width=device-width, initial-scale=1">\n'
-        f"<style>{_STYLE}{style}</style>\n{head}\n</head>\n<body>\n{body}\n"
+        f"<style>{_STYLE}{style}</style>\n{scripts}{head}\n</head>\n<body>\n{body}\n"
         f'<script type="application/json" id="dbnslam-data">{to_json(data)}</script>\n'
-        f"<script>\n{script}\n</script>\n</body>\n</html>\n"
+        f"<script>{code}</script>\n</body>\n</html>\n"
     )
 
 
@@ -72,7 +107,7 @@ def read_page_data(path) -> dict:
     match = _DATA.search(Path(path).read_text(encoding="utf-8"))
     if match is None:
         raise ValueError(f"{path}: no dbnslam data block")
-    return json.loads(match.group(1).replace("<\\/", "</"))
+    return json.loads(match.group(1).replace("<\\/", "</"))  # (older pages escaped "</")
 
 
 _STYLE = """

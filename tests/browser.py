@@ -37,7 +37,8 @@ def chromium_path() -> str:
 def offline_page(path: Path, viewport=(1400, 1000)):
     """``(page, problems)``: the file ``path`` opened in headless Chromium with the network
     off; ``problems`` collects console errors, page errors and every request that was not
-    for the file itself or a ``data:`` URL (each refused)."""
+    for the file itself, a file beside it (the report's one copy of Plotly) or a ``data:`` URL
+    (each refused)."""
     from playwright.sync_api import sync_playwright
 
     problems: list[str] = []
@@ -48,10 +49,13 @@ def offline_page(path: Path, viewport=(1400, 1000)):
                 offline=True, viewport={"width": viewport[0], "height": viewport[1]}
             )
 
+            folder = path.resolve().parent.as_uri() + "/"
+
             def refuse(route):
                 url = route.request.url
-                if url.startswith("data:") or url == path.resolve().as_uri():
-                    route.continue_()
+                beside = url.startswith(folder) and "/" not in url[len(folder) :]
+                if url.startswith("data:") or url == path.resolve().as_uri() or beside:
+                    route.continue_()  # the page, and a file of its own folder (a library)
                 else:
                     problems.append(f"network request: {url}")
                     route.abort()
@@ -72,3 +76,19 @@ def offline_page(path: Path, viewport=(1400, 1000)):
             yield page, problems
         finally:
             browser.close()
+
+
+def wait_until(page, expression: str, timeout_s: float = 30.0):
+    """Poll ``expression`` in the page until it is truthy (Playwright's ``wait_for_function``
+    evaluates its predicate with ``eval``, which the pages' Content-Security-Policy refuses;
+    ``page.evaluate`` goes through the debugger and is not refused)."""
+    import time
+
+    deadline = time.monotonic() + timeout_s
+    while True:
+        value = page.evaluate(expression)
+        if value:
+            return value
+        if time.monotonic() > deadline:
+            raise AssertionError(f"never true in the page: {expression}")
+        time.sleep(0.05)

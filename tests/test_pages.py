@@ -4,10 +4,12 @@ respond to their controls.  Screenshots go to the test's folder (and were looked
 
 from __future__ import annotations
 
+import html
+
 import numpy as np
 import pandas as pd
 import pytest
-from browser import offline_page
+from browser import offline_page, wait_until
 
 from dbnslam import compare, datasets, ekf
 from dbnslam.compare.report_html import PER_STEP_COLUMNS, report_data
@@ -46,7 +48,11 @@ def test_the_page_holds_the_numbers_of_the_csvs(report):
 
 def test_the_page_loads_nothing_from_elsewhere(report):
     text = (report / "report.html").read_text(encoding="utf-8")
-    assert "<script src" not in text and "<link" not in text and '<img src="http' not in text
+    # one script file, the folder's own copy of Plotly; no link, no image from anywhere
+    assert text.count("<script src") == 1 and '<script src="plotly.min.js">' in text
+    assert "<link" not in text and '<img src="http' not in text
+    assert (report / "plotly.min.js").stat().st_size > 1e6
+    assert "default-src 'none'" in html.unescape(text)  # and its policy forbids the network
 
 
 @pytest.mark.slow
@@ -57,14 +63,14 @@ def test_the_victoria_park_page_stays_within_its_budget(tmp_path):
     cmp = compare.compare(data, (), external=external, progress=False)
     from dbnslam.compare.report_html import html_report
 
-    size = len(html_report(cmp).encode("utf-8"))
-    assert size < 10e6, f"{size / 1e6:.1f} MB"
+    size = len(html_report(cmp).encode("utf-8"))  # Plotly is the folder's, not the page's
+    assert size < 3e6, f"{size / 1e6:.1f} MB"
 
 
 @pytest.mark.slow
 def test_the_report_opens_offline_and_its_switches_hide_an_estimator(report, tmp_path):
     with offline_page(report / "report.html") as (page, problems):
-        page.wait_for_function("document.getElementById('trajectory-plot').data !== undefined")
+        wait_until(page, "document.getElementById('trajectory-plot').data !== undefined")
         page.screenshot(path=str(tmp_path / "report.png"), full_page=True)
         assert problems == []
         rows = page.eval_on_selector_all(

@@ -1,5 +1,17 @@
 // dbnslam report.html: every plot is built here from the page's JSON block (no network).
+// Every string that comes from the data (estimator, dataset and landmark names, notes, reasons)
+// reaches the page as text: textContent and setAttribute, never innerHTML; and Plotly, which reads
+// a few tags in its labels, gets them with < > & as entities (shown as typed).
 const D = JSON.parse(document.getElementById('dbnslam-data').textContent);
+function plain(s) {
+  return String(s).replace(/&/g, '&amp;').replace(/</g, '&lt;').replace(/>/g, '&gt;');
+}
+function element(tag, text, attributes) {
+  const e = document.createElement(tag);
+  if (text !== undefined && text !== null) { e.textContent = text; }
+  for (const [k, v] of Object.entries(attributes || {})) { e.setAttribute(k, v); }
+  return e;
+}
 
 function float64(b64) {
   const bin = atob(b64);
@@ -57,34 +69,57 @@ function drawSummary() {
       return (x < y ? -1 : 1) * (ascending ? 1 : -1);
     });
   }
-  const head = summary.columns.map((c, i) =>
-    '<th data-column="' + i + '">' + c + (sortBy === i ? (ascending ? ' ▲' : ' ▼') : '') + '</th>');
-  const body = rows.map((r) => '<tr data-estimator="' + r[0] + '">' + r.map((v, i) => {
-    const name = summary.columns[i];
-    let cls = '';
-    if (name === 'verdict') {
-      cls = v === 'consistent' ? 'good' : (v === 'over-confident' ? 'bad' : 'other');
-    } else if (summary.columns.includes(name + '_lo')) {
-      cls = bandClass(r, name);
-    }
-    return '<td' + (cls ? ' class="' + cls + '"' : '') + ' title="' + (v === null ? '' : v) + '">' +
-      cellText(v) + '</td>';
-  }).join('') + '</tr>');
-  table.innerHTML = '<thead><tr>' + head.join('') + '</tr></thead><tbody>' + body.join('') + '</tbody>';
-  for (const th of table.querySelectorAll('th')) {
+  table.replaceChildren();
+  const head = element('thead'), tr = element('tr');
+  summary.columns.forEach((c, i) => {
+    const th = element('th', c + (sortBy === i ? (ascending ? ' \u25b2' : ' \u25bc') : ''),
+      { 'data-column': String(i) });
     th.addEventListener('click', () => {
-      const i = Number(th.dataset.column);
       ascending = sortBy === i ? !ascending : true;
       sortBy = i;
       drawSummary();
     });
+    tr.appendChild(th);
+  });
+  head.appendChild(tr);
+  const body = element('tbody');
+  for (const r of rows) {
+    const row = element('tr', null, { 'data-estimator': String(r[0]) });
+    r.forEach((v, i) => {
+      const name = summary.columns[i];
+      let cls = '';
+      if (name === 'verdict') {
+        cls = v === 'consistent' ? 'good' : (v === 'over-confident' ? 'bad' : 'other');
+      } else if (summary.columns.includes(name + '_lo')) {
+        cls = bandClass(r, name);
+      }
+      const td = element('td', cellText(v), { title: v === null ? '' : String(v) });
+      if (cls) { td.className = cls; }
+      row.appendChild(td);
+    });
+    body.appendChild(row);
+  }
+  table.appendChild(head);
+  table.appendChild(body);
+  for (const li of document.querySelectorAll('[data-estimator-line]')) {
+    li.hidden = !shown[li.getAttribute('data-estimator-line')];
   }
 }
 const notes = document.getElementById('notes');
 for (const [name, line] of Object.entries(D.notes)) {
-  const li = document.createElement('li');
-  li.textContent = name + ': ' + line;
-  notes.appendChild(li);
+  notes.appendChild(element('li', name + ': ' + line, { 'data-estimator-line': name }));
+}
+const verdicts = document.getElementById('verdicts');
+const vcol = col('verdict'), rcol = col('verdict_reason');
+for (const r of summary.rows) {
+  if (vcol < 0) { break; }
+  const li = element('li', null, { 'data-estimator-line': String(r[0]) });
+  li.appendChild(element('strong', String(r[0])));
+  const badge = element('span', ' ' + (r[vcol] === null ? '' : r[vcol]),
+    { class: r[vcol] === 'consistent' ? 'good' : (r[vcol] === 'over-confident' ? 'bad' : 'other') });
+  li.appendChild(badge);
+  if (rcol >= 0 && r[rcol] !== null) { li.appendChild(element('span', ': ' + r[rcol], { class: 'reason' })); }
+  verdicts.appendChild(li);
 }
 
 // ---------------------------------------------------------------- per-step NEES
@@ -98,7 +133,7 @@ function neesTraces() {
     first = Math.min(first, s.step[0]);
     last = Math.max(last, s.step[s.step.length - 1]);
     traces.push({ x: s.step, y: s.nees.map((v) => (Number.isFinite(v) && v > 0 ? v : null)),
-      name: n, meta: n, mode: 'lines', line: { color: D.colors[n], width: 1 } });
+      name: plain(n), meta: n, mode: 'lines', line: { color: D.colors[n], width: 1 } });
   }
   for (const [i, v] of band.entries()) {
     traces.push({ x: [first, last], y: [v, v], mode: 'lines', name: i ? '95 % band' : 'band lo',
@@ -108,13 +143,16 @@ function neesTraces() {
 }
 const anyNees = names.some((n) => perStep[n] && perStep[n].nees.some((v) => Number.isFinite(v)));
 if (!anyNees) {
-  document.getElementById('nees-plot').insertAdjacentHTML('beforebegin',
-    '<p class="note" id="no-nees">No pose NEES: the dataset has no ground truth, and a per-step ' +
-    'reference covers no estimate here (the summary\'s verdicts say which tests remain).</p>');
+  const plot = document.getElementById('nees-plot');
+  plot.parentNode.insertBefore(element('p', 'No pose NEES: the dataset has no ground truth, and ' +
+    'a per-step reference covers no estimate here (the summary\'s verdicts say which tests ' +
+    'remain).', { class: 'note', id: 'no-nees' }), plot);
 }
+// a log axis labelled at the powers of ten only, in plain numbers (0.1, 1, 10, 100)
+const LOG_AXIS = { type: 'log', dtick: 1, exponentformat: 'none', minor: { ticks: 'outside' } };
 Plotly.newPlot('nees-plot', neesTraces(), {
   margin: { t: 10 }, xaxis: { title: { text: 'step' } },
-  yaxis: { title: { text: 'pose NEES' }, type: 'log' }, legend: { orientation: 'h' },
+  yaxis: { title: { text: 'pose NEES' }, ...LOG_AXIS }, legend: { orientation: 'h' },
 }, { responsive: true });
 
 // ---------------------------------------------------------------- trajectories
@@ -161,7 +199,7 @@ if (D.truth) {
 for (const n of names) {
   const s = perStep[n];
   if (!s) { continue; }
-  trajTraces.push({ x: s.x, y: s.y, name: n, meta: n, legendgroup: n, mode: 'lines',
+  trajTraces.push({ x: s.x, y: s.y, name: plain(n), meta: n, legendgroup: n, mode: 'lines',
     line: { color: D.colors[n], width: 1.2 } });
   if (landmarks[n]) {
     const [lx, ly] = landmarkEllipses(landmarks[n]);
@@ -169,7 +207,7 @@ for (const n of names) {
       hoverinfo: 'skip', line: { color: D.colors[n], width: 0.8 } });
     trajTraces.push({ x: landmarks[n].x, y: landmarks[n].y, meta: n, legendgroup: n,
       showlegend: false, mode: 'markers', marker: { color: D.colors[n], size: 4 },
-      text: landmarks[n].landmark.map((j) => 'landmark ' + j), hoverinfo: 'text+x+y' });
+      text: landmarks[n].landmark.map((j) => plain('landmark ' + j)), hoverinfo: 'text+x+y' });
   }
   movingIndex[n] = trajTraces.length;
   trajTraces.push({ x: [], y: [], meta: n, legendgroup: n, showlegend: false, mode: 'lines',
@@ -207,25 +245,33 @@ showStep(Number(slider.value));
 
 // ---------------------------------------------------------------- joint correlations
 const choice = document.getElementById('joint-choice');
-for (const n of Object.keys(D.joints)) {
-  const o = document.createElement('option');
-  o.value = n;
-  o.textContent = n;
-  choice.appendChild(o);
+function fillChoice() {
+  const keep = choice.value;
+  choice.replaceChildren();
+  for (const n of Object.keys(D.joints)) {
+    if (shown[n]) { choice.appendChild(element('option', n, { value: n })); }
+  }
+  if (Object.keys(D.joints).includes(keep) && shown[keep]) { choice.value = keep; }
 }
 function drawJoint() {
   const j = D.joints[choice.value];
+  const plot = document.getElementById('joint-plot');
   if (!j) {
-    document.getElementById('joint-plot').textContent = 'No estimate reports its final joint.';
+    Plotly.purge(plot);
+    plot.textContent = Object.keys(D.joints).length ? 'Every estimate with a final joint is ' +
+      'switched off.' : 'No estimate reports its final joint.';
     return;
   }
+  plot.textContent = '';
   const q = int8(j.int8), z = [];
   for (let r = 0; r < j.n; r++) { z.push(Array.from(q.slice(r * j.n, (r + 1) * j.n), (v) => v / 127)); }
-  Plotly.react('joint-plot', [{ z: z, x: j.labels, y: j.labels, type: 'heatmap', zmin: -1, zmax: 1,
+  const labels = j.labels.map(plain);
+  Plotly.react('joint-plot', [{ z: z, x: labels, y: labels, type: 'heatmap', zmin: -1, zmax: 1,
     colorscale: 'RdBu', hovertemplate: '%{y} / %{x}: %{z:.3f}<extra></extra>' }],
   { margin: { t: 10 }, yaxis: { autorange: 'reversed', scaleanchor: 'x' } }, { responsive: true });
 }
 choice.addEventListener('change', drawJoint);
+fillChoice();
 drawJoint();
 
 // ---------------------------------------------------------------- estimator switches
@@ -235,15 +281,21 @@ function applyShown() {
     div.data.forEach((t, i) => { if (t.meta in shown) { idx.push(i); vis.push(shown[t.meta]); } });
     if (idx.length) { Plotly.restyle(div, { visible: vis }, idx); }
   }
+  fillChoice();
+  drawJoint();
   drawSummary();
 }
 const toggles = document.getElementById('toggles');
 for (const n of names) {
-  const label = document.createElement('label');
-  label.className = 'toggle';
-  label.innerHTML = '<input type="checkbox" checked data-estimator="' + n + '"><span class="swatch" style="background:' +
-    D.colors[n] + '"></span>' + n;
-  label.querySelector('input').addEventListener('change', (e) => {
+  const label = element('label', null, { class: 'toggle' });
+  const box = element('input', null, { type: 'checkbox', 'data-estimator': n });
+  box.checked = true;
+  const swatch = element('span', null, { class: 'swatch' });
+  swatch.style.background = D.colors[n];
+  label.appendChild(box);
+  label.appendChild(swatch);
+  label.appendChild(document.createTextNode(n));
+  box.addEventListener('change', (e) => {
     shown[n] = e.target.checked;
     applyShown();
   });

@@ -19,10 +19,11 @@ import pandas as pd
 from ..outputs import write_folder
 from ..plotting import save_png
 from ..progress import progress_bar
-from ..text import printable
+from ..text import fenced, printable
+from ..text import markdown_text as md
 from .core import Comparison
 from .figures import FIGURES, plot_nees_on_axes
-from .report_html import html_report
+from .report_html import PLOTLY, html_report, plotly_js
 from .verdict import LEVEL, SINGLE_RUN_RATE
 
 __all__ = ["write_consistency_report", "write_report"]
@@ -64,7 +65,7 @@ def _verdict_lines(cmp: Comparison) -> list[str]:
         "",
     ]
     for name, row in cmp.summary.iterrows():
-        lines.append(f"- **{name}: {row['verdict']}**: {row['verdict_reason']}")
+        lines.append(f"- **{md(name)}: {row['verdict']}**: {md(row['verdict_reason'])}")
     return [*lines, ""]
 
 
@@ -78,7 +79,7 @@ def _association_lines(cmp: Comparison) -> list[str]:
         if row.isna()["da_error_rate"]:
             continue
         lines.append(
-            f"- {name}: {row['da_correct']:.0f} correct, {row['da_wrong']:.0f} to the wrong "
+            f"- {md(name)}: {row['da_correct']:.0f} correct, {row['da_wrong']:.0f} to the wrong "
             f"landmark, {row['da_spurious_new']:.0f} spurious new landmarks, "
             f"{row['da_missed']:.0f} missed re-sightings, {row['da_rejected']:.0f} rejected "
             f"(error rate {row['da_error_rate']:.2%}); {row['landmarks_split']:.0f} landmarks "
@@ -89,17 +90,18 @@ def _association_lines(cmp: Comparison) -> list[str]:
 
 def _markdown(cmp: Comparison, names: list[str], mc) -> str:
     lines = [
-        f"# dbnslam report: {cmp.data.name}",
+        f"# dbnslam report: {md(cmp.data.name)}",
         "",
         f"{cmp.data.summary()['poses']} poses, {cmp.data.num_measurements} measurements, "
         f"sensor {cmp.data.sensor}. Reference for errors: **{cmp.reference}**.",
         "",
         *[
-            f"**Warning**: {name}: {why}; the columns measured against it are not to be trusted."
+            f"**Warning**: {md(name)}: {md(why)}; the columns measured against it are not to be "
+            "trusted."
             for name, why in cmp.reference_problems.items()
         ],
         *([""] if cmp.reference_problems else []),
-        *[f"**Note**: {name}: {why}." for name, why in cmp.notes.items()],
+        *[f"**Note**: {md(name)}: {md(why)}." for name, why in cmp.notes.items()],
         *([""] if cmp.notes else []),
         *_verdict_lines(cmp),
         *_association_lines(cmp),
@@ -108,11 +110,11 @@ def _markdown(cmp: Comparison, names: list[str], mc) -> str:
         "One column per estimator; the same numbers as `summary.csv` (the verdicts' reasons "
         "are above).",
         "",
-        "```",
-        cmp.summary.drop(columns=["verdict_reason"], errors="ignore").T.to_string(
-            float_format=lambda v: f"{v:.4g}"
+        *fenced(
+            cmp.summary.drop(columns=["verdict_reason"], errors="ignore").T.to_string(
+                float_format=lambda v: f"{v:.4g}"
+            )
         ),
-        "```",
         "",
     ]
     if mc is not None:
@@ -122,14 +124,14 @@ def _markdown(cmp: Comparison, names: list[str], mc) -> str:
             "",
             f"{mc.runs} runs of `{mc.world}`, band "
             f"[{mc.band[0]:.2f}, {mc.band[1]:.2f}] ({mc.confidence:.0%}). Share of steps "
-            "outside: " + ", ".join(f"{k} {v:.0%}" for k, v in out.items()) + ".",
+            "outside: " + ", ".join(f"{md(k)} {v:.0%}" for k, v in out.items()) + ".",
             "",
         ]
         if left := [n for n in cmp.estimates if n not in mc.nees]:
             lines += [
-                f"Not in the Monte Carlo: {', '.join(left)} - an estimate of this one dataset "
-                "cannot be rerun on each simulated world; pass a factory (a function Dataset "
-                "-> Estimate) to `monte_carlo(external=...)` to replay it per run.",
+                f"Not in the Monte Carlo: {', '.join(map(md, left))} - an estimate of this one "
+                "dataset cannot be rerun on each simulated world; pass a factory (a function "
+                "Dataset -> Estimate) to `monte_carlo(external=...)` to replay it per run.",
                 "",
             ]
     lines += ["## How to read the figures", ""]
@@ -184,7 +186,8 @@ def write_report(
                 spent["figures"] += time.perf_counter() - started
                 bar.update()
         (tmp / "report.md").write_text(_markdown(cmp, written, monte_carlo), encoding="utf-8")
-        (tmp / "report.html").write_text(html_report(cmp, _verdicts(cmp)), encoding="utf-8")
+        (tmp / "report.html").write_text(html_report(cmp, cmp.notes), encoding="utf-8")
+        (tmp / PLOTLY).write_text(plotly_js(), encoding="utf-8")  # the page's one copy
 
     started = time.perf_counter()
     folder = write_folder(out, fill, "report")
@@ -264,20 +267,20 @@ def write_consistency_report(lab, out: str | os.PathLike) -> Path:
                 else "."
             ),
             "",
-            "```",
-            lab.table.drop(columns=["reason"], errors="ignore").to_string(
-                index=False, float_format=lambda v: f"{v:.4g}"
+            *fenced(
+                lab.table.drop(columns=["reason"], errors="ignore").to_string(
+                    index=False, float_format=lambda v: f"{v:.4g}"
+                )
             ),
-            "```",
             "",
             "Each verdict with the tests behind it (every step's ANEES against the band of the "
             "runs, Bonferroni over the steps, and the final map blocks' NEES: at most "
             "2 % false alarms):",
             "",
             *[
-                f"- {printable(str(r['estimator']))}"
-                + (f" ({lab.sweep}={r[lab.sweep]})" if lab.sweep else "")
-                + f": {r['verdict']} ({printable(str(r['reason']))})"
+                f"- {md(r['estimator'])}"
+                + (f" ({lab.sweep}={md(r[lab.sweep])})" if lab.sweep else "")
+                + f": {r['verdict']} ({md(r['reason'])})"
                 for _, r in lab.table.iterrows()
                 if isinstance(r.get("reason"), str)
             ],
@@ -290,9 +293,7 @@ def write_consistency_report(lab, out: str | os.PathLike) -> Path:
             "every landmark, `map_dof` degrees of freedom), with their bands; also "
             "`map.csv`.",
             "",
-            "```",
-            lab.map_table.to_string(index=False, float_format=lambda v: f"{v:.4g}"),
-            "```",
+            *fenced(lab.map_table.to_string(index=False, float_format=lambda v: f"{v:.4g}")),
             "",
         ]
         lab.map_table.to_csv(tmp / "map.csv", index=False)
@@ -305,9 +306,7 @@ def write_consistency_report(lab, out: str | os.PathLike) -> Path:
             "seed=...)`). A heavy upper tail means a few runs carry the average; also "
             "`runs.csv`.",
             "",
-            "```",
-            runs.to_string(index=False, float_format=lambda v: f"{v:.4g}"),
-            "```",
+            *fenced(runs.to_string(index=False, float_format=lambda v: f"{v:.4g}")),
             "",
         ]
         runs.to_csv(tmp / "runs.csv", index=False)

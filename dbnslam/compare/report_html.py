@@ -33,7 +33,7 @@ from ..webpage import page, read_page_data
 from .figures import estimate_colors
 from .verdict import LEVEL, SINGLE_RUN_RATE
 
-__all__ = ["PER_STEP_COLUMNS", "html_report", "report_data"]
+__all__ = ["PER_STEP_COLUMNS", "PLOTLY", "html_report", "plotly_js", "report_data"]
 
 #: The columns of ``per_step.csv`` the page embeds (exactly), per estimator.
 PER_STEP_COLUMNS = ("step", "x", "y", "theta", "cov_xx", "cov_xy", "cov_yy", "nees", "pos_err")
@@ -122,14 +122,24 @@ def _data(cmp) -> dict:
     }
 
 
-def html_report(cmp, notes: dict | None = None) -> str:
-    """The page of comparison ``cmp`` (``notes``: ``{estimator: line}`` shown under the table,
-    such as the verdicts)."""
+#: The report folder's one copy of Plotly's JavaScript, beside ``report.html``.
+PLOTLY = "plotly.min.js"
+
+
+def plotly_js() -> str:
+    """Plotly's whole JavaScript, from the ``plotly`` wheel (no network)."""
     import plotly.offline
 
+    return plotly.offline.get_plotlyjs()
+
+
+def html_report(cmp, notes: dict | None = None) -> str:
+    """The page of comparison ``cmp`` (``notes``: ``{estimator: line}`` shown under the table,
+    such as the notes of the comparison).  It loads Plotly from :data:`PLOTLY` beside it (the
+    report folder holds one copy, :func:`plotly_js`): the page itself is its numbers and its
+    script."""
     asset = resources.files("dbnslam") / "assets"
     script = (asset / "report.js").read_text(encoding="utf-8")
-    head = f"<script>{plotly.offline.get_plotlyjs()}</script>"
     data = _data(cmp)
     data["notes"] = notes or {}
     return page(
@@ -138,7 +148,7 @@ def html_report(cmp, notes: dict | None = None) -> str:
         data,
         script,
         (asset / "report.css").read_text(encoding="utf-8"),
-        head,
+        libraries=(PLOTLY,),
     )
 
 

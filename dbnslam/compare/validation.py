@@ -47,7 +47,7 @@ from ..estimates import Estimate, align, load_estimate
 from ..outputs import write_folder
 from ..parallel import TaskFailure, run_tasks
 from ..progress import progress_bar
-from ..text import printable
+from ..text import markdown_text
 from .builtins import CompareError, run_builtins
 from .calibration import calibrate
 from .calibration import calibrated as scaled
@@ -178,8 +178,8 @@ class Validation:
 
 
 def _text(value) -> str:
-    """A value for a Markdown table cell: as text, the pipes and line breaks escaped."""
-    return printable(str(value)).replace("|", "\\|").replace("\n", " ")
+    """A value for a Markdown table cell: no raw HTML, the pipes escaped."""
+    return markdown_text(value).replace("|", "\\|")
 
 
 def _number(value) -> str:
