@@ -23,6 +23,7 @@ import matplotlib.pyplot as plt
 import networkx as nx
 import numpy as np
 import pandas as pd
+from matplotlib.lines import Line2D
 
 from .datasets import Dataset
 from .gaussian_plots import (
@@ -46,6 +47,7 @@ __all__ = [
     "dbn_figures",
     "label_state_axes",
     "layout",
+    "legend_on_axes",
     "plot_bayes_tree_on_axes",
     "plot_correlation_on_axes",
     "plot_covariance_on_axes",
@@ -65,6 +67,18 @@ def save_png(fig, path, dpi: int = 110) -> None:
     heatmaps of a large joint are noise to a compressor: level 6, Pillow's default, made the
     file 3 % smaller at 1.25x the time of the whole save)."""
     fig.savefig(path, dpi=dpi, pil_kwargs={"compress_level": 1})
+
+
+def legend_on_axes(ax, most: int = 14, **kwargs):
+    """``ax.legend(**kwargs)`` with at most ``most`` entries: past that the first ``most - 1``
+    and one line saying how many more there are (36 estimators' names beside an 8-inch plot
+    collapse its axes; the report's table and its interactive page list them all)."""
+    handles, labels = ax.get_legend_handles_labels()
+    if len(handles) > most:
+        extra = len(handles) - (most - 1)
+        handles = [*handles[: most - 1], Line2D([], [], linestyle="none")]
+        labels = [*labels[: most - 1], f"\u2026 and {extra} more (see the table)"]
+    return ax.legend(handles, labels, **kwargs)
 
 
 CAPTIONS = {

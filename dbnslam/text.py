@@ -3,7 +3,16 @@ terminal, ``report.md``.  Pure Python (the command line imports it before anythi
 
 from __future__ import annotations
 
-__all__ = ["comment_text", "fenced", "markdown_text", "printable", "unescape_comment"]
+import unicodedata
+
+__all__ = [
+    "comment_text",
+    "fenced",
+    "figure_label",
+    "markdown_text",
+    "printable",
+    "unescape_comment",
+]
 
 
 def comment_text(text: str) -> str:
@@ -25,12 +34,33 @@ def comment_text(text: str) -> str:
     return "".join(out)
 
 
+#: Unicode's categories of characters that act instead of being seen: controls (Cc), formats
+#: (Cf: bidirectional overrides and isolates, "Trojan Source"; zero-width spaces; the byte-order
+#: mark), line and paragraph separators, and lone surrogates (which no file can encode).
+_ACTING = frozenset({"Cc", "Cf", "Zl", "Zp", "Cs"})
+#: ... but for these: line breaks and tabs, and the joiners of emoji and of Persian script
+_KEPT = frozenset("\n\t\u200c\u200d")
+
+
+def _escape(ch: str) -> str:
+    code = ord(ch)
+    return (
+        f"\\x{code:02x}" if code < 256 else f"\\u{code:04x}" if code < 65536 else f"\\U{code:08x}"
+    )
+
+
 def printable(text: str) -> str:
-    """``text`` for a terminal or a Markdown file: control characters other than line breaks
-    and tabs (terminal escape sequences among them) shown as ``\\xNN``, never executed."""
+    """``text`` for a terminal, a Markdown file, a figure or a page, shown as it is: control
+    characters other than line breaks and tabs (C0, DEL and C1: terminal escape sequences among
+    them) as ``\\xNN``, never executed; bidirectional overrides, zero-width and other format
+    characters, separators and lone surrogates as ``\\uNNNN``, so that a name can neither
+    reorder nor hide the text around it."""
+    text = str(text)
+    if text.isprintable():  # none of those (all are Unicode's "Other" or separators)
+        return text
     return "".join(
-        ch if ch in "\n\t" or not (ord(ch) < 32 or ord(ch) == 127) else f"\\x{ord(ch):02x}"
-        for ch in str(text)
+        _escape(ch) if ch not in _KEPT and unicodedata.category(ch) in _ACTING else ch
+        for ch in text
     )
 
 
@@ -72,3 +102,13 @@ def fenced(content: str, info: str = "") -> list[str]:
         longest = max(longest, run)
     fence = "`" * max(3, longest + 1)
     return [fence + info, printable(content), fence]
+
+
+def figure_label(text: str, width: int = 32) -> str:
+    """``text`` (a name) for a Matplotlib label or title: one line (:func:`printable`, breaks
+    as spaces), ``$`` escaped so that no name is parsed as mathtext, cut to ``width``
+    characters with an ellipsis (the page and the tables show it whole)."""
+    flat = printable(str(text)).replace("\n", " ").replace("\t", " ")
+    if len(flat) > width:
+        flat = flat[: width - 1] + "\u2026"
+    return flat.replace("$", r"\$")

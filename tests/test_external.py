@@ -34,6 +34,7 @@ NUMERIC = [
     "mahalanobis_mean",
     "mahalanobis_max",
     "joint_kl",
+    "joint_shape_kl",
     "cov_ratio_min",
     "cov_ratio_max",
 ]
@@ -71,7 +72,7 @@ def test_a_saved_builtin_estimate_gives_the_native_summary_row(tmp_path, loop, s
     pd.testing.assert_frame_equal(a, b, rtol=1e-12, atol=1e-15)
 
 
-_JOINT = ("joint_kl", "cov_ratio_min", "cov_ratio_max")
+_JOINT = ("joint_kl", "joint_shape_kl", "cov_ratio_min", "cov_ratio_max")
 
 
 def test_an_external_estimate_under_a_builtin_name_is_refused(loop):

@@ -272,7 +272,7 @@ def test_python_driven_levenberg_marquardt_reaches_gtsams_optimum(name, start):
         r = ekf.run(data)
         initial = (r.pose_mean, dict(zip(r.landmark_ids.tolist(), r.landmark_mean, strict=True)))
     graph_, values = graph.build(data, initial=initial)
-    ours = graph.levenberg_marquardt(graph_, values)
+    ours = graph.levenberg_marquardt(graph_, values, graph.BatchParams().gtsam())
     theirs, iterations = _gtsam_lm(graph_, values)
     assert ours.error == pytest.approx(graph_.error(theirs), rel=1e-9)
     assert ours.iterations == iterations

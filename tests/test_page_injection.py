@@ -4,10 +4,14 @@ opened in headless Chromium with a sentinel that any payload would set."""
 
 from __future__ import annotations
 
+import html
+import re
 from dataclasses import replace
+from html.parser import HTMLParser
 
 import pytest
 from browser import offline_page, wait_until
+from markdown_it import MarkdownIt
 
 from dbnslam import compare, datasets, ekf
 from dbnslam.explorer_page import write_explorer_page
@@ -48,7 +52,7 @@ PAYLOADS = [
     "--> a closing one",
     "${" + S + "}",
     "{{constructor.constructor('" + S + "')()}}",
-    "\u202eevil right-to-left override",
+    "\u202eevil right-to-left override",  # Trojan Source
     "zero\u200bwidth and \u2028line\u2029separators",
     "\"quotes' & <b>bold</b> ampersands",
 ]
@@ -62,12 +66,30 @@ def _report(tmp_path):
     return compare.write_report(cmp, tmp_path / "report", progress=False)
 
 
+class _Tags(HTMLParser):
+    """The tags and attributes of rendered HTML."""
+
+    def __init__(self):
+        super().__init__()
+        self.tags, self.attributes = set(), set()
+
+    def handle_starttag(self, tag, attrs):
+        self.tags.add(tag)
+        self.attributes.update(name for name, _ in attrs)
+
+
 def test_the_payloads_never_reach_report_md_as_markup(tmp_path):
     text = (_report(tmp_path) / "report.md").read_text(encoding="utf-8")
-    for payload in PAYLOADS:
-        if "<" in payload:
-            assert payload not in text  # every "<" of a name is an entity there
-    assert "&lt;script&gt;window.__pwned=1&lt;/script&gt;" in text
+    # rendered as CommonMark with raw HTML allowed (what a Markdown viewer does with a file)
+    rendered = MarkdownIt("commonmark", {"html": True}).enable("table").render(text)
+    tags = _Tags()
+    tags.feed(rendered)
+    markdown = {"h1", "h2", "h3", "p", "ul", "ol", "li", "pre", "code", "em", "strong", "a"}
+    assert tags.tags <= markdown | {"img", "table", "thead", "tbody", "tr", "th", "td"}
+    assert tags.attributes <= {"src", "alt", "href", "style"}  # figures, links, alignment
+    assert "javascript:" not in " ".join(re.findall(r'(?:src|href)="([^"]*)"', rendered))
+    # the names are there, shown as typed (entities outside code, literal inside it)
+    assert html.unescape(rendered).count(PAYLOADS[0]) >= 2
 
 
 @pytest.mark.slow
@@ -80,19 +102,22 @@ def test_no_payload_runs_in_the_report_and_each_name_is_shown_as_typed(tmp_path)
         rows = page.eval_on_selector_all(
             "#summary tbody td:first-child", "c => c.map(x => x.textContent)"
         )
-        assert rows[-len(PAYLOADS) :] == PAYLOADS  # the names, as typed, in the table
+        # the names as typed in the table, invisible and bidirectional controls shown as
+        # escapes (a right-to-left override reversed the verdicts' text after its name)
+        shown = [p.replace("\u202e", "\\u202e") for p in PAYLOADS]
+        shown[-2] = "zero\\u200bwidth and \\u2028line\\u2029separators"
+        assert rows[-len(PAYLOADS) :] == shown
         labels = page.eval_on_selector_all("#toggles label", "l => l.map(x => x.textContent)")
-        assert labels[-len(PAYLOADS) :] == PAYLOADS
+        assert labels[-len(PAYLOADS) :] == shown
         assert PAYLOADS[0] in page.inner_text("#heading")
         legend = page.eval_on_selector_all(
             "#nees-plot .legendtext", "l => l.map(x => x.textContent)"
         )
-        assert all(p.replace("\u2028", " ").replace("\u2029", " ") in " ".join(legend) or p in legend
-                   for p in PAYLOADS[:8])  # fmt: skip
-        for box in PAYLOADS[:3]:  # switching estimators off and on runs nothing either
-            page.click(f"#toggles label:has-text({box!r}) input") if False else None
+        assert set(PAYLOADS[:8]) <= set(legend)  # the plot's legend shows them as typed too
+        # switching every estimator off and on again runs nothing either
         page.evaluate("document.querySelectorAll('#toggles input').forEach(b => b.click())")
         page.evaluate("document.querySelectorAll('#toggles input').forEach(b => b.click())")
+        page.wait_for_timeout(1500)  # the redraws those clicks started end (or fail) meanwhile
         assert page.evaluate("window.__pwned === undefined")
         assert page.evaluate("getComputedStyle(document.body).display") != "none"
         assert problems == []

@@ -144,7 +144,8 @@ def test_variants_by_name_in_compare_monte_carlo_and_the_command_line(tmp_path, 
     data = datasets.simulate("loop", seed=2)
     names = ("ekf", "ideal-ekf", "fej-ekf", "oc-ekf", "iekf", "isam2")
     cmp = compare.compare(data, names)
-    assert list(cmp.summary.index) == list(names)
+    # batch joins the comparison as the verdicts' reference (every final joint is judged by it)
+    assert list(cmp.summary.index) == [*names, "batch"]
     for name, options in (("ideal-ekf", "truth"), ("fej-ekf", "first-estimates")):
         direct = ekf.run(data, ekf.EKFOptions(linearization=options))
         np.testing.assert_array_equal(cmp.estimates[name].pose_mean, direct.pose_mean)

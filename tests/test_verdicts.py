@@ -189,3 +189,33 @@ def test_the_whole_trajectory_nees_equals_the_dense_computation():
         dict(zip(data.truth.landmark_ids.tolist(), data.truth.landmarks, strict=True)),
     )
     assert (nees, dof) == (row["trajectory_nees"], row["trajectory_nees_dof"])
+
+
+def test_a_joint_of_the_right_shape_whose_mean_moved_is_not_a_different_model():
+    """The same-DBN threshold judges the joint's shape (the covariances' KL, means set equal):
+    a filter's final mean differs from the smoother's by linearization, not by model.  Batch's
+    own final joint with its landmarks moved by a Mahalanobis distance of 3 has a whole KL of
+    4.5 (half of 3^2, by its definition) and a shape KL of 0."""
+    from dataclasses import replace
+
+    data = datasets.load("loop")
+    batch = compare.compare(data, ("batch",), progress=False).estimates["batch"]
+    joint = batch.final
+    lm = slice(3, None)
+    rng = np.random.default_rng(7)
+    step = np.linalg.cholesky(joint.cov[lm, lm]) @ rng.standard_normal(joint.cov.shape[0] - 3)
+    full = np.r_[np.zeros(3), step]  # the pose stays: the distance in the whole joint's metric
+    step *= 3.0 / np.sqrt(full @ np.linalg.solve(joint.cov, full))
+    moved = replace(
+        batch,
+        name="moved",
+        landmark_mean=batch.landmark_mean + step.reshape(-1, 2),
+        source=None,
+        lines={},
+    )
+    cmp = compare.compare(data, ("batch",), external={"moved": moved}, progress=False)
+    row = cmp.summary.loc["moved"]
+    assert row["joint_kl"] == pytest.approx(4.5, rel=1e-6)
+    assert abs(row["joint_shape_kl"]) < 1e-9
+    assert row["verdict"] != "model differs"
+    assert "covariance KL" in row["verdict_reason"]

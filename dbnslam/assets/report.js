@@ -244,6 +244,7 @@ slider.addEventListener('input', () => showStep(Number(slider.value)));
 showStep(Number(slider.value));
 
 // ---------------------------------------------------------------- joint correlations
+let busy = Promise.resolve();  // the redraw under way (see the estimator switches below)
 const choice = document.getElementById('joint-choice');
 function fillChoice() {
   const keep = choice.value;
@@ -260,30 +261,42 @@ function drawJoint() {
     Plotly.purge(plot);
     plot.textContent = Object.keys(D.joints).length ? 'Every estimate with a final joint is ' +
       'switched off.' : 'No estimate reports its final joint.';
-    return;
+    return Promise.resolve();
   }
   plot.textContent = '';
   const q = int8(j.int8), z = [];
   for (let r = 0; r < j.n; r++) { z.push(Array.from(q.slice(r * j.n, (r + 1) * j.n), (v) => v / 127)); }
   const labels = j.labels.map(plain);
-  Plotly.react('joint-plot', [{ z: z, x: labels, y: labels, type: 'heatmap', zmin: -1, zmax: 1,
+  return Plotly.react('joint-plot', [{ z: z, x: labels, y: labels, type: 'heatmap', zmin: -1, zmax: 1,
     colorscale: 'RdBu', hovertemplate: '%{y} / %{x}: %{z:.3f}<extra></extra>' }],
   { margin: { t: 10 }, yaxis: { autorange: 'reversed', scaleanchor: 'x' } }, { responsive: true });
 }
-choice.addEventListener('change', drawJoint);
+choice.addEventListener('change', () => { busy = busy.then(drawJoint); });
 fillChoice();
-drawJoint();
+busy = drawJoint();
 
 // ---------------------------------------------------------------- estimator switches
+// Plotly's redraws are asynchronous (automargin): a redraw started before the last one ended
+// fails, so the plots are redrawn one after another, and clicks made meanwhile are coalesced
+// into one redraw with the state they left.
+let queued = false;
 function applyShown() {
+  queued = false;
+  const redraws = [];
   for (const id of ['nees-plot', 'trajectory-plot']) {
     const div = document.getElementById(id), idx = [], vis = [];
     div.data.forEach((t, i) => { if (t.meta in shown) { idx.push(i); vis.push(shown[t.meta]); } });
-    if (idx.length) { Plotly.restyle(div, { visible: vis }, idx); }
+    if (idx.length) { redraws.push(Plotly.restyle(div, { visible: vis }, idx)); }
   }
   fillChoice();
-  drawJoint();
+  redraws.push(drawJoint());
   drawSummary();
+  return Promise.all(redraws);
+}
+function scheduleShown() {
+  if (queued) { return; }
+  queued = true;
+  busy = busy.then(applyShown);
 }
 const toggles = document.getElementById('toggles');
 for (const n of names) {
@@ -297,7 +310,7 @@ for (const n of names) {
   label.appendChild(document.createTextNode(n));
   box.addEventListener('change', (e) => {
     shown[n] = e.target.checked;
-    applyShown();
+    scheduleShown();
   });
   toggles.appendChild(label);
 }

@@ -24,6 +24,8 @@ from .. import datasets
 from ..datasets.textio import parse_float
 from ..ekf import VARIANTS
 from ..errors import DbnslamError
+from ..plotting import legend_on_axes
+from ..text import figure_label
 from .builtins import OPTION_TYPES, CompareError, options_from_text
 from .figures import estimate_colors, plot_nees_on_axes
 from .montecarlo import MonteCarloResult, _run_mean, monte_carlo
@@ -198,7 +200,10 @@ class ConsistencyResult:
         plot_nees_on_axes(ax, np.arange(mc.nees[next(iter(mc.nees))].shape[1]), avg, runs=mc.runs)
         unit = SWEEPS[self.sweep][0] if self.sweep in SWEEPS else ""
         at = "" if self.sweep is None else f", {self.sweep} = {first} {unit}".rstrip()
-        ax.set_title(f"{self.world}: average pose NEES over {mc.runs} runs{at}", fontsize="small")
+        ax.set_title(
+            f"{figure_label(self.world)}: average pose NEES over {mc.runs} runs{at}",
+            fontsize="small",
+        )
         figs = {"nees": fig}
         if self.sweep is not None:
             phase = self.phase_diagram()
@@ -217,7 +222,7 @@ class ConsistencyResult:
                     marker="o",
                     capsize=3,
                     color=colors[name],
-                    label=name,
+                    label=figure_label(name),
                 )
             if numeric and all(v > 0 for v in self.results):
                 ax.set_xscale("log")
@@ -227,11 +232,11 @@ class ConsistencyResult:
             ax.set_ylabel("share of steps outside the band")
             ax.set_ylim(-0.03, 1.03)
             ax.set_title(
-                f"{self.world}: consistency against {self.sweep} ({mc.runs} runs per point, "
-                f"{len(self.results)} points)",
+                f"{figure_label(self.world)}: consistency against {self.sweep} "
+                f"({mc.runs} runs per point, {len(self.results)} points)",
                 fontsize="small",
             )
-            ax.legend(fontsize="small")
+            legend_on_axes(ax, fontsize="small")
             figs["phase_diagram"] = fig
         return figs
 

@@ -15,13 +15,14 @@ from .. import graph, plotting
 from ..joint import information_sparsity
 from ..plotting import (
     bayes_tree_figure,
+    legend_on_axes,
     plot_correlation_on_axes,
     plot_covariance_on_axes,
     plot_ellipses_on_axes,
     plot_fill_in_on_axes,
     plot_information_spy_on_axes,
 )
-from ..text import printable
+from ..text import figure_label
 from . import metrics
 from .builtins import CompareError
 
@@ -80,7 +81,7 @@ def plot_trajectories_on_axes(ax, cmp, estimators=None, ellipses_every: int | No
             color=c,
             lw=width,
             alpha=0.55 if underneath else 1.0,
-            label=f"{name} ({est.distribution})",
+            label=f"{figure_label(name)} ({est.distribution})",
         )
         ax.plot(est.landmark_mean[:, 0], est.landmark_mean[:, 1], "o", ms=3, color=c)
         plot_ellipses_on_axes(ax, est.landmark_mean, est.landmark_cov, c, linewidth=0.8)
@@ -92,8 +93,8 @@ def plot_trajectories_on_axes(ax, cmp, estimators=None, ellipses_every: int | No
     ax.set_aspect("equal", adjustable="datalim")
     ax.set_xlabel("x [m]")
     ax.set_ylabel("y [m]")
-    ax.set_title(f"{printable(data.name)}: estimates with {plotting.CONFIDENCE:.0%} ellipses")
-    ax.legend(loc="best", fontsize="small")
+    ax.set_title(f"{figure_label(data.name)}: estimates with {plotting.CONFIDENCE:.0%} ellipses")
+    legend_on_axes(ax, loc="best", fontsize="small")
     return ax
 
 
@@ -107,16 +108,16 @@ def plot_nees_on_axes(
     colors = estimate_colors(nees_by_estimator)
     for name, values in nees_by_estimator.items():
         if isinstance(values, tuple):  # (steps, values) of an estimate covering some steps
-            ax.plot(*values, color=colors[name], lw=1, label=name)
+            ax.plot(*values, color=colors[name], lw=1, label=figure_label(name))
         else:
-            ax.plot(steps, values, color=colors[name], lw=1, label=name)
+            ax.plot(steps, values, color=colors[name], lw=1, label=figure_label(name))
     ax.set_yscale("log")
     ax.yaxis.set_major_locator(ticker.LogLocator(base=10, subs=(1.0, 2.0, 5.0)))
     ax.yaxis.set_major_formatter(ticker.FormatStrFormatter("%g"))
     ax.yaxis.set_minor_formatter(ticker.NullFormatter())
     ax.set_xlabel("step")
     ax.set_ylabel("pose NEES")
-    ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize="small")
+    legend_on_axes(ax, loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize="small")
     return ax
 
 
@@ -145,7 +146,7 @@ def comparison_figures(cmp, names=None) -> dict:
             rows = ps[ps["estimator"] == n]
             nees[n] = (rows["step"].to_numpy(), rows["nees"].to_numpy())
         plot_nees_on_axes(ax, None, nees)
-        ax.set_title(f"{printable(cmp.data.name)}: pose NEES per step (one run)")
+        ax.set_title(f"{figure_label(cmp.data.name)}: pose NEES per step (one run)")
         figs["nees"] = fig
     ref_name = cmp.references.get("joint")
     ref = None if ref_name is None else cmp.estimates[ref_name].final
@@ -214,7 +215,9 @@ def _association_figure(cmp):
             nees[n] = (rows["step"].to_numpy(), rows["nees"].to_numpy())
         plot_nees_on_axes(axes[0], None, nees)
         axes[0].set_xlabel("")
-        axes[0].set_title(f"{printable(cmp.data.name)}: pose NEES and association errors per step")
+        axes[0].set_title(
+            f"{figure_label(cmp.data.name)}: pose NEES and association errors per step"
+        )
     colors = {"da_wrong": "tab:red", "da_spurious_new": "tab:orange", "da_missed": "tab:purple"}
     labels = {
         "da_wrong": "wrong landmark",
@@ -236,9 +239,13 @@ def _association_figure(cmp):
             )
             bottom += values
         total = int(bottom.sum())
-        ax.set_ylabel(f"{n}\nerrors")
+        ax.set_ylabel(f"{figure_label(n, 16)}\nerrors")
         ax.text(
-            0.01, 0.85, f"{n}: {total} association errors", transform=ax.transAxes, fontsize="small"
+            0.01,
+            0.85,
+            f"{figure_label(n)}: {total} association errors",
+            transform=ax.transAxes,
+            fontsize="small",
         )
         ax.yaxis.set_major_locator(ticker.MaxNLocator(integer=True))
     axes[-1].set_xlabel("step")
@@ -253,10 +260,15 @@ def _covariance_figure(cmp, ref_name: str, ref, tested: list[str]):
     tested = [n for n in tested if cmp.correspondences[n].available]
     # the same landmarks in every panel, matched through the measurements (never by raw id)
     common = [lab for lab in pairs[ref_name] if all(lab in pairs[n] for n in tested)]
-    panels = [(f"{ref_name} (reference)", ref.reordered([pairs[ref_name][c] for c in common]).cov)]
+    panels = [
+        (
+            f"{figure_label(ref_name)} (reference)",
+            ref.reordered([pairs[ref_name][c] for c in common]).cov,
+        )
+    ]
     for n in tested:
         e = cmp.estimates[n].final
-        panels.append((n, e.reordered([pairs[n][c] for c in common]).cov))
+        panels.append((figure_label(n), e.reordered([pairs[n][c] for c in common]).cov))
     cols = len(panels)
     # a fixed layout: the constrained layout engine doubled the time of this figure (its
     # tick labels measured on every pass), and equal square panels need no engine
@@ -290,7 +302,8 @@ def _information_figure(cmp, ref_name: str | None, tested: list[str]):
         plot_information_spy_on_axes(
             ax,
             normalized,
-            f"{n} information over (pose, landmarks),\nnormalized: {small:.0%} of entries < 1e-3",
+            f"{figure_label(n)} information over (pose, landmarks),\n"
+            f"normalized: {small:.0%} of entries < 1e-3",
             1e-3,
         )
     if ref_name is not None:

@@ -19,7 +19,7 @@ import pandas as pd
 from ..outputs import write_folder
 from ..plotting import save_png
 from ..progress import progress_bar
-from ..text import fenced, printable
+from ..text import fenced, figure_label, printable
 from ..text import markdown_text as md
 from .core import Comparison
 from .figures import FIGURES, plot_nees_on_axes
@@ -216,7 +216,9 @@ def _monte_carlo_figure(monte_carlo):
     avg = {n: g["nees"].to_numpy() for n, g in frame.groupby("estimator", sort=False)}
     steps = range(len(next(iter(avg.values()))))
     plot_nees_on_axes(ax, steps, avg, runs=monte_carlo.runs, confidence=monte_carlo.confidence)
-    ax.set_title(f"{monte_carlo.world}: average pose NEES over {monte_carlo.runs} runs")
+    ax.set_title(
+        f"{figure_label(monte_carlo.world)}: average pose NEES over {monte_carlo.runs} runs"
+    )
     return fig
 
 

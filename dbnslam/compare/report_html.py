@@ -29,6 +29,7 @@ import numpy as np
 from matplotlib.colors import to_hex
 from scipy import stats
 
+from ..text import printable
 from ..webpage import page, read_page_data
 from .figures import estimate_colors
 from .verdict import LEVEL, SINGLE_RUN_RATE
@@ -140,16 +141,27 @@ def html_report(cmp, notes: dict | None = None) -> str:
     script."""
     asset = resources.files("dbnslam") / "assets"
     script = (asset / "report.js").read_text(encoding="utf-8")
-    data = _data(cmp)
-    data["notes"] = notes or {}
+    # every string of the page (names, notes, reasons) as the terminal and report.md show it
+    data = _printable({**_data(cmp), "notes": notes or {}})
     return page(
-        f"dbnslam report: {cmp.data.name}",
+        f"dbnslam report: {printable(cmp.data.name)}",
         (asset / "report_body.html").read_text(encoding="utf-8"),
         data,
         script,
         (asset / "report.css").read_text(encoding="utf-8"),
         libraries=(PLOTLY,),
     )
+
+
+def _printable(value):
+    """``value`` (the page's JSON data) with every string, keys too, :func:`printable`."""
+    if isinstance(value, str):
+        return printable(value)
+    if isinstance(value, dict):
+        return {_printable(k): _printable(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_printable(v) for v in value]
+    return value
 
 
 def report_data(path) -> dict:

@@ -284,6 +284,10 @@ def against_reference(est: Estimate, steps, estimates, refs, matches) -> dict:
             out["joint_problem"] = "a final joint is singular: no KL or covariance ratio"
             return out
         out["joint_kl"] = metrics.gaussian_kl(e.mean, e.cov, s.mean, s.cov, angles=(2,))
+        # the covariance's part alone (means set equal): the joint's shape, which the verdict
+        # judges; the means of a filter and a smoother differ by their linearizations
+        zero = np.zeros(len(e.mean))
+        out["joint_shape_kl"] = metrics.gaussian_kl(zero, e.cov, zero, s.cov)
         w = metrics.covariance_ratio_eigenvalues(s.cov, e.cov)
         out["cov_ratio_min"], out["cov_ratio_max"] = float(w[0]), float(w[-1])
     return out

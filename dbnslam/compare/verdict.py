@@ -26,8 +26,10 @@ suite's 200 consistent runs): the final joint against the *batch smoother's* fin
 reference fixed by rule (``compare`` adds batch when it was not asked for, so the verdict is
 the same beside any other estimators): eigenvalues of ``S_ref^-1 S`` below
 :data:`JOINT_RATIO` [0] (over-confident relative to the smoother) or above [1]
-(under-confident), or a KL divergence above :data:`JOINT_KL` with the eigenvalues inside
-(``model differs``: the joint's shape, not its size, is wrong - a lost cross-covariance).
+(under-confident), or the covariances' KL divergence (``joint_shape_kl``: the means set
+equal, for a filter's and a smoother's means differ by their linearizations) above
+:data:`JOINT_KL` with the eigenvalues inside (``model differs``: the joint's shape, not its
+size, is wrong - a lost cross-covariance).
 
 The per-step covariance against the smoother (``step_cov_ratio_*``) is reported beside the
 verdict, not in it: its reference is whichever smoother of the estimate's distribution ran.
@@ -177,7 +179,7 @@ def _relative_joint(row, findings, passed) -> None:
     """The final joint against the batch smoother's (a threshold, module docstring)."""
     ref = row.get("joint_reference")
     lo, hi = float(row["cov_ratio_min"]), float(row["cov_ratio_max"])
-    kl = float(row.get("joint_kl", np.nan))
+    kl = float(row.get("joint_shape_kl", np.nan))
     where = f"relative to {ref}'s final joint"
     if lo < JOINT_RATIO[0]:
         findings.append(
@@ -201,14 +203,14 @@ def _relative_joint(row, findings, passed) -> None:
         findings.append(
             (
                 "model differs",
-                f"{where}: KL {kl:.3g} > {JOINT_KL:g} with "
+                f"{where}: covariance KL {kl:.3g} > {JOINT_KL:g} with "
                 f"eig(S_ref^-1 S) in [{lo:.3g}, {hi:.3g}]: the joint's shape differs (a "
                 "lost cross-covariance or a noise in the wrong frame; a threshold, not a test)",
             )
         )
     else:
         passed.append(f"final joint within [{JOINT_RATIO[0]:g}, {JOINT_RATIO[1]:g}] of {ref}'s "
-                      f"(KL {kl:.3g})")  # fmt: skip
+                      f"(covariance KL {kl:.3g})")  # fmt: skip
 
 
 def single_run_verdict(row: dict) -> tuple[str, str]:
