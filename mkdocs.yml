@@ -25,7 +25,9 @@ plugins:
       scripts:
         - docs/gen_pages.py
   - mkdocs-jupyter:
-      execute: true
+      # executed on every build of the site; the test suite (which executes each notebook in
+      # tests/test_notebooks.py already) builds with DBNSLAM_DOCS_EXECUTE=false
+      execute: !ENV [DBNSLAM_DOCS_EXECUTE, true]
       allow_errors: false
       include: ["notebooks/*.ipynb"]
       include_source: true

@@ -17,6 +17,7 @@ from pathlib import Path
 
 from . import cliargs
 from .catalogue import datasets_table
+from .cli_executors import dask_client, executor_from
 from .cli_files import cmd_explore, cmd_export
 from .cliinputs import _load_data, _options, outside_estimators
 from .errors import AssociationWarning, DbnslamError, ReferenceWarning, RunWarning
@@ -127,35 +128,6 @@ def _time_split(cmp, external: dict, seconds: dict) -> str:
     return "time: " + ", ".join(parts)
 
 
-#: How long ``--scheduler`` waits for the Dask scheduler to answer (seconds).
-SCHEDULER_TIMEOUT_S = 10
-
-
-def _dask_client(address: str):
-    """A Dask client of the scheduler at ``address`` (``tcp://host:port``), or the toolkit's
-    one-line error: an empty or malformed address, or a scheduler that does not answer within
-    :data:`SCHEDULER_TIMEOUT_S` seconds."""
-    import re
-
-    from .compare import CompareError
-
-    if not re.fullmatch(
-        r"(tcp|tls|ws|wss|inproc)://[^\s/:]+(:\d{1,5})?/?|[^\s/:]+:\d{1,5}", address
-    ):
-        raise CompareError(
-            f"--scheduler {address!r}: not a scheduler address; expected tcp://host:port"
-        )
-    from dask.distributed import Client
-
-    try:
-        return Client(address, timeout=SCHEDULER_TIMEOUT_S)
-    except (OSError, TimeoutError, ValueError, MemoryError) as exc:
-        raise CompareError(
-            f"--scheduler {address}: no Dask scheduler answered within {SCHEDULER_TIMEOUT_S} s "
-            f"({type(exc).__name__}: {str(exc).splitlines()[0][:120] if str(exc) else 'no reply'})"
-        ) from None
-
-
 def cmd_consistency(args: argparse.Namespace) -> int:
     """Monte Carlo credibility table (and phase diagram with --sweep); writes its folder."""
     import matplotlib
@@ -168,6 +140,8 @@ def cmd_consistency(args: argparse.Namespace) -> int:
 
     if args.runs < 4:
         raise compare.CompareError(f"--runs must be at least 4 (credibility), got {args.runs}")
+    if not args.timeout > 0:
+        return _bad_input(f"--timeout must be a positive number of seconds, got {args.timeout}")
     if args.world not in datasets.WORLDS:
         raise compare.CompareError(
             f"--world {args.world!r} is not a simulated world; choose from "
@@ -188,7 +162,14 @@ def cmd_consistency(args: argparse.Namespace) -> int:
     if args.clutter_rate is not None:
         options["clutter_rate"] = args.clutter_rate
     datasets.simulate(args.world, noise=False, **options)  # bad options named before the runs
-    executor = None if args.scheduler is None else _dask_client(args.scheduler)
+    if args.scheduler is not None and args.executor is not None:
+        return _bad_input("give --scheduler or --executor, not both")
+    if args.scheduler is not None:
+        executor = dask_client(args.scheduler)
+        release = executor.close
+    else:
+        logs = Path(args.out).resolve().with_name(Path(args.out).name + "-submitit")
+        executor, release = executor_from(args.executor, args.slurm, logs)
     try:
         lab = compare.consistency(
             args.world,
@@ -200,11 +181,12 @@ def cmd_consistency(args: argparse.Namespace) -> int:
             options=estimator_options,
             external=external,
             progress=False if args.no_progress else None,
+            timeout=args.timeout,
             **options,
         )
     finally:
-        if executor is not None:
-            executor.close()
+        if release is not None:
+            release()
     out = compare.write_consistency_report(lab, args.out)
     shown = lab.table.drop(columns=["reason"])  # the reasons below the table, one a line
     with pd.option_context("display.width", 200, "display.max_columns", 30):
@@ -223,21 +205,21 @@ def cmd_estimate(args: argparse.Namespace) -> int:
     """Run one built-in estimator and write its estimate (.npz or .csv)."""
     from .compare.builtins import run_builtins
     from .estimates import landmarks_path, save_estimate
-    from .outputs import replace_problem
+    from .owned import file_problem
 
     check_signals()
     suffix = Path(args.out).suffix.lower()
     if suffix not in (".npz", ".csv"):
         raise DbnslamError(f"{args.out}: --out must end in .npz or .csv")
-    targets = [Path(args.out)] + ([landmarks_path(args.out)] if suffix == ".csv" else [])
+    targets = [(Path(args.out), "estimate")]
+    if suffix == ".csv":
+        targets.append((landmarks_path(args.out), "landmarks"))
     source = Path(args.dataset)
-    for target in targets:  # before the run: never the input, never a user's file
+    for target, kind in targets:  # before the run: never the input, never a user's file
         if source.exists() and target.exists() and target.samefile(source):
             raise DbnslamError(f"{target}: is the input dataset; refusing to write over it")
-        if (why := replace_problem(target)) is not None:
-            raise DbnslamError(
-                f"{target}: {why}; refusing to replace it (choose another --out or remove it)"
-            )
+        if (why := file_problem(target, kind)) is not None:
+            raise DbnslamError(f"{target}: {why}; refusing to write it (choose another --out)")
     options = _options(args)
     data, _, _ = _load_data(args)
     progress = False if args.no_progress else None
@@ -257,10 +239,12 @@ def cmd_check(args: argparse.Namespace) -> int:
             f"--world {args.world!r} is not a simulated world; choose from "
             f"{sorted(datasets.WORLDS)}"
         )
+    if not args.timeout > 0:
+        return _bad_input(f"--timeout must be a positive number of seconds, got {args.timeout}")
     args.estimate = [args.estimate]
     ((name, factory),) = outside_estimators(args, "check", rerun=True).items()
     check_signals()
-    result = compare.model_check(factory, args.world, name=name)
+    result = compare.model_check(factory, args.world, name=name, timeout=args.timeout)
     print(result.table.to_string(float_format=lambda v: f"{v:.6g}"))
     print(printable(f"{name} on the noise-free {args.world}: {result.verdict} ({result.reason})"))
     return 0 if result.verdict == "same model" else 1

@@ -40,10 +40,10 @@ def cmd_export(args: argparse.Namespace) -> int:
     from . import exports
     from .cliinputs import _load_data, _options
 
-    if args.format not in exports.FORMATS:
-        raise DbnslamError(
-            f"export: unknown format {args.format!r}; choose from {', '.join(exports.FORMATS)}"
-        )
+    try:
+        args.format = exports.format_for(args.out, args.format)
+    except exports.ExportError as exc:
+        raise DbnslamError(f"export: {exc}") from None
     kind = _sources(args)
     out = Path(args.out)
     check_signals()
@@ -60,10 +60,10 @@ def cmd_export(args: argparse.Namespace) -> int:
             raise DbnslamError(f"{out}: is the input dataset; refusing to write over it")
         if kind != "dbn" and args.format == "g2o":
             raise DbnslamError("export: g2o holds a dataset's DBN; drop --estimator/--truth")
-        from .outputs import replace_problem
-
-        if (why := replace_problem(out)) is not None:  # before a run that may be long
-            raise DbnslamError(f"{out}: {why}; refusing to replace it (choose another --out)")
+        try:  # before a run that may be long
+            exports.check_export_target(out, args.format)
+        except exports.ExportError as exc:
+            raise DbnslamError(str(exc)) from None
         data, _, _ = _load_data(args)
         if kind == "dbn":
             written = exports.export_dataset(data, out)

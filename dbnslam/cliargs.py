@@ -263,6 +263,29 @@ def build_parser(commands: dict[str, Callable]) -> argparse.ArgumentParser:
         metavar="ADDRESS",
         help="a Dask scheduler address (tcp://host:8786) to run on; default: local processes",
     )
+    p.add_argument(
+        "--executor",
+        default=None,
+        metavar="WHERE",
+        help="where the runs run: local (default: worker processes here), serial, "
+        "dask://HOST:PORT, slurm (one job array through submitit) or submitit-local "
+        "(submitit's local mode); the numbers are the same wherever they run",
+    )
+    p.add_argument(
+        "--slurm",
+        default=None,
+        metavar="KEY=VALUE,...",
+        help="with --executor slurm: submitit's options, e.g. partition=gpu,time=60,mem_gb=4 "
+        "(SLURM's get slurm_ in front; job logs go to OUT-submitit/)",
+    )
+    p.add_argument(
+        "--timeout",
+        type=float,
+        default=600.0,
+        metavar="S",
+        help="seconds one run may take before its worker is ended and the run counted as failed "
+        "(on a scheduler: seconds without any run finishing; default 600)",
+    )
     add_option_argument(p)
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
     p.add_argument("--out", default="dbnslam-consistency", help="folder (default %(default)s)")
@@ -288,6 +311,14 @@ def build_parser(commands: dict[str, Callable]) -> argparse.ArgumentParser:
     )
     p.add_argument(
         "--world", default="loop", help="a simulated world, run noise-free (default: %(default)s)"
+    )
+    p.add_argument(
+        "--timeout",
+        type=float,
+        default=600.0,
+        metavar="S",
+        help="seconds your filter may take; it runs in a worker process, ended after that "
+        "(default 600)",
     )
     p.set_defaults(func=commands["check"])
     _add_validate_command(sub, commands)
@@ -328,9 +359,10 @@ def _add_export_commands(sub, commands: dict[str, Callable]) -> None:
     p.add_argument("--truth", action="store_true", help="with --dataset: export the ground truth")
     p.add_argument(
         "--format",
-        default="tum",
+        default=None,
         help="tum (8 columns, evo's; covariances to OUT.cov.csv), kitti (3x4 [R|t]) or g2o "
-        "(the dataset's DBN) (default %(default)s)",
+        "(the dataset's DBN); default: from the suffix of --out (.tum, .kitti, .g2o), else tum; "
+        "a format that disagrees with the suffix is refused",
     )
     p.add_argument("--out", required=True, help="the file to write")
     p.add_argument("--seed", type=int, default=0, help="seed of simulated datasets (default 0)")

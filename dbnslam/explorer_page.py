@@ -20,11 +20,10 @@ from pathlib import Path
 import matplotlib.pyplot as plt
 
 from . import datasets
-from .datasets.textio import atomic_write_text
 from .errors import InvalidArgument
 from .explorer import WORLDS as SHORT
 from .explorer import StageExplorer
-from .outputs import replace_problem
+from .owned import file_problem, write_unit
 from .progress import progress_bar
 from .text import printable
 from .webpage import embedded_png, page
@@ -117,12 +116,13 @@ def write_explorer_page(
     """Write the offline stage explorer of ``world`` to ``out`` (one HTML file, atomically;
     a file the toolkit did not write is refused); returns its path."""
     out = Path(out)
-    if (why := replace_problem(out)) is not None:
-        raise InvalidArgument(f"{out}: {why}; refusing to replace it (choose another --out)")
+    if (why := file_problem(out, "explorer")) is not None:  # before the work
+        raise InvalidArgument(f"{out}: {why}; refusing to write it (choose another --out)")
     data, stages = explorer_stages(world, steps, seed, progress)
     body = _BODY.format(name=html.escape(printable(data.name)), last=len(stages) - 1)
     text = page(f"dbnslam stage explorer: {data.name}", body, {"stages": stages}, _SCRIPT, _CSS)
-    return atomic_write_text(out, text)
+    (written,) = write_unit([(out, text, "explorer")], InvalidArgument)
+    return written
 
 
 _BODY = """<h1>EKF-SLAM stage by stage: {name}</h1>

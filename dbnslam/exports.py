@@ -17,29 +17,31 @@ Formats (planar poses ``[x, y, theta]`` in metres and radians, global frame; DES
     The dataset's DBN itself (:func:`dbnslam.datasets.write_g2o`): vertices, odometry and
     sightings with their information; :func:`dbnslam.datasets.read_g2o` reads it back.
 
-Every file starts with ``#`` comment lines (which evo, g2o and GTSAM skip) carrying a random
-``# run:`` token: that is how a later export knows a file is one it wrote and may replace it.
-A file the toolkit did not write is never replaced (the rule of ``--out``).
+TUM and KITTI files start with a ``#`` comment line saying what they hold (evo skips it); a g2o
+file ends with it (GTSAM's reader reads no edge after a comment).  A later export replaces a
+file only when the folder's record proves the toolkit wrote it, as it is now
+(:mod:`dbnslam.owned`); a TUM file and its sidecar are written as one unit.
 """
 
 from __future__ import annotations
 
 import io
 import os
-import secrets
 from pathlib import Path
 
 import numpy as np
 
-from .datasets import write_g2o
-from .datasets.textio import atomic_write_text
+from .datasets import g2o_text
 from .errors import DbnslamError
-from .outputs import replace_problem
+from .owned import file_problem, remove_owned, write_unit
 from .text import printable
 
 __all__ = [
     "FORMATS",
+    "SUFFIXES",
+    "format_for",
     "ExportError",
+    "check_export_target",
     "cov_sidecar_path",
     "export_estimate",
     "export_truth",
@@ -105,16 +107,20 @@ def _lines(rows: np.ndarray) -> str:
     return "".join(" ".join(map(_text, row)) + "\n" for row in rows)
 
 
-def _header(token: str, what: str) -> str:
-    return f"# {printable(what)}\n# run: {token} (written by dbnslam)\n"
+def _header(what: str) -> str:
+    return f"# {printable(what)} (written by dbnslam)\n"
 
 
-def _check_targets(paths: list[Path]) -> None:
-    for target in paths:
-        if (why := replace_problem(target)) is not None:
-            raise ExportError(
-                f"{target}: {why}; refusing to replace it (choose another --out or remove it)"
-            )
+def check_export_target(path, fmt: str) -> None:
+    """Refuse, before any work, an export of ``fmt`` to ``path`` that :mod:`dbnslam.owned`
+    would refuse (a user's file, a report's, a suffix the format is not written as)."""
+    kind = _format(fmt)  # the owned.py kind of each format is its name
+    targets = [(Path(path), kind)]
+    if kind == "tum":
+        targets.append((cov_sidecar_path(path), "covariance"))
+    for target, k in targets:
+        if (why := file_problem(target, k)) is not None:
+            raise ExportError(f"{target}: {why}; refusing to write it (choose another --out)")
 
 
 def _stamps(stamps, n: int, where: str) -> np.ndarray:
@@ -133,45 +139,69 @@ def write_tum(path, poses, stamps, cov=None, what: str = "poses") -> list[Path]:
     """Write planar ``poses`` ``(n, 3)`` at ``stamps`` ``(n,)`` as a TUM file, and their global
     covariances ``cov`` ``(n, 3, 3)`` (m^2, rad^2), when given, to :func:`cov_sidecar_path`.
 
-    Both files are written atomically; nothing is written when either target is a file the
-    toolkit did not write.  Returns the paths written (the TUM file first)."""
+    Both files are written as one unit (:func:`dbnslam.owned.write_unit`); nothing is written
+    when either target is refused.  Without ``cov`` a sidecar the toolkit wrote there earlier
+    is removed (it belonged to other poses); a user's file is never touched.  Returns the paths
+    written (the TUM file first)."""
     path = Path(path)
     poses = _poses(poses, str(path))
     stamps = _stamps(stamps, len(poses), str(path))
-    targets = [path] + ([cov_sidecar_path(path)] if cov is not None else [])
-    _check_targets(targets)
-    token = secrets.token_hex(8)
+    check_export_target(path, "tum")
     out = io.StringIO()
-    out.write(_header(token, f"{what}: TUM, timestamp x y z qx qy qz qw (m, unit quaternion)"))
+    out.write(_header(f"{what}: TUM, timestamp x y z qx qy qz qw (m, unit quaternion)"))
     out.write(_lines(tum_rows(poses, stamps)))
-    texts = [out.getvalue()]
+    files = [(path, out.getvalue(), "tum")]
+    sidecar = cov_sidecar_path(path)
     if cov is not None:
         cov = np.asarray(cov, dtype=float)
         if cov.shape != (len(poses), 3, 3):
             raise ExportError(f"{path}: covariances must have shape ({len(poses)}, 3, 3)")
         iu = np.triu_indices(3)
         out = io.StringIO()
-        out.write(_header(token, f"{what}: global pose covariances of {path.name}"))
+        out.write(_header(f"{what}: global pose covariances of {path.name}"))
         out.write("# units: cxx cxy cyy m^2; cxt cyt m rad; ctt rad^2; timestamp as the TUM file\n")
         out.write("timestamp," + ",".join(COV_COLUMNS) + "\n")
         for stamp, c in zip(stamps, cov, strict=True):
             out.write(_text(stamp) + "," + ",".join(map(_text, c[iu])) + "\n")
-        texts.append(out.getvalue())
-    return [atomic_write_text(p, t) for p, t in zip(targets, texts, strict=True)]
+        files.append((sidecar, out.getvalue(), "covariance"))
+    written = write_unit(files, ExportError)
+    if cov is None:
+        remove_owned(sidecar)  # a sidecar of earlier poses never stays beside these
+    return written
 
 
 def write_kitti(path, poses, what: str = "poses") -> list[Path]:
     """Write planar ``poses`` ``(n, 3)`` as a KITTI pose file (atomically); returns ``[path]``."""
     path = Path(path)
     poses = _poses(poses, str(path))
-    _check_targets([path])
-    header = _header(secrets.token_hex(8), f"{what}: KITTI, [R | t] row-major, planar (z = 0)")
-    return [atomic_write_text(path, header + _lines(kitti_rows(poses)))]
+    check_export_target(path, "kitti")
+    header = _header(f"{what}: KITTI, [R | t] row-major, planar (z = 0)")
+    return write_unit([(path, header + _lines(kitti_rows(poses)), "kitti")], ExportError)
+
+
+#: The suffixes that name a format.
+SUFFIXES = {".tum": "tum", ".kitti": "kitti", ".g2o": "g2o"}
+
+
+def format_for(path, fmt: str | None = None) -> str:
+    """The format of an export to ``path``: ``fmt`` when given (refused when the suffix names
+    another: ``e.kitti`` is never written as TUM), else the suffix's (:data:`SUFFIXES`), else
+    ``"tum"``."""
+    implied = SUFFIXES.get(Path(path).suffix.lower())
+    if fmt is None:
+        return implied or "tum"
+    fmt = _format(fmt)
+    if implied is not None and implied != fmt:
+        raise ExportError(
+            f"{path}: the suffix says {implied} but --format is {fmt}; rename the file or drop "
+            "--format"
+        )
+    return fmt
 
 
 def _format(fmt: str) -> str:
     if fmt not in FORMATS:
-        raise ExportError(f"unknown export format {fmt!r}; choose from {', '.join(FORMATS)}")
+        raise ExportError(f"unknown format {fmt!r}; choose from {', '.join(FORMATS)}")
     return fmt
 
 
@@ -193,17 +223,7 @@ def export_estimate(estimate, path, fmt: str = "tum", stamps=None) -> list[Path]
         return write_kitti(path, estimate.pose_mean, what)
     stamps = estimate.pose_ids if stamps is None else stamps
     has_cov = not np.any(np.isnan(estimate.pose_cov))
-    written = write_tum(
-        path, estimate.pose_mean, stamps, estimate.pose_cov if has_cov else None, what
-    )
-    sidecar = cov_sidecar_path(path)
-    if not has_cov and sidecar.is_file() and _ours(sidecar):
-        sidecar.unlink()  # a stale sidecar of an earlier export, never a user's file
-    return written
-
-
-def _ours(path: Path) -> bool:
-    return replace_problem(path) is None
+    return write_tum(path, estimate.pose_mean, stamps, estimate.pose_cov if has_cov else None, what)
 
 
 def export_truth(data, path, fmt: str = "tum", stamps=None) -> list[Path]:
@@ -223,12 +243,14 @@ def export_truth(data, path, fmt: str = "tum", stamps=None) -> list[Path]:
 
 
 def export_dataset(data, path, information: str = "information") -> list[Path]:
-    """Write a dataset's DBN as g2o (:func:`dbnslam.datasets.write_g2o`), refusing a file the
-    toolkit did not write; landmark ids get their own number space when they clash with pose
-    ids (``LANDMARK2``)."""
+    """Write a dataset's DBN as g2o (:func:`dbnslam.datasets.g2o_text`: GTSAM's ``readG2o``
+    and g2o read it), refusing a file the toolkit did not write; landmark ids get their own
+    number space when they clash with pose ids (``LANDMARK2``, which only
+    :func:`dbnslam.datasets.read_g2o` reads: relabel the landmarks for g2o)."""
     path = Path(path)
-    _check_targets([path])
+    check_export_target(path, "g2o")
     clash = bool(set(data.landmark_ids.tolist()) & set(data.pose_ids.tolist()))
     tag = "LANDMARK2" if clash else "EDGE_SE2_XY"
-    header = _header(secrets.token_hex(8), f"DBN of {data.name}: g2o, {information} matrices")
-    return [write_g2o(data, path, information=information, landmark_tag=tag, header=header)]
+    trailer = _header(f"DBN of {data.name}: g2o, {information} matrices")
+    text = g2o_text(data, path, information=information, landmark_tag=tag, trailer=trailer)
+    return write_unit([(path, text, "g2o")], ExportError)

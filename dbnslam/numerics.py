@@ -125,7 +125,13 @@ def covariance_problem(cov) -> str | None:
     tol = COVARIANCE_TOLERANCE
     if np.max(np.abs(M - M.T)) > tol * max(float(np.max(np.abs(M))), 1e-300):
         return "is not symmetric"
-    if np.linalg.eigvalsh(0.5 * (M + M.T))[0] < -tol * max(float(np.trace(M)), 1e-300):
+    scale = max(float(np.max(np.abs(M))), 1e-300)
+    try:  # scaled: the eigenvalues of a 1e308 matrix do not overflow
+        unit = M / scale
+        lowest = np.linalg.eigvalsh(0.5 * (unit + unit.T))[0]
+    except np.linalg.LinAlgError:
+        return "has eigenvalues that cannot be computed (not a covariance)"
+    if lowest < -tol * max(float(np.trace(unit)), 1e-300):
         return "is not positive semi-definite"
     if M.ndim == 2 and (v := _variance_out_of_range(np.diagonal(M))) is not None:
         return _range_reason(v)
@@ -162,10 +168,20 @@ def first_bad_covariance(stack) -> tuple[int, str] | None:
     scale = np.maximum(np.max(np.abs(clean), axis=(1, 2)), 1e-300)
     asymmetry = np.max(np.abs(clean - np.swapaxes(clean, 1, 2)), axis=(1, 2))
     ok = finite & (asymmetry <= tol * scale)
-    eig_min = np.full(stack.shape[0], -np.inf)
-    eig_min[ok] = np.linalg.eigvalsh(0.5 * (clean[ok] + np.swapaxes(clean[ok], 1, 2)))[:, 0]
-    ok &= eig_min >= -tol * np.maximum(np.trace(clean, axis1=1, axis2=2), 1e-300)
     ok &= ~np.any(_out_of_range(np.diagonal(clean, axis1=1, axis2=2)), axis=1)
+    eig_min = np.full(stack.shape[0], -np.inf)
+    unit = clean[ok] / scale[ok, None, None]  # scaled: LAPACK never overflows (1e308 I)
+    try:
+        eig_min[ok] = np.linalg.eigvalsh(0.5 * (unit + np.swapaxes(unit, 1, 2)))[:, 0] * scale[ok]
+    except np.linalg.LinAlgError:  # one that does not converge is not a covariance
+        for i in np.flatnonzero(ok):
+            try:
+                eig_min[i] = np.linalg.eigvalsh(clean[i] / scale[i])[0] * scale[i]
+            except np.linalg.LinAlgError:
+                eig_min[i] = -np.inf
+    with np.errstate(over="ignore"):  # the trace of an out-of-range one (already refused)
+        trace = np.trace(clean, axis1=1, axis2=2)
+    ok &= eig_min >= -tol * np.maximum(trace, 1e-300)
     if np.all(ok):
         return None
     i = int(np.argmin(ok))

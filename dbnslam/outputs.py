@@ -30,6 +30,7 @@ import json
 import os
 import secrets
 import shutil
+import stat
 from collections.abc import Callable
 from pathlib import Path
 
@@ -40,7 +41,7 @@ __all__ = [
     "OutputError",
     "check_target",
     "ownership_problem",
-    "replace_problem",
+    "read_regular",
     "sweep_stale",
     "write_folder",
 ]
@@ -55,12 +56,28 @@ class OutputError(DbnslamError, OSError):
     """An output the toolkit refuses to write, or cannot."""
 
 
+def read_regular(path: Path, limit: int | None = None) -> bytes:
+    """The bytes of ``path`` when it is a regular file (not through a symbolic link), else
+    :class:`OSError`: a FIFO, a device or a socket planted under any name is never opened
+    for reading (it could block forever or never end).  ``limit``: refuse a larger file."""
+    flags = os.O_RDONLY | getattr(os, "O_NOFOLLOW", 0) | getattr(os, "O_NONBLOCK", 0)
+    fd = os.open(path, flags)  # non-blocking: opening a FIFO never waits for a writer
+    try:
+        info = os.fstat(fd)
+        if not stat.S_ISREG(info.st_mode):
+            raise OSError(errno.EINVAL, "not a regular file", os.fspath(path))
+        if limit is not None and info.st_size > limit:
+            raise OSError(errno.EFBIG, f"larger than {limit} bytes", os.fspath(path))
+        chunks = []
+        while chunk := os.read(fd, 1 << 20):
+            chunks.append(chunk)
+        return b"".join(chunks)
+    finally:
+        os.close(fd)
+
+
 def _digest(path: Path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for chunk in iter(lambda: f.read(1 << 20), b""):
-            h.update(chunk)
-    return h.hexdigest()
+    return hashlib.sha256(read_regular(path)).hexdigest()
 
 
 def _contents(folder: Path) -> dict[str, tuple[int, str]] | str:
@@ -88,7 +105,7 @@ def ownership_problem(path: Path, kind: str | None = None) -> str | None:
     """``None`` when the folder ``path`` is exactly what the toolkit wrote there (of ``kind``,
     when given), else the first reason it is not."""
     try:
-        meta = json.loads((path / MANIFEST).read_text(encoding="utf-8"))
+        meta = json.loads(read_regular(path / MANIFEST, 1 << 24).decode("utf-8"))
     except (OSError, ValueError, RecursionError):
         return f"no readable {MANIFEST} inside"
     if not isinstance(meta, dict) or meta.get("written_by") != "dbnslam":
@@ -204,13 +221,15 @@ def _made_by_us(entry: Path) -> bool:
     manifest lists it (filled and not yet swapped in, or the previous output swapped or moved
     aside), or it holds nothing but possibly an owner file (killed while it was made)."""
     try:
-        if (entry / _OWNER).read_text(encoding="utf-8") == _token(entry):
+        if read_regular(entry / _OWNER, 1024).decode("utf-8") == _token(entry):
             return True
     except (OSError, UnicodeDecodeError):
         pass
     try:
         if {p.name for p in entry.iterdir()} <= {_OWNER}:
-            return not (entry / _OWNER).is_symlink()
+            owner = entry / _OWNER
+            # absent, or a regular file: never a FIFO someone planted (writing one blocks)
+            return not owner.is_symlink() and (not owner.exists() or owner.is_file())
     except OSError:
         return False
     return ownership_problem(entry) is None
@@ -328,34 +347,3 @@ def write_folder(out: str | os.PathLike, fill: Callable[[Path], None], kind: str
             _remove_temporary(tmp)
         raise
     return out
-
-
-def replace_problem(path: str | os.PathLike) -> str | None:
-    """Why the writers must not replace ``path``, or ``None``: it does not exist, or it is a
-    file this toolkit wrote (a text file, CSV estimate, export or page, with its ``# run:`` or
-    ``<!-- run:`` token in its first lines; an NPZ whose metadata says so).  A user's file, a
-    folder or anything else is refused."""
-    path = Path(path)
-    if not path.exists() and not path.is_symlink():
-        return None
-    if path.is_symlink() or not path.is_file():
-        return "exists and is not a regular file"
-    if path.suffix.lower() != ".npz":  # text: the CSV estimates, the exports (TUM, KITTI, g2o)
-        try:
-            with open(path, encoding="utf-8") as f:
-                head = [f.readline() for _ in range(6)]
-        except (OSError, UnicodeDecodeError):
-            head = []
-        if any(line.startswith(("# run: ", "<!-- run: ")) for line in head):
-            return None
-    else:
-        try:
-            import numpy as np  # only for an NPZ: the CLI's start stays light
-
-            with np.load(path, allow_pickle=False) as npz:
-                meta = json.loads(str(npz["metadata"][()])) if "metadata" in npz.files else {}
-            if isinstance(meta, dict) and meta.get("written_by") == "dbnslam":
-                return None
-        except Exception:  # noqa: BLE001 - unreadable as ours is not ours
-            pass
-    return "exists and is not a file dbnslam wrote"

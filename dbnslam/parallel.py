@@ -35,8 +35,19 @@ from multiprocessing.connection import wait
 from .errors import DbnslamError
 from .progress import progress_bar
 
-__all__ = ["ExecutorError", "TaskFailure", "describe_executor", "iter_tasks", "run_tasks"]
+__all__ = [
+    "CALL_TIMEOUT_S",
+    "ExecutorError",
+    "TaskFailure",
+    "describe_executor",
+    "iter_tasks",
+    "run_tasks",
+]
 
+#: The default limit (s) on one call of a user's function in a worker process (``check``,
+#: ``validate``) and on one Monte Carlo run on local processes (``monte_carlo``,
+#: ``consistency``): a call that never returns ends with a clear error instead of a hang.
+CALL_TIMEOUT_S = 600.0
 #: How often (s) the wait on an executor's futures looks at them.
 POLL_S = 0.05
 #: No outcome yet (a task's result may be ``None``).
@@ -317,7 +328,8 @@ def iter_tasks(
     (module docstring; :func:`describe_executor`).  ``fn`` and the tasks must be picklable
     except in serial.  ``timeout``: seconds per task (local processes) or without any task
     finishing (other executors); ``None`` waits as long as it takes.  ``progress``: one bar over
-    the tasks, counting each as it finishes, wherever it runs (default: only on a terminal)."""
+    the tasks, counting each as it finishes, wherever it runs (default: as the output can show
+    it, :mod:`dbnslam.progress`)."""
     kind = describe_executor(executor)
     if timeout is not None and (not isinstance(timeout, int | float) or timeout <= 0):
         raise ExecutorError(f"timeout must be a positive number of seconds, got {timeout!r}")

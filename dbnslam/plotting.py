@@ -365,30 +365,60 @@ def plot_bayes_tree_on_axes(
         edgecolors="black",
         linewidths=0.3 if small else 0.8,
     )
-    if labels:
-        for v, (x, y) in pos.items():
-            ax.annotate(
-                v.replace(" : ", "\n: "),
-                (x, y),
-                xytext=(0, -14),
-                textcoords="offset points",
-                ha="center",
-                va="top",
-                fontsize="x-small",
-            )
     ax.figure.colorbar(nodes, ax=ax, label="clique size (variables)", shrink=0.8)
+    note = ""
+    if labels and not _clique_labels(ax, tree, pos, [scale * s for s in sizes]):
+        note = "\n(clique labels hidden: they would overlap at this size)"
     shown = (
         f"\nthe {tree.number_of_nodes()} nearest the root shown; ▼: {sum(hidden.values())} more"
         if hidden
         else ""
     )
     ax.set_title(
-        f"{tree.graph['ordering']}: {total} cliques, the largest {largest} variables{shown}",
+        f"{tree.graph['ordering']}: {total} cliques, the largest {largest} variables{shown}{note}",
         fontsize="small",
     )
     ax.axis("off")
     ax.margins(0.1)
     return ax
+
+
+def _clique_labels(ax, tree: nx.DiGraph, pos: dict, node_sizes: list[float]) -> bool:
+    """Label each clique below its node, ``frontals`` over ``: separator``, on a white box (edges
+    never run through the text); when two labels, or a label and another node, would overlap,
+    the frontals alone are tried, then nothing.  ``True`` when labels were drawn."""
+    fig = ax.figure
+    renderer = fig.canvas.get_renderer()
+    radius = {v: np.sqrt(s) / 2 for v, s in zip(tree, node_sizes, strict=True)}  # points
+
+    def node_box(v):
+        x, y = ax.transData.transform(pos[v])
+        r = radius[v] * fig.dpi / 72
+        return (x - r, y - r, x + r, y + r)
+
+    def overlap(a, b) -> bool:
+        return a[0] < b[2] and b[0] < a[2] and a[1] < b[3] and b[1] < a[3]
+
+    for form in ("full", "frontals"):
+        texts = {}
+        for v, (x, y) in pos.items():
+            frontals, _, separator = v.partition(" : ")
+            text = f"{frontals}\n: {separator}" if form == "full" and separator else frontals
+            texts[v] = ax.annotate(
+                text, (x, y), xytext=(0, -radius[v] - 2), textcoords="offset points",
+                ha="center", va="top", fontsize="x-small", zorder=5,
+                bbox={"boxstyle": "round,pad=0.15", "facecolor": "white", "edgecolor": "none",
+                      "alpha": 0.9},
+            )  # fmt: skip
+        boxes = {v: t.get_window_extent(renderer).extents for v, t in texts.items()}
+        clash = any(
+            overlap(boxes[a], boxes[b]) for i, a in enumerate(boxes) for b in list(boxes)[i + 1 :]
+        ) or any(overlap(boxes[a], node_box(b)) for a in boxes for b in pos if b != a)
+        if not clash:
+            return True
+        for t in texts.values():
+            t.remove()
+    return False
 
 
 def bayes_tree_figure(data: Dataset, association=None):

@@ -3,8 +3,9 @@ page opens from a USB stick on a lecture-hall machine with no network.
 
 The numbers a page shows travel in one JSON block, ``<script type="application/json"
 id="dbnslam-data">``, written with Python's float repr (every double reads back exactly), which a
-test or a reader's script can take out again (:func:`read_page_data`).  The first lines carry the
-``<!-- run: TOKEN -->`` mark by which the toolkit knows a page is its own and may replace it.
+test or a reader's script can take out again (:func:`read_page_data`).  The first lines carry a
+``<!-- run: TOKEN -->`` comment naming the writer; it proves nothing: whether a page is the
+toolkit's, and may be replaced, is its folder's record's to say (:mod:`dbnslam.owned`).
 """
 
 from __future__ import annotations

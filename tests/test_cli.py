@@ -160,9 +160,10 @@ def test_a_ctrl_c_swallowed_on_its_way_still_ends_the_command(monkeypatch, capsy
 
 def test_runs_and_scheduler_are_checked_before_any_work(tmp_path, monkeypatch, capsys):
     from dbnslam import cli as cli_module
+    from dbnslam import cli_executors
 
     monkeypatch.chdir(tmp_path)
-    monkeypatch.setattr(cli_module, "SCHEDULER_TIMEOUT_S", 1)
+    monkeypatch.setattr(cli_executors, "SCHEDULER_TIMEOUT_S", 1)
     base = ["consistency", "--world", "loop", "--runs", "4", "--no-progress"]
     assert cli_module.main(["compare", "--runs", str(10**9)]) == 1
     assert "more than 100000" in capsys.readouterr().err

@@ -1,6 +1,7 @@
-"""The documentation site builds in strict mode (a warning fails it), executing the notebooks
-and the examples (shortened under CI, as the notebook tests are), and its generated pages hold
-what they are generated from."""
+"""The documentation site builds in strict mode (a warning fails it), with the notebooks (from
+their sources: tests/test_notebooks.py executes them) and the examples executed (shortened
+under CI, as the notebook tests are), and its generated pages hold what they are generated
+from."""
 
 from __future__ import annotations
 
@@ -17,8 +18,10 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 @pytest.mark.slow
-def test_the_site_builds_strict_with_the_notebooks_executed(tmp_path):
-    env = {**os.environ, "MPLBACKEND": "Agg"}
+def test_the_site_builds_strict_with_the_notebooks(tmp_path):
+    # the notebooks are executed once in the suite, by tests/test_notebooks.py; here the site is
+    # built from their sources (the published build executes them: mkdocs.yml)
+    env = {**os.environ, "MPLBACKEND": "Agg", "DBNSLAM_DOCS_EXECUTE": "false"}
     if os.environ.get("CI"):
         env["DBNSLAM_QUICK"] = "1"
     site = tmp_path / "site"
@@ -39,7 +42,7 @@ def test_the_site_builds_strict_with_the_notebooks_executed(tmp_path):
     for command in sub.choices:  # every command of the parser has its section
         assert f"dbnslam {command}" in reference
     notebook = (site / "notebooks" / "02_dbn_walkthrough" / "index.html").read_text()
-    assert "jp-OutputArea-output" in notebook  # executed: the cells have outputs
+    assert "jp-CodeCell" in notebook and "import dbnslam" in notebook  # its cells, rendered
     api = (site / "api" / "index.html").read_text(encoding="utf-8")
     assert "dbnslam.exports.write_tum" in api or "write_tum" in api
     examples = (site / "examples" / "index.html").read_text(encoding="utf-8")

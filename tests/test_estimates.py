@@ -75,9 +75,14 @@ def test_written_files_get_the_mode_a_plain_open_gives(tmp_path, ekf_estimate):
         ekf_estimate.save(tmp_path / "a.csv")
     finally:
         os.umask(old)
-    for name in ("a.npz", "a.csv", "a.landmarks.csv"):
+    for name in ("a.npz", "a.csv", "a.landmarks.csv", ".dbnslam-files.json"):
         assert (tmp_path / name).stat().st_mode & 0o777 == 0o644, name
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["a.csv", "a.landmarks.csv", "a.npz"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == [
+        ".dbnslam-files.json",
+        "a.csv",
+        "a.landmarks.csv",
+        "a.npz",
+    ]  # the files and the record of what the toolkit wrote (dbnslam.owned)
 
 
 def test_estimates_pickle(ekf_estimate):
@@ -116,7 +121,7 @@ def test_align_maps_rows_to_steps_by_pose_id():
 def _npz(tmp_path, est, **changes):
     """Save ``est`` as NPZ and rewrite some keys (``None`` drops one)."""
     path = tmp_path / "bad.npz"
-    est.save(path)
+    est.save(path, overwrite=True)  # over the one an earlier call rewrote
     with np.load(path) as npz:
         arrays = {k: npz[k] for k in npz.files}
     for key, value in changes.items():
@@ -201,7 +206,7 @@ def test_not_an_npz_file(tmp_path):
 def _csv(tmp_path, est, line: int, new: str | None, landmarks: bool = False):
     """Save ``est`` as CSV and replace (or drop, ``new=None``) one line of one of the files."""
     path = tmp_path / "mine.csv"
-    est.save(path)
+    est.save(path, overwrite=True)  # over the one an earlier call rewrote
     target = landmarks_path(path) if landmarks else path
     lines = target.read_text().splitlines()
     if new is None:

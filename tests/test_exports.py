@@ -74,7 +74,7 @@ def test_tum_rows_are_the_pose_and_its_yaw_quaternion(tmp_path):
     assert np.all(traj.positions_xyz[:, 2] == 0)
     yaw = np.array([np.arctan2(R[1, 0], R[0, 0]) for R in traj.poses_se3])
     assert np.allclose(ds.spatial.wrap_angle(yaw - est.pose_mean[:, 2]), 0, atol=1e-12)
-    cov = np.loadtxt(path.with_name(path.name + ".cov.csv"), delimiter=",", skiprows=4)
+    cov = np.loadtxt(path.with_name(path.name + ".cov.csv"), delimiter=",", skiprows=3)
     assert np.array_equal(cov[:, 0], est.pose_ids)
     iu = np.triu_indices(3)
     assert np.allclose(cov[:, 1:], est.pose_cov[:, iu[0], iu[1]], rtol=1e-15, atol=0)
@@ -105,11 +105,15 @@ def test_the_g2o_dbn_reads_back_as_the_same_dataset(name, tmp_path):
         assert np.array_equal(getattr(back, field), getattr(data, field)), field
     for field in ("prior_cov", "odometry_cov", "measurement_cov"):
         a, b = getattr(back, field), getattr(data, field)
-        assert np.allclose(a, b, rtol=1e-12, atol=1e-300), field
-    # the same problem: iSAM2 on each gives the same map
-    a = ds.graph.smooth(data, "isam2").estimate()
-    b = ds.graph.smooth(back, "isam2").estimate()
-    assert np.allclose(a.landmark_mean, b.landmark_mean, rtol=0, atol=1e-9)
+        # the file holds the information in the relative pose's frame (a rotation of Q^-1):
+        # back to Q, exact up to float64 round-off of the rotations, relative to |Q|
+        scale = np.abs(b).max(axis=(-2, -1), keepdims=True)
+        assert np.all(np.abs(a - b) <= 8 * np.finfo(float).eps * scale), field
+    # the same problem: both graphs give the same error wherever they are evaluated (the
+    # covariances equal to round-off: relative 1e-12)
+    graph_a, values = ds.graph.build(data)
+    graph_b, _ = ds.graph.build(back)
+    assert graph_b.error(values) == pytest.approx(graph_a.error(values), rel=1e-12)
 
 
 def test_an_export_never_replaces_a_users_file_and_replaces_its_own(tmp_path):
@@ -151,7 +155,7 @@ def test_an_estimate_without_covariance_exports_tum_without_a_sidecar(tmp_path):
 def test_bad_exports_are_named(tmp_path):
     data = datasets.load("loop")
     est = ds.ekf.run(data).estimate()
-    with pytest.raises(DbnslamError, match="unknown export format 'csv'; choose from tum"):
+    with pytest.raises(DbnslamError, match="unknown format 'csv'; choose from tum"):
         exports.export_estimate(est, tmp_path / "a", "csv")
     with pytest.raises(DbnslamError, match="has no ground truth"):
         exports.export_truth(datasets.load("victoria-park-1k"), tmp_path / "t.tum")
@@ -185,7 +189,7 @@ def test_the_export_command_writes_each_kind_and_names_what_is_wrong(tmp_path, c
         ("--dataset", "loop", "--truth", "--estimator", "ekf"): "--estimator or --truth, not both",
         ("--estimate", f"mine={saved}", "--truth"): "go with --dataset, not --estimate",
         ("--dataset", "victoria-park-1k", "--truth"): "has no ground truth",
-        ("--dataset", "loop", "--truth", "--format", "g2o"): "g2o holds a dataset's DBN",
+        ("--dataset", "loop", "--truth", "--format", "g2o"): "suffix says tum but --format is g2o",
     }
     for extra, message in bad.items():
         assert cli.main(["export", *extra, "--out", str(tmp_path / "x.tum")]) == 1, extra

@@ -32,6 +32,9 @@ def _start(args: list[str]) -> subprocess.Popen:
     proc = subprocess.Popen(
         args,
         start_new_session=True,  # a session of its own, like a command typed in a terminal
+        # with Ctrl-C's default action, as a terminal gives it (an earlier test in this worker
+        # process, a Dask cluster say, may leave SIGINT ignored, which a child inherits)
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
@@ -44,6 +47,19 @@ def _start(args: list[str]) -> subprocess.Popen:
         time.sleep(0.1)
     time.sleep(1.0)  # well inside the runs
     return proc
+
+
+def _finish(proc: subprocess.Popen, timeout: float = 60) -> str:
+    """The command's stderr once it ended; one that does not end is killed (its pipes closed)
+    and the test fails saying so."""
+    try:
+        return proc.communicate(timeout=timeout)[1]
+    except subprocess.TimeoutExpired:
+        os.killpg(proc.pid, signal.SIGKILL)
+        err = proc.communicate()[1]
+        raise AssertionError(
+            f"still running {timeout:g} s after the signal: {err[-500:]}"
+        ) from None
 
 
 LAB = ["consistency", "--world", "loop", "--runs", "400", "--estimators", "ekf", "isam2"]
@@ -61,7 +77,7 @@ def test_the_command_stops_its_workers_at_once(tmp_path, sig, presses, code):
     for _ in range(presses):  # Ctrl-C reaches the whole process group, workers included
         os.killpg(proc.pid, sig) if sig == signal.SIGINT else proc.send_signal(sig)
         time.sleep(0.05)
-    _, err = proc.communicate(timeout=60)
+    err = _finish(proc)
     assert proc.returncode == code, err
     assert time.monotonic() - started < 10
     assert err.strip().splitlines()[-1] in ("dbnslam: interrupted", "dbnslam: terminated")
@@ -84,7 +100,7 @@ def test_monte_carlo_from_python_stops_its_workers_on_keyboard_interrupt(presses
     for _ in range(presses):
         os.killpg(proc.pid, signal.SIGINT)
         time.sleep(0.05)
-    _, err = proc.communicate(timeout=60)
+    err = _finish(proc)
     assert "KeyboardInterrupt" in err and proc.returncode != 0
     assert time.monotonic() - started < 10
     time.sleep(0.5)

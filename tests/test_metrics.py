@@ -136,3 +136,15 @@ def test_nis_whiteness_passes_independent_nis_and_flags_a_correlated_sequence():
     correlated = dof + np.sqrt(2 * dof) * r
     out = metrics.nis_whiteness(correlated, dof)
     assert not out["white"] and out["autocorrelation"][0] == pytest.approx(0.5, abs=0.06)
+
+
+def test_the_kl_of_equal_gaussians_is_zero_never_negative_round_off():
+    """Issue 38: `dbnslam check` printed KL -1.1e-16 for a filter equal to the smoother."""
+    rng = np.random.default_rng(5)
+    for _ in range(200):
+        A = rng.normal(size=(7, 7))
+        S = A @ A.T + 7 * np.eye(7)
+        m = rng.normal(size=7)
+        kl = metrics.gaussian_kl(m, S, m, S)
+        assert 0.0 <= kl < 1e-12
+        assert metrics.bhattacharyya(m, S, m, S) >= 0.0

@@ -77,6 +77,12 @@ def test_the_report_opens_offline_and_its_switches_hide_an_estimator(report, tmp
             "#summary tbody tr", "rs => rs.map(r => r.dataset.estimator)"
         )
         assert rows == ["ekf", "isam2", "batch"]
+        # the verdict beside the name, its reason the cell's tooltip (issue 38)
+        heads = page.eval_on_selector_all("#summary th", "ths => ths.map(t => t.textContent)")
+        assert heads[:2] == ["estimator", "verdict"]
+        reasons = pd.read_csv(report / "summary.csv", index_col=0)["verdict_reason"]
+        tip = page.get_attribute("#summary tbody tr:first-child td:nth-child(2)", "title")
+        assert tip == reasons["ekf"]
         lines = (
             "id => document.getElementById(id).data.filter(t => t.meta === 'isam2')"
             ".map(t => t.visible)"
@@ -89,7 +95,12 @@ def test_the_report_opens_offline_and_its_switches_hide_an_estimator(report, tmp
             "#summary tbody tr", "rs => rs.map(r => r.dataset.estimator)"
         )
         assert rows == ["ekf", "batch"]
-        page.click("#summary th:nth-child(6)")  # ate_rmse, ascending
+        column = page.evaluate(
+            "Array.from(document.querySelectorAll('#summary th'))"
+            ".findIndex(th => th.textContent.trim().replace(/[▲▼]/g, '').trim() === 'ate_rmse')"
+        )
+        assert column >= 0
+        page.click(f"#summary th:nth-child({column + 1})")  # ate_rmse, ascending
         shown = page.eval_on_selector_all(
             "#summary tbody tr", "rs => rs.map(r => r.dataset.estimator)"
         )

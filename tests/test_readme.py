@@ -40,10 +40,11 @@ SHORTER = (
     ("victoria-park", "victoria-park-1k"),
     ("--runs 50", "--runs 4"),
     ("runs=50", "runs=4"),
-    ("heading-sigma=1,2,5,10", "heading-sigma=1,5"),
+    ("heading-sigma=1,2,5,10", "heading-sigma=5"),  # a sweep of one point: the same code
     ("fixed-lag.lag=5,10,20,50", "fixed-lag.lag=5"),  # both fixed-lag sweeps
     ("city-trees-1k", "loop"),  # the tour and the exports: the same calls on a smaller world
     ("explore --out explorer.html", "explore --steps 1 --out explorer.html"),
+    ("victoria-park-1k --without-ids", "loop --without-ids"),  # JCBB on a small world
 )
 
 
@@ -67,11 +68,12 @@ def _shorter(text: str) -> str:
     return text
 
 
-def _commands() -> list[str]:
-    """Every ``dbnslam`` command line of the README (continuations joined; the usage synopsis
-    with its brackets is not a command), and the set-up lines left out (they make venvs)."""
+def _commands(pages=None) -> list[str]:
+    """Every ``dbnslam`` command line of the README and the pages (continuations joined; the
+    usage synopsis with its brackets is not a command), and the set-up lines left out (they
+    make venvs); of ``pages`` only, when given."""
     out = []
-    for block in _blocks("sh") + _blocks(""):
+    for block in _blocks("sh", pages) + _blocks("", pages):
         joined = block.replace("\\\n", " ")
         for line in joined.splitlines():
             line = line.split("#")[0].strip()
@@ -88,9 +90,12 @@ def test_the_readme_has_the_commands_this_test_runs():
 
 
 @pytest.mark.slow
-def test_every_command_of_the_readme_runs_as_written(tmp_path):
+@pytest.mark.parametrize("page", [p for p in PAGES if _commands([p])], ids=lambda p: p.name)
+def test_every_command_of_the_readme_runs_as_written(tmp_path, page):
+    # page by page (each in a folder of its own, its commands in order): the pages run side
+    # by side on the suite's workers
     env = {**os.environ, "MPLBACKEND": "Agg"}
-    for command in _commands():
+    for command in _commands([page]):
         args = shlex.split(_shorter(command))
         args[0:1] = [sys.executable, "-m", "dbnslam"]
         done = subprocess.run(args, cwd=tmp_path, env=env, capture_output=True, text=True)

@@ -127,3 +127,11 @@ def test_the_docs_csv_dataset_example_loads(tmp_path):
     data = datasets.load(tmp_path / "my-run.csv")
     assert data.name == "my-run" and data.num_poses == 2 and data.num_measurements == 2
     assert data.truth is not None and list(data.truth.landmark_ids) == [7]
+    # and the command a reader runs next works on it (issue 38: KeyError: 8 - the landmark the
+    # unlabelled sighting starts has no truth)
+    from dbnslam import cli
+
+    out = tmp_path / "report"
+    assert cli.main(["compare", "--dataset", str(tmp_path / "my-run.csv"), "--no-progress",
+                     "--out", str(out)]) == 0  # fmt: skip
+    assert (out / "report.html").is_file()

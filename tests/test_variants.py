@@ -175,6 +175,7 @@ def test_monte_carlo_credibility_ranks_the_standard_ekf_over_confident():
     table = mc.credibility()
     assert list(table.columns) == [
         "runs",
+        "runs_used",
         "anees",
         "anees_lo",
         "anees_hi",

@@ -219,3 +219,52 @@ def test_a_joint_of_the_right_shape_whose_mean_moved_is_not_a_different_model():
     assert abs(row["joint_shape_kl"]) < 1e-9
     assert row["verdict"] != "model differs"
     assert "covariance KL" in row["verdict_reason"]
+
+
+def test_a_handful_of_poses_is_never_called_consistent_and_coverage_is_said():
+    """Issue 38: an estimate of 4 poses of a 41-pose run was 'consistent' on 4 NEES draws, and
+    one of every other pose did not say it was judged on half of them."""
+    from dataclasses import replace
+
+    data = datasets.simulate("loop", seed=1, steps=40, **QUIET)
+    est = ekf.run(data, progress=False).estimate()
+
+    def first(n: int):
+        return replace(
+            est, pose_ids=est.pose_ids[:n], pose_mean=est.pose_mean[:n],
+            pose_cov=est.pose_cov[:n], nis=None, nis_dof=None, final_cov=None, joints={},
+            association=None,  # the landmarks (known ids) stay: the landmark NEES test runs
+        )  # fmt: skip
+
+    cmp = compare.compare(
+        data, ("ekf",), external={"four": first(4), "half": first(21)}, reference_gap_steps=0
+    )
+    four, half = cmp.summary.loc["four"], cmp.summary.loc["half"]
+    assert four["verdict"] == "insufficient data", four["verdict_reason"]
+    assert "only 4 poses" in four["verdict_reason"]
+    assert "judged on 4 of 41 poses" in four["verdict_reason"]
+    assert "judged on 21 of 41 poses" in half["verdict_reason"]
+    assert "judged on" not in cmp.summary.loc["ekf", "verdict_reason"]
+
+
+def test_a_singular_final_joint_is_over_confident_and_its_figure_says_why(tmp_path):
+    """Issue 38: a zero final covariance crashed the report's information figure (LinAlgError)
+    and the verdict, its joint NEES undefined, said "consistent"."""
+    from dataclasses import replace
+
+    data = datasets.simulate("loop", seed=1, steps=40, **QUIET)
+    est = ekf.run(data, progress=False).estimate("zero")
+    zero = replace(est, final_cov=np.zeros_like(est.final_cov), joints={})
+    cmp = compare.compare(data, ("ekf",), external={"zero": zero}, reference_gap_steps=0)
+    row = cmp.summary.loc["zero"]
+    assert row["verdict"] == "over-confident" and "singular" in row["verdict_reason"]
+    assert cmp.summary.loc["ekf", "verdict"] == "consistent"
+    figs = cmp.figures()
+    try:
+        texts = [t.get_text() for ax in figs["information"].axes for t in ax.texts]
+        assert any("zero: no information to draw" in t and "singular" in t for t in texts)
+    finally:
+        import matplotlib.pyplot as plt
+
+        for f in figs.values():
+            plt.close(f)

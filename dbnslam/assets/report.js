@@ -71,7 +71,13 @@ function drawSummary() {
   }
   table.replaceChildren();
   const head = element('thead'), tr = element('tr');
-  summary.columns.forEach((c, i) => {
+  // shown in summary.csv's order, but the verdict right beside the estimator's name (the
+  // frozen first column); its reason is the verdict cell's tooltip
+  const verdictAt = summary.columns.indexOf('verdict');
+  const order = summary.columns.map((_, i) => i).filter((i) => i !== verdictAt);
+  if (verdictAt >= 0) { order.splice(1, 0, verdictAt); }
+  order.forEach((i) => {
+    const c = summary.columns[i];
     const th = element('th', c + (sortBy === i ? (ascending ? ' \u25b2' : ' \u25bc') : ''),
       { 'data-column': String(i) });
     th.addEventListener('click', () => {
@@ -85,15 +91,17 @@ function drawSummary() {
   const body = element('tbody');
   for (const r of rows) {
     const row = element('tr', null, { 'data-estimator': String(r[0]) });
-    r.forEach((v, i) => {
-      const name = summary.columns[i];
+    order.forEach((i) => {
+      const v = r[i], name = summary.columns[i];
       let cls = '';
       if (name === 'verdict') {
         cls = v === 'consistent' ? 'good' : (v === 'over-confident' ? 'bad' : 'other');
       } else if (summary.columns.includes(name + '_lo')) {
         cls = bandClass(r, name);
       }
-      const td = element('td', cellText(v), { title: v === null ? '' : String(v) });
+      const why = summary.columns.indexOf('verdict_reason');
+      const tip = name === 'verdict' && why >= 0 ? r[why] : v;  // a verdict's tooltip: why
+      const td = element('td', cellText(v), { title: tip === null ? '' : String(tip) });
       if (cls) { td.className = cls; }
       row.appendChild(td);
     });

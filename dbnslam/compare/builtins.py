@@ -154,7 +154,7 @@ def run_builtins(
     with its options object from ``options`` (``{name: EKFOptions | ISAM2Params |
     FixedLagParams | PrefixBatchParams | BatchParams}``; the defaults where absent), the
     dependencies first (module docstring).  ``progress``: progress bars on stderr (default:
-    only on a terminal).
+    as the output can show it).
 
     ``gap_steps > 0``: when ``isam2`` runs without ``prefix-batch`` (and the sensor places a
     landmark from one measurement: not range-only data), also measure how far its
@@ -241,11 +241,11 @@ def _needs_ekf(name: str, data: Dataset) -> str | None:
 
 
 def failure(exc: BaseException) -> dict:
-    """``{"error": "Type: message" (one line), "traceback": the formatted traceback}`` of an
-    estimator's exception, picklable and kept by Monte Carlo results."""
+    """``{"error": "Type: message" (one line), "traceback": the formatted traceback, "kind":
+    "raised"}`` of an estimator's exception, picklable and kept by Monte Carlo results."""
     message = str(exc).strip().splitlines()[0] if str(exc).strip() else ""
     text = f"{type(exc).__name__}: {message}" if message else type(exc).__name__
-    return {"error": text, "traceback": "".join(traceback.format_exception(exc))}
+    return {"error": text, "traceback": "".join(traceback.format_exception(exc)), "kind": "raised"}
 
 
 def _smooth(name, data, params, association, start: Estimate | None, progress):

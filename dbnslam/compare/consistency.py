@@ -36,6 +36,7 @@ __all__ = ["COLUMNS", "SWEEPS", "ConsistencyResult", "consistency", "parse_sweep
 COLUMNS = (
     "estimator",
     "runs",
+    "runs_used",
     "anees",
     "anees_lo",
     "anees_hi",
@@ -176,17 +177,18 @@ class ConsistencyResult:
         rows = []
         for value, mc in self.results.items():
             for name, nees in mc.nees.items():
-                shares = []
-                for _ in range(resamples):
-                    pick = rng.integers(0, mc.runs, mc.runs)
+                shares, ran = [], np.flatnonzero(mc.ran(name))
+                lo, hi = mc.band_of(name)
+                for _ in range(resamples if len(ran) else 0):
+                    pick = ran[rng.integers(0, len(ran), len(ran))]  # the runs it ran in
                     m = _run_mean(nees[pick, 1:])
-                    shares.append(np.mean((m < mc.band[0]) | (m > mc.band[1])))
+                    shares.append(np.mean((m < lo) | (m > hi)))
                 rows.append(
                     {
                         "estimator": name,
                         self.sweep or "value": value,
                         "frac_outside": mc.outside()[name],
-                        "frac_outside_se": float(np.std(shares)),
+                        "frac_outside_se": float(np.std(shares)) if shares else np.nan,
                     }
                 )
         return pd.DataFrame(rows)
@@ -201,7 +203,8 @@ class ConsistencyResult:
         unit = SWEEPS[self.sweep][0] if self.sweep in SWEEPS else ""
         at = "" if self.sweep is None else f", {self.sweep} = {first} {unit}".rstrip()
         ax.set_title(
-            f"{figure_label(self.world)}: average pose NEES over {mc.runs} runs{at}",
+            f"{figure_label(self.world)}: average pose NEES over "
+            f"{figure_label(mc.runs_phrase(), 80)}{at}",
             fontsize="small",
         )
         figs = {"nees": fig}
@@ -252,6 +255,7 @@ def consistency(
     options: Mapping | None = None,
     external: Mapping | None = None,
     progress: bool | None = None,
+    timeout: float | None = None,
     **world_options,
 ) -> ConsistencyResult:
     """Monte Carlo credibility of ``estimators`` on ``world``, at each value of ``sweep`` when
@@ -265,7 +269,12 @@ def consistency(
     ``"iekf.iterations=2,5"``), whose values replace that field of the estimator's options.
     The table's ``runtime_s`` is each estimator's mean time per run at each grid point.
     ``progress``: a bar over the runs of each grid point, labelled with the point (default:
-    only on a terminal)."""
+    as the output can show it, :mod:`dbnslam.progress`).  ``timeout``: seconds one run may
+    take on local processes (its worker is then ended and the run failed,
+    :meth:`MonteCarloResult.failed_runs`), or without any run finishing on another executor;
+    ``None`` (the default here; the command line's ``--timeout`` is 600 s) waits as long as
+    it takes.  A run whose worker exits or is killed fails with its reason, whatever the
+    timeout."""
     if isinstance(sweep, str):
         sweep = parse_sweep(sweep)
     if sweep is not None:
@@ -305,6 +314,7 @@ def consistency(
                 progress=progress,
                 description=f"consistency {world}{point}",
                 bound=False,  # the lab's tables do not use it; a third of an EKF run each
+                timeout=timeout,
                 **opts,
             )
         except DbnslamError as exc:  # this grid point fails; the others still run

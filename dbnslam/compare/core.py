@@ -233,7 +233,7 @@ def compare(
         :class:`~dbnslam.graph.FixedLagParams` or :class:`~dbnslam.graph.BatchParams` for the
         smoothers; an estimator that does not run, or options of the wrong type, are an error.
     progress
-        Progress bars on stderr; default: only on a terminal.
+        Progress bars on stderr; default: as the output can show it (dbnslam.progress).
     reference_gap_steps
         When iSAM2 is the per-step reference (``prefix-batch`` not asked for), also solve the
         data up to about this many evenly spaced steps exactly and report how far iSAM2's
@@ -374,6 +374,8 @@ def _with_trajectory_nees(data, est: Estimate, result, association) -> Estimate:
     if "graph" not in result.gtsam or not match.available or np.any(match.labels < 0):
         return est
     index = {int(j): i for i, j in enumerate(data.truth.landmark_ids)}
+    if any(int(lab) not in index for lab in match.labels):  # a landmark the truth lacks
+        return est
     true = {
         int(j): data.truth.landmarks[index[int(lab)]]
         for j, lab in zip(match.ids, match.labels, strict=True)

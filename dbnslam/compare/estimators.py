@@ -19,6 +19,7 @@ import numpy as np
 from .. import ekf as ekf_
 from ..datasets import Dataset
 from ..estimates import Estimate, load_estimate
+from ..parallel import TaskFailure, run_tasks
 from .builtins import ESTIMATORS, CompareError
 
 __all__ = [
@@ -48,25 +49,59 @@ REFERENCES = {
 }
 
 
-def external_estimate(name: str, spec, data: Dataset) -> Estimate:
+class _Timed:
+    """``spec(data)`` and the seconds it took, for a worker process (picklable when ``spec``
+    is)."""
+
+    def __init__(self, spec):
+        self.spec = spec
+
+    def __call__(self, data):
+        t0 = time.perf_counter()
+        out = self.spec(data)
+        return out, time.perf_counter() - t0
+
+
+def _in_worker(name: str, spec, data: Dataset, timeout: float):
+    """``(spec(data), seconds)`` run in a worker process ended after ``timeout`` seconds, so
+    that a call that exits, is killed or never returns ends with a :class:`CompareError`."""
+    (value,) = run_tasks(_Timed(spec), [data], None, False, timeout=timeout, workers=1)
+    if not isinstance(value, TaskFailure):
+        return value
+    if value.kind == "raised":
+        raise CompareError(f"external estimator {name!r} raised {value.reason}")
+    raise CompareError(f"external estimator {name!r} gave no estimate: {value.reason}")
+
+
+def _in_process(name: str, spec, data: Dataset):
+    """``(spec(data), seconds)`` in this process; the user's exception as one line naming it."""
+    t0 = time.perf_counter()
+    try:
+        out = spec(data)
+    except Exception as exc:  # noqa: BLE001 - the user's code: one line naming it
+        first = str(exc).strip().splitlines()[0] if str(exc).strip() else ""
+        raise CompareError(
+            f"external estimator {name!r} raised {type(exc).__name__}"
+            + (f": {first}" if first else "")
+        ) from exc
+    return out, time.perf_counter() - t0
+
+
+def external_estimate(name: str, spec, data: Dataset, timeout: float | None = None) -> Estimate:
     """The estimate ``spec`` stands for, named ``name``: an :class:`Estimate`, a path to an
     NPZ/CSV estimate file, or a callable that takes ``data`` and returns an Estimate (timed
-    here when it does not report its own runtime)."""
+    here when it does not report its own runtime).  With ``timeout`` (seconds) a callable runs
+    in a worker process, ended after that long; one that exits (``sys.exit``, ``os._exit``), is
+    killed or runs past it raises :class:`CompareError` saying which."""
     if isinstance(spec, Estimate):
         estimate = spec
     elif isinstance(spec, str | os.PathLike):
         estimate = load_estimate(spec, name=name)
     elif callable(spec):
-        t0 = time.perf_counter()
-        try:
-            estimate = spec(data)
-        except Exception as exc:  # noqa: BLE001 - the user's code: one line naming it
-            first = str(exc).strip().splitlines()[0] if str(exc).strip() else ""
-            raise CompareError(
-                f"external estimator {name!r} raised {type(exc).__name__}"
-                + (f": {first}" if first else "")
-            ) from exc
-        seconds = time.perf_counter() - t0
+        if timeout is not None:
+            estimate, seconds = _in_worker(name, spec, data, timeout)
+        else:
+            estimate, seconds = _in_process(name, spec, data)
         if not isinstance(estimate, Estimate):
             raise CompareError(
                 f"external estimator {name!r} returned {type(estimate).__name__}, "

@@ -295,7 +295,16 @@ def _information_figure(cmp, ref_name: str | None, tested: list[str]):
         left=0.6 / width, right=1 - 0.15 / width, bottom=0.06, top=0.86, wspace=0.25
     )
     for ax, n in zip(axes[0], tested, strict=False):
-        info = np.linalg.inv(cmp.estimates[n].final.cov)
+        cov = cmp.estimates[n].final.cov
+        w = np.linalg.eigvalsh(cov) if np.all(np.isfinite(cov)) else np.array([np.nan])
+        if not np.all(np.isfinite(w)) or w[0] <= 1e-12 * max(w[-1], np.finfo(float).tiny):
+            why = "is not finite" if not np.all(np.isfinite(w)) else "is singular"
+            ax.text(0.5, 0.5, f"{figure_label(n)}: no information to draw\n(its final joint "
+                    f"covariance {why})", ha="center", va="center", transform=ax.transAxes,
+                    fontsize="small")  # fmt: skip
+            ax.axis("off")
+            continue
+        info = np.linalg.inv(cov)
         sd = np.sqrt(np.abs(np.diag(info)))
         normalized = info / np.outer(sd, sd)
         small = information_sparsity(info, 1e-3)

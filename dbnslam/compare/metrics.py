@@ -159,22 +159,25 @@ def _logdet(L) -> float:
 
 def gaussian_kl(mean0, cov0, mean1, cov1, angles=()) -> float:
     """``KL(N0 || N1) = 1/2 [tr(S1^-1 S0) + d^T S1^-1 d - k + ln det S1 - ln det S0]``,
-    ``d = mean1 - mean0`` (components in ``angles`` wrapped)."""
+    ``d = mean1 - mean0`` (components in ``angles`` wrapped).  Never negative: the round-off
+    of two equal Gaussians (about -1e-16) is returned as 0."""
     d = wrapped_difference(mean1, mean0, angles)
     L0, L1 = _chol(cov0), _chol(cov1)
     A = linalg.solve_triangular(L1, L0, lower=True)
     y = linalg.solve_triangular(L1, d, lower=True)
-    return 0.5 * float(np.sum(A**2) + y @ y - len(d) + _logdet(L1) - _logdet(L0))
+    return max(0.0, 0.5 * float(np.sum(A**2) + y @ y - len(d) + _logdet(L1) - _logdet(L0)))
 
 
 def bhattacharyya(mean0, cov0, mean1, cov1, angles=()) -> float:
-    """``1/8 d^T S^-1 d + 1/2 ln(det S / sqrt(det S0 det S1))``, ``S = (S0 + S1) / 2``."""
+    """``1/8 d^T S^-1 d + 1/2 ln(det S / sqrt(det S0 det S1))``, ``S = (S0 + S1) / 2``; never
+    negative (round-off of equal Gaussians returned as 0)."""
     d = wrapped_difference(mean1, mean0, angles)
     S = 0.5 * (np.asarray(cov0, float) + np.asarray(cov1, float))
     L = _chol(S)
     y = linalg.solve_triangular(L, d, lower=True)
-    return float(
-        y @ y / 8 + 0.5 * (_logdet(L) - 0.5 * (_logdet(_chol(cov0)) + _logdet(_chol(cov1))))
+    return max(
+        0.0,
+        float(y @ y / 8 + 0.5 * (_logdet(L) - 0.5 * (_logdet(_chol(cov0)) + _logdet(_chol(cov1))))),
     )
 
 

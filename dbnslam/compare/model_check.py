@@ -26,6 +26,7 @@ from scipy import linalg
 
 from .. import datasets
 from ..estimates import Estimate, align, correspondence
+from ..parallel import CALL_TIMEOUT_S
 from . import metrics
 from .builtins import CompareError, run_builtins
 from .estimators import external_estimate
@@ -42,7 +43,8 @@ class ModelCheck:
     """What :func:`model_check` found: ``verdict`` (``"same model"`` / ``"model differs"``),
     ``reason`` (the largest deviation and where), and ``table``, one row per check (``per
     step`` against iSAM2's filtering marginals, ``final joint`` against batch's) with
-    ``mahalanobis``, ``kl``, ``eigenvalue_min``, ``eigenvalue_max``, ``where``."""
+    ``mahalanobis``, ``kl`` (never negative: the round-off of equal Gaussians is 0),
+    ``eigenvalue_min``, ``eigenvalue_max``, ``where``."""
 
     name: str
     world: str
@@ -102,12 +104,27 @@ def _singular_block(P: np.ndarray, names: list[str]) -> str | None:
     return "the joint"
 
 
-def model_check(estimator, world: str = "loop", *, name: str = "estimate", **world_options):
+def model_check(
+    estimator,
+    world: str = "loop",
+    *,
+    name: str = "estimate",
+    timeout: float | None = CALL_TIMEOUT_S,
+    **world_options,
+):
     """Run the same-DBN check (module docstring) of ``estimator`` - a callable ``Dataset ->
     Estimate`` or an :class:`~dbnslam.estimates.Estimate` made on ``simulate(world,
-    noise=False, **world_options)`` - and return a :class:`ModelCheck`."""
+    noise=False, **world_options)`` - and return a :class:`ModelCheck`.
+
+    A callable runs in a worker process, ended after ``timeout`` seconds (default
+    :data:`~dbnslam.parallel.CALL_TIMEOUT_S`, 600; ``None``: in this process, no limit): one
+    that raises, exits, is killed or never returns ends the check with a
+    :class:`~dbnslam.compare.CompareError` saying which."""
+    if timeout is not None and (isinstance(timeout, bool) or not timeout > 0):
+        raise CompareError(f"model_check: timeout must be a positive number of seconds, got "
+                           f"{timeout!r}")  # fmt: skip
     data = datasets.simulate(world, noise=False, **world_options)
-    est = external_estimate(name, estimator, data)
+    est = external_estimate(name, estimator, data, timeout=timeout)
     steps = {name: align(est, data)}
     runs = run_builtins(("isam2", "batch"), data, progress=False, where="model_check")
     refs = {"filtering": "isam2", "smoothed": "batch", "joint": "batch"}

@@ -122,12 +122,15 @@ class MonteCarloResult:
 
     def failed_runs(self) -> pd.DataFrame:
         """One row per estimator and run that failed: ``estimator``, ``run``, ``seed`` (of
-        :func:`dbnslam.datasets.simulate`, to rerun it), that run's average NEES and
-        ``reason``.  A run fails when its batch optimum failed its check
-        (:meth:`dbnslam.graph.SmootherResult.reference_check`; counted, and its numbers kept in
-        the averages) or when the estimator raised (its numbers NaN, left out of every
-        average; ``traceback`` holds where).  Both are counted in :meth:`credibility`
-        (``failed_runs``), never averaged silently."""
+        :func:`dbnslam.datasets.simulate`, to rerun it), that run's average NEES, ``kind`` and
+        ``reason``.  A run fails when its batch optimum failed its check (``kind`` ``"reference
+        check"``: counted, and its numbers kept in the averages, :meth:`dbnslam.graph.
+        SmootherResult.reference_check`), when the estimator raised (``"raised"``;
+        ``traceback`` holds where), or when the whole run gave nothing: its worker exited or was
+        killed (``"died"``), it ran past the timeout (``"timeout"``) or the executor cancelled
+        it (``"cancelled"``).  Those are NaN and left out of every average; all are counted
+        in :meth:`credibility` (``failed_runs``, and ``runs_used`` the runs behind its numbers),
+        never averaged silently."""
         rows = []
         seeds = run_seeds(self.seed, self.runs)
         for name, ok in (self.reference_ok or {}).items():
@@ -136,15 +139,16 @@ class MonteCarloResult:
                 reason = "the batch optimum failed its check"
                 rows.append(
                     {"estimator": name, "run": int(i), "seed": seeds[i], "anees": anees}
-                    | {"reason": reason, "traceback": ""}
+                    | {"kind": "reference check", "reason": reason, "traceback": ""}
                 )
         for name, runs in (self.failures or {}).items():
             for i, why in sorted(runs.items()):
                 rows.append(
                     {"estimator": name, "run": int(i), "seed": seeds[i], "anees": np.nan}
-                    | {"reason": why["error"], "traceback": why["traceback"]}
+                    | {"kind": why.get("kind", "raised"), "reason": why["error"]}
+                    | {"traceback": why["traceback"]}
                 )
-        columns = ["estimator", "run", "seed", "anees", "reason", "traceback"]
+        columns = ["estimator", "run", "seed", "anees", "kind", "reason", "traceback"]
         return pd.DataFrame(rows, columns=columns)
 
     def _failed_count(self, name: str) -> int:
@@ -269,8 +273,11 @@ class MonteCarloResult:
         rows = []
         a = 1.0 - self.confidence
         for name, m in self.maps.items():
-            lm_lo, lm_hi = metrics.chi2_band(2, self.runs, self.confidence)
             finite = m[np.isfinite(m[:, 1]) & np.isfinite(m[:, 2])]
+            lm_runs = int(np.isfinite(m[:, 0]).sum())  # the runs behind the landmark average
+            lm_lo, lm_hi = (
+                metrics.chi2_band(2, lm_runs, self.confidence) if lm_runs else (np.nan, np.nan)
+            )
             # the runs' map blocks may differ in size (landmarks matched in each run): the sum
             # of their NEES is chi-square with the sum of their dof under consistency
             dof = float(finite[:, 2].mean()) if len(finite) else 0
@@ -327,13 +334,16 @@ class MonteCarloResult:
                 if len(e) > 3 and np.all(np.isfinite(e[:, k])) and np.all(np.isfinite(P[:, k]))
             ]
             nci, inc = np.mean(values, axis=0) if values else (np.nan, np.nan)
+            used = int(ran.sum())  # the band is that of the runs behind the average
+            lo, hi = self.band_of(name)
             rows.append(
                 {
                     "estimator": name,
                     "runs": self.runs,
+                    "runs_used": used,
                     "anees": float(np.nanmean(nees[:, first:])),
-                    "anees_lo": self.band[0],
-                    "anees_hi": self.band[1],
+                    "anees_lo": lo,
+                    "anees_hi": hi,
                     "frac_outside": outside[name],
                     "nci": float(nci),
                     "inclination": float(inc),
@@ -347,6 +357,26 @@ class MonteCarloResult:
             )
         return pd.DataFrame(rows).set_index("estimator")
 
+    def band_of(self, name: str) -> tuple[float, float]:
+        """The two-sided band of the average pose NEES (3 dof) over the runs estimator ``name``
+        ran in (:meth:`ran`): ``band`` itself when none failed, wider when some gave nothing;
+        ``(nan, nan)`` when none ran."""
+        used = int(self.ran(name).sum())
+        if used == self.runs:
+            return self.band
+        return metrics.chi2_band(3, used, self.confidence) if used else (np.nan, np.nan)
+
+    def runs_phrase(self) -> str:
+        """``"50 runs"``, or ``"50 runs (ekf gave nothing in 2)"`` when some estimators' runs
+        failed without a result, for titles and captions: the band drawn is that of all
+        ``runs``; those estimators' averages are over fewer (:meth:`band_of`)."""
+        short = {n: self.runs - int(self.ran(n).sum()) for n in self.nees}
+        short = {n: k for n, k in short.items() if k}
+        if not short:
+            return f"{self.runs} runs"
+        said = ", ".join(f"{n} gave nothing in {k}" for n, k in short.items())
+        return f"{self.runs} runs ({said})"
+
     def ran(self, name: str) -> np.ndarray:
         """``(runs,)`` whether estimator ``name`` ran in each run (did not raise)."""
         out = np.ones(self.runs, dtype=bool)
@@ -359,14 +389,15 @@ class MonteCarloResult:
         frames = []
         for name, values in self.nees.items():
             mean = _run_mean(values)
+            lo, hi = self.band_of(name)
             frames.append(
                 pd.DataFrame(
                     {
                         "estimator": name,
                         "step": np.arange(len(mean)),
                         "nees": mean,
-                        "lo": self.band[0],
-                        "hi": self.band[1],
+                        "lo": lo,
+                        "hi": hi,
                     }
                 )
             )
@@ -379,9 +410,8 @@ class MonteCarloResult:
         for name, values in self.nees.items():
             m = _run_mean(values)[1 if skip_first else 0 :]
             m = m[np.isfinite(m)]
-            out[name] = (
-                float(np.mean((m < self.band[0]) | (m > self.band[1]))) if m.size else np.nan
-            )
+            lo, hi = self.band_of(name)
+            out[name] = float(np.mean((m < lo) | (m > hi))) if m.size else np.nan
         return out
 
 
@@ -417,7 +447,8 @@ def monte_carlo(
     ``distributed.Client``, a submitit executor, anything with ``submit``), to which the
     factories are sent pickled (define them at module level).  ``world_options`` go
     to :func:`dbnslam.datasets.simulate`.  ``progress``: one bar over the runs on stderr,
-    counting each as it finishes (default: only on a terminal); ``description`` its label.
+    counting each as it finishes (default: as the output can show it, :mod:`dbnslam.progress`);
+    ``description`` its label.
     ``bound``: also compute each run's information bound (:mod:`dbnslam.bound`, about a third
     of an EKF run), which :meth:`MonteCarloResult.efficiency` needs.  ``timeout``: seconds a run
     may take on local processes (beyond it its worker is ended), or without any run finishing
@@ -497,7 +528,7 @@ def monte_carlo(
         smoothing,
     )
     failed = mc.failed_runs()
-    checked = failed[failed["traceback"] == ""]
+    checked = failed[failed["kind"] == "reference check"]
     for name, g in checked.groupby("estimator", sort=False):
         warnings.warn(
             f"monte_carlo: {name}: the batch optimum failed its check in {len(g)} of {runs} "
@@ -506,7 +537,7 @@ def monte_carlo(
             ReferenceWarning,
             stacklevel=2,
         )
-    for name, g in failed[failed["traceback"] != ""].groupby("estimator", sort=False):
+    for name, g in failed[failed["kind"] != "reference check"].groupby("estimator", sort=False):
         first = g.iloc[0]
         message = (
             f"monte_carlo: {name} failed in {len(g)} of {runs} runs, first in run "
@@ -531,7 +562,7 @@ def _stack_bounds(results: list[dict], key: str) -> np.ndarray | None:
 def _failed_run(failure: TaskFailure, names, num_poses: int) -> dict:
     """The result of a run that gave none (its worker died, it timed out, or the run itself
     raised outside any estimator): every estimator failed it, for that reason."""
-    why = {"error": failure.reason, "traceback": failure.traceback}
+    why = {"error": failure.reason, "traceback": failure.traceback, "kind": failure.kind}
     out = {name: failed_entries(num_poses) for name in names}
     out[BOUND] = out[SMOOTHING] = None
     out[FAILURES] = dict.fromkeys(names, why)

@@ -122,7 +122,7 @@ def _markdown(cmp: Comparison, names: list[str], mc) -> str:
         lines += [
             "## Monte Carlo",
             "",
-            f"{mc.runs} runs of `{mc.world}`, band "
+            f"{md(mc.runs_phrase())} of `{mc.world}`, band "
             f"[{mc.band[0]:.2f}, {mc.band[1]:.2f}] ({mc.confidence:.0%}). Share of steps "
             "outside: " + ", ".join(f"{md(k)} {v:.0%}" for k, v in out.items()) + ".",
             "",
@@ -217,7 +217,8 @@ def _monte_carlo_figure(monte_carlo):
     steps = range(len(next(iter(avg.values()))))
     plot_nees_on_axes(ax, steps, avg, runs=monte_carlo.runs, confidence=monte_carlo.confidence)
     ax.set_title(
-        f"{figure_label(monte_carlo.world)}: average pose NEES over {monte_carlo.runs} runs"
+        f"{figure_label(monte_carlo.world)}: average pose NEES over "
+        f"{figure_label(monte_carlo.runs_phrase(), 80)}"
     )
     return fig
 

@@ -74,6 +74,7 @@ def step_reference_columns(est: Estimate, steps, estimates, refs) -> dict[str, n
     _, logdet_ref = np.linalg.slogdet(P_ref)
     _, logdet = np.linalg.slogdet(P)
     kl = 0.5 * (w.sum(axis=1) + np.sum(y**2, axis=1) - 3 + logdet_ref - logdet)
+    kl = np.maximum(kl, 0.0)  # KL >= 0: a negative value is round-off of an equal pair
     out["ref_cov_ratio_min"][mine], out["ref_cov_ratio_max"][mine] = w[:, 0], w[:, -1]
     out["ref_kl"][mine] = kl
     return out
@@ -149,6 +150,7 @@ def summary_table(
             "distribution": est.distribution,
             "reference": reference,
             "poses": est.num_poses,
+            "dataset_poses": data.num_poses,  # the verdict says when it judges fewer
             "runtime_s": seconds.get(name, np.nan),
         }
         if reference != "none":

@@ -45,7 +45,7 @@ from ..datasets import Dataset
 from ..errors import DbnslamError
 from ..estimates import Estimate, align, load_estimate
 from ..outputs import write_folder
-from ..parallel import TaskFailure, run_tasks
+from ..parallel import CALL_TIMEOUT_S, TaskFailure, run_tasks
 from ..progress import progress_bar
 from ..text import markdown_text
 from .builtins import CompareError, run_builtins
@@ -80,7 +80,7 @@ NOISE_ITERATIONS = 1
 #: Runs of the Monte Carlo by default.
 RUNS = 20
 #: Seconds a call of the filter may take by default.
-TIMEOUT = 600.0
+TIMEOUT = CALL_TIMEOUT_S
 
 FINDING_COLUMNS = ["stage", "finding", "evidence", "test"]
 CHECK_COLUMNS = ["check", "stage", "statistic", "threshold", "outcome", "false_alarm", "note"]
@@ -490,7 +490,7 @@ def validate(
         Also compare on ``data`` with the calibrated noise (``Validation.recalibrated``: the
         comparison with every sigma scaled as the calibration says).
     progress
-        A bar per phase on stderr (default: only on a terminal).
+        A bar per phase on stderr (default: as the output can show it (dbnslam.progress)).
     timeout
         Seconds each call of the filter may take (default :data:`TIMEOUT`; ``None``: no limit).
         The filter's calls run in worker processes (``executor="serial"``: in this one, and then

@@ -34,6 +34,10 @@ size, is wrong - a lost cross-covariance).
 The per-step covariance against the smoother (``step_cov_ratio_*``) is reported beside the
 verdict, not in it: its reference is whichever smoother of the estimate's distribution ran.
 
+Coverage: an estimate of fewer poses than the dataset has says so in the reason ("judged on
+P of N poses"); one of fewer than :data:`MIN_POSES` poses is never called ``consistent`` (its
+tests' power is that of a handful of draws): ``insufficient data`` unless a test failed.
+
 Verdicts: ``over-confident``, ``under-confident``, ``model differs``, ``innovations not
 white``, ``consistent``, ``insufficient data`` (no test applies).  The reason gives the tests
 behind the verdict first, each failure in words, then the others that failed, then those that
@@ -55,6 +59,7 @@ __all__ = [
     "JOINT_RATIO",
     "LEVEL",
     "LOW_POWER_DOF",
+    "MIN_POSES",
     "MONTE_CARLO_RATE",
     "RELATIVE_FACTOR",
     "SINGLE_RUN_RATE",
@@ -77,6 +82,8 @@ JOINT_RATIO = (0.5, 2.0)
 JOINT_KL = 1.0
 #: Below this many degrees of freedom in all, a "consistent" verdict has little power.
 LOW_POWER_DOF = 35
+#: An estimate of fewer poses than this is never called consistent (module docstring).
+MIN_POSES = 10
 VERDICTS = (
     "consistent",
     "over-confident",
@@ -95,7 +102,7 @@ def _two_sided(value: float, dof: float) -> tuple[float, float, str | None]:
 
 def _have(row, key) -> bool:
     value = row.get(key)
-    return value is not None and isinstance(value, int | float) and np.isfinite(value)
+    return value is not None and isinstance(value, int | float | np.number) and np.isfinite(value)
 
 
 def _joint_tests(row, findings, passed) -> float:
@@ -218,6 +225,9 @@ def single_run_verdict(row: dict) -> tuple[str, str]:
     findings: list[tuple[str, str]] = []  # (kind, sentence)
     passed: list[str] = []
     dof = 0.0
+    if isinstance(row.get("joint_problem"), str):  # a singular joint claims certainty
+        findings.append(("over-confident", f"{row['joint_problem']} (it claims certainty in "
+                         "some direction: zero variance)"))  # fmt: skip
     if _have(row, "joint_nees") and _have(row, "joint_nees_dof"):
         dof += _joint_tests(row, findings, passed)
     elif _have(row, "landmark_nees_max") and _have(row, "landmarks_judged"):
@@ -229,6 +239,10 @@ def single_run_verdict(row: dict) -> tuple[str, str]:
         _relative_joint(row, findings, passed)
     if not findings and not passed:
         return "insufficient data", "no truth, no NIS and no final joint to test against"
+    poses, total = row.get("poses"), row.get("dataset_poses")
+    covered = ""
+    if _have(row, "poses") and _have(row, "dataset_poses") and poses < total:
+        covered = f"; judged on {int(poses)} of {int(total)} poses"
     if dof == 0:
         power = "; no truth and no NIS: relative to the smoother only"
     else:
@@ -243,8 +257,13 @@ def single_run_verdict(row: dict) -> tuple[str, str]:
             reason += "; also " + "; ".join(others)
         if passed:
             reason += "; passed: " + "; ".join(passed)
-        return kind, reason + power
-    return "consistent", "; ".join(passed) + power
+        return kind, reason + power + covered
+    if _have(row, "poses") and poses < MIN_POSES:
+        return "insufficient data", (
+            f"only {int(poses)} poses (fewer than {MIN_POSES}): too few to call consistent; "
+            "passed: " + "; ".join(passed) + power + covered
+        )
+    return "consistent", "; ".join(passed) + power + covered
 
 
 #: The false-alarm rate of a Monte Carlo verdict (its two tests at LEVEL each, Bonferroni).

@@ -31,7 +31,7 @@ from pathlib import Path
 from ..catalogue import DATASETS
 from ..errors import DatasetError
 from .csvdata import read_csv_dataset, write_csv_dataset
-from .g2o import INFORMATION_KINDS, read_g2o, write_g2o
+from .g2o import INFORMATION_KINDS, g2o_text, read_g2o, write_g2o
 from .isam import is_isam_file, read_isam
 from .plaza import noise_from_truth, read_plaza
 from .schema import UNKNOWN, Dataset, GroundTruth, Measurement, Step, check_dataset
@@ -63,6 +63,7 @@ __all__ = [
     "truth_from_noise_free",
     "write_csv_dataset",
     "write_g2o",
+    "g2o_text",
     "write_victoria_park",
 ]
 

@@ -86,9 +86,13 @@ class ChainBuilder:
         self.m_lm.append(lm)
         self.m_lines.append(p.lineno)
 
-    def dataset(self, *, tags: tuple[str, str], name, prior_mean, prior_cov, metadata) -> Dataset:
+    def dataset(
+        self, *, tags: tuple[str, str], name, prior_mean, prior_cov, metadata,
+        sensor: str = "relative-position",
+    ) -> Dataset:  # fmt: skip
         """The :class:`Dataset` of what was collected; ``tags`` (odometry, sighting) name the
-        lines in covariance errors.  Sightings are ordered by step (stable)."""
+        lines in covariance errors; ``sensor`` what the sightings are.  Sightings are ordered
+        by step (stable)."""
         q = np.array(self.q).reshape(-1, 3, 3)
         r = np.array(self.m_cov).reshape(-1, 2, 2)
         check_covariances(self.path, q, self.u_lines, tags[0])
@@ -96,7 +100,7 @@ class ChainBuilder:
         order = np.argsort(np.array(self.m_step, dtype=int), kind="stable")
         return Dataset(
             name=name or self.path.stem,
-            sensor="relative-position",
+            sensor=sensor,
             prior_mean=np.zeros(3) if prior_mean is None else prior_mean,
             prior_cov=np.zeros((3, 3)) if prior_cov is None else prior_cov,
             odometry=np.array(self.u, dtype=float).reshape(-1, 3),

@@ -7,7 +7,14 @@ import io
 from pathlib import Path
 
 from ..errors import DatasetError
-from .textio import PLAIN_FLOAT, PLAIN_INT, parse_float, parse_int, require_regular_file
+from .textio import (
+    PLAIN_FLOAT,
+    PLAIN_INT,
+    parse_float,
+    parse_int,
+    read_text_bytes,
+    require_regular_file,
+)
 
 __all__ = ["CsvTable"]
 
@@ -27,14 +34,14 @@ class CsvTable:
         self.error = error
         require_regular_file(self.path, error)
         try:
-            text = self.path.read_text(encoding="utf-8-sig")
-        except FileNotFoundError:
-            raise self.error(f"{self.path}: no such file") from None
+            raw = read_text_bytes(self.path)  # capped: a sparse or huge file is refused
+        except DatasetError as exc:
+            raise self.error(str(exc)) from None
+        try:
+            text = raw.decode("utf-8-sig")
         except UnicodeDecodeError as exc:
-            line = self.path.read_bytes()[: exc.start].count(b"\n") + 1
+            line = raw[: exc.start].count(b"\n") + 1
             raise self.error(f"{self.path}:{line}: not UTF-8 text ({exc.reason})") from None
-        except OSError as exc:
-            raise self.error(f"{self.path}: cannot be read ({exc})") from None
         self.comments: dict[str, str] = {}
         self.rows: list[tuple[int, dict[str, str]]] = []
         header = None

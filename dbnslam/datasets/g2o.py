@@ -7,6 +7,7 @@ Tags (``I`` entries are the upper triangle of a matrix, row by row)::
     EDGE_SE2    i j dx dy dtheta I*6      odometry i -> j in the frame of i
     EDGE_SE2_XY i l x y I*3               sighting of landmark l from pose i, in the frame of i
     LANDMARK2   i l x y I*3               the same sighting, landmark ids in their own number space
+    BR          i l bearing range sb sr   range-bearing sighting (rad, m), standard deviations
     FIX         id                        anchors the first pose (prior covariance 0)
     EDGE_PRIOR_SE2 id x y theta I*6       the prior p(x_0) on the first pose (g2o's EdgeSE2Prior)
 
@@ -30,6 +31,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .. import models, spatial
 from ..errors import DatasetError
 from ..spatial import compound_point
 from .chain import ChainBuilder
@@ -40,12 +42,20 @@ from .textio import (
     covariance_from_information,
     format_floats,
     matrix_to_upper_triangle,
+    read_text_bytes,
     records,
 )
 
-__all__ = ["INFORMATION_KINDS", "read_g2o", "write_g2o"]
+__all__ = ["INFORMATION_KINDS", "g2o_text", "read_g2o", "write_g2o"]
 
 INFORMATION_KINDS = ("information", "sqrt-information")
+
+#: The comment line by which a file says that its ``EDGE_SE2`` and ``EDGE_PRIOR_SE2`` matrices
+#: are the information of g2o's and GTSAM's error (in the frame of the measured relative pose,
+#: and of the prior's mean), which :func:`g2o_text` writes; without it, a file's matrices are
+#: read as the information of the odometry ``u`` itself (the convention of the landmark files
+#: shipped with gtsam).
+DECLARATION = "# dbnslam: EDGE_SE2 information in the frame of the measured relative pose"
 
 _I3 = {f"I{n}": "float" for n in ("xx", "xy", "xt", "yy", "yt", "tt")}
 _I2 = {f"I{n}": "float" for n in ("xx", "xy", "yy")}
@@ -55,6 +65,14 @@ _LAYOUTS = {
     "EDGE_SE2": {"i": "int", "j": "int", "dx": "float", "dy": "float", "dtheta": "float", **_I3},
     "EDGE_SE2_XY": {"i": "int", "l": "int", "x": "float", "y": "float", **_I2},
     "LANDMARK2": {"i": "int", "l": "int", "x": "float", "y": "float", **_I2},
+    "BR": {
+        "i": "int",
+        "l": "int",
+        "bearing": "float",
+        "range": "float",
+        "sb": "float",
+        "sr": "float",
+    },  # fmt: skip
     "FIX": {"id": "int"},
     "EDGE_PRIOR_SE2": {"id": "int", "x": "float", "y": "float", "theta": "float", **_I3},
 }
@@ -67,7 +85,8 @@ def read_g2o(
     prior_cov=None,
     metadata: dict | None = None,
 ) -> Dataset:
-    """Read a 2-D g2o file with landmarks into a relative-position :class:`Dataset`.
+    """Read a 2-D g2o file with landmarks into a :class:`Dataset` (relative-position, or
+    range-bearing when its sightings are ``BR`` lines).
 
     ``information`` says what the matrix entries are (see the module docstring).  The prior
     mean is pose 0's ``VERTEX_SE2`` (or zero) and the prior covariance zero unless given.
@@ -106,10 +125,22 @@ def read_g2o(
             priors.append(
                 (p, vals[0], vals[1:4], covariance_from_information(p, vals[4:], 3, information))
             )
+        elif tag == "BR":
+            if not (vals[4] > 0 and vals[5] > 0):
+                raise p.error("BR standard deviations must be positive")
+            cov = np.diag(np.square(vals[4:6]))
+            sightings.append((p, tag, vals[0], vals[1], vals[2:4], cov))
         else:
             cov = covariance_from_information(p, vals[4:], 2, information)
             sightings.append((p, tag, vals[0], vals[1], vals[2:4], cov))
+    kinds = {tag == "BR" for _, tag, *_ in sightings}
+    if len(kinds) > 1:
+        first_br = next(p for p, tag, *_ in sightings if tag == "BR")
+        raise first_br.error("BR (range-bearing) and relative-position sightings in one file")
 
+    if _declared(path):  # back to the covariance of u (and of the prior's global perturbation)
+        edges = [(p, i, j, u, _rotated(float(u[2]), cov)) for p, i, j, u, cov in edges]
+        priors = [(p, pid, m, _rotated(float(m[2]), cov)) for p, pid, m, cov in priors]
     chain = ChainBuilder(path)
     for p, i, j, u, cov in edges:
         if j in landmark_vertices:
@@ -145,6 +176,7 @@ def read_g2o(
         chain.sighting(p, i, lm, z, cov, shared_ids=tag == "EDGE_SE2_XY")
     return chain.dataset(
         tags=("EDGE_SE2", tag_of_sightings(sightings)),
+        sensor="range-bearing" if kinds == {True} else "relative-position",
         name=name,
         prior_mean=prior_mean,
         prior_cov=prior_cov,
@@ -155,6 +187,24 @@ def read_g2o(
             **(metadata or {}),
         },
     )
+
+
+def _declared(path: Path) -> bool:
+    """Whether the file carries :data:`DECLARATION` (as its own line)."""
+    try:
+        raw = read_text_bytes(path)  # read once already by records(): it fits the cap
+    except DatasetError:
+        return False
+    return DECLARATION.encode() in raw.splitlines()
+
+
+def _rotated(theta: float, cov) -> np.ndarray:
+    """``J cov J^T``, ``J = blkdiag(R(theta), 1)``, symmetric: back from the frame of a relative
+    pose of heading ``theta`` (or of the prior's mean) to ``u``'s (the global one), the inverse
+    of :func:`dbnslam.models.odometry_cov_to_tangent` (its ``J^T`` is a rotation)."""
+    J = spatial.global_from_tangent_jacobian(theta)
+    out = J @ np.asarray(cov) @ J.T
+    return 0.5 * (out + out.T)
 
 
 def tag_of_sightings(sightings) -> str:
@@ -177,21 +227,55 @@ def write_g2o(
     path: str | os.PathLike,
     information: str = "information",
     landmark_tag: str = "EDGE_SE2_XY",
-    header: str = "",
+    trailer: str = "",
 ) -> Path:
-    """Write ``data`` as g2o (atomically): vertices from dead reckoning, then the edges.
+    """Write ``data`` as g2o (atomically), :func:`g2o_text`."""
+    return atomic_write_text(path, g2o_text(data, path, information, landmark_tag, trailer))
 
-    ``landmark_tag`` is ``"EDGE_SE2_XY"`` (landmark ids share the vertex number space, so they
-    must not collide with pose ids) or ``"LANDMARK2"`` (a separate number space).  A prior
-    covariance of zero is written as ``FIX``, any other as ``EDGE_PRIOR_SE2``, so
-    :func:`read_g2o` gives the same dataset back.  ``header`` (``#`` comment lines) comes first.
+
+def g2o_text(
+    data: Dataset,
+    path: str | os.PathLike = "<g2o>",
+    information: str = "information",
+    landmark_tag: str = "EDGE_SE2_XY",
+    trailer: str = "",
+) -> str:
+    """``data`` as g2o text: vertices from dead reckoning, then the edges (``path`` names the
+    file in errors).
+
+    Read as written by GTSAM's ``readG2o(path, is3D=False)`` (every ``VERTEX_SE2``,
+    ``VERTEX_XY`` and ``EDGE_SE2``, and range-bearing sightings as ``BR``) and by g2o.
+    Relative-position sightings are ``EDGE_SE2_XY`` (g2o's ``EdgeSE2PointXY``: landmark ids
+    share the vertex number space, so they must not collide with pose ids) or, with
+    ``landmark_tag="LANDMARK2"``, a separate number space that only :func:`read_g2o` knows;
+    GTSAM's reader skips both (it knows only ``BR`` and a lossy ``LANDMARK``).  Range-bearing
+    sightings are ``BR i l bearing range sigma_bearing sigma_range`` (rad, m; a diagonal
+    covariance only; landmark ids in their own number space, as GTSAM's ``L(l)``, and no
+    ``VERTEX_XY``: GTSAM places each landmark from its first ``BR``).  A prior covariance of
+    zero is written as ``FIX`` and any other as ``EDGE_PRIOR_SE2``, after the edges, then
+    ``trailer`` (``#`` comment lines) and :data:`DECLARATION` last: GTSAM's reader reads no
+    edge after a comment or a ``FIX`` line.
+    Each ``EDGE_SE2`` carries the information of the error g2o and GTSAM compute (the relative
+    pose's, ``(J Q J^T)^-1``, :func:`dbnslam.models.odometry_cov_to_tangent`), so that GTSAM's
+    reader builds exactly the toolkit's factor; :func:`read_g2o` gives the same dataset back.
     """
     if information not in INFORMATION_KINDS:
         raise DatasetError(f"information must be one of {INFORMATION_KINDS}, got {information!r}")
     if landmark_tag not in ("EDGE_SE2_XY", "LANDMARK2"):
         raise DatasetError(f"landmark_tag must be EDGE_SE2_XY or LANDMARK2, got {landmark_tag!r}")
-    if data.sensor != "relative-position":
-        raise DatasetError(f"{path}: g2o landmark edges hold relative positions, not {data.sensor}")
+    if data.sensor not in ("relative-position", "range-bearing"):
+        raise DatasetError(
+            f"{path}: g2o sightings hold relative positions or bearing and range, not {data.sensor}"
+        )
+    if data.sensor == "range-bearing":
+        off = data.measurement_cov[:, 0, 1]
+        if np.any(off != 0.0):
+            i = int(np.flatnonzero(off != 0.0)[0])
+            raise DatasetError(
+                f"{path}: measurement {i}: BR holds a diagonal bearing-range covariance; this "
+                "one is correlated"
+            )
+        landmark_tag = "BR"
     if not data.known_association:
         raise DatasetError(f"{path}: g2o needs a landmark id for every sighting")
     clash = sorted(set(data.landmark_ids.tolist()) & set(data.pose_ids.tolist()))
@@ -204,32 +288,42 @@ def write_g2o(
     lines = [
         f"VERTEX_SE2 {pid} {format_floats(x)}" for pid, x in zip(data.pose_ids, poses, strict=True)
     ]
-    if landmark_tag == "EDGE_SE2_XY":
+    if landmark_tag == "EDGE_SE2_XY":  # BR: GTSAM guesses each landmark from its first BR
         first = {}
         for i in range(data.num_measurements):
             first.setdefault(int(data.measurement_landmark[i]), i)
         for lm, i in first.items():
             xy = compound_point(poses[data.measurement_step[i]], data.measurement_value[i])
             lines.append(f"VERTEX_XY {lm} {format_floats(xy)}")
-    if np.all(data.prior_cov == 0.0):
-        lines.append(f"FIX {data.pose_ids[0]}")
-    else:
-        e = _entries(data.prior_cov, information, f"{path}: prior")
-        lines.append(
-            f"EDGE_PRIOR_SE2 {data.pose_ids[0]} {format_floats(data.prior_mean)} {format_floats(e)}"
-        )
     ids = data.pose_ids
+    # the information of g2o's and GTSAM's error, in the frame of the measured relative pose
+    relative = models.odometry_cov_to_tangent_unchecked(data.odometry, data.odometry_cov)
     for k in range(1, data.num_poses):
-        e = _entries(data.odometry_cov[k - 1], information, f"{path}: odometry step {k}")
+        e = _entries(relative[k - 1], information, f"{path}: odometry step {k}")
         lines.append(
             f"EDGE_SE2 {ids[k - 1]} {ids[k]} {format_floats(data.odometry[k - 1])} "
             f"{format_floats(e)}"
         )
     for i in range(data.num_measurements):
-        e = _entries(data.measurement_cov[i], information, f"{path}: measurement {i}")
         lm = data.measurement_landmark[i]
+        if landmark_tag == "BR":
+            sigmas = np.sqrt(np.diag(data.measurement_cov[i]))
+            lines.append(
+                f"BR {ids[data.measurement_step[i]]} {lm} "
+                f"{format_floats(data.measurement_value[i])} {format_floats(sigmas)}"
+            )
+            continue
+        e = _entries(data.measurement_cov[i], information, f"{path}: measurement {i}")
         lines.append(
             f"{landmark_tag} {ids[data.measurement_step[i]]} {lm} "
             f"{format_floats(data.measurement_value[i])} {format_floats(e)}"
         )
-    return atomic_write_text(path, header + "\n".join(lines) + "\n")
+    if np.all(data.prior_cov == 0.0):  # after the edges: GTSAM's reader stops at FIX
+        lines.append(f"FIX {data.pose_ids[0]}")
+    else:
+        body = models.prior_cov_to_tangent(data.prior_mean, data.prior_cov)
+        e = _entries(body, information, f"{path}: prior")
+        lines.append(
+            f"EDGE_PRIOR_SE2 {data.pose_ids[0]} {format_floats(data.prior_mean)} {format_floats(e)}"
+        )
+    return "\n".join(lines) + "\n" + trailer + DECLARATION + "\n"

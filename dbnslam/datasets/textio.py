@@ -78,21 +78,42 @@ def require_regular_file(path, error: type = DatasetError) -> None:
         raise error(f"{path}: is {kind}, not a regular file; refusing to read it")
 
 
+#: The largest text input read (bytes, after decompression): a sparse file or a small
+#: ``.gz`` that inflates without end is refused before it fills the memory.
+MAX_TEXT_BYTES = 2**30
+
+
+def read_text_bytes(path) -> bytes:
+    """The bytes of the text file ``path`` (a ``.gz`` decompressed), at most
+    :data:`MAX_TEXT_BYTES` of them, else :class:`DatasetError` naming the file and the cap."""
+    require_regular_file(path)
+    path = Path(path)
+    cap = f"{MAX_TEXT_BYTES // 2**20} MiB"
+    try:
+        if path.stat().st_size > MAX_TEXT_BYTES:
+            raise DatasetError(f"{path}: larger than {cap}; refusing to read it")
+        if path.suffix != ".gz":
+            return path.read_bytes()
+        with gzip.open(path, "rb") as fh:
+            raw = fh.read(MAX_TEXT_BYTES + 1)
+    except FileNotFoundError:
+        raise DatasetError(f"{path}: no such file") from None
+    except (OSError, EOFError, zlib.error) as exc:
+        raise DatasetError(
+            f"{path}: cannot be read ({getattr(exc, 'strerror', None) or exc})"
+        ) from None
+    if len(raw) > MAX_TEXT_BYTES:
+        raise DatasetError(f"{path}: decompresses to more than {cap}; refusing to read it")
+    return raw
+
+
 def records(path: Path) -> Iterator[tuple[int, list[str]]]:
     """``(line number, fields)`` of every non-blank, non-comment (``#``) line of ``path``.
 
     The whole file is read and decoded first (UTF-8, a byte-order mark at the start allowed;
     a ``.gz`` file is decompressed), so a decoding error names its line before any record is
     parsed."""
-    require_regular_file(path)
-    try:
-        raw = Path(path).read_bytes()
-        if Path(path).suffix == ".gz":
-            raw = gzip.decompress(raw)
-    except FileNotFoundError:
-        raise DatasetError(f"{path}: no such file") from None
-    except (OSError, EOFError, zlib.error) as exc:
-        raise DatasetError(f"{path}: cannot be read ({exc})") from None
+    raw = read_text_bytes(path)
     try:
         text = raw.decode("utf-8-sig")
     except UnicodeDecodeError as exc:

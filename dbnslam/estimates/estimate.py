@@ -351,10 +351,13 @@ class Estimate:
         """Write the poses as a KITTI pose file (:mod:`dbnslam.exports`)."""
         return export_estimate(self, path, "kitti")
 
-    def save(self, path) -> None:
+    def save(self, path, overwrite: bool = False) -> list:
         """Write to ``path``: ``.npz`` (everything) or ``.csv`` (poses, and the landmarks beside
-        it as ``<stem>.landmarks.csv``); see :mod:`dbnslam.estimates.files`."""
-        save_estimate(self, path)
+        it as ``<stem>.landmarks.csv``); see :mod:`dbnslam.estimates.files`.  A file there
+        that the toolkit did not write (a user's ``x.csv``) is refused with
+        :class:`~dbnslam.errors.EstimateError` unless ``overwrite=True``; one it wrote (its
+        folder's record, :mod:`dbnslam.owned`) is replaced.  Returns the paths written."""
+        return save_estimate(self, path, overwrite)
 
     def __repr__(self) -> str:
         return (

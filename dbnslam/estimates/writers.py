@@ -13,19 +13,23 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from ..datasets.textio import atomic_write_bytes, atomic_write_text, comment_text
+from ..datasets.textio import comment_text
 from ..errors import EstimateError
-from ..outputs import replace_problem
+from ..owned import remove_owned, write_unit
 from .formats import CSV_LANDMARK_COLUMNS, CSV_NIS_COLUMNS, CSV_POSE_COLUMNS, landmarks_path
 
 if TYPE_CHECKING:  # the type only: the estimate module imports this one
     from .estimate import Estimate
 
-__all__ = ["replace_problem", "save_estimate", "write_estimate_csv", "write_estimate_npz"]
+__all__ = ["save_estimate", "write_estimate_csv", "write_estimate_npz"]
 
 
-def write_estimate_npz(estimate: Estimate, path: str | os.PathLike) -> Path:
-    """Write every field of ``estimate`` to ``path`` (compressed NPZ), atomically."""
+def write_estimate_npz(
+    estimate: Estimate, path: str | os.PathLike, overwrite: bool = False
+) -> Path:
+    """Write every field of ``estimate`` to ``path`` (compressed NPZ), atomically; a file
+    there that the toolkit did not write (:mod:`dbnslam.owned`) is refused unless
+    ``overwrite``."""
     arrays = {
         "pose_ids": estimate.pose_ids,
         "pose_mean": estimate.pose_mean,
@@ -56,7 +60,8 @@ def write_estimate_npz(estimate: Estimate, path: str | os.PathLike) -> Path:
     arrays["metadata"] = np.array(json.dumps(meta))
     buffer = io.BytesIO()
     np.savez_compressed(buffer, **arrays)
-    return atomic_write_bytes(path, buffer.getvalue())
+    (written,) = write_unit([(path, buffer.getvalue(), "estimate")], EstimateError, overwrite)
+    return written
 
 
 def _jsonable(value):
@@ -75,16 +80,18 @@ def write_estimate_csv(
     estimate: Estimate,
     path: str | os.PathLike,
     landmarks: str | os.PathLike | None = None,
+    overwrite: bool = False,
 ) -> list[Path]:
     """Write the poses of ``estimate`` to ``path`` and its landmarks to ``landmarks`` (default
     :func:`landmarks_path`; not written when there are none), atomically; returns the paths.
 
     The two files are one unit: both carry the same random ``# run:`` token, and the poses file
     names its landmarks file (``# landmarks: NAME``, or ``none``), so a landmarks file left from
-    another run is refused when read, never mixed in.  The landmarks file is written first, so a
-    write interrupted between the two leaves a pair whose tokens differ (refused too).  Saving
-    an estimate without landmarks removes the companion ``<stem>.landmarks.csv`` when this
-    toolkit wrote it (it carries a ``# run:`` token) and never touches one it did not write.
+    another run is refused when read, never mixed in.  Both are written as one unit
+    (:func:`dbnslam.owned.write_unit`: both temporaries, the renames, the record last); a file
+    there that the toolkit did not write is refused unless ``overwrite``.  Saving an estimate
+    without landmarks removes the companion ``<stem>.landmarks.csv`` when the toolkit's record
+    proves it wrote it, and never touches one it did not write.
 
     The CSV format carries no joint covariance: ``final_cov`` and ``joints`` are not kept."""
     path = Path(path)
@@ -116,8 +123,8 @@ def write_estimate_csv(
             row += ["" if dof == 0 else _format(estimate.nis[i]), str(dof)]
         writer.writerow(row)
     poses_text = out.getvalue()
-    written = []
-    if len(estimate.landmark_ids):  # first: a crash before the poses leaves mismatched tokens
+    files = [(path, poses_text, "estimate")]
+    if len(estimate.landmark_ids):
         out = io.StringIO()
         out.write(f"# poses: {path.name}\n# run: {token}\n")
         writer = csv.writer(out, lineterminator="\n")
@@ -126,28 +133,22 @@ def write_estimate_csv(
             estimate.landmark_ids, estimate.landmark_mean, estimate.landmark_cov, strict=True
         ):
             writer.writerow([str(int(j)), *map(_format, m), *map(_format, c[np.triu_indices(2)])])
-        written.append(atomic_write_text(lm_path, out.getvalue()))
-    written.insert(0, atomic_write_text(path, poses_text))
-    if not len(estimate.landmark_ids) and _written_by_us(lm_path):
-        lm_path.unlink()  # a stale companion of an earlier save, never a user's file
+        files.append((lm_path, out.getvalue(), "landmarks"))
+    written = write_unit(files, EstimateError, overwrite)
+    if not len(estimate.landmark_ids):
+        remove_owned(lm_path)  # a stale companion of an earlier save, never a user's file
     return written
 
 
-def _written_by_us(path: Path) -> bool:
-    """Whether ``path`` is a landmarks file this toolkit wrote (its ``# run:`` comment)."""
-    try:
-        with open(path, encoding="utf-8") as f:
-            head = [f.readline() for _ in range(3)]
-    except (OSError, UnicodeDecodeError):
-        return False
-    return path.is_file() and any(line.startswith("# run: ") for line in head)
-
-
-def save_estimate(estimate: Estimate, path: str | os.PathLike) -> list[Path]:
-    """Write ``estimate`` as NPZ or CSV, chosen by the suffix of ``path``."""
+def save_estimate(
+    estimate: Estimate, path: str | os.PathLike, overwrite: bool = False
+) -> list[Path]:
+    """Write ``estimate`` as NPZ or CSV, chosen by the suffix of ``path``; a file there (or a
+    landmarks file beside a CSV) that the toolkit did not write is refused unless
+    ``overwrite``."""
     suffix = Path(path).suffix.lower()
     if suffix == ".npz":
-        return [write_estimate_npz(estimate, path)]
+        return [write_estimate_npz(estimate, path, overwrite)]
     if suffix == ".csv":
-        return write_estimate_csv(estimate, path)
+        return write_estimate_csv(estimate, path, overwrite=overwrite)
     raise EstimateError(f"{path}: unknown estimate format {suffix!r}; expected .npz or .csv")

@@ -106,7 +106,8 @@ def smooth(
     pose_marginals
         Recover the smoothed marginal of every pose (``False`` leaves them NaN, faster).
     progress
-        Progress bar on stderr (incremental methods); default: only on a terminal.
+        Progress bar on stderr (incremental methods); default: as the output can show it
+        (:mod:`dbnslam.progress`).
     check
         ``batch`` and ``prefix-batch``: warn (:class:`~dbnslam.errors.ReferenceWarning`) when
         the optimum fails :meth:`~dbnslam.graph.SmootherResult.reference_check` (LM stopped on
