@@ -40,8 +40,9 @@ import pandas as pd
 from scipy import linalg
 
 from .builtins import CompareError
+from .information_sums import InformationSums
 
-__all__ = ["BOOTSTRAP", "CLAIM_MARGIN", "efficiency_table", "pcrb"]
+__all__ = ["BOOTSTRAP", "CLAIM_MARGIN", "efficiency_table", "pcrb", "pcrb_of"]
 
 #: How far below the bound (relatively, in the worst direction) an average claimed covariance
 #: must reach to be flagged.
@@ -54,16 +55,48 @@ def pcrb(information: np.ndarray) -> np.ndarray:
     """``(K + 1, 3, 3)``: the pose block of the inverse of the runs' average information
     ``information`` ``(runs, K + 1, d, d)`` (NaN where a run's is NaN); states no run has seen
     yet (zero rows) are left out."""
-    J = information.mean(axis=0)  # (K + 1, d, d)
-    unseen = np.all(J == 0, axis=2)
-    J = J.copy()
+    return pcrb_of(information.mean(axis=0))
+
+
+def _decoupled(J: np.ndarray, in_place: bool = False) -> np.ndarray:
+    """``J`` ``(..., d, d)`` with the states no run has seen yet (zero rows) set to identity:
+    decoupled, so the pose block of the inverse is not touched (``in_place``: ``J`` itself)."""
+    unseen = ~np.any(J, axis=-1)
+    if not unseen.any():
+        return J
+    J = J if in_place else J.copy()
     J[unseen] = 0.0
     idx = np.nonzero(unseen)
-    J[idx[0], idx[1], idx[1]] = 1.0  # decoupled: the pose block is not touched
+    J[(*idx, idx[-1])] = 1.0
+    return J
+
+
+def pcrb_of(J: np.ndarray) -> np.ndarray:
+    """``(K + 1, 3, 3)``: the pose block of the inverse of an average information ``J``
+    ``(K + 1, d, d)``; NaN at the steps where it is not finite."""
+    J = _decoupled(J)
     out = np.full((len(J), 3, 3), np.nan)
     ok = np.all(np.isfinite(J), axis=(1, 2))
     out[ok] = np.linalg.inv(J[ok])[:, :3, :3]
     return out
+
+
+def _position_trace(J: np.ndarray) -> np.ndarray:
+    """``(n,)``: the trace of the position block of the inverse of each of ``J`` ``(n, d, d)``
+    (finite, symmetric positive definite) with the pose ordered *last*: ``J = L L^T`` and the
+    pose block of ``J^-1`` is ``M^T M`` with ``M`` the inverse of ``L``'s last 3 x 3 block
+    (``L^-1`` is lower triangular), so one Cholesky factorization gives it; a solve where the
+    factorization fails (not positive definite to rounding)."""
+    d = J.shape[-1]
+    try:
+        L = np.linalg.cholesky(J)[:, -3:, -3:]
+        M = np.linalg.inv(L)
+        return np.sum(M[:, :, :2] ** 2, axis=(1, 2))
+    except np.linalg.LinAlgError:
+        E = np.zeros((d, 3))
+        E[-3:, -3:] = np.eye(3)
+        cols = np.linalg.solve(J, np.broadcast_to(E, (len(J), d, 3)))
+        return cols[:, -3, 0] + cols[:, -2, 1]
 
 
 def _worst_ratio(P: np.ndarray, B: np.ndarray) -> float:
@@ -80,15 +113,50 @@ def _worst_ratio(P: np.ndarray, B: np.ndarray) -> float:
         return np.nan
 
 
-def _bounds(info: np.ndarray, runs: int):
-    """The bound's pose blocks ``(K + 1, 3, 3)`` from the runs' information ``info``, the
-    bootstrap's trace of the position block ``(B, K + 1)``, and its resampling of the runs
-    ``(B, runs)``."""
-    bound = pcrb(info)
-    rng = np.random.default_rng(0)
-    resample = rng.integers(0, runs, size=(BOOTSTRAP, runs))
-    boot = np.stack([pcrb(info[r]) for r in resample])  # (B, K + 1, 3, 3)
-    return bound, boot[..., 0, 0] + boot[..., 1, 1], resample
+def _counts(units: int) -> np.ndarray:
+    """``(BOOTSTRAP, units)``: how often each unit is drawn in each bootstrap resample (the
+    draws of resampling ``units`` runs with replacement, ``default_rng(0)``)."""
+    draws = np.random.default_rng(0).integers(0, units, size=(BOOTSTRAP, units))
+    return np.stack([np.bincount(d, minlength=units) for d in draws]).astype(float)
+
+
+#: Bootstrap resamples whose information is formed at once (memory: this many ``(K + 1, d,
+#: d)`` arrays).
+_CHUNK = 16
+
+
+def _bounds(sums: InformationSums, leave_out):
+    """The bound's pose blocks ``(K + 1, 3, 3)`` from the runs' information ``sums`` (less the
+    runs ``leave_out``), the bootstrap's trace of the position block ``(B, K + 1)``, the draws'
+    counts of each unit ``(B, U)``, and each unit's run numbers.  The bootstrap is
+    count-weighted: each resample's information is ``sum_u c_u S_u / sum_u c_u n_u`` over the
+    units (blocks and loose runs, :mod:`.information_sums`), the average over the resampled
+    runs without copying any run's information."""
+    units = list(sums.units(leave_out))
+    runs = [r for _, r in units]
+    n = np.array([len(r) for r in runs], dtype=float)
+    total = units[0][0].copy()
+    for S, _ in units[1:]:  # in run order: the sum one call and merged shards both make
+        total += S
+    bound = pcrb_of(total / n.sum())
+    d = total.shape[-1]
+    last = np.r_[3:d, 0:3]  # the pose last (_position_trace), once for every resample
+    stacked = np.stack([S[:, last][:, :, last] for S, _ in units])  # (U, K + 1, d, d)
+    missing = np.isnan(stacked).any(axis=(2, 3)).astype(float)  # (U, K + 1): a singular step
+    stacked = np.nan_to_num(stacked, nan=0.0).reshape(len(units), -1)
+    counts = _counts(len(units))
+    traces = np.full((BOOTSTRAP, len(total)), np.nan)
+    for lo in range(0, BOOTSTRAP, _CHUNK):
+        c = counts[lo : lo + _CHUNK]
+        J = c @ stacked
+        J /= (c @ n)[:, None]
+        J = _decoupled(J.reshape(len(c) * len(total), d, d), in_place=True)
+        bad = ((c @ missing) > 0).ravel()  # a drawn run singular at that step
+        J[bad] = np.eye(d)
+        trace = _position_trace(J)
+        trace[bad] = np.nan
+        traces[lo : lo + _CHUNK] = trace.reshape(len(c), len(total))
+    return bound, traces, counts, runs
 
 
 def efficiency_table(mc, skip_first: bool = True) -> tuple[pd.DataFrame, pd.DataFrame]:
@@ -101,25 +169,29 @@ def efficiency_table(mc, skip_first: bool = True) -> tuple[pd.DataFrame, pd.Data
     first = 1 if skip_first else 0
     steps, overall = [], []
     cache: dict = {}
+    position = {int(r): i for i, r in enumerate(mc.held_runs)}
     for name, errors in mc.errors.items():
         kind = distributions.get(name, "filtering")
-        info = mc.bound_information if kind == "filtering" else mc.smoothing_information
-        if info is None:
+        sums = mc.information_sums(kind)
+        if sums is None:
             raise CompareError(
                 f"efficiency: {name} is a {kind} estimate and these runs hold no {kind} bound "
                 "(monte_carlo(..., bound=True) keeps the smoothing one when a smoothed "
                 "estimator runs)"
             )
         ran = np.flatnonzero(mc.ran(name))
-        key = (kind, ran.tobytes())
+        left_out = sorted(int(r) for r in (mc.failures or {}).get(name, {}))
+        key = (kind, tuple(left_out))
         if key not in cache:
-            cache[key] = _bounds(info[ran], len(ran))
-        bound, boot_xy, resample = cache[key]
+            cache[key] = _bounds(sums, left_out)
+        bound, boot_xy, counts, unit_runs = cache[key]
         bxy = bound[:, 0, 0] + bound[:, 1, 1]
         valid = np.isfinite(bxy) & (bxy > 0)
-        sq = np.sum(errors[ran][..., :2] ** 2, axis=-1)  # (runs it ran, K + 1)
-        mse = sq.mean(axis=0)
-        boot_mse = np.stack([sq[r].mean(axis=0) for r in resample])
+        sq = np.sum(errors[..., :2] ** 2, axis=-1)  # (runs, K + 1)
+        mse = sq[ran].mean(axis=0)
+        unit_sq = np.stack([sq[[position[r] for r in runs]].sum(axis=0) for runs in unit_runs])
+        n = np.array([len(runs) for runs in unit_runs], dtype=float)
+        boot_mse = (counts @ unit_sq) / (counts @ n)[:, None]
         with np.errstate(invalid="ignore", divide="ignore"):
             boot_eff = boot_mse / boot_xy
         bound_se, eff_se = boot_xy.std(axis=0, ddof=1), boot_eff.std(axis=0, ddof=1)

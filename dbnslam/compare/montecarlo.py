@@ -20,13 +20,15 @@ from scipy import stats
 
 from .. import datasets
 from ..errors import DbnslamError, ReferenceWarning, RunWarning
-from ..parallel import ExecutorError, TaskFailure, describe_executor, run_tasks
+from ..parallel import ExecutorError, TaskFailure, describe_executor, iter_tasks
 from . import metrics
 from .association import ERRORS, OUTCOMES
 from .builtins import CompareError, check_options, plan
 from .efficiency import efficiency_table
 from .estimators import check_names
+from .information_sums import InformationSums
 from .montecarlo_run import BOUND, DISTRIBUTIONS, FAILURES, SMOOTHING, failed_entries, one_run
+from .montecarlo_shards import Collected, fingerprint, run_ids_of, run_seed, seeds_of
 from .verdict import monte_carlo_verdict, nci_under_consistency
 
 __all__ = ["MAX_RUNS", "MonteCarloResult", "monte_carlo", "run_seeds"]
@@ -36,7 +38,8 @@ MAX_RUNS = 100_000
 
 
 def run_seeds(seed: int, runs: int) -> list[int]:
-    """The per-run simulation seeds spawned from ``seed``."""
+    """The per-run simulation seeds spawned from ``seed`` (run ``r``'s is
+    :func:`~.montecarlo_shards.run_seed`, whatever shard it is run in)."""
     return [int(s.generate_state(1)[0]) for s in np.random.SeedSequence(seed).spawn(runs)]
 
 
@@ -102,12 +105,69 @@ class MonteCarloResult:
     # (runs, K + 1, d, d) each run's information over (x_k, map) given all its data, at the
     # truth (graph.smoothing_bound), where a smoothed estimator ran and the bound exists
     smoothing_information: np.ndarray | None = None
+    # (runs,) the run numbers held (a shard's share of its experiment; None: 0 .. runs - 1)
+    run_ids: np.ndarray | None = None
+    # the experiment's number of runs (None: runs)
+    runs_total: int | None = None
+    # the runs' information reduced to sums (dbnslam.compare.information_sums), where it is
+    # not kept per run (monte_carlo(keep_runs=False), the default)
+    bound_sums: InformationSums | None = None
+    smoothing_sums: InformationSums | None = None
+    # what experiment these runs are of (montecarlo_shards.fingerprint); None: made by hand
+    fingerprint: dict | None = None
+    # the runs that gave nothing at all (their worker died, they timed out, the run raised)
+    lost_runs: frozenset = frozenset()
+
+    @property
+    def held_runs(self) -> np.ndarray:
+        """``(runs,)`` the run numbers held, in order (all of ``0 .. runs - 1`` unless this is a
+        shard of an experiment, :func:`monte_carlo`'s ``shard``/``run_range``)."""
+        return np.arange(self.runs) if self.run_ids is None else np.asarray(self.run_ids)
+
+    def information_sums(self, kind: str = "filtering") -> InformationSums | None:
+        """The runs' information of the ``kind`` bound (``"filtering"`` or ``"smoothed"``) as
+        sums (:mod:`.information_sums`), or ``None`` where these runs hold none."""
+        sums = self.bound_sums if kind == "filtering" else self.smoothing_sums
+        if sums is not None:
+            return sums
+        info = self.bound_information if kind == "filtering" else self.smoothing_information
+        if info is None:
+            return None
+        failed = set().union(*(set(f) for f in (self.failures or {}).values()))
+        return InformationSums.of_runs(info, self.held_runs, failed)
+
+    def save(self, path, overwrite: bool = False):
+        """Write this result to ``path`` (``.mc``: NPZ arrays and a JSON header, no pickle;
+        a file there the toolkit did not write is refused unless ``overwrite``,
+        :mod:`dbnslam.owned`); :meth:`load` reads it back equal, :meth:`merge` joins shards."""
+        from .montecarlo_files import save_result
+
+        return save_result(self, path, overwrite)
+
+    @classmethod
+    def load(cls, path) -> MonteCarloResult:
+        """A result written by :meth:`save` (:class:`CompareError` naming the file otherwise)."""
+        from .montecarlo_files import load_result
+
+        return load_result(path)
+
+    @classmethod
+    def merge(cls, parts) -> MonteCarloResult:
+        """One result from shards of one experiment (results or paths of saved ones), equal bit
+        for bit to one call with all their runs (runtimes aside).  Refused, naming the parts:
+        different experiments (their fingerprints differ), a run in two parts (unless one of
+        them lost it as a whole and the other reran it)."""
+        from .montecarlo_files import merge_results
+
+        return merge_results(parts)
 
     def __repr__(self) -> str:
         names = ", ".join(self.nees)
         steps = next(iter(self.nees.values())).shape[1] if self.nees else 0
+        total = self.runs_total or self.runs
+        share = "" if total == self.runs else f" of {total}"
         return (
-            f"MonteCarloResult({self.world!r}, runs={self.runs}, seed={self.seed}, "
+            f"MonteCarloResult({self.world!r}, runs={self.runs}{share}, seed={self.seed}, "
             f"steps={steps}, estimators=[{names}], band=[{self.band[0]:.3g}, "
             f"{self.band[1]:.3g}])"
         )
@@ -132,19 +192,22 @@ class MonteCarloResult:
         in :meth:`credibility` (``failed_runs``, and ``runs_used`` the runs behind its numbers),
         never averaged silently."""
         rows = []
-        seeds = run_seeds(self.seed, self.runs)
+        held = self.held_runs
         for name, ok in (self.reference_ok or {}).items():
             for i in np.flatnonzero(ok == 0):
                 anees = float(np.nanmean(self.nees[name][i, 1:]))
                 reason = "the batch optimum failed its check"
+                run = int(held[i])
                 rows.append(
-                    {"estimator": name, "run": int(i), "seed": seeds[i], "anees": anees}
+                    {"estimator": name, "run": run, "seed": run_seed(self.seed, run)}
+                    | {"anees": anees}
                     | {"kind": "reference check", "reason": reason, "traceback": ""}
                 )
         for name, runs in (self.failures or {}).items():
             for i, why in sorted(runs.items()):
                 rows.append(
-                    {"estimator": name, "run": int(i), "seed": seeds[i], "anees": np.nan}
+                    {"estimator": name, "run": int(i), "seed": run_seed(self.seed, i)}
+                    | {"anees": np.nan}
                     | {"kind": why.get("kind", "raised"), "reason": why["error"]}
                     | {"traceback": why["traceback"]}
                 )
@@ -164,7 +227,7 @@ class MonteCarloResult:
         chi-square band (3 dof) - the distribution behind the average, heavy-tailed when a few
         runs diverge."""
         lo, hi = metrics.chi2_band(3, 1, self.confidence)
-        seeds, first = run_seeds(self.seed, self.runs), 1 if skip_first else 0
+        seeds, first = seeds_of(self.seed, self.held_runs), 1 if skip_first else 0
         frames = []
         for name, values in self.nees.items():
             v = values[:, first:]
@@ -177,7 +240,7 @@ class MonteCarloResult:
                 pd.DataFrame(
                     {
                         "estimator": name,
-                        "run": np.arange(self.runs),
+                        "run": self.held_runs,
                         "seed": seeds,
                         "anees": anees,
                         "share_outside": outside,
@@ -305,7 +368,7 @@ class MonteCarloResult:
         unconditional information bound (the inverse of the runs' average information), per
         step and over the run (1 = efficient), and where its claimed covariance lies below the
         bound (:mod:`.efficiency`)."""
-        if self.bound_information is None:
+        if self.information_sums("filtering") is None:
             raise CompareError(
                 f"monte_carlo {self.world}: no information bound for these runs (run "
                 "monte_carlo(..., bound=True), the default; the bound exists for "
@@ -379,10 +442,8 @@ class MonteCarloResult:
 
     def ran(self, name: str) -> np.ndarray:
         """``(runs,)`` whether estimator ``name`` ran in each run (did not raise)."""
-        out = np.ones(self.runs, dtype=bool)
-        failed = list((self.failures or {}).get(name, {}))
-        out[np.array(failed, dtype=int)] = False
-        return out
+        failed = np.array(list((self.failures or {}).get(name, {})), dtype=int)
+        return ~np.isin(self.held_runs, failed)
 
     @property
     def average(self) -> pd.DataFrame:
@@ -429,6 +490,9 @@ def monte_carlo(
     description: str | None = None,
     bound: bool = True,
     timeout: float | None = None,
+    shard: tuple[int, int] | None = None,
+    run_range: range | None = None,
+    keep_runs: bool = False,
     **world_options,
 ) -> MonteCarloResult:
     """Average pose NEES per step over ``runs`` simulations of ``world``.
@@ -456,6 +520,16 @@ def monte_carlo(
     dies (``sys.exit``, ``os._exit``, a kill), that times out, or in which an estimator raises is
     a failed run (:meth:`MonteCarloResult.failed_runs`, with its seed and the reason); the other
     runs finish.  Interrupted (Ctrl-C, SIGTERM), it stops every worker at once and re-raises.
+
+    **One experiment in shards.**  ``shard=(i, S)`` runs only the ``i``-th of ``S`` shares of
+    the ``runs`` (0-based), ``run_range=range(a, b)`` only those runs (a failed run rerun alone:
+    ``range(47, 48)``); each run is seeded as in the whole call, so
+    :meth:`MonteCarloResult.merge` of the shards (saved with :meth:`~MonteCarloResult.save`)
+    equals one call with every run, bit for bit.  **Memory.**  Each run's result is taken in as
+    it finishes and dropped: the per-step numbers are kept per run (about 6 kB per estimator and
+    run on esde), the bound's information reduced to at most
+    :data:`~.information_sums.MAX_BLOCKS` sums (:mod:`.information_sums`: 3.5 MB a run on esde
+    is not kept) unless ``keep_runs=True`` (``bound_information`` then holds every run's).
     """
     estimators, external = check_names(estimators, external, "monte_carlo")
     if isinstance(seed, bool) or not isinstance(seed, int | np.integer) or seed < 0:
@@ -468,6 +542,7 @@ def monte_carlo(
         )
     if not (isinstance(confidence, float | int) and 0.0 < confidence < 1.0):
         raise CompareError(f"monte_carlo: confidence must be in (0, 1), got {confidence!r}")
+    run_ids = run_ids_of(int(runs), shard, run_range)
     for name, factory in external.items():
         if not callable(factory):
             raise CompareError(
@@ -477,57 +552,72 @@ def monte_carlo(
     sample = datasets.simulate(world, noise=False, **world_options)  # fail fast on bad options
     options = check_options(plan(estimators, sample, "monte_carlo"), options, "monte_carlo")
     work = _Run(world, estimators, world_options, external, options, bound)
-    tasks = run_seeds(seed, runs)
+    print_ = fingerprint(
+        world, world_options, estimators, external, options, seed, runs, confidence, bound,
+        keep_runs,
+    )  # fmt: skip
+    tasks = seeds_of(seed, run_ids)
     try:
         kind = describe_executor(executor)
     except ExecutorError as exc:
         raise CompareError(f"monte_carlo: {exc}") from None
     if kind not in ("serial", "local") or multiprocessing.get_start_method() != "fork":
         _check_picklable(external)  # sent to the workers, not inherited by them
+    held = len(run_ids)
+    share = "" if held == runs else f" (runs {run_ids[0]}-{run_ids[-1]} of {runs})"
     label = description or (
-        f"monte_carlo {world}: {runs} runs of {len(estimators) + len(external)} estimators"
+        f"monte_carlo {world}: {held} runs{share} of {len(estimators) + len(external)} estimators"
     )
     # interrupted (Ctrl-C, SIGTERM), the runs stop at once and no worker is left behind; a run
-    # whose worker died or ran past the timeout fails for every estimator
+    # whose worker died or ran past the timeout fails for every estimator.  Each run is taken in
+    # as it finishes and dropped (memory that does not grow with the runs' information)
     names = (*estimators, *external)
-    results = [
-        _failed_run(r, names, sample.num_poses) if isinstance(r, TaskFailure) else r
-        for r in run_tasks(work, tasks, executor, progress, label, timeout=timeout)
-    ]
-    nees, errors, covs, seconds, maps, ok, assoc = (
-        {name: np.stack([r[name][i] for r in results]) for name in names} for i in range(7)
-    )
-    failures = {
-        name: {i: r[FAILURES][name] for i, r in enumerate(results) if name in r[FAILURES]}
-        for name in names
-    }
-    failures = {name: runs for name, runs in failures.items() if runs}
-    distributions = {}
-    for r in results:
-        distributions.update(r[DISTRIBUTIONS])
-    smoothing = _stack_bounds(results, SMOOTHING)
-    band = metrics.chi2_band(3, runs, confidence)
-    bounds = _stack_bounds(results, BOUND)
-    mc = MonteCarloResult(
+    got = Collected(names, run_ids, sample.num_poses, int(runs), bound, keep_runs)
+    for i, r in iter_tasks(work, tasks, executor, progress, label, timeout=timeout):
+        lost = isinstance(r, TaskFailure)
+        got.take(i, _failed_run(r, names, sample.num_poses) if lost else r, lost)
+    mc = _result(world, runs, seed, confidence, got, sample.known_association, print_)
+    _warn_failures(mc)
+    return mc
+
+
+def _result(world, runs, seed, confidence, got: Collected, known, print_) -> MonteCarloResult:
+    """The result of the runs ``got`` took in."""
+    bound_runs, bound_sums = got.information(BOUND)
+    smooth_runs, smooth_sums = got.information(SMOOTHING)
+    held = len(got.run_ids)
+    full = held == runs and bool(np.all(got.run_ids == np.arange(runs)))
+    return MonteCarloResult(
         world,
-        runs,
+        held,
         seed,
         confidence,
-        nees,
-        band,
-        errors,
-        covs,
-        seconds,
-        maps,
-        ok,
-        assoc,
-        sample.known_association,
-        bounds,
-        failures,
-        distributions,
-        smoothing,
+        got.nees,
+        metrics.chi2_band(3, held, confidence),
+        got.errors,
+        got.covs,
+        got.seconds,
+        got.maps,
+        got.ok,
+        got.assoc,
+        known,
+        bound_runs,
+        {name: runs for name, runs in got.failures.items() if runs},
+        got.distributions,
+        smooth_runs,
+        run_ids=None if full else got.run_ids,
+        runs_total=int(runs),
+        bound_sums=bound_sums,
+        smoothing_sums=smooth_sums,
+        fingerprint=print_,
+        lost_runs=frozenset(got.lost),
     )
-    failed = mc.failed_runs()
+
+
+def _warn_failures(mc: MonteCarloResult) -> None:
+    """One warning per estimator whose batch optimum failed its check, and one per estimator
+    that failed runs (its first failure's reason and traceback)."""
+    failed, runs = mc.failed_runs(), mc.runs
     checked = failed[failed["kind"] == "reference check"]
     for name, g in checked.groupby("estimator", sort=False):
         warnings.warn(
@@ -535,7 +625,7 @@ def monte_carlo(
             f"runs (seeds {', '.join(map(str, g['seed']))}); counted in failed_runs, and its "
             "averages include them",
             ReferenceWarning,
-            stacklevel=2,
+            stacklevel=3,
         )
     for name, g in failed[failed["kind"] != "reference check"].groupby("estimator", sort=False):
         first = g.iloc[0]
@@ -544,19 +634,7 @@ def monte_carlo(
             f"{first['run']} (seed {first['seed']}): {first['reason']}; those runs are counted "
             "in failed_runs and left out of its averages"
         )
-        warnings.warn(RunWarning(message, first["traceback"]), stacklevel=2)
-    return mc
-
-
-def _stack_bounds(results: list[dict], key: str) -> np.ndarray | None:
-    """The runs' bound information under ``key`` stacked, NaN for a run that failed as a whole
-    (``None``: a run where the bound does not exist, or no run had one)."""
-    whole = [not r[DISTRIBUTIONS] and r[key] is None for r in results]  # failed as a whole
-    ran = [r[key] for r, w in zip(results, whole, strict=True) if not w]
-    if not ran or any(b is None for b in ran):
-        return None
-    shape = ran[0].shape
-    return np.stack([np.full(shape, np.nan) if r[key] is None else r[key] for r in results])
+        warnings.warn(RunWarning(message, first["traceback"]), stacklevel=3)
 
 
 def _failed_run(failure: TaskFailure, names, num_poses: int) -> dict:
