@@ -133,7 +133,6 @@ def cmd_consistency(args: argparse.Namespace) -> int:
     import matplotlib
 
     matplotlib.use("Agg")
-    import pandas as pd
 
     from . import compare, datasets
     from .compare.consistency import parse_sweep
@@ -148,10 +147,19 @@ def cmd_consistency(args: argparse.Namespace) -> int:
             f"{sorted(datasets.WORLDS)}"
         )
     sweep = parse_sweep(args.sweep) if args.sweep else None
+    share = _share(args)
+    if isinstance(share, int):
+        return share
     estimator_options = _options(args)
     external = outside_estimators(args, "consistency", rerun=True)
     check_signals()  # the imports are done: a swallowed Ctrl-C ends here
-    check_target(args.out, "consistency")  # before the runs, not after
+    if args.save is None:
+        check_target(args.out, "consistency")  # before the runs, not after
+    else:
+        from .owned import file_problem
+
+        if (why := file_problem(args.save, "montecarlo")) is not None:
+            return _bad_input(f"--save {args.save}: {why}")
     options = {} if args.sensor is None else {"sensor": args.sensor}
     if args.measurement_sigma is not None:
         options["measurement_sigma"] = tuple(args.measurement_sigma)
@@ -170,6 +178,30 @@ def cmd_consistency(args: argparse.Namespace) -> int:
     else:
         logs = Path(args.out).resolve().with_name(Path(args.out).name + "-submitit")
         executor, release = executor_from(args.executor, args.slurm, logs)
+    if args.save is not None:
+        try:
+            mc = compare.monte_carlo(
+                args.world,
+                args.runs,
+                args.seed,
+                args.estimators,
+                executor,
+                options=estimator_options,
+                external=external,
+                progress=False if args.no_progress else None,
+                bound=False,  # as the lab: its tables do not use it
+                timeout=args.timeout,
+                **share,
+                **options,
+            )
+        finally:
+            if release is not None:
+                release()
+        written = mc.save(args.save)
+        lost = f", {len(mc.lost_runs)} lost (rerun them with --run-range)" if mc.lost_runs else ""
+        print(f"{mc!r}{lost}")
+        print(f"written to {written}; dbnslam merge PARTS... --out DIR joins the shards")
+        return 0
     try:
         lab = compare.consistency(
             args.world,
@@ -188,17 +220,107 @@ def cmd_consistency(args: argparse.Namespace) -> int:
         if release is not None:
             release()
     out = compare.write_consistency_report(lab, args.out)
-    shown = lab.table.drop(columns=["reason"])  # the reasons below the table, one a line
+    _print_lab(lab)
+    print(f"report written to {out}/report.md")
+    for value, why in lab.errors.items():  # the table is written; the failed points said
+        print(printable(f"dbnslam: error: {lab.sweep}={value}: {why}"), file=sys.stderr)
+    return 1 if lab.errors else 0
+
+
+def _print_lab(lab) -> None:
+    """The lab's table, then each verdict's reason on a line of its own."""
+    import pandas as pd
+
+    shown = lab.table.drop(columns=["reason"])
     with pd.option_context("display.width", 200, "display.max_columns", 30):
         print(printable(shown.to_string(index=False, float_format=lambda v: f"{v:.4g}")))
     for _, row in lab.table.iterrows():
         if isinstance(row.get("reason"), str):
             point = f" ({lab.sweep}={row[lab.sweep]})" if lab.sweep else ""
             print(printable(f"{row['estimator']}{point}: {row['verdict']} ({row['reason']})"))
-    print(f"report written to {out}/report.md")
-    for value, why in lab.errors.items():  # the table is written; the failed points said
-        print(printable(f"dbnslam: error: {lab.sweep}={value}: {why}"), file=sys.stderr)
-    return 1 if lab.errors else 0
+
+
+def _share(args: argparse.Namespace) -> dict | int:
+    """``{"shard": (i, S)}``, ``{"run_range": range(a, b)}`` or ``{}`` from ``--shard I/S`` /
+    ``--run-range A:B``; exit status 2 (said) when they are not usable."""
+    if args.shard is None and args.run_range is None:
+        if args.save is not None and args.sweep:
+            return _bad_input("--save writes one Monte Carlo result: give no --sweep with it")
+        return {}
+    if args.save is None:
+        return _bad_input("--shard and --run-range need --save FILE.mc (merge the shards later)")
+    if args.sweep:
+        return _bad_input("--shard and --run-range take no --sweep: shard each grid point")
+    if args.shard is not None and args.run_range is not None:
+        return _bad_input("give --shard or --run-range, not both")
+    text, sep = (args.shard, "/") if args.shard is not None else (args.run_range, ":")
+    a, _, b = text.partition(sep)
+    try:
+        a, b = int(a), int(b)
+    except ValueError:
+        flag = "--shard I/S" if sep == "/" else "--run-range A:B"
+        return _bad_input(f"{flag}: two whole numbers, got {text!r}")
+    if sep == "/":
+        if not (1 <= a <= b):
+            return _bad_input(f"--shard {text}: need 1 <= I <= S (shards are numbered from 1)")
+        return {"shard": (a - 1, b)}
+    if not (0 <= a < b <= args.runs):
+        return _bad_input(f"--run-range {text}: need 0 <= A < B <= --runs ({args.runs})")
+    return {"run_range": range(a, b)}
+
+
+def cmd_merge(args: argparse.Namespace) -> int:
+    """Merge shards of one Monte Carlo experiment and write its consistency report."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    from . import compare
+    from .compare.consistency import ConsistencyResult
+
+    check_signals()
+    check_target(args.out, "consistency")  # before reading the parts
+    if args.save is not None:
+        from .owned import file_problem
+
+        if (why := file_problem(args.save, "montecarlo")) is not None:
+            return _bad_input(f"--save {args.save}: {why}")
+    mc = compare.MonteCarloResult.merge(args.parts)
+    total = mc.runs_total or mc.runs
+    if mc.runs != total:
+        held = set(mc.held_runs.tolist())
+        missing = [r for r in range(total) if r not in held]
+        raise compare.CompareError(
+            f"merge: the parts hold {mc.runs} of the experiment's {total} runs (missing "
+            f"{_ranges(missing)}); give every shard"
+        )
+    if mc.lost_runs:
+        print(
+            printable(
+                f"dbnslam: warning: runs {_ranges(sorted(mc.lost_runs))} gave nothing (see "
+                "failed_runs.csv); rerun them with consistency --run-range A:B --save and merge "
+                "again"
+            ),
+            file=sys.stderr,
+        )
+    lab = ConsistencyResult.of_monte_carlo(mc)
+    out = compare.write_consistency_report(lab, args.out)
+    if args.save is not None:
+        mc.save(args.save)
+    _print_lab(lab)
+    print(f"{len(args.parts)} parts, {mc.runs} runs merged; report written to {out}/report.md")
+    return 0
+
+
+def _ranges(runs: list[int]) -> str:
+    """``"3, 7-9"``: run numbers as ranges."""
+    parts, start = [], None
+    for i, r in enumerate(runs):
+        if start is None:
+            start = r
+        if i + 1 == len(runs) or runs[i + 1] != r + 1:
+            parts.append(str(start) if start == r else f"{start}-{r}")
+            start = None
+    return ", ".join(parts)
 
 
 def cmd_estimate(args: argparse.Namespace) -> int:
@@ -365,6 +487,7 @@ def build_parser() -> argparse.ArgumentParser:
         "compare": cmd_compare,
         "estimate": cmd_estimate,
         "consistency": cmd_consistency,
+        "merge": cmd_merge,
         "dbn": cmd_dbn,
         "check": cmd_check,
         "validate": cmd_validate,

@@ -286,10 +286,41 @@ def build_parser(commands: dict[str, Callable]) -> argparse.ArgumentParser:
         help="seconds one run may take before its worker is ended and the run counted as failed "
         "(on a scheduler: seconds without any run finishing; default 600)",
     )
+    p.add_argument(
+        "--shard",
+        default=None,
+        metavar="I/S",
+        help="run only shard I of S (1-based: 3/20) of the --runs, seeded as the whole "
+        "experiment; needs --save; dbnslam merge joins the shards",
+    )
+    p.add_argument(
+        "--run-range",
+        default=None,
+        metavar="A:B",
+        help="run only runs A to B-1 of the --runs (e.g. a failed run rerun alone: 47:48); "
+        "needs --save",
+    )
+    p.add_argument(
+        "--save",
+        default=None,
+        metavar="FILE.mc",
+        help="write the Monte Carlo result to FILE.mc (no report folder) for dbnslam merge",
+    )
     add_option_argument(p)
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
     p.add_argument("--out", default="dbnslam-consistency", help="folder (default %(default)s)")
     p.set_defaults(func=commands["consistency"])
+    p = sub.add_parser(
+        "merge",
+        help="merge shards of one Monte Carlo experiment (consistency --shard --save) and write "
+        "its consistency report",
+    )
+    p.add_argument("parts", nargs="+", metavar="PART.mc", help="the shards' files")
+    p.add_argument("--out", default="dbnslam-consistency", help="folder (default %(default)s)")
+    p.add_argument(
+        "--save", default=None, metavar="FILE.mc", help="also write the merged result to FILE.mc"
+    )
+    p.set_defaults(func=commands["merge"])
     p = sub.add_parser(
         "dbn", help="regenerate figures 2.4-2.13 of the dissertation (DBNs and scenes)"
     )

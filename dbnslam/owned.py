@@ -47,6 +47,7 @@ SUFFIXES = {
     "estimate": (".npz", ".csv"),
     "landmarks": (".csv",),
     "explorer": (".html", ".htm"),
+    "montecarlo": (".mc",),
 }
 _RECORD_LIMIT = 1 << 24  # bytes: a record is small; a huge one is not ours
 

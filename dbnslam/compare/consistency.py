@@ -147,6 +147,12 @@ class ConsistencyResult:
     sweep: str | None
     errors: dict = field(default_factory=dict)
 
+    @classmethod
+    def of_monte_carlo(cls, mc: MonteCarloResult) -> ConsistencyResult:
+        """The lab of one Monte Carlo result (no sweep): a merged set of shards
+        (:meth:`MonteCarloResult.merge`) written as a consistency report."""
+        return cls(mc.world, _ordered([point_table(mc)], None, {}), {None: mc}, None)
+
     @property
     def map_table(self) -> pd.DataFrame:
         """Per estimator (and sweep value): average landmark NEES and map-block NEES with
@@ -327,14 +333,7 @@ def consistency(
             frames.append(frame)
             continue
         results[value] = mc
-        frame = mc.credibility().reset_index()
-        verdicts = mc.verdicts()[["verdict", "reason", "nci_consistent"]].reset_index()
-        frame = frame.merge(verdicts, on="estimator", how="left")
-        rates = mc.association_rates()
-        if len(rates) and not mc.known_association:  # who associates: error rate and band
-            frame = frame.merge(
-                rates[list(ASSOCIATION_COLUMNS)].reset_index(), on="estimator", how="left"
-            )
+        frame = point_table(mc)
         if name is not None:
             frame.insert(0, name, value)
         frames.append(frame)
@@ -343,8 +342,25 @@ def consistency(
             "consistency: every grid point failed: "
             + "; ".join(f"{name}={v}: {why}" for v, why in errors.items())
         )
+    return ConsistencyResult(world, _ordered(frames, name, errors), results, name, errors)
+
+
+def _ordered(frames, name, errors) -> pd.DataFrame:
     table = pd.concat(frames, ignore_index=True)
     extra = [c for c in ASSOCIATION_COLUMNS if c in table]
     order = ([name] if name else []) + list(COLUMNS) + extra + (["error"] if errors else [])
-    table = table.reindex(columns=order)
-    return ConsistencyResult(world, table, results, name, errors)
+    return table.reindex(columns=order)
+
+
+def point_table(mc: MonteCarloResult) -> pd.DataFrame:
+    """One grid point's rows of the lab's table: the credibility, the verdicts and their
+    reasons, and where the estimators associate, their error rates."""
+    frame = mc.credibility().reset_index()
+    verdicts = mc.verdicts()[["verdict", "reason", "nci_consistent"]].reset_index()
+    frame = frame.merge(verdicts, on="estimator", how="left")
+    rates = mc.association_rates()
+    if len(rates) and not mc.known_association:  # who associates: error rate and band
+        frame = frame.merge(
+            rates[list(ASSOCIATION_COLUMNS)].reset_index(), on="estimator", how="left"
+        )
+    return frame
