@@ -192,7 +192,9 @@ def test_the_monte_carlo_bound_averages_information_not_bounds():
 def test_a_monte_carlo_run_carries_its_bound_and_says_when_there_is_none():
     from dbnslam import compare
 
-    mc = compare.monte_carlo("loop", runs=3, seed=1, estimators=("ekf",), executor="serial")
+    mc = compare.monte_carlo(
+        "loop", runs=3, seed=1, estimators=("ekf",), executor="serial", keep_runs=True
+    )
     per_step, overall = mc.efficiency()
     assert mc.bound_information.shape[:2] == (3, 101)
     assert np.isfinite(overall.loc["ekf", "efficiency"]) and overall.loc["ekf", "efficiency"] > 0

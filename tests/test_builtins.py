@@ -30,7 +30,14 @@ def test_a_monte_carlo_run_is_the_comparison_of_the_same_world(known):
     world = {"steps": 40, "known_association": known}
     options = {"isam2": graph.ISAM2Params(relinearize_skip=1), "ekf": ekf.EKFOptions(gate=0.995)}
     mc = compare.monte_carlo(
-        "loop", runs=2, seed=7, estimators=names, executor="serial", options=options, **world
+        "loop",
+        runs=2,
+        seed=7,
+        estimators=names,
+        executor="serial",
+        options=options,
+        keep_runs=True,
+        **world,
     )
     for i, seed in enumerate(run_seeds(7, 2)):
         data = datasets.simulate("loop", seed=seed, **world)

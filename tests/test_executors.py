@@ -35,7 +35,7 @@ def _same(a, b):
     for name in a.nees:
         assert np.array_equal(a.nees[name], b.nees[name], equal_nan=True), name
         assert np.array_equal(a.errors[name], b.errors[name], equal_nan=True), name
-        assert np.array_equal(a.covs[name], b.covs[name], equal_nan=True), name
+        assert np.array_equal(a.claimed_mean(name), b.claimed_mean(name), equal_nan=True), name
     cols = ["anees", "frac_outside", "nci", "inclination", "pos_rmse"]
     assert a.credibility()[cols].equals(b.credibility()[cols])
 

@@ -201,7 +201,7 @@ def efficiency_table(mc, skip_first: bool = True) -> tuple[pd.DataFrame, pd.Data
         total_se = float(boot_total.std(ddof=1))
         with np.errstate(invalid="ignore", divide="ignore"):
             eff = np.where(valid, mse / np.where(valid, bxy, 1.0), np.nan)
-        claim = mc.covs[name][ran].mean(axis=0)
+        claim = mc.claimed_mean(name)
         ratio = np.array([_worst_ratio(claim[k], bound[k]) for k in range(len(bound))])
         flagged = np.isfinite(ratio) & (ratio < 1.0 - CLAIM_MARGIN)
         steps.append(

@@ -54,7 +54,7 @@ def chi2_band(dof: int, runs: int = 1, confidence: float = 0.95) -> tuple[float,
     return float(lo), float(hi)
 
 
-def credibility(errors, covs) -> tuple[float, float]:
+def credibility(errors, covs=None, *, rho=None) -> tuple[float, float]:
     """Non-credibility index and inclination indicator of Li & Zhao (2006, "Measuring
     estimator's credibility: noncredibility index", FUSION), at one step over ``N`` runs.
 
@@ -68,16 +68,16 @@ def credibility(errors, covs) -> tuple[float, float]:
 
     0 for a credible estimator; an inclination above 0 is over-confidence (claiming a smaller
     covariance than the actual error), below 0 pessimism; claiming ``c P`` instead of ``P``
-    shifts the inclination by exactly ``-10 log10 c``.  Needs ``N > d`` runs."""
+    shifts the inclination by exactly ``-10 log10 c``.  Needs ``N > d`` runs.  ``rho`` ``(N,)``
+    may be given instead of ``covs``: the runs' NEES, ``rho_i`` itself."""
     e = np.asarray(errors, dtype=float)
-    P = np.asarray(covs, dtype=float)
     n, d = e.shape
     if n <= d:
         raise InvalidArgument(
             f"credibility: needs more runs than dimensions ({n} runs, {d} dimensions)"
         )
     sigma = e.T @ e / n
-    rho = mahalanobis2(e, P)
+    rho = mahalanobis2(e, np.asarray(covs, dtype=float)) if rho is None else np.asarray(rho)
     rho_star = mahalanobis2(e, sigma[None])
     diff = 10.0 * (np.log10(rho) - np.log10(rho_star))
     return float(np.mean(np.abs(diff))), float(np.mean(diff))

@@ -75,8 +75,10 @@ def _run_mean(values: np.ndarray) -> np.ndarray:
 class MonteCarloResult:
     """``nees``: ``{estimator: (runs, K + 1)}``; ``average``: tidy table of the average NEES per
     step with the band; ``band``: the two-sided chi-square band of the average of ``runs``;
-    ``errors`` ``{estimator: (runs, K + 1, 3)}`` and ``covs`` ``{estimator: (runs, K + 1, 3,
-    3)}``, the pose errors and claimed covariances behind them (:meth:`credibility`)."""
+    ``errors`` ``{estimator: (runs, K + 1, 3)}``, the pose errors behind them
+    (:meth:`credibility`), and ``covs`` ``{estimator: (runs, K + 1, 3, 3)}`` the claimed
+    covariances where every run's is kept (``monte_carlo(keep_runs=True)``; otherwise their
+    sums, ``cov_sums``, :meth:`claimed_mean`)."""
 
     world: str
     runs: int
@@ -117,6 +119,9 @@ class MonteCarloResult:
     fingerprint: dict | None = None
     # the runs that gave nothing at all (their worker died, they timed out, the run raised)
     lost_runs: frozenset = frozenset()
+    # {estimator: sums of its claimed pose covariances (K + 1, 3, 3) over the runs it ran},
+    # where covs is not kept per run (keep_runs=False, the default)
+    cov_sums: dict | None = None
 
     @property
     def held_runs(self) -> np.ndarray:
@@ -390,11 +395,11 @@ class MonteCarloResult:
         for name, nees in self.nees.items():
             first = 1 if skip_first else 0
             ran = self.ran(name)
-            e, P = self.errors[name][ran, first:], self.covs[name][ran, first:]
+            e, rho = self.errors[name][ran, first:], nees[ran, first:]  # rho_i: the run's NEES
             values = [
-                metrics.credibility(e[:, k], P[:, k])
+                metrics.credibility(e[:, k], rho=rho[:, k])
                 for k in range(e.shape[1])
-                if len(e) > 3 and np.all(np.isfinite(e[:, k])) and np.all(np.isfinite(P[:, k]))
+                if len(e) > 3 and np.all(np.isfinite(e[:, k])) and np.all(np.isfinite(rho[:, k]))
             ]
             nci, inc = np.mean(values, axis=0) if values else (np.nan, np.nan)
             used = int(ran.sum())  # the band is that of the runs behind the average
@@ -419,6 +424,18 @@ class MonteCarloResult:
                 }
             )
         return pd.DataFrame(rows).set_index("estimator")
+
+    def claimed_mean(self, name: str) -> np.ndarray:
+        """``(K + 1, 3, 3)``: estimator ``name``'s claimed pose covariance averaged over the
+        runs it ran (NaN at a step some run does not cover): from ``covs`` where every run's is
+        kept (``keep_runs=True``), else from its sums (:mod:`.information_sums`)."""
+        if self.covs is not None:
+            return self.covs[name][self.ran(name)].mean(axis=0)
+        units = list(self.cov_sums[name].units())
+        total = units[0][0].copy()
+        for S, _ in units[1:]:  # in run order, as the sums were made
+            total += S
+        return total / sum(len(r) for _, r in units)
 
     def band_of(self, name: str) -> tuple[float, float]:
         """The two-sided band of the average pose NEES (3 dof) over the runs estimator ``name``
@@ -611,6 +628,7 @@ def _result(world, runs, seed, confidence, got: Collected, known, print_) -> Mon
         smoothing_sums=smooth_sums,
         fingerprint=print_,
         lost_runs=frozenset(got.lost),
+        cov_sums=None if got.covs is not None else got.cov_sums,
     )
 
 

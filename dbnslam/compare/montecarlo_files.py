@@ -52,6 +52,8 @@ def save_result(mc, path, overwrite: bool = False) -> Path:
             arrays[runs_field] = getattr(mc, runs_field)
         if getattr(mc, sums_field) is not None:
             arrays.update(getattr(mc, sums_field).to_arrays(sums_field))
+    for i, name in enumerate(names if mc.cov_sums is not None else ()):
+        arrays.update(mc.cov_sums[name].to_arrays(f"cov_sums_{i}"))
     meta = {
         "format": FORMAT,
         "version": VERSION,
@@ -119,9 +121,9 @@ def load_result(path: str | os.PathLike):
                     raise ValueError(f"{field} of {name} holds {len(v)} runs, not {runs}")
         if len(run_ids) != runs:
             raise ValueError(f"{len(run_ids)} run numbers for {runs} runs")
-        info = {
-            f: arrays.get(f) for f, _ in _INFO
-        } | {s: InformationSums.from_arrays(arrays, s) for _, s in _INFO if f"{s}_meta" in arrays}
+        info = {f: arrays.get(f) for f, _ in _INFO} | {
+            s: InformationSums.from_arrays(arrays, s) for _, s in _INFO if f"{s}_meta" in arrays
+        }
         failures = {
             name: {int(r): why for r, why in by_run.items()}
             for name, by_run in meta["failures"].items()
@@ -152,6 +154,12 @@ def load_result(path: str | os.PathLike):
             smoothing_sums=info.get("smoothing_sums"),
             fingerprint=meta["fingerprint"],
             lost_runs=frozenset(int(r) for r in meta["lost_runs"]),
+            cov_sums={
+                name: InformationSums.from_arrays(arrays, f"cov_sums_{i}")
+                for i, name in enumerate(names)
+            }
+            if "cov_sums_0_meta" in arrays
+            else None,
         )
     except (KeyError, ValueError, TypeError) as exc:
         raise CompareError(f"{path}: a damaged Monte Carlo result ({exc})") from None
@@ -228,12 +236,14 @@ def merge_results(parts):
     for runs_field, sums_field in _INFO:
         kept = [getattr(mc, runs_field) for mc in results]
         info[runs_field] = (
-            None
-            if any(k is None for k in kept)
-            else np.stack([kept[p][i] for p, i in picks])
+            None if any(k is None for k in kept) else np.stack([kept[p][i] for p, i in picks])
         )
         sums = [getattr(mc, sums_field) for mc in results]
         info[sums_field] = _merged_sums(sums, order, picks, results)
+    cov_sums = None
+    if all(mc.cov_sums is not None for mc in results):
+        # a lost run holds no covariance: the part that reran it gives it
+        cov_sums = {n: InformationSums.merged([mc.cov_sums[n] for mc in results]) for n in names}
     total, held = int(first.runs_total or first.runs), len(order)
     full = held == total and order == list(range(total))
     lost = {r for r, (p, _) in zip(order, picks, strict=True) if r in results[p].lost_runs}
@@ -261,6 +271,7 @@ def merge_results(parts):
         smoothing_sums=info["smoothing_sums"],
         fingerprint=first.fingerprint,
         lost_runs=frozenset(lost),
+        cov_sums=cov_sums,
     )
 
 

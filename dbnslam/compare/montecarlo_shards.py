@@ -121,7 +121,9 @@ class Collected:
         nan = np.nan
         self.nees = {k: np.full((n, steps), nan) for k in names}
         self.errors = {k: np.full((n, steps, 3), nan) for k in names}
-        self.covs = {k: np.full((n, steps, 3, 3), nan) for k in names}
+        # the claimed covariances per run only when kept; else their sums (what is averaged)
+        self.covs = {k: np.full((n, steps, 3, 3), nan) for k in names} if keep_runs else None
+        self.cov_sums = {k: InformationSums(runs_total) for k in names}
         self.seconds = {k: np.full(n, nan) for k in names}
         self.maps = {k: np.full((n, 3), nan) for k in names}
         self.ok = {k: np.full(n, nan) for k in names}
@@ -139,15 +141,14 @@ class Collected:
         """Take in the result of the call's ``index``-th run (``lost``: it gave nothing)."""
         run = int(self.run_ids[index])
         for name in self.names:
-            (
-                self.nees[name][index],
-                self.errors[name][index],
-                self.covs[name][index],
-                self.seconds[name][index],
-                self.maps[name][index],
-                self.ok[name][index],
-                self.assoc[name][index],
-            ) = result[name]
+            nees, errors, covs, seconds, maps, ok, assoc = result[name]
+            self.nees[name][index], self.errors[name][index] = nees, errors
+            self.seconds[name][index], self.maps[name][index] = seconds, maps
+            self.ok[name][index], self.assoc[name][index] = ok, assoc
+            if self.covs is not None:
+                self.covs[name][index] = covs
+            if name not in result[FAILURES]:  # the runs it failed are left out of its mean
+                self.cov_sums[name].add(run, covs)
         for name, why in result[FAILURES].items():
             self.failures[name][run] = why
         self.distributions.update(result[DISTRIBUTIONS])
