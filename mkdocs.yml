@@ -50,6 +50,7 @@ nav:
   - Find the bug in your filter: find-the-bug.md
   - Unknown data association: association.md
   - The consistency lab: consistency.md
+  - Run it on a cluster: cluster.md
   - Datasets: datasets.md
   - Results anywhere: results.md
   - Your files are safe: files.md
