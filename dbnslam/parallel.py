@@ -13,8 +13,10 @@ first KeyboardInterrupt, SIGTERM or any error in the parent every worker is kill
 the exception goes on, further Ctrl-C ignored while that cleanup runs.
 
 On another executor the futures are waited on as they finish (``done()`` where they have it);
-a ``timeout`` there ends the wait when no task has finished for that long (a lost scheduler
-included): the unfinished tasks fail as timed out and are cancelled.
+a ``timeout`` there ends the wait when no task has finished for that long: the unfinished
+tasks fail as timed out and are cancelled.  A Dask scheduler that is lost (its client closed,
+or reconnecting for :data:`SCHEDULER_LOST_S`) fails every unfinished task at once as
+``cancelled``, with the scheduler's address in the reason: never a hang.
 
 Every task's outcome is either its result or a :class:`TaskFailure`; the results are the same,
 bit for bit, wherever the tasks ran (they are deterministic functions of their arguments).
@@ -50,6 +52,9 @@ __all__ = [
 CALL_TIMEOUT_S = 600.0
 #: How often (s) the wait on an executor's futures looks at them.
 POLL_S = 0.05
+#: How long (s) a Dask client may try to reconnect to its scheduler before its unfinished tasks
+#: fail as lost (``cancelled``: rerun them, ``monte_carlo(run_range=...)``, and merge).
+SCHEDULER_LOST_S = 30.0
 #: No outcome yet (a task's result may be ``None``).
 _NOTHING = object()
 
@@ -268,9 +273,37 @@ def _outcome(index: int, future):
     try:
         return future.result()
     except Exception as exc:  # noqa: BLE001 - the task's failure, as it came back
+        if "cancel" in type(exc).__name__.lower():
+            return TaskFailure(index, "cancelled", "the executor cancelled it")
         return TaskFailure(
             index, "raised", _one_line(exc), "".join(traceback.format_exception(exc))
         )
+    except BaseException as exc:  # asyncio's CancelledError: a future its executor dropped
+        if "cancel" not in type(exc).__name__.lower():
+            raise
+        return TaskFailure(index, "cancelled", "the executor cancelled it")
+
+
+def _scheduler_lost(executor, kind: str, since: list, cancelled: bool = False) -> str | None:
+    """Why a Dask client's scheduler is gone (its connection closed, it has been reconnecting
+    for :data:`SCHEDULER_LOST_S`, or it cancelled a task while not connected), else ``None``;
+    ``since`` holds when it was first seen not running."""
+    if kind != "dask":
+        return None
+    status = str(getattr(executor, "status", "running"))
+    if status == "running":
+        since.clear()
+        return None
+    if not since:
+        since.append(time.monotonic())
+    waited = time.monotonic() - since[0]
+    if cancelled or status in ("closed", "closing", "failed") or waited > SCHEDULER_LOST_S:
+        address = getattr(getattr(executor, "scheduler", None), "address", "") or "?"
+        return (
+            f"the Dask scheduler at {address} was lost (its client is {status} after "
+            f"{waited:.0f} s)"
+        )
+    return None
 
 
 def _cancel(futures) -> None:
@@ -289,11 +322,22 @@ def _futures(executor, kind, fn, tasks, timeout) -> Iterator[tuple[int, object]]
             for i, f in pending.items():
                 yield i, _outcome(i, f)
             return
-        last = time.monotonic()
+        last, since = time.monotonic(), []
         while pending:
+            lost = _scheduler_lost(executor, kind, since)
+            if lost is not None:  # every unfinished task fails at once, with the reason
+                for i in sorted(pending):
+                    yield i, TaskFailure(i, "cancelled", lost)
+                _cancel(pending.values())
+                return
             finished = [i for i, f in pending.items() if f.done()]
             for i in finished:
-                yield i, _outcome(i, pending.pop(i))
+                outcome = _outcome(i, pending.pop(i))
+                if isinstance(outcome, TaskFailure) and outcome.kind == "cancelled":
+                    why = _scheduler_lost(executor, kind, since, cancelled=True)
+                    if why is not None:
+                        outcome = TaskFailure(i, "cancelled", why)
+                yield i, outcome
             if finished:
                 last = time.monotonic()
                 continue

@@ -51,3 +51,10 @@ def bad(how):
         return ds.ekf.run(data).estimate("mine")
 
     return f
+
+
+def slow_filter(data):
+    """The toolkit's EKF after a nap of ``$MISBEHAVING_NAP`` seconds (none when unset): where
+    it is set (a Dask worker of the test's own), a run long enough to be caught mid-way."""
+    time.sleep(float(os.environ.get("MISBEHAVING_NAP", "0")))
+    return ds.ekf.run(data).estimate("mine")

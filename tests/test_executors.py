@@ -112,3 +112,84 @@ def test_the_command_line_runs_on_submitits_local_mode(tmp_path, monkeypatch, ca
     )
     assert cli.main([*args, "--slurm", "partition=x"]) == 1
     assert "--slurm goes with --executor slurm" in capsys.readouterr().err
+
+
+def _free_port() -> int:
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@pytest.mark.slow
+def test_a_lost_dask_scheduler_fails_the_unfinished_runs_at_once_and_they_rerun(tmp_path):
+    # a scheduler and a worker of their own; the scheduler is killed mid-run: the runs it held
+    # fail as cancelled with its address, the finished runs are kept, the call ends (no hang),
+    # and the lost runs rerun elsewhere merge to the whole call's numbers
+    import os
+    import subprocess
+    import sys
+    import threading
+    import time
+    from pathlib import Path
+
+    distributed = pytest.importorskip("distributed")
+    import misbehaving
+
+    port = _free_port()
+    address = f"tcp://127.0.0.1:{port}"
+    env = {**os.environ, "PYTHONPATH": str(Path(misbehaving.__file__).parent)}
+    env["MISBEHAVING_NAP"] = "2"  # on that worker only: 2 s a run
+    quiet = {"stdout": subprocess.DEVNULL, "stderr": subprocess.DEVNULL, "env": env}
+    scheduler = subprocess.Popen([sys.executable, "-m", "distributed.cli.dask_scheduler",
+                                  "--host", "127.0.0.1", "--port", str(port), "--no-dashboard"],
+                                 **quiet)  # fmt: skip
+    worker = None
+    try:
+        client = distributed.Client(address, timeout=30)
+        worker = subprocess.Popen([sys.executable, "-m", "distributed.cli.dask_worker", address,
+                                   "--nworkers", "1", "--nthreads", "1", "--no-dashboard"],
+                                  **quiet)  # fmt: skip
+        client.wait_for_workers(1, timeout=60)
+        # the worker imports the toolkit and the filter first: the runs' own time is then theirs
+        client.submit(__import__, "misbehaving", pure=False).result(timeout=120)
+        client.submit(__import__, "dbnslam.compare", pure=False).result(timeout=120)
+        kw = dict(runs=6, seed=SEED, estimators=("ekf",), progress=False, bound=False, **WORLD)
+        external = {"mine": misbehaving.slow_filter}  # 2 s a run: the kill lands mid-run
+
+        def kill_when_two_finished():
+            time.sleep(9.0)  # the first run (its imports on the worker: 5 s) and one more done
+            scheduler.kill()
+
+        threading.Thread(target=kill_when_two_finished, daemon=True).start()
+        t0 = time.monotonic()
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            mc = compare.monte_carlo("loop", executor=client, external=external,
+                                     run_range=range(6), **kw)  # fmt: skip
+        took = time.monotonic() - t0
+    finally:
+        for process in (scheduler, worker):
+            if process is not None:
+                process.kill()
+                process.wait(30)
+    from dbnslam.parallel import SCHEDULER_LOST_S
+
+    assert took < 9.0 + SCHEDULER_LOST_S + 10
+    failed = mc.failed_runs()
+    assert 0 < len(mc.lost_runs) < 6, mc.lost_runs
+    assert set(failed["kind"]) == {"cancelled"}
+    assert failed["reason"].str.contains(f"Dask scheduler at {address} was lost").all()
+    assert any("failed in" in str(w.message) for w in caught)
+    # the lost runs rerun on this machine and merged: the whole call's numbers
+    clean = compare.monte_carlo("loop", executor="serial", external=external, **kw)
+    reruns = [
+        compare.monte_carlo("loop", executor="serial", external=external,
+                            run_range=range(r, r + 1), **kw)
+        for r in sorted(mc.lost_runs)
+    ]  # fmt: skip
+    merged = compare.MonteCarloResult.merge([mc, *reruns])
+    assert not merged.lost_runs
+    for name in clean.nees:
+        assert np.array_equal(merged.nees[name], clean.nees[name], equal_nan=True)

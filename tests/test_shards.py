@@ -8,10 +8,10 @@ from __future__ import annotations
 
 import warnings
 
+import misbehaving
 import numpy as np
 import pytest
 
-import misbehaving
 from dbnslam import cli, compare
 from dbnslam.compare import MonteCarloResult
 from dbnslam.compare.efficiency import BOOTSTRAP, pcrb
