@@ -56,7 +56,7 @@ def test_the_dask_example_runs_on_a_local_cluster(monkeypatch, tmp_path):
     monkeypatch.chdir(tmp_path)
     code = _blocks("python")[0]
     with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
-                                  dashboard_address=None) as cluster:  # fmt: skip
+                                  dashboard_address=":0") as cluster:  # fmt: skip
         code = code.replace(
             'Client("tcp://scheduler:8786")', f'Client("{cluster.scheduler_address}")'
         )

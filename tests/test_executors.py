@@ -79,7 +79,7 @@ def test_a_dask_cluster_agrees_bit_for_bit(serial):
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # Dask's own notes
         with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
-                                      dashboard_address=None) as cluster, \
+                                      dashboard_address=":0") as cluster, \
                 distributed.Client(cluster) as client:  # fmt: skip
             got = _mc(client)
     signal.signal(signal.SIGINT, previous)

@@ -142,7 +142,7 @@ def test_on_dask_a_lost_or_stuck_task_fails_alone():
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # Dask's own notes (ports in use, closing workers)
         with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
-                                      dashboard_address=None) as cluster, \
+                                      dashboard_address=":0") as cluster, \
                 distributed.Client(cluster) as client:  # fmt: skip
             out = parallel.run_tasks(misbehaving.square, tasks, client, False, timeout=15)
     signal.signal(signal.SIGINT, previous)

@@ -27,6 +27,7 @@ from .builtins import CompareError, check_options, plan
 from .efficiency import efficiency_table
 from .estimators import check_names
 from .information_sums import InformationSums
+from .montecarlo_files import load_result, merge_results, save_result
 from .montecarlo_run import BOUND, DISTRIBUTIONS, FAILURES, SMOOTHING, failed_entries, one_run
 from .montecarlo_shards import Collected, fingerprint, run_ids_of, run_seed, seeds_of
 from .verdict import monte_carlo_verdict, nci_under_consistency
@@ -145,16 +146,12 @@ class MonteCarloResult:
         """Write this result to ``path`` (``.mc``: NPZ arrays and a JSON header, no pickle;
         a file there the toolkit did not write is refused unless ``overwrite``,
         :mod:`dbnslam.owned`); :meth:`load` reads it back equal, :meth:`merge` joins shards."""
-        from .montecarlo_files import save_result
-
         return save_result(self, path, overwrite)
 
     @classmethod
     def load(cls, path) -> MonteCarloResult:
         """A result written by :meth:`save` (:class:`CompareError` naming the file otherwise)."""
-        from .montecarlo_files import load_result
-
-        return load_result(path)
+        return load_result(path, cls)
 
     @classmethod
     def merge(cls, parts) -> MonteCarloResult:
@@ -162,9 +159,7 @@ class MonteCarloResult:
         for bit to one call with all their runs (runtimes aside).  Refused, naming the parts:
         different experiments (their fingerprints differ), a run in two parts (unless one of
         them lost it as a whole and the other reran it)."""
-        from .montecarlo_files import merge_results
-
-        return merge_results(parts)
+        return merge_results(parts, cls)
 
     def __repr__(self) -> str:
         names = ", ".join(self.nees)

@@ -23,6 +23,7 @@ import numpy as np
 
 from ..outputs import read_regular
 from ..owned import write_unit
+from . import metrics
 from .builtins import CompareError
 from .information_sums import InformationSums
 
@@ -82,10 +83,9 @@ def save_result(mc, path, overwrite: bool = False) -> Path:
     return written
 
 
-def load_result(path: str | os.PathLike):
-    """The :class:`~.montecarlo.MonteCarloResult` written to ``path`` by :func:`save_result`."""
-    from .montecarlo import MonteCarloResult
-
+def load_result(path: str | os.PathLike, result_class):
+    """The :class:`~.montecarlo.MonteCarloResult` (``result_class``) written to ``path`` by
+    :func:`save_result`."""
     path = Path(path)
     try:
         data = read_regular(path, MAX_FILE_BYTES)
@@ -130,7 +130,7 @@ def load_result(path: str | os.PathLike):
         }
         total = int(meta["runs_total"])
         full = runs == total and np.array_equal(run_ids, np.arange(total))
-        return MonteCarloResult(
+        return result_class(
             meta["world"],
             runs,
             int(meta["seed"]),
@@ -169,17 +169,14 @@ def _label(part, i: int) -> str:
     return str(part) if isinstance(part, str | os.PathLike) else f"part {i + 1}"
 
 
-def merge_results(parts):
-    """One :class:`~.montecarlo.MonteCarloResult` from shards of one experiment (module
-    docstring): results, or paths of saved ones."""
-    from . import metrics
-    from .montecarlo import MonteCarloResult
-
+def merge_results(parts, result_class):
+    """One :class:`~.montecarlo.MonteCarloResult` (``result_class``) from shards of one
+    experiment (module docstring): results, or paths of saved ones."""
     parts = list(parts)
     if not parts:
         raise CompareError("merge: no parts given")
     labels = [_label(p, i) for i, p in enumerate(parts)]
-    results = [p if isinstance(p, MonteCarloResult) else load_result(p) for p in parts]
+    results = [p if isinstance(p, result_class) else load_result(p, result_class) for p in parts]
     first = results[0]
     for label, mc in zip(labels, results, strict=True):
         if mc.fingerprint is None:
@@ -247,7 +244,7 @@ def merge_results(parts):
     total, held = int(first.runs_total or first.runs), len(order)
     full = held == total and order == list(range(total))
     lost = {r for r, (p, _) in zip(order, picks, strict=True) if r in results[p].lost_runs}
-    return MonteCarloResult(
+    return result_class(
         first.world,
         held,
         first.seed,

@@ -11,6 +11,7 @@ from __future__ import annotations
 import hashlib
 import json
 from collections.abc import Mapping
+from importlib import metadata
 
 import numpy as np
 
@@ -69,6 +70,13 @@ def run_ids_of(runs: int, shard=None, run_range=None, where: str = "monte_carlo"
     return np.array_split(np.arange(runs), count)[i]
 
 
+def _version() -> str:
+    try:
+        return metadata.version("dbnslam")
+    except metadata.PackageNotFoundError:  # pragma: no cover - run from a source tree
+        return "0+unknown"
+
+
 def _jsonable(value):
     return json.loads(json.dumps(value, sort_keys=True, default=repr))
 
@@ -87,8 +95,6 @@ def fingerprint(
 ) -> dict:
     """What makes two shards runs of one experiment: every input that changes a run's numbers,
     and the toolkit's version; ``digest`` its SHA-256."""
-    from .. import __version__
-
     parts = {
         "world": world,
         "world_options": _jsonable(dict(world_options)),
@@ -103,7 +109,7 @@ def fingerprint(
         "confidence": float(confidence),
         "bound": bool(bound),
         "keep_runs": bool(keep_runs),
-        "dbnslam": __version__,
+        "dbnslam": _version(),
     }
     text = json.dumps(parts, sort_keys=True)
     return {**parts, "digest": hashlib.sha256(text.encode("utf-8")).hexdigest()}
