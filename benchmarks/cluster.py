@@ -3,8 +3,8 @@ memory per run, and what efficiency() costs beside the runs.  Ratios are measure
 run (the machine is shared and noisy).
 
 1. **Throughput**: the consistency lab's table (8 estimators, esde range-bearing preset of the
-   docs) on one process (``executor="serial"``) and on 2 local workers; prints the ratio (goal:
-   at least 1.8 on 2 idle cores).
+   docs) on 1 local worker and on 2; prints the ratio (goal: at least 1.8 on 2 idle cores), and
+   the same runs in this process (``executor="serial"``).
 2. **Per-task overhead**: pickling one run's result (what a worker sends back) and its task,
    against the run's own time (goal: under 5 %).
 3. **Memory**: ``monte_carlo`` with the bound on esde, 8 estimators, on 2 local workers: the
@@ -61,15 +61,20 @@ def main() -> None:
     kw = dict(runs=runs, seed=2026, estimators=ESTIMATORS, progress=False, **PRESET)
 
     t0 = time.perf_counter()
-    serial = compare.monte_carlo("esde", executor="serial", bound=False, **kw)
-    t_serial = time.perf_counter() - t0
+    one = compare.monte_carlo("esde", workers=1, bound=False, **kw)
+    t_one = time.perf_counter() - t0
     t0 = time.perf_counter()
-    compare.monte_carlo("esde", executor=None, bound=False, **kw)
-    t_local = time.perf_counter() - t0
+    two = compare.monte_carlo("esde", workers=2, bound=False, **kw)
+    t_two = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    compare.monte_carlo("esde", executor="serial", bound=False, **kw)
+    t_serial = time.perf_counter() - t0
     print(
-        f"1. throughput, {runs} runs x {len(ESTIMATORS)} estimators: one process "
-        f"{t_serial:.1f} s, 2 workers {t_local:.1f} s: {t_serial / t_local:.2f}x (goal >= 1.8)"
+        f"1. throughput, {runs} runs x {len(ESTIMATORS)} estimators: 1 worker {t_one:.1f} s, "
+        f"2 workers {t_two:.1f} s: {t_one / t_two:.2f}x (goal >= 1.8); in this process "
+        f"(executor='serial', BLAS threads as they are) {t_serial:.1f} s"
     )
+    assert all(np.array_equal(one.nees[n], two.nees[n], equal_nan=True) for n in one.nees)
 
     seed = compare.run_seeds(2026, 1)[0]
     t0 = time.perf_counter()
@@ -81,9 +86,10 @@ def main() -> None:
     task = pickle.dumps(seed)
     t_pickle = time.perf_counter() - t0
     print(
-        f"2. per-task overhead: a run with the bound {t_run:.2f} s; its result {len(blob) / 1e6:.1f}"
-        f" MB pickled and unpickled in {t_pickle * 1e3:.1f} ms ({100 * t_pickle / t_run:.2f} % "
-        f"of the run; the task itself {len(task)} bytes, the work inherited by the workers)"
+        f"2. per-task overhead: a run with the bound {t_run:.2f} s; its result "
+        f"{len(blob) / 1e6:.1f} MB pickled and unpickled in {t_pickle * 1e3:.1f} ms "
+        f"({100 * t_pickle / t_run:.2f} % of the run; the task itself {len(task)} bytes, the "
+        "work inherited by the workers)"
     )
 
     before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
@@ -111,7 +117,6 @@ def main() -> None:
         f"4. efficiency(): {t_eff:.2f} s after a {t_mc:.1f} s Monte Carlo: {t_eff / t_mc:.3f}x "
         "(goal <= 0.1)"
     )
-    assert np.isfinite(serial.credibility()["anees"]).all()
 
 
 if __name__ == "__main__":

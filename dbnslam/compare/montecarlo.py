@@ -505,6 +505,7 @@ def monte_carlo(
     shard: tuple[int, int] | None = None,
     run_range: range | None = None,
     keep_runs: bool = False,
+    workers: int | None = None,
     **world_options,
 ) -> MonteCarloResult:
     """Average pose NEES per step over ``runs`` simulations of ``world``.
@@ -532,6 +533,7 @@ def monte_carlo(
     dies (``sys.exit``, ``os._exit``, a kill), that times out, or in which an estimator raises is
     a failed run (:meth:`MonteCarloResult.failed_runs`, with its seed and the reason); the other
     runs finish.  Interrupted (Ctrl-C, SIGTERM), it stops every worker at once and re-raises.
+    ``workers``: how many local processes (default: one per core; local processes only).
 
     **One experiment in shards.**  ``shard=(i, S)`` runs only the ``i``-th of ``S`` shares of
     the ``runs`` (0-based), ``run_range=range(a, b)`` only those runs (a failed run rerun alone:
@@ -585,7 +587,9 @@ def monte_carlo(
     # as it finishes and dropped (memory that does not grow with the runs' information)
     names = (*estimators, *external)
     got = Collected(names, run_ids, sample.num_poses, int(runs), bound, keep_runs)
-    for i, r in iter_tasks(work, tasks, executor, progress, label, timeout=timeout):
+    if workers is not None and (not isinstance(workers, int) or workers < 1):
+        raise CompareError(f"monte_carlo: workers must be a whole number >= 1, got {workers!r}")
+    for i, r in iter_tasks(work, tasks, executor, progress, label, timeout, workers):
         lost = isinstance(r, TaskFailure)
         got.take(i, _failed_run(r, names, sample.num_poses) if lost else r, lost)
     mc = _result(world, runs, seed, confidence, got, sample.known_association, print_)
