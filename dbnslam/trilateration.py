@@ -25,15 +25,19 @@ smoother only uses the fit as the starting value of the landmark variable.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from itertools import combinations
 
 import numpy as np
-from scipy import optimize, stats
+
+from .lazy import lazy_import
+
+optimize = lazy_import("scipy.optimize")  # least_squares, on the first fit
 
 __all__ = ["Trilateration", "trilaterate"]
 
-AMBIGUITY = float(stats.chi2.ppf(0.999, 2))
+AMBIGUITY = -2.0 * math.log(0.001)  # chi2(2).ppf(0.999), in closed form (the same bits)
 
 
 @dataclass(frozen=True)

@@ -11,14 +11,16 @@ dense root clique, which is the EKF's full covariance.  COLAMD keeps the cliques
 from __future__ import annotations
 
 import gtsam
-import networkx as nx
 
 from ..datasets import Dataset
 from ..errors import GraphError
+from ..lazy import lazy_import
 from .build import build
 from .elimination import FILTER_ORDER, structure
 from .factors import is_pose, key_dim
 from .stack import deep_stack
+
+nx = lazy_import("networkx")  # on the first graph drawn or built
 
 __all__ = ["BAYES_TREE_ORDERINGS", "bayes_tree", "bayes_tree_top", "factor_graph"]
 

@@ -18,12 +18,13 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from itertools import combinations
 
-import networkx as nx
-
 from ..datasets import UNKNOWN, Dataset
 from ..errors import GraphError
+from ..lazy import lazy_import
 from ..stage import Stage
 from .build import measurement_landmarks
+
+nx = lazy_import("networkx")  # on the first graph drawn or built
 
 __all__ = [
     "STAGE_FIGURES",

@@ -7,12 +7,14 @@ from typing import Any
 
 import numpy as np
 import pandas as pd
-from scipy import stats
 
 from ..errors import GraphError, InvalidArgument
 from ..estimates import Estimate
 from ..joint import JointGaussian
+from ..lazy import lazy_import
 from ..tables import landmark_table, pose_table
+
+stats = lazy_import("scipy.stats")  # chi2 for the optimum's tests, on first use
 
 __all__ = ["OPTIMUM_FALSE_ALARM", "WRONG_MINIMUM_RATIO", "SmootherResult"]
 
