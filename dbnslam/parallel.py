@@ -34,6 +34,8 @@ from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from multiprocessing.connection import wait
 
+from threadpoolctl import threadpool_limits
+
 from .errors import DbnslamError
 from .progress import progress_bar
 
@@ -92,12 +94,7 @@ def _worker_signals() -> None:
 def _worker(conn, fn: Callable) -> None:
     """A local worker: one task at a time from ``conn``, its result (or its exception) back."""
     _worker_signals()
-    try:
-        from threadpoolctl import threadpool_limits
-
-        threadpool_limits(1)  # one BLAS thread per worker: the workers are the parallelism
-    except ImportError:  # pragma: no cover - threadpoolctl is a dependency
-        pass
+    threadpool_limits(1)  # one BLAS thread per worker: the workers are the parallelism
     while True:
         try:
             message = conn.recv()
@@ -379,7 +376,7 @@ def iter_tasks(
         raise ExecutorError(f"timeout must be a positive number of seconds, got {timeout!r}")
     with progress_bar(len(tasks), description, progress, unit="run") as bar:
         if kind == "serial":
-            source = ((i, _serial(fn, i, t)) for i, t in enumerate(tasks))
+            source = _in_this_process(fn, tasks)
         elif kind == "local":
             n = workers or max(1, min(len(tasks), os.cpu_count() or 1))
             source = _local(fn, tasks, n, timeout)
@@ -388,6 +385,17 @@ def iter_tasks(
         for item in source:
             bar.update()
             yield item
+
+
+def _in_this_process(fn, tasks) -> Iterator[tuple[int, object]]:
+    """The tasks one after another here, on one BLAS thread while each runs (as in a worker:
+    the runs' matrices are small, and OpenBLAS's threads only contend for the cores; the
+    8-estimator esde table ran 25 % slower with them at load 1), the caller's setting restored
+    between tasks and after."""
+    for i, task in enumerate(tasks):
+        with threadpool_limits(1):
+            out = _serial(fn, i, task)
+        yield i, out
 
 
 def _serial(fn, index, task):

@@ -336,3 +336,27 @@ def test_a_csv_estimate_keeps_its_runtime(tmp_path, ekf_estimate):
     path = tmp_path / "x.csv"
     ekf_estimate.save(path)
     assert load_estimate(path).runtime_s == pytest.approx(ekf_estimate.runtime_s, rel=1e-12)
+
+
+def test_a_replace_keeping_the_covariances_does_not_validate_them_again(monkeypatch):
+    # the final joint's eigendecomposition once per estimate, not once per replace; a covariance
+    # that became writable (and may have changed) is checked again
+    import dataclasses
+
+    from dbnslam.estimates import estimate as module
+
+    data = datasets.simulate("loop", seed=3, steps=15)
+    est = ekf.run(data).estimate()
+    calls = []
+    real = module.covariance_problem
+    monkeypatch.setattr(module, "covariance_problem", lambda m: calls.append(m.shape) or real(m))
+    renamed = dataclasses.replace(est, name="renamed")
+    assert calls == [] and renamed.final_cov is est.final_cov
+    copied = est.final_cov.copy()  # a new array: validated
+    again = dataclasses.replace(est, final_cov=copied)
+    assert calls == [copied.shape] and again.final_cov is not copied
+    broken = est.final_cov.copy()
+    broken[0, 0] = -1.0
+    broken.setflags(write=False)
+    with pytest.raises(EstimateError, match="final_cov"):
+        dataclasses.replace(est, final_cov=broken)

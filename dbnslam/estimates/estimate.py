@@ -16,6 +16,8 @@ row index of ``pose_ids``; for an estimate over every pose it is the dataset's s
 
 from __future__ import annotations
 
+import weakref
+from collections import defaultdict
 from collections.abc import Mapping
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -55,6 +57,26 @@ _ROWS_OF = {
     "landmark_mean": "landmark_ids",
     "landmark_cov": "landmark_ids",
 }
+
+
+#: The covariance arrays already validated, by role (``pose_cov``, ``final_cov``, ...): read-only
+#: arrays an estimate holds, so a ``dataclasses.replace`` that keeps them is not checked again
+#: (an eigendecomposition of the final joint each time: 7 s at load 8 on Victoria Park's 305 x
+#: 305).  Weak: an array no estimate holds any more drops out.
+_VALIDATED: defaultdict[str, weakref.WeakValueDictionary] = defaultdict(weakref.WeakValueDictionary)
+
+
+def _validated(role: str, value) -> bool:
+    """Whether ``value`` is an array validated as ``role`` and read-only since."""
+    return (
+        isinstance(value, np.ndarray)
+        and not value.flags.writeable
+        and _VALIDATED[role].get(id(value)) is value
+    )
+
+
+def _mark_validated(role: str, array: np.ndarray) -> None:
+    _VALIDATED[role][id(array)] = array
 
 
 def _array(value, dtype, shape: tuple, what: str, where) -> np.ndarray:
@@ -166,9 +188,13 @@ class Estimate:
         self._unique("pose_ids", ids)
         put(self, "pose_mean", _array(self.pose_mean, float, (P, 3), "pose_mean", where))
         self._finite("pose_mean", self.pose_mean)
-        cov = _array(self.pose_cov, float, (P, 3, 3), "pose_cov", where)
-        missing = np.all(np.isnan(cov), axis=(1, 2))
-        self._covariances("pose_cov", cov[~missing], np.flatnonzero(~missing), "pose_ids")
+        if _validated("pose_cov", self.pose_cov) and self.pose_cov.shape == (P, 3, 3):
+            cov = self.pose_cov  # held by the estimate this one was replaced from
+        else:
+            cov = _array(self.pose_cov, float, (P, 3, 3), "pose_cov", where)
+            missing = np.all(np.isnan(cov), axis=(1, 2))
+            self._covariances("pose_cov", cov[~missing], np.flatnonzero(~missing), "pose_ids")
+            _mark_validated("pose_cov", cov)
         put(self, "pose_cov", cov)
         lm = _array(self.landmark_ids, int, (None,), "landmark_ids", where)
         n = len(lm)
@@ -182,14 +208,22 @@ class Estimate:
         mean = _array(self.landmark_mean, float, (n, 2), "landmark_mean", where)
         self._finite("landmark_mean", mean, "landmark_ids")
         put(self, "landmark_mean", mean)
-        lcov = _array(self.landmark_cov, float, (n, 2, 2), "landmark_cov", where)
-        self._covariances("landmark_cov", lcov, np.arange(n), "landmark_ids")
+        if _validated("landmark_cov", self.landmark_cov) and self.landmark_cov.shape == (n, 2, 2):
+            lcov = self.landmark_cov
+        else:
+            lcov = _array(self.landmark_cov, float, (n, 2, 2), "landmark_cov", where)
+            self._covariances("landmark_cov", lcov, np.arange(n), "landmark_ids")
+            _mark_validated("landmark_cov", lcov)
         put(self, "landmark_cov", lcov)
         if self.final_cov is not None:
             d = 3 + 2 * n
-            final = _array(self.final_cov, float, (d, d), "final_cov", where)
-            if (why := covariance_problem(final)) is not None:
-                raise EstimateError(f"{where('final_cov')} {why}")
+            if _validated("final_cov", self.final_cov) and self.final_cov.shape == (d, d):
+                final = self.final_cov
+            else:
+                final = _array(self.final_cov, float, (d, d), "final_cov", where)
+                if (why := covariance_problem(final)) is not None:
+                    raise EstimateError(f"{where('final_cov')} {why}")
+                _mark_validated("final_cov", final)
             put(self, "final_cov", final)
         if (self.nis is None) != (self.nis_dof is None):
             raise EstimateError(f"{where('nis')} and nis_dof must be given together")
@@ -221,8 +255,11 @@ class Estimate:
                 raise EstimateError(
                     f"{where('joints')}: entry {row!r} must be a JointGaussian at a row 0..{P - 1}"
                 )
-            if (why := covariance_problem(joint.cov)) is not None:
-                raise EstimateError(f"{where(f'joint at row {row}')}: covariance {why}")
+            if not _validated("joint", joint.cov):
+                if (why := covariance_problem(joint.cov)) is not None:
+                    raise EstimateError(f"{where(f'joint at row {row}')}: covariance {why}")
+                joint.cov.setflags(write=False)  # held by an immutable estimate, as its arrays
+                _mark_validated("joint", joint.cov)
             if extra := sorted(set(joint.landmark_ids.tolist()) - known):
                 raise EstimateError(
                     f"{where(f'joint at row {row}')}: landmarks {extra[:5]} are not in landmark_ids"
