@@ -61,9 +61,12 @@ def cmd_compare(args: argparse.Namespace) -> int:
     progress = False if args.no_progress else None
     options = _options(args)
     started = time.perf_counter()
+    if args.jobs is not None and args.jobs < 1:
+        raise compare.CompareError(f"--jobs must be at least 1, got {args.jobs}")
     cmp = compare.compare(
-        data, args.estimators, external=external, options=options, progress=progress
-    )
+        data, args.estimators, external=external, options=options, progress=progress,
+        jobs=args.jobs,
+    )  # fmt: skip
     seconds = {"compare": time.perf_counter() - started}
     mc = None
     if args.runs:
@@ -119,8 +122,12 @@ def _time_split(cmp, external: dict, seconds: dict) -> str:
     comparison (marginals, references, metrics), the Monte Carlo, and the report folder's
     figures (drawn and saved) and its tables and pages."""
     ran = {n: e.runtime_s for n, e in cmp.estimates.items() if n not in external}
-    parts = [f"{printable(n)} {t:.1f} s" for n, t in ran.items()]
-    parts.append(f"references and metrics {max(seconds['compare'] - sum(ran.values()), 0):.1f} s")
+    parts = [
+        f"{printable(n)} {t:.1f} s" + (" (beside the others)" if n in cmp.beside else "")
+        for n, t in ran.items()
+    ]
+    here = sum(t for n, t in ran.items() if n not in cmp.beside)  # the others overlapped them
+    parts.append(f"references and metrics {max(seconds['compare'] - here, 0):.1f} s")
     if "Monte Carlo" in seconds:
         parts.append(f"Monte Carlo {seconds['Monte Carlo']:.1f} s")
     parts.append(f"figures {seconds['report figures']:.1f} s")

@@ -169,6 +169,15 @@ def build_parser(commands: dict[str, Callable]) -> argparse.ArgumentParser:
         default=0,
         help="also run this many Monte Carlo runs (simulated worlds only)",
     )
+    p.add_argument(
+        "--jobs",
+        type=int,
+        default=None,
+        metavar="N",
+        help="processes for the estimators: iSAM2 (and other smoothers that need nothing from "
+        "the EKF) run beside the rest in N-1 processes of their own, the same numbers "
+        "(default: 2 on 2 cores or more)",
+    )
     add_option_argument(p)
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
     p.set_defaults(func=commands["compare"])

@@ -41,6 +41,7 @@ from .progress import progress_bar
 
 __all__ = [
     "CALL_TIMEOUT_S",
+    "Background",
     "ExecutorError",
     "TaskFailure",
     "describe_executor",
@@ -228,6 +229,63 @@ def _local(fn, tasks, workers: int, timeout: float | None) -> Iterator[tuple[int
             s.process.join(5)
             if s.process.is_alive():
                 s.kill()
+
+
+class Background:
+    """``fn(task)`` in one local worker process while this process goes on (``compare`` runs
+    iSAM2 beside the EKF and batch this way): the toolkit's own worker (module docstring), so a
+    worker that dies gives a :class:`TaskFailure` and an exception or Ctrl-C here ends it.
+    ``fn`` is inherited by the worker where processes fork (nothing of it is pickled), ``task``
+    and the result are sent over the pipe.  Use as a context manager; :meth:`result` waits."""
+
+    def __init__(self, fn: Callable, task, timeout: float | None = None):
+        self._slot = _Slot(multiprocessing.get_context(), fn)
+        self._slot.give(0, task, timeout)
+        self._timeout = timeout
+        self._outcome = _NOTHING
+
+    def __enter__(self) -> Background:
+        return self
+
+    def __exit__(self, *exc) -> bool:
+        with _Shielded():
+            self.close()
+        return False
+
+    def result(self):
+        """The task's result, or its :class:`TaskFailure` (it raised, its worker died, or it ran
+        past the timeout)."""
+        if self._outcome is _NOTHING:
+            s = self._slot
+            left = None if s.deadline == float("inf") else max(0.0, s.deadline - time.monotonic())
+            ready = wait([s.conn, s.process.sentinel], left)
+            outcome = None
+            if s.conn in ready:
+                try:
+                    index, kind, value = s.conn.recv()
+                    outcome = value if kind == "ok" else TaskFailure(index, kind, *value)
+                except (EOFError, OSError):
+                    pass
+            if outcome is None and (s.conn in ready or s.process.sentinel in ready):
+                s.process.join(5)
+                outcome = TaskFailure(0, "died", _exit_reason(s.process.exitcode))
+            elif outcome is None:
+                reason = f"it ran past the timeout of {self._timeout:g} s"
+                outcome = TaskFailure(0, "timeout", reason)
+            self._outcome = outcome
+            self.close()
+        return self._outcome
+
+    def close(self) -> None:
+        """End the worker (at once when the task is still running)."""
+        s = self._slot
+        if self._outcome is not _NOTHING and s.process.is_alive():
+            try:
+                s.conn.send(None)
+                s.process.join(5)
+            except OSError:
+                pass
+        s.kill()
 
 
 # ------------------------------------------------------------------------- other executors

@@ -25,8 +25,10 @@ from __future__ import annotations
 import time
 import traceback
 from collections.abc import Mapping, Sequence
+from contextlib import ExitStack
 from dataclasses import dataclass, field, replace
 from dataclasses import fields as dataclass_fields
+from functools import partial
 
 import numpy as np
 
@@ -36,6 +38,7 @@ from ..datasets import Dataset, check_dataset
 from ..datasets.textio import parse_float, parse_int
 from ..errors import DbnslamError
 from ..estimates import Estimate
+from ..parallel import Background, TaskFailure
 from .reference_gap import start_from, with_reference_gap
 
 __all__ = [
@@ -138,6 +141,7 @@ class BuiltinRuns:
     seconds: dict[str, float] = field(default_factory=dict)
     ran: tuple[str, ...] = ()
     association: np.ndarray | None = None
+    beside: tuple[str, ...] = ()  # the estimators that ran in a process of their own
 
 
 def run_builtins(
@@ -149,6 +153,7 @@ def run_builtins(
     gap_steps: int = 0,
     where: str = "run_builtins",
     failures: dict | None = None,
+    jobs: int = 1,
 ) -> BuiltinRuns:
     """Run the built-in estimators ``names`` (any of :data:`ESTIMATORS`) on ``data``, each
     with its options object from ``options`` (``{name: EKFOptions | ISAM2Params |
@@ -172,6 +177,13 @@ def run_builtins(
     from the EKF's estimate).  Monte Carlo runs use it: one estimator's failure is a failed
     run of that estimator, not the end of the table.
 
+    ``jobs > 1``: up to ``jobs - 1`` of the smoothers that need nothing from the EKF (known
+    association; not batch, which starts from the EKF's estimate) run each in a worker process
+    of their own (:class:`dbnslam.parallel.Background`) while this process runs the rest; the
+    numbers are the same, bit for bit, as one after another (each is a deterministic function
+    of the data and its options), and so are the errors raised.  The smoothers run beside the
+    others show no progress bar of their own (``BuiltinRuns.beside`` names them).
+
     Raises
     ------
     CompareError
@@ -194,29 +206,22 @@ def run_builtins(
             options["isam2"] = replace(isam2, error_every=every)
     results, estimates, seconds = {}, {}, {}
     filt, association = None, None
-    for name in order:
-        t0 = time.perf_counter()
-        try:
-            if name in ekf_.VARIANTS:
-                result = ekf_.run(data, options.get(name, ekf_.VARIANTS[name]), progress=progress)
-                estimate = result.estimate(name)
-                if name == "ekf":
-                    filt = estimate
-                    association = None if data.known_association else filt.association
-            else:
-                needs = _needs_ekf(name, data)
-                if needs and failures and "ekf" in failures:
-                    raise CompareError(f"{name} {needs}, which failed")
-                result, estimate = _smooth(
-                    name, data, options.get(name), association, filt, progress
-                )
-        except Exception as exc:  # noqa: BLE001 - recorded per estimator when asked to
-            if failures is None:
-                raise
-            failures[name] = failure(exc)
-            continue
-        seconds[name] = time.perf_counter() - t0
-        results[name], estimates[name] = result, estimate
+    with ExitStack() as stack:
+        beside = {
+            name: stack.enter_context(Background(partial(_beside, data, options.get(name)), name))
+            for name in _beside_names(order, data, jobs)
+        }
+        for name in order:
+            if name not in beside:
+                filt, association = _one(
+                    name, data, options, progress, failures, filt, association, results,
+                    estimates, seconds,
+                )  # fmt: skip
+        for name, job in beside.items():
+            _collect(name, job.result(), failures, results, estimates, seconds)
+    ran = [n for n in order if n in results]
+    results, estimates = {n: results[n] for n in ran}, {n: estimates[n] for n in ran}
+    seconds = {n: seconds[n] for n in ran}
     if every is not None and "isam2" in estimates:
         start = estimates.get("batch", filt)
         estimates["isam2"] = with_reference_gap(
@@ -228,7 +233,74 @@ def run_builtins(
         seconds,
         tuple(order),
         association,
+        tuple(beside),
     )
+
+
+def _one(name, data, options, progress, failures, filt, association, results, estimates, seconds):
+    """Run estimator ``name`` here, after those it needs; returns the EKF's estimate and the
+    association the smoothers replay (updated when ``name`` is the EKF)."""
+    t0 = time.perf_counter()
+    try:
+        if name in ekf_.VARIANTS:
+            result = ekf_.run(data, options.get(name, ekf_.VARIANTS[name]), progress=progress)
+            estimate = result.estimate(name)
+            if name == "ekf":
+                filt = estimate
+                association = None if data.known_association else filt.association
+        else:
+            needs = _needs_ekf(name, data)
+            if needs and failures and "ekf" in failures:
+                raise CompareError(f"{name} {needs}, which failed")
+            result, estimate = _smooth(name, data, options.get(name), association, filt, progress)
+    except Exception as exc:  # noqa: BLE001 - recorded per estimator when asked to
+        if failures is None:
+            raise
+        failures[name] = failure(exc)
+        return filt, association
+    seconds[name] = time.perf_counter() - t0
+    results[name], estimates[name] = result, estimate
+    return filt, association
+
+
+#: The smoothers worth a process of their own, slowest first (each is seconds to minutes on a
+#: long run; the rest of a comparison runs beside them).
+_BESIDE = ("isam2", "fixed-lag", "batch-fixed-lag", "prefix-batch")
+
+
+def _beside_names(order, data, jobs: int) -> list[str]:
+    """The estimators of ``order`` to run in processes of their own (at most ``jobs - 1``):
+    the slow smoothers that need nothing from the EKF, when something else runs too."""
+    if jobs <= 1 or len(order) < 2:
+        return []
+    free = [n for n in _BESIDE if n in order and _needs_ekf(n, data) is None]
+    free = free[: jobs - 1]
+    return free if len(free) < len(order) else free[:-1]
+
+
+def _beside(data, params, name):
+    """One smoother in a worker process: ``("ok", result, estimate, seconds)`` or ``("raised",
+    the exception)`` (sent back as it is, to be raised or recorded there)."""
+    t0 = time.perf_counter()
+    try:
+        result, estimate = _smooth(name, data, params, None, None, False)
+    except Exception as exc:  # noqa: BLE001 - the parent raises or records it
+        return ("raised", exc)
+    return ("ok", result, estimate, time.perf_counter() - t0)
+
+
+def _collect(name, outcome, failures, results, estimates, seconds) -> None:
+    """Take in what a smoother run beside the others gave (:func:`_beside`)."""
+    if isinstance(outcome, TaskFailure):  # its worker died or the result did not come back
+        exc = CompareError(f"{name}: {outcome.reason}")
+    elif outcome[0] == "raised":
+        exc = outcome[1]
+    else:
+        _, results[name], estimates[name], seconds[name] = outcome
+        return
+    if failures is None:
+        raise exc
+    failures[name] = failure(exc)
 
 
 def _needs_ekf(name: str, data: Dataset) -> str | None:

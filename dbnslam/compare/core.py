@@ -84,6 +84,8 @@ class Comparison:
     results: dict = field(default_factory=dict)
     seconds: dict = field(default_factory=dict)
     correspondences: dict = field(default_factory=dict)
+    # the built-in estimators that ran in a process of their own, beside the others (jobs)
+    beside: tuple = ()
 
     @property
     def notes(self) -> dict[str, str]:
@@ -208,6 +210,7 @@ def compare(
     options: Mapping | None = None,
     progress: bool | None = None,
     reference_gap_steps: int = 4,
+    jobs: int | None = None,
     **unknown,
 ) -> Comparison:
     """Run the built-in ``estimators`` on ``data``, add the ``external`` estimates, and
@@ -239,6 +242,12 @@ def compare(
         data up to about this many evenly spaced steps exactly and report how far iSAM2's
         estimate is from that optimum (summary columns ``error_gap_mean`` / ``_max`` and
         ``exact_mahalanobis_max``); 0 leaves it out.
+    jobs
+        Processes for the built-in estimators: up to ``jobs - 1`` slow smoothers that need
+        nothing from the EKF (iSAM2, fixed-lag, ... with known association) run each in a
+        process of its own beside the rest (:func:`~dbnslam.compare.builtins.run_builtins`),
+        with the same numbers bit for bit; ``Comparison.beside`` names them.  Default: 2 on a
+        machine with 2 cores or more, else 1 (everything here, one after another).
     """
     if unknown:
         raise CompareError(_misplaced(unknown, "compare"))
@@ -250,6 +259,10 @@ def compare(
         raise CompareError(
             f"compare: reference_gap_steps must be a whole number >= 0, got {reference_gap_steps!r}"
         )
+    if jobs is None:
+        jobs = 2 if (os.cpu_count() or 1) >= 2 else 1
+    if isinstance(jobs, bool) or not isinstance(jobs, int) or jobs < 1:
+        raise CompareError(f"compare: jobs must be a whole number >= 1, got {jobs!r}")
     check_dataset(data, "compare")
     estimators, external = check_names(estimators, external, "compare")
     check_options(plan(estimators, data, "compare"), options, "compare")  # before any run
@@ -259,8 +272,9 @@ def compare(
         align(est, data)
         estimates[name] = est
     runs = run_builtins(
-        estimators, data, options, progress, gap_steps=reference_gap_steps, where="compare"
-    )
+        estimators, data, options, progress, gap_steps=reference_gap_steps, where="compare",
+        jobs=jobs,
+    )  # fmt: skip
     seconds = dict(runs.seconds)
     builtin = {
         name: _with_trajectory_nees(data, est, runs.results.get(name), runs.association)
@@ -285,6 +299,7 @@ def compare(
         seconds.setdefault(name, est.runtime_s)
     refs = reference_names(estimates, set(builtin))
     cmp = _tabulate(data, estimates, refs, runs.association, runs.results, seconds)
+    cmp = replace(cmp, beside=runs.beside)
     for name, reason in cmp.reference_problems.items():
         warnings.warn(f"compare: {name}: {reason}", ReferenceWarning, stacklevel=2)
     for name, match in cmp.correspondences.items():
