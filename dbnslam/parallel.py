@@ -36,6 +36,7 @@ from multiprocessing.connection import wait
 
 from threadpoolctl import threadpool_limits
 
+from .blas import one_thread
 from .errors import DbnslamError
 from .progress import progress_bar
 
@@ -451,7 +452,7 @@ def _in_this_process(fn, tasks) -> Iterator[tuple[int, object]]:
     8-estimator esde table ran 25 % slower with them at load 1), the caller's setting restored
     between tasks and after."""
     for i, task in enumerate(tasks):
-        with threadpool_limits(1):
+        with one_thread():
             out = _serial(fn, i, task)
         yield i, out
 

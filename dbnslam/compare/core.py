@@ -23,6 +23,7 @@ import numpy as np
 import pandas as pd
 
 from .. import graph
+from ..blas import one_thread
 from ..datasets import Dataset, check_dataset, read_csv_dataset, write_csv_dataset
 from ..errors import AssociationWarning, DbnslamError, ReferenceWarning
 from ..estimates import Estimate, align, correspondence, read_estimate_npz, write_estimate_npz
@@ -276,6 +277,12 @@ def compare(
         jobs=jobs,
     )  # fmt: skip
     seconds = dict(runs.seconds)
+    with one_thread():  # mid-size LAPACK from here on (dbnslam.blas)
+        return _after_the_runs(data, runs, estimates, options, progress, seconds)
+
+
+def _after_the_runs(data, runs, estimates, options, progress, seconds) -> Comparison:
+    """The references, the tables and the checks of a comparison once its estimators ran."""
     builtin = {
         name: _with_trajectory_nees(data, est, runs.results.get(name), runs.association)
         for name, est in runs.estimates.items()
@@ -301,10 +308,10 @@ def compare(
     cmp = _tabulate(data, estimates, refs, runs.association, runs.results, seconds)
     cmp = replace(cmp, beside=runs.beside)
     for name, reason in cmp.reference_problems.items():
-        warnings.warn(f"compare: {name}: {reason}", ReferenceWarning, stacklevel=2)
+        warnings.warn(f"compare: {name}: {reason}", ReferenceWarning, stacklevel=3)
     for name, match in cmp.correspondences.items():
         if match.reason.startswith("landmark ids do not match"):
-            warnings.warn(f"compare: {name}: {match.reason}", AssociationWarning, stacklevel=2)
+            warnings.warn(f"compare: {name}: {match.reason}", AssociationWarning, stacklevel=3)
     return cmp
 
 
@@ -401,7 +408,13 @@ def _with_trajectory_nees(data, est: Estimate, result, association) -> Estimate:
 
 def _tabulate(data, estimates, refs, association, results, seconds) -> Comparison:
     """The comparison's tables from its estimates: the same code for a fresh comparison and
-    for one read back by :meth:`Comparison.load`."""
+    for one read back by :meth:`Comparison.load`; its LAPACK calls on one BLAS thread
+    (:mod:`dbnslam.blas`)."""
+    with one_thread():
+        return _tables(data, estimates, refs, association, results, seconds)
+
+
+def _tables(data, estimates, refs, association, results, seconds) -> Comparison:
     steps = {name: align(est, data) for name, est in estimates.items()}
     if data.truth is not None:
         reference = "truth"

@@ -25,6 +25,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from ..blas import one_thread
 from ..datasets import UNKNOWN
 from ..errors import EstimateError
 from ..exports import export_estimate
@@ -169,7 +170,11 @@ class Estimate:
     source: str | None = None
     lines: Mapping = field(default_factory=dict, repr=False)
 
-    def __post_init__(self) -> None:  # noqa: C901 - one validation pass, in field order
+    def __post_init__(self) -> None:
+        with one_thread():  # its covariance checks are mid-size LAPACK (dbnslam.blas)
+            self._validate()
+
+    def _validate(self) -> None:  # noqa: C901 - one validation pass, in field order
         put = object.__setattr__
         where = self.where
         if not isinstance(self.name, str) or not self.name.strip():
