@@ -185,7 +185,7 @@ def test_monte_carlo_rejects_bad_options():
 
 @pytest.mark.slow
 def test_cli_compare_prints_the_summary_and_writes_the_report(tmp_path, capsys):
-    assert cli.main(["compare", "--out", str(tmp_path / "r"), "--no-progress"]) == 0
+    assert cli.main(["compare", "--out", str(tmp_path / "r"), "--no-progress", "--jobs", "2"]) == 0
     out = capsys.readouterr().out
     assert "reference: truth" in out and "joint_kl" in out
     assert (tmp_path / "r" / "report.md").is_file()
@@ -196,6 +196,7 @@ def test_cli_compare_prints_the_summary_and_writes_the_report(tmp_path, capsys):
     assert list(parts)[:3] == ["ekf", "isam2", "batch"], split
     assert list(parts)[3:] == ["references and metrics", "figures", "tables and pages"], split
     assert all(float(v) >= 0 for v in parts.values())
+    assert "isam2 ran in a process of its own, beside the others (--jobs)" in out
 
 
 def test_cli_compare_errors_are_one_line(tmp_path, capsys):
