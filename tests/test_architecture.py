@@ -232,3 +232,37 @@ def test_the_stepper_uses_no_private_name_of_the_run():
     assert "inspect" not in {
         a.name for n in ast.walk(tree) if isinstance(n, ast.Import) for a in n.names
     }
+
+
+#: The import name of each runtime dependency in pyproject.toml (by its distribution name).
+_IMPORT_NAMES = {"gtsam": "gtsam", "numpy": "numpy", "scipy": "scipy", "pandas": "pandas",
+                 "matplotlib": "matplotlib", "networkx": "networkx", "tqdm": "tqdm",
+                 "plotly": "plotly", "threadpoolctl": "threadpoolctl"}  # fmt: skip
+
+
+def test_every_module_level_import_is_a_declared_dependency():
+    # `pip install .` (the README's first line) installs the dependencies only: a module-level
+    # import of anything else breaks the main job on a fresh machine (threadpoolctl, once)
+    import re
+    import sys
+    from importlib.metadata import requires
+
+    runtime = [r for r in requires("dbnslam") or [] if "extra ==" not in r]
+    declared = {re.split(r"[<>=\[ ;(]", d, maxsplit=1)[0].strip().lower() for d in runtime}
+    allowed = {_IMPORT_NAMES.get(d, d) for d in declared} | set(sys.stdlib_module_names)
+    allowed |= {"dbnslam", "__future__"}
+    outside = []
+    for name, path in _module_names().items():
+        tree = ast.parse(path.read_text(encoding="utf-8"))
+        skip = _type_checking_blocks(tree)
+        for node in tree.body:  # module level only: optional extras are imported where used
+            if id(node) in skip:
+                continue
+            if isinstance(node, ast.Import):
+                tops = [a.name.split(".")[0] for a in node.names]
+            elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
+                tops = [node.module.split(".")[0]]
+            else:
+                continue
+            outside += [f"{name}: {t}" for t in tops if t not in allowed]
+    assert not outside, f"module-level imports that pip install . does not install: {outside}"
