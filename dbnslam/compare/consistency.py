@@ -28,7 +28,8 @@ from ..plotting import legend_on_axes
 from ..text import figure_label
 from .builtins import OPTION_TYPES, CompareError, options_from_text
 from .figures import estimate_colors, plot_nees_on_axes
-from .montecarlo import MonteCarloResult, _run_mean, monte_carlo
+from .montecarlo import monte_carlo
+from .montecarlo_result import MonteCarloResult, _run_mean
 
 __all__ = ["COLUMNS", "SWEEPS", "ConsistencyResult", "consistency", "parse_sweep"]
 
