@@ -176,7 +176,7 @@ def build_parser(commands: dict[str, Callable]) -> argparse.ArgumentParser:
         metavar="N",
         help="processes for the estimators: iSAM2 (and other smoothers that need nothing from "
         "the EKF) run beside the rest in N-1 processes of their own, the same numbers "
-        "(default: 2 on 2 cores or more)",
+        "(default: 2 on 2 cores or more where processes fork, as on Linux)",
     )
     add_option_argument(p)
     p.add_argument("--no-progress", action="store_true", help="no progress bars")

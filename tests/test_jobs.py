@@ -79,3 +79,13 @@ def test_jobs_is_checked(data, capsys):
         compare.compare(data, jobs=0)
     assert cli.main(["compare", "--jobs", "0", "--no-progress"]) == 1
     assert "--jobs must be at least 1" in capsys.readouterr().err
+
+
+def test_the_default_runs_beside_only_where_processes_fork(data, monkeypatch):
+    import multiprocessing
+
+    monkeypatch.setattr(multiprocessing, "get_start_method", lambda *a, **k: "spawn")
+    assert compare.compare(data, ("ekf", "isam2"), progress=False).beside == ()
+    monkeypatch.setattr(multiprocessing, "get_start_method", lambda *a, **k: "fork")
+    monkeypatch.setattr(os, "cpu_count", lambda: 2)
+    assert compare.compare(data, ("ekf", "isam2"), progress=False).beside == ("isam2",)

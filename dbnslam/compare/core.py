@@ -12,6 +12,7 @@ the reference smoother of its kind (see :data:`~dbnslam.compare.estimators.REFER
 from __future__ import annotations
 
 import json
+import multiprocessing
 import os
 import time
 import warnings
@@ -248,7 +249,9 @@ def compare(
         nothing from the EKF (iSAM2, fixed-lag, ... with known association) run each in a
         process of its own beside the rest (:func:`~dbnslam.compare.builtins.run_builtins`),
         with the same numbers bit for bit; ``Comparison.beside`` names them.  Default: 2 on a
-        machine with 2 cores or more, else 1 (everything here, one after another).
+        machine with 2 cores or more where processes fork (Linux), else 1 (everything here, one
+        after another: a spawned process would import the caller's script again, which a script
+        without an ``if __name__ == "__main__":`` guard cannot stand).
     """
     if unknown:
         raise CompareError(_misplaced(unknown, "compare"))
@@ -260,8 +263,9 @@ def compare(
         raise CompareError(
             f"compare: reference_gap_steps must be a whole number >= 0, got {reference_gap_steps!r}"
         )
-    if jobs is None:
-        jobs = 2 if (os.cpu_count() or 1) >= 2 else 1
+    if jobs is None:  # a forked worker inherits everything; a spawned one re-imports a script
+        forks = multiprocessing.get_start_method() == "fork"
+        jobs = 2 if forks and (os.cpu_count() or 1) >= 2 else 1
     if isinstance(jobs, bool) or not isinstance(jobs, int) or jobs < 1:
         raise CompareError(f"compare: jobs must be a whole number >= 1, got {jobs!r}")
     check_dataset(data, "compare")
