@@ -309,7 +309,11 @@ def cmd_merge(args: argparse.Namespace) -> int:
             ),
             file=sys.stderr,
         )
-    lab = ConsistencyResult.of_monte_carlo(mc)
+    names = ", ".join(Path(part).name for part in args.parts[:5])
+    more = f" and {len(args.parts) - 5} more" if len(args.parts) > 5 else ""
+    lab = ConsistencyResult.of_monte_carlo(
+        mc, f"merged from {len(args.parts)} shards: {names}{more}"
+    )
     out = compare.write_consistency_report(lab, args.out)
     if args.save is not None:
         mc.save(args.save)

@@ -206,6 +206,7 @@ def test_the_command_line_runs_shards_and_merges_them(tmp_path, capsys):
     out = tmp_path / "merged"
     assert cli.main(["merge", str(tmp_path / "p1.mc"), str(tmp_path / "p2.mc"), "--out",
                      str(out)]) == 0  # fmt: skip
+    assert "(seed 0; merged from 2 shards: p1.mc, p2.mc)" in (out / "report.md").read_text()
     assert cli.main([*base, "--out", str(tmp_path / "whole")]) == 0
     merged = (out / "consistency.csv").read_text().splitlines()
     direct = (tmp_path / "whole" / "consistency.csv").read_text().splitlines()

@@ -147,12 +147,16 @@ class ConsistencyResult:
     results: dict
     sweep: str | None
     errors: dict = field(default_factory=dict)
+    # where the runs came from, when not from one call (said in the report)
+    origin: str = ""
 
     @classmethod
-    def of_monte_carlo(cls, mc: MonteCarloResult) -> ConsistencyResult:
+    def of_monte_carlo(cls, mc: MonteCarloResult, origin: str = "") -> ConsistencyResult:
         """The lab of one Monte Carlo result (no sweep): a merged set of shards
-        (:meth:`MonteCarloResult.merge`) written as a consistency report."""
-        return cls(mc.world, _ordered([point_table(mc)], None, {}), {None: mc}, None)
+        (:meth:`MonteCarloResult.merge`) written as a consistency report; ``origin`` says
+        where its runs came from (``"merged from 20 shards"``)."""
+        table = _ordered([point_table(mc)], None, {})
+        return cls(mc.world, table, {None: mc}, None, origin=origin)
 
     @property
     def map_table(self) -> pd.DataFrame:

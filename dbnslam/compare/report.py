@@ -255,7 +255,8 @@ def write_consistency_report(lab, out: str | os.PathLike) -> Path:
         lines = [
             f"# dbnslam consistency: {lab.world}",
             "",
-            f"{first.runs} Monte Carlo runs per grid point (seed {first.seed}); band of the "
+            f"{first.runs} Monte Carlo runs per grid point (seed {first.seed}"
+            f"{'; ' + lab.origin if lab.origin else ''}); band of the "
             f"average NEES [{first.band[0]:.2f}, {first.band[1]:.2f}] "
             f"({first.confidence:.0%}). Columns: `anees` the average pose NEES over steps and "
             "runs; `frac_outside` the share of steps whose average NEES leaves the band; `nci` "
