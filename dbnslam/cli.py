@@ -162,11 +162,8 @@ def cmd_consistency(args: argparse.Namespace) -> int:
     check_signals()  # the imports are done: a swallowed Ctrl-C ends here
     if args.save is None:
         check_target(args.out, "consistency")  # before the runs, not after
-    else:
-        from .owned import file_problem
-
-        if (why := file_problem(args.save, "montecarlo")) is not None:
-            return _bad_input(f"--save {args.save}: {why}")
+    elif (why := _save_problem(args.save)) is not None:
+        return _bad_input(why)
     options = {} if args.sensor is None else {"sensor": args.sensor}
     if args.measurement_sigma is not None:
         options["measurement_sigma"] = tuple(args.measurement_sigma)
@@ -185,53 +182,41 @@ def cmd_consistency(args: argparse.Namespace) -> int:
     else:
         logs = Path(args.out).resolve().with_name(Path(args.out).name + "-submitit")
         executor, release = executor_from(args.executor, args.slurm, logs)
+    run = (args.world, args.runs, args.seed, args.estimators, executor)
+    common = {
+        "options": estimator_options,
+        "external": external,
+        "progress": False if args.no_progress else None,
+        "timeout": args.timeout,
+    }
+    try:
+        if args.save is not None:  # one result to merge later; bound=False as the lab's
+            mc = compare.monte_carlo(*run, bound=False, **common, **share, **options)
+        else:
+            lab = compare.consistency(*run, sweep, **common, **options)
+    finally:
+        if release is not None:
+            release()
     if args.save is not None:
-        try:
-            mc = compare.monte_carlo(
-                args.world,
-                args.runs,
-                args.seed,
-                args.estimators,
-                executor,
-                options=estimator_options,
-                external=external,
-                progress=False if args.no_progress else None,
-                bound=False,  # as the lab: its tables do not use it
-                timeout=args.timeout,
-                **share,
-                **options,
-            )
-        finally:
-            if release is not None:
-                release()
         written = mc.save(args.save)
         lost = f", {len(mc.lost_runs)} lost (rerun them with --run-range)" if mc.lost_runs else ""
         print(f"{mc!r}{lost}")
         print(f"written to {written}; dbnslam merge PARTS... --out DIR joins the shards")
         return 0
-    try:
-        lab = compare.consistency(
-            args.world,
-            args.runs,
-            args.seed,
-            args.estimators,
-            executor,
-            sweep,
-            options=estimator_options,
-            external=external,
-            progress=False if args.no_progress else None,
-            timeout=args.timeout,
-            **options,
-        )
-    finally:
-        if release is not None:
-            release()
     out = compare.write_consistency_report(lab, args.out)
     _print_lab(lab)
     print(f"report written to {out}/report.md")
     for value, why in lab.errors.items():  # the table is written; the failed points said
         print(printable(f"dbnslam: error: {lab.sweep}={value}: {why}"), file=sys.stderr)
     return 1 if lab.errors else 0
+
+
+def _save_problem(path: str) -> str | None:
+    """Why ``--save PATH`` must not be written (before any run), or ``None``."""
+    from .owned import file_problem
+
+    why = file_problem(path, "montecarlo")
+    return None if why is None else f"--save {path}: {why}"
 
 
 def _print_lab(lab) -> None:
@@ -286,11 +271,8 @@ def cmd_merge(args: argparse.Namespace) -> int:
 
     check_signals()
     check_target(args.out, "consistency")  # before reading the parts
-    if args.save is not None:
-        from .owned import file_problem
-
-        if (why := file_problem(args.save, "montecarlo")) is not None:
-            return _bad_input(f"--save {args.save}: {why}")
+    if args.save is not None and (why := _save_problem(args.save)) is not None:
+        return _bad_input(why)
     mc = compare.MonteCarloResult.merge(args.parts)
     total = mc.runs_total or mc.runs
     if mc.runs != total:
