@@ -4,6 +4,7 @@ spatial and models import neither; the math modules do no plotting or file I/O."
 from __future__ import annotations
 
 import ast
+import re
 from pathlib import Path
 
 import pytest
@@ -223,6 +224,30 @@ def test_the_ekf_step_reads_in_short_functions():
             if isinstance(node, ast.FunctionDef):
                 lines = node.end_lineno - node.lineno + 1
                 assert lines <= 60, f"ekf/{name}: {node.name} is {lines} lines"
+
+
+def _code_lines(node) -> int:
+    """A function's lines without its docstring."""
+    lines = node.end_lineno - node.lineno + 1
+    body = node.body
+    if body and isinstance(body[0], ast.Expr) and isinstance(body[0].value, ast.Constant):
+        lines -= body[0].end_lineno - body[0].lineno + 1
+    return lines
+
+
+def test_the_smoothers_read_in_short_functions():
+    # graph/ as ekf/: no function over 60 lines of code, and the incremental step loop probes
+    # no solver for what it is (the solvers say it, graph/solvers.py) and compares no sensor
+    # kind (the landmarks' strategy is the sensor's, graph/arrivals.py)
+    for path in sorted((PACKAGE / "graph").glob("*.py")):
+        tree = ast.parse(path.read_text(encoding="utf-8"))
+        for node in ast.walk(tree):
+            if isinstance(node, ast.FunctionDef | ast.AsyncFunctionDef):
+                lines = _code_lines(node)
+                assert lines <= 60, f"graph/{path.name}: {node.name} is {lines} lines"
+    loop = (PACKAGE / "graph" / "incremental.py").read_text(encoding="utf-8")
+    assert "getattr(" not in loop
+    assert not re.search(r"\.sensor\s*[!=]=", loop)
 
 
 def test_the_stepper_uses_no_private_name_of_the_run():

@@ -1,5 +1,5 @@
 """The batch fixed-lag smoother (``method="batch-fixed-lag"``): ``gtsam.BatchFixedLagSmoother``
-behind the step loop of :func:`~.incremental.smooth_incremental`.
+behind the step loop of :func:`~.incremental.smooth_incremental` (:mod:`.solvers`).
 
 Like the incremental one (:class:`~.incremental.FixedLagSolver`) it re-stamps every landmark at
 every step, so the map is never marginalized away and only poses older than ``lag`` steps leave
@@ -14,8 +14,8 @@ from __future__ import annotations
 import gtsam
 
 from ..datasets import Dataset
-from .incremental import WindowSolver
 from .params import BatchFixedLagParams
+from .solvers import WindowSolver
 
 __all__ = ["BatchFixedLagSolver"]
 

@@ -95,74 +95,92 @@ def levenberg_marquardt(
     params = params or gtsam.LevenbergMarquardtParams()
     if params.getDiagonalDamping() or not params.getUseFixedLambdaFactor():
         raise InvalidArgument("only GTSAM's default damping (isotropic, fixed lambda factor)")
-    rel_tol, abs_tol = params.getRelativeErrorTol(), params.getAbsoluteErrorTol()
-    err_tol, max_iterations = params.getErrorTol(), params.getMaxIterations()
-    factor, upper = params.getlambdaFactor(), params.getlambdaUpperBound()
-    lower = params.getlambdaLowerBound()
     if ordering is None:
         ordering = gtsam.Ordering.ColamdNonlinearFactorGraph(graph)
+    lm = _LevenbergMarquardt(_Problem(graph, batched), params, ordering, initial)
+    values, error, lam = initial, lm.problem.error(initial), params.getlambdaInitial()
+    if error <= params.getErrorTol() or params.getMaxIterations() <= 0:
+        return LMResult(values, error, 0, 0, lam)
+    while True:  # NonlinearOptimizer::defaultOptimize
+        current = error
+        values, error, lam = lm.iterate(values, error, lam)
+        converged = math.isfinite(current) and gtsam.checkConvergence(
+            lm.rel_tol, params.getAbsoluteErrorTol(), params.getErrorTol(), current, error
+        )
+        if converged or lm.iterations >= params.getMaxIterations() or not math.isfinite(current):
+            return LMResult(values, error, lm.iterations, lm.inner, lam, bool(converged))
 
-    def total_error(values: gtsam.Values) -> float:
-        return graph.error(values) + (0.0 if batched is None else batched.error(values))
 
-    def linearize(values: gtsam.Values) -> gtsam.GaussianFactorGraph:
-        linear = graph.linearize(values)
-        if batched is not None:
-            linear.push_back(batched.linearize(values))
+class _Problem:
+    """The graph and the ``batched`` factors beside it, evaluated and linearized as one."""
+
+    def __init__(self, graph: gtsam.NonlinearFactorGraph, batched):
+        self.graph, self.batched = graph, batched
+
+    def error(self, values: gtsam.Values) -> float:
+        batched = self.batched
+        return self.graph.error(values) + (0.0 if batched is None else batched.error(values))
+
+    def linearize(self, values: gtsam.Values) -> gtsam.GaussianFactorGraph:
+        linear = self.graph.linearize(values)
+        if self.batched is not None:
+            linear.push_back(self.batched.linearize(values))
         return linear
 
-    damping = _Damping(initial)
-    values = initial
-    error = total_error(values)
-    lam = params.getlambdaInitial()
-    iterations = inner = 0
-    if error <= err_tol or max_iterations <= 0:
-        return LMResult(values, error, 0, 0, lam)
-    eps = np.finfo(float).eps
-    zero = _zero_delta(values)
-    while True:
-        current = error
-        linear = linearize(values)
-        old_linear = linear.error(zero)
-        while True:  # tryLambda until a step is taken or LM gives up
-            damped = gtsam.GaussianFactorGraph()
-            damped.push_back(linear)
-            damped.push_back(damping.graph(lam))
-            accepted, stop = False, False
-            try:
-                delta = damped.optimize(ordering)
-                solved = True
-            except RuntimeError as exc:  # GTSAM's IndeterminantLinearSystemException
-                if "ndetermina" not in str(exc):
-                    raise
-                solved = False
-            if solved:
-                change_linear = old_linear - linear.error(delta)
-                if change_linear >= 0:
-                    trial = values.retract(delta)  # Python-held: callbacks see it uncopied
-                    trial_error = total_error(trial)
-                    change = error - trial_error
-                    if change_linear > eps * old_linear:
-                        accepted = change / change_linear > MIN_MODEL_FIDELITY
-                    if abs(change) < rel_tol * error:
-                        stop = True
+
+class _LevenbergMarquardt:
+    """One run's iterations (``LevenbergMarquardtOptimizer::iterate``): the counts of outer
+    iterations (steps taken) and inner ones (linear solves) so far."""
+
+    def __init__(self, problem: _Problem, params, ordering, initial: gtsam.Values):
+        self.problem, self.ordering = problem, ordering
+        self.rel_tol = params.getRelativeErrorTol()
+        self.factor, self.upper = params.getlambdaFactor(), params.getlambdaUpperBound()
+        self.lower = params.getlambdaLowerBound()
+        self.damping, self.zero = _Damping(initial), _zero_delta(initial)
+        self.iterations = self.inner = 0
+
+    def iterate(self, values: gtsam.Values, error: float, lam: float) -> tuple:
+        """``(values, error, lambda)`` after one outer iteration: ``tryLambda`` until a step
+        is taken (``decreaseLambda``), the error stops changing, or lambda passes its bound
+        (``increaseLambda`` after each rejected try)."""
+        linear = self.problem.linearize(values)
+        old_linear = linear.error(self.zero)
+        while True:
+            trial, trial_error, accepted, stop = self._try(linear, old_linear, values, error, lam)
             if accepted:  # decreaseLambda
-                values, error = trial, trial_error
-                lam = max(lower, lam / factor)
-                iterations += 1
-                inner += 1
-                break
-            if stop:
-                break
-            lam *= factor  # increaseLambda
-            inner += 1
-            if lam >= upper:
-                break
-        converged = math.isfinite(current) and gtsam.checkConvergence(
-            rel_tol, abs_tol, err_tol, current, error
-        )
-        if converged or iterations >= max_iterations or not math.isfinite(current):
-            return LMResult(values, error, iterations, inner, lam, bool(converged))
+                self.iterations += 1
+                self.inner += 1
+                return trial, trial_error, max(self.lower, lam / self.factor)
+            if stop:  # GTSAM counts no inner iteration for it
+                return values, error, lam
+            lam *= self.factor  # increaseLambda
+            self.inner += 1
+            if lam >= self.upper:
+                return values, error, lam
+
+    def _try(self, linear, old_linear: float, values, error: float, lam: float) -> tuple:
+        """``(trial, trial_error, accepted, stop)`` of the step damped by ``lam``: accepted
+        when the actual reduction is at least :data:`MIN_MODEL_FIDELITY` of the predicted,
+        ``stop`` when the error changes by less than the relative tolerance."""
+        damped = gtsam.GaussianFactorGraph()
+        damped.push_back(linear)
+        damped.push_back(self.damping.graph(lam))
+        try:
+            delta = damped.optimize(self.ordering)
+        except RuntimeError as exc:  # GTSAM's IndeterminantLinearSystemException
+            if "ndetermina" not in str(exc):
+                raise
+            return None, None, False, False
+        change_linear = old_linear - linear.error(delta)
+        if change_linear < 0:
+            return None, None, False, False
+        trial = values.retract(delta)  # Python-held: callbacks see it uncopied
+        trial_error = self.problem.error(trial)
+        change = error - trial_error
+        eps = np.finfo(float).eps
+        accepted = change_linear > eps * old_linear and change / change_linear > MIN_MODEL_FIDELITY
+        return trial, trial_error, accepted, abs(change) < self.rel_tol * error
 
 
 def _zero_delta(values: gtsam.Values) -> gtsam.VectorValues:
