@@ -18,6 +18,8 @@ from .errors import (
     InvalidArgument,
     InvalidType,
     ModelError,
+    OptionsError,
+    PageError,
     SpatialError,
 )
 
@@ -36,6 +38,8 @@ __all__ = [
     "InvalidArgument",
     "InvalidType",
     "ModelError",
+    "OptionsError",
+    "PageError",
     "SpatialError",
     "__version__",
     "compare",

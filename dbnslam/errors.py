@@ -46,13 +46,26 @@ class InvalidType(DbnslamError, TypeError):
     the parameter."""
 
 
-class EKFOptionError(EKFError, InvalidArgument):
-    """A bad option of the EKF (unknown method name, bad step selection): an :class:`EKFError`
-    and a ``ValueError``."""
+class OptionsError(InvalidArgument):
+    """A bad option of any estimator, or one that does not apply to the data or to the other
+    options (an option is refused, never ignored): an unknown choice, a value out of range,
+    ``range_initialization`` on data that are not range-only, ``gate`` with known association.
+    Every option error is one of these, whichever estimator raised it; the message names the
+    option and what it conflicts with."""
 
 
-class GraphOptionError(GraphError, InvalidArgument):
-    """A bad option of the smoothers: a :class:`GraphError` and a ``ValueError``."""
+class EKFOptionError(EKFError, OptionsError):
+    """A bad option of the EKF (unknown method name, bad step selection): an
+    :class:`OptionsError` and an :class:`EKFError`."""
+
+
+class GraphOptionError(GraphError, OptionsError):
+    """A bad option of the smoothers: an :class:`OptionsError` and a :class:`GraphError`."""
+
+
+class PageError(DbnslamError, ValueError):
+    """A page (``report.html``, the explorer) that is not one the toolkit wrote, or whose data
+    block cannot be read: the message names the file."""
 
 
 class ReferenceWarning(UserWarning):

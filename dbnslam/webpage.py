@@ -20,6 +20,8 @@ import re
 import secrets
 from pathlib import Path
 
+from .errors import PageError
+
 __all__ = ["content_security_policy", "embedded_png", "page", "read_page_data", "to_json"]
 
 _DATA = re.compile(r'<script type="application/json" id="dbnslam-data">(.*?)</script>', re.DOTALL)
@@ -105,10 +107,17 @@ def page(
 
 def read_page_data(path) -> dict:
     """The JSON block of a page this module wrote (what the page's scripts draw from)."""
-    match = _DATA.search(Path(path).read_text(encoding="utf-8"))
+    try:
+        text = Path(path).read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as exc:
+        raise PageError(f"{path}: cannot read the page ({type(exc).__name__}: {exc})") from None
+    match = _DATA.search(text)
     if match is None:
-        raise ValueError(f"{path}: no dbnslam data block")
-    return json.loads(match.group(1).replace("<\\/", "</"))  # (older pages escaped "</")
+        raise PageError(f"{path}: no dbnslam data block (not a page dbnslam wrote)")
+    try:
+        return json.loads(match.group(1).replace("<\\/", "</"))  # (older pages escaped "</")
+    except ValueError as exc:
+        raise PageError(f"{path}: its dbnslam data block is damaged ({exc})") from None
 
 
 _STYLE = """

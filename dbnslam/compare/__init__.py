@@ -7,6 +7,7 @@
 """
 
 from . import metrics
+from .builtins import CompareOptionError
 from .calibration import calibrate
 from .consistency import ConsistencyResult, consistency
 from .core import Comparison, compare
@@ -19,6 +20,7 @@ from .validation import Validation, ValidationInputError, validate
 __all__ = [
     "ESTIMATORS",
     "CompareError",
+    "CompareOptionError",
     "Comparison",
     "ConsistencyResult",
     "ModelCheck",

@@ -36,7 +36,7 @@ from .. import ekf as ekf_
 from .. import graph
 from ..datasets import Dataset, check_dataset
 from ..datasets.textio import parse_float, parse_int
-from ..errors import DbnslamError
+from ..errors import DbnslamError, OptionsError
 from ..estimates import Estimate
 from ..parallel import Background, TaskFailure
 from .reference_gap import start_from, with_reference_gap
@@ -46,6 +46,7 @@ __all__ = [
     "OPTION_TYPES",
     "BuiltinRuns",
     "CompareError",
+    "CompareOptionError",
     "check_options",
     "failure",
     "options_from_text",
@@ -71,7 +72,12 @@ OPTION_TYPES = {**{name: ekf_.EKFOptions for name in ekf_.VARIANTS}, **SMOOTHERS
 
 
 class CompareError(DbnslamError, ValueError):
-    """Bad options to :func:`compare` or :func:`monte_carlo`."""
+    """Bad input to :func:`compare` or :func:`monte_carlo`."""
+
+
+class CompareOptionError(CompareError, OptionsError):
+    """Bad options of the estimators given to :func:`compare` or :func:`monte_carlo` (an
+    :class:`~dbnslam.errors.OptionsError`, as every option error)."""
 
 
 def plan(names: Sequence[str], data: Dataset, where: str = "run_builtins") -> tuple[str, ...]:
@@ -90,40 +96,56 @@ def plan(names: Sequence[str], data: Dataset, where: str = "run_builtins") -> tu
     return (*filters, *smoothers)
 
 
-def check_options(order: Sequence[str], options: Mapping | None, where: str) -> dict:
+def check_options(
+    order: Sequence[str], options: Mapping | None, where: str, data: Dataset | None = None
+) -> dict:
     """``options`` checked against the estimators that run (``order``, from :func:`plan`): a
     mapping ``{name: options object}`` whose names run, each value of its estimator's type
     (:data:`OPTION_TYPES`), merged with the variant's own fields for the EKF variants
-    (:func:`dbnslam.ekf.variant_options`).  Raises :class:`CompareError` naming the estimator
-    and what is wrong."""
+    (:func:`dbnslam.ekf.variant_options`), and, given ``data``, each EKF option applying to
+    it (:meth:`dbnslam.ekf.EKFOptions.check_applies`: refused before any run, not in every
+    run of a Monte Carlo).  Raises :class:`CompareOptionError` naming the estimator and what
+    is wrong."""
+    out = _checked_options(order, options, where)
+    if data is not None:
+        for name, value in out.items():
+            if isinstance(value, ekf_.EKFOptions):
+                try:
+                    value.check_applies(data.sensor, data.known_association, data.name)
+                except DbnslamError as exc:
+                    raise CompareOptionError(f"{where}: options of {name!r}: {exc}") from None
+    return out
+
+
+def _checked_options(order: Sequence[str], options: Mapping | None, where: str) -> dict:
     if options is None:
         return {}
     if not isinstance(options, Mapping):
-        raise CompareError(
+        raise CompareOptionError(
             f"{where}: options must be a mapping {{estimator: options object}}, "
             f"not {type(options).__name__}"
         )
     out = {}
     for name, value in options.items():
         if name not in OPTION_TYPES:
-            raise CompareError(
+            raise CompareOptionError(
                 f"{where}: options for {name!r}, which is not a built-in estimator "
                 f"(choose from {ESTIMATORS})"
             )
         if name not in order:
-            raise CompareError(
+            raise CompareOptionError(
                 f"{where}: options for {name!r}, which does not run here (running: {list(order)})"
             )
         expected = OPTION_TYPES[name]
         if type(value) is not expected:  # exactly: a FixedLagParams is no ISAM2Params here
-            raise CompareError(
+            raise CompareOptionError(
                 f"{where}: options for {name!r} must be a {expected.__module__.split('.')[1]}."
                 f"{expected.__name__}, not {type(value).__name__}"
             )
         try:
             out[name] = ekf_.variant_options(name, value) if name in ekf_.VARIANTS else value
         except DbnslamError as exc:
-            raise CompareError(f"{where}: {exc}") from None
+            raise CompareOptionError(f"{where}: {exc}") from None
     return out
 
 
@@ -194,7 +216,7 @@ def run_builtins(
     check_dataset(data, where)
     names = tuple(names)
     order = plan(names, data, where)
-    options = check_options(order, options, where)
+    options = check_options(order, options, where, data)
     every = None
     exact_possible = data.sensor != "range"  # a beacon waits for its ranges (graph/prefix.py)
     if gap_steps and "isam2" in order and "prefix-batch" not in order and exact_possible:
@@ -354,16 +376,18 @@ def options_from_text(assignments: Sequence[str], where: str = "--option") -> di
         key, sep, value = str(text).partition("=")
         name, dot, field_name = key.strip().rpartition(".")
         if not sep or not dot or not name or not field_name:
-            raise CompareError(f"{where} {text!r}: expected NAME.FIELD=VALUE, e.g. ekf.gate=0.999")
+            raise CompareOptionError(
+                f"{where} {text!r}: expected NAME.FIELD=VALUE, e.g. ekf.gate=0.999"
+            )
         if name not in OPTION_TYPES:
-            raise CompareError(f"{where} {text!r}: {name!r} is not one of {ESTIMATORS}")
+            raise CompareOptionError(f"{where} {text!r}: {name!r} is not one of {ESTIMATORS}")
         if field_name not in fields_of[name]:
-            raise CompareError(
+            raise CompareOptionError(
                 f"{where} {text!r}: {name!r} has no option {field_name!r}; its options: "
                 f"{sorted(fields_of[name])}"
             )
         if field_name in changes.setdefault(name, {}):
-            raise CompareError(f"{where} {text!r}: {name}.{field_name} is given twice")
+            raise CompareOptionError(f"{where} {text!r}: {name}.{field_name} is given twice")
         field = fields_of[name][field_name]
         changes[name][field_name] = _field_value(field, value.strip(), text, where)
     out = {}
@@ -372,7 +396,7 @@ def options_from_text(assignments: Sequence[str], where: str = "--option") -> di
         try:
             out[name] = replace(base, **values)
         except DbnslamError as exc:
-            raise CompareError(f"{where}: {name}: {exc}") from None
+            raise CompareOptionError(f"{where}: {name}: {exc}") from None
     return out
 
 
@@ -384,13 +408,13 @@ def _field_value(field, text: str, whole: str, where: str):
     if kind.startswith("bool"):
         if text.lower() in ("true", "false"):
             return text.lower() == "true"
-        raise CompareError(f"{where} {whole!r}: {field.name} must be true or false")
+        raise CompareOptionError(f"{where} {whole!r}: {field.name} must be true or false")
     if kind.startswith("int"):
         if (value := parse_int(text)) is None:
-            raise CompareError(f"{where} {whole!r}: {field.name} must be a whole number")
+            raise CompareOptionError(f"{where} {whole!r}: {field.name} must be a whole number")
         return value
     if kind.startswith("float"):
         if (value := parse_float(text)) is None:
-            raise CompareError(f"{where} {whole!r}: {field.name} must be a plain number")
+            raise CompareOptionError(f"{where} {whole!r}: {field.name} must be a plain number")
         return value
     return text

@@ -270,7 +270,7 @@ def compare(
         raise CompareError(f"compare: jobs must be a whole number >= 1, got {jobs!r}")
     check_dataset(data, "compare")
     estimators, external = check_names(estimators, external, "compare")
-    check_options(plan(estimators, data, "compare"), options, "compare")  # before any run
+    check_options(plan(estimators, data, "compare"), options, "compare", data)  # before any run
     estimates: dict[str, Estimate] = {}
     for name, spec in external.items():  # outside estimates first: fail before a long run
         est = external_estimate(name, spec, data)

@@ -134,7 +134,7 @@ def monte_carlo(
                 f"(called once per simulated run), not {type(factory).__name__}"
             )
     sample = datasets.simulate(world, noise=False, **world_options)  # fail fast on bad options
-    options = check_options(plan(estimators, sample, "monte_carlo"), options, "monte_carlo")
+    options = check_options(plan(estimators, sample, "monte_carlo"), options, "monte_carlo", sample)
     work = _Run(world, estimators, world_options, external, options, bound)
     print_ = fingerprint(
         world, world_options, estimators, external, options, seed, runs, confidence, bound,

@@ -29,6 +29,7 @@ import numpy as np
 from matplotlib.colors import to_hex
 from scipy import stats
 
+from ..errors import PageError
 from ..text import printable
 from ..webpage import page, read_page_data
 from .figures import estimate_colors
@@ -167,10 +168,18 @@ def _printable(value):
 def report_data(path) -> dict:
     """The numbers embedded in a ``report.html`` (:func:`html_report`): ``summary``
     (``columns``, ``rows``) as written, and ``per_step`` / ``landmarks`` as ``{estimator:
-    {column: array}}`` decoded from their float64 encoding."""
+    {column: array}}`` decoded from their float64 encoding.  Raises
+    :class:`~dbnslam.errors.PageError` naming the file for a page the toolkit did not write
+    as a report (or cannot be read)."""
     data = read_page_data(Path(path))
-    for key in ("per_step", "landmarks"):
-        data[key] = {
-            name: {c: _from_b64(v) for c, v in cols.items()} for name, cols in data[key].items()
-        }
+    try:
+        for key in ("per_step", "landmarks"):
+            data[key] = {
+                name: {c: _from_b64(v) for c, v in cols.items()} for name, cols in data[key].items()
+            }
+    except (KeyError, TypeError, ValueError, AttributeError) as exc:
+        raise PageError(
+            f"{path}: not a report page (its data block has no readable {key!r}: "
+            f"{type(exc).__name__}: {exc})"
+        ) from None
     return data

@@ -58,7 +58,8 @@ class Filter:
     ------
     EKFOptionError
         when ``options`` is not an EKFOptions or does not fit ``data`` (the ideal EKF without
-        truth, range-only data without known association).
+        truth, range-only data without known association, an option the data would ignore:
+        :meth:`EKFOptions.check_applies <dbnslam.ekf.EKFOptions.check_applies>`).
     """
 
     def __init__(self, data: Dataset, options: EKFOptions | None = None, *, where: str = "ekf"):
@@ -69,6 +70,7 @@ class Filter:
             raise EKFOptionError(
                 f"{where}: options must be an ekf.EKFOptions, not {type(options).__name__}"
             )
+        options.check_applies(data.sensor, data.known_association, data.name)
         self.data = data
         self.options = options.resolved(data.known_association)
         self.sensor = models.sensor_model(data.sensor)

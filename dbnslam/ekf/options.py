@@ -57,12 +57,14 @@ class EKFOptions:
     gate, new_landmark
         Chi-square confidences of association: individual compatibility, and the distance
         beyond which an unpaired measurement starts a landmark (``0 < gate < new_landmark <
-        1``).  They apply to ``"nn"`` and ``"jcbb"``.
+        1``).  They apply to ``"nn"`` and ``"jcbb"``; set with known association (given, or
+        decided by the data's ids) they are refused, not ignored.
     jcbb_max_nodes
         The most joint-compatibility tests JCBB's branch and bound makes in one step (default
         20000: a few seconds; the twins world's worst step needs under 1000).  When it is hit
         the step keeps the best hypothesis tried so far, with an
-        :class:`~dbnslam.errors.AssociationWarning` naming the step.
+        :class:`~dbnslam.errors.AssociationWarning` naming the step.  Applies to ``"jcbb"``
+        only (refused with another association).
     batch
         Update with all of a step's associated measurements at once (default), or one at a time.
     covariance_form
@@ -85,7 +87,8 @@ class EKFOptions:
         buffered ranges and no cross-covariance, :mod:`dbnslam.ekf.delayed`) or ``"cloning"``
         (the robot's position at every buffered range stays in the state as a clone until the
         beacon is placed; then every buffered range is applied as a proper update and the clones
-        are marginalized, :mod:`dbnslam.ekf.cloning`).  Other sensors ignore it.
+        are marginalized, :mod:`dbnslam.ekf.cloning`).  Refused on other data
+        (:meth:`check_applies`).
     iterations, tolerance
         The iterated update's: at most ``iterations`` linearizations (default 10), stopping when
         the step is below ``tolerance`` (default 1e-10).  Given with another update they are
@@ -144,6 +147,46 @@ class EKFOptions:
             raise EKFOptionError(f"EKFOptions: batch must be True or False, got {self.batch!r}")
         self._check_iterated()
         self._check_combination()
+        if self.association is not None:
+            self._check_association_fields(self.association, "")
+
+    def _check_association_fields(self, method: str, why: str) -> None:
+        """Refuse the association fields ``method`` would ignore: ``gate`` and
+        ``new_landmark`` apply to ``nn`` and ``jcbb``, ``jcbb_max_nodes`` to ``jcbb``
+        (``why``: how the data decided ``method``, or empty where it was given)."""
+        applies = {"gate": ("nn", "jcbb"), "new_landmark": ("nn", "jcbb")}
+        applies["jcbb_max_nodes"] = ("jcbb",)
+        for name, methods in applies.items():
+            if getattr(self, name) != _DEFAULTS[name] and method not in methods:
+                said = " or ".join(repr(m) for m in methods)
+                raise EKFOptionError(
+                    f"EKFOptions: {name} applies to association {said}"
+                    + (f"; {why}" if why else f", not {method!r}")
+                )
+
+    def check_applies(self, sensor: str, known_association: bool, dataset: str) -> None:
+        """Refuse, naming both, an option set away from its default that data of this
+        ``sensor`` kind and association would ignore (DESIGN.md: options are never ignored):
+        ``range_initialization`` on data that are not range-only, the association fields
+        where the association (decided by the data's ids when not given) does not use them.
+
+        Raises
+        ------
+        EKFOptionError
+            e.g. "range_initialization applies to range-only data; dataset 'esde' is
+            relative-position"."""
+        if self.range_initialization != _DEFAULTS["range_initialization"] and sensor != "range":
+            raise EKFOptionError(
+                f"EKFOptions: range_initialization applies to range-only data; dataset "
+                f"{dataset!r} is {sensor}"
+            )
+        if self.association is None:  # decided by the data's ids
+            if known_association:
+                why = f"dataset {dataset!r} names its landmarks, so its association is 'known'"
+                self._check_association_fields("known", why + " (set association='nn' or 'jcbb')")
+            else:
+                why = f"dataset {dataset!r} names no landmarks, so its association is 'jcbb'"
+                self._check_association_fields("jcbb", why)
 
     def _check_iterated(self) -> None:
         for name in ITERATED_DEFAULTS:
@@ -210,6 +253,10 @@ class EKFOptions:
     def as_dict(self) -> dict:
         """The fields as plain values (for metadata and tables)."""
         return asdict(self)
+
+
+#: Every field's default (what "set" means for an option that does not apply).
+_DEFAULTS = {f.name: f.default for f in fields(EKFOptions)}
 
 
 def _replace(options: EKFOptions, changes: dict, where: str) -> EKFOptions:

@@ -7,7 +7,7 @@ from dataclasses import dataclass
 
 import gtsam
 
-from ..errors import InvalidArgument
+from ..errors import GraphOptionError
 
 __all__ = [
     "BatchFixedLagParams",
@@ -25,7 +25,7 @@ def _positive(value, name: str, where: str, integer: bool = False) -> None:
         ok = ok and float(value).is_integer()
     if not ok or value <= 0:
         kind = "a positive integer" if integer else "a positive number"
-        raise InvalidArgument(f"{where}: {name} must be {kind}, got {value!r}")
+        raise GraphOptionError(f"{where}: {name} must be {kind}, got {value!r}")
 
 
 @dataclass(frozen=True)
@@ -102,10 +102,12 @@ class ISAM2Params:
         _positive(self.relinearize_threshold, "relinearize_threshold", where)
         _positive(self.relinearize_skip, "relinearize_skip", where, integer=True)
         if not isinstance(self.converge, bool):
-            raise InvalidArgument(f"{where}: converge must be True or False, got {self.converge!r}")
+            raise GraphOptionError(
+                f"{where}: converge must be True or False, got {self.converge!r}"
+            )
         for name in ("converge_tolerance", "max_updates"):
             if getattr(self, name) is not None and not self.converge:
-                raise InvalidArgument(f"{where}: {name} applies to converge=True only")
+                raise GraphOptionError(f"{where}: {name} applies to converge=True only")
         if self.converge_tolerance is not None:
             _positive(self.converge_tolerance, "converge_tolerance", where)
         if self.max_updates is not None:
@@ -151,7 +153,7 @@ class FixedLagParams(ISAM2Params):
         super().__post_init__()
         _positive(self.lag, "lag", "FixedLagParams")
         if self.converge or self.error_every is not None or self.filter_every != 1:
-            raise InvalidArgument(
+            raise GraphOptionError(
                 "FixedLagParams: converge, error_every and filter_every apply to iSAM2 "
                 "(ISAM2Params) only"
             )
@@ -192,12 +194,12 @@ class PrefixBatchParams:
         _positive(self.max_iterations, "max_iterations", "PrefixBatchParams", integer=True)
         if self.steps is not None:
             if self.every != 1:
-                raise InvalidArgument("PrefixBatchParams: give every or steps, not both")
+                raise GraphOptionError("PrefixBatchParams: give every or steps, not both")
             ok = isinstance(self.steps, tuple) and all(
                 isinstance(k, int) and not isinstance(k, bool) and k >= 0 for k in self.steps
             )
             if not ok:
-                raise InvalidArgument(
+                raise GraphOptionError(
                     f"PrefixBatchParams: steps must be a tuple of step indices >= 0, "
                     f"got {self.steps!r}"
                 )
@@ -206,7 +208,7 @@ class PrefixBatchParams:
         """The steps solved exactly, in order, for a run of ``num_steps`` steps (``K``)."""
         if self.steps is not None:
             if bad := [k for k in self.steps if k > num_steps]:
-                raise InvalidArgument(
+                raise GraphOptionError(
                     f"PrefixBatchParams: steps {bad} are past the run's last step {num_steps}"
                 )
             return sorted(set(self.steps) | {num_steps})
@@ -237,15 +239,15 @@ def params_for(method: str, params, legacy: dict | None = None):
         others = sorted(k for k in legacy if k not in cls.__dataclass_fields__)
         hint = f"params={cls.__name__}({', '.join(f'{k}={legacy[k]!r}' for k in apply)})"
         if others:
-            raise InvalidArgument(
+            raise GraphOptionError(
                 f"smooth(method={method!r}): {others} do not apply to {method!r} "
                 f"({cls.__name__} has {fields})" + (f"; the others go in {hint}" if apply else "")
             )
-        raise InvalidArgument(f"smooth(method={method!r}): {apply} go in its options: {hint}")
+        raise GraphOptionError(f"smooth(method={method!r}): {apply} go in its options: {hint}")
     if params is None:
         return cls()
     if type(params) is not cls:
-        raise InvalidArgument(
+        raise GraphOptionError(
             f"smooth(method={method!r}): params must be {cls.__name__} (fields {fields}), "
             f"not {type(params).__name__}"
         )

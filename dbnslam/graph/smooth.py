@@ -118,13 +118,19 @@ def smooth(
     ------
     GraphError
         naming the variable when the problem is under-determined;
-        :class:`~dbnslam.errors.InvalidArgument` for options that are not the method's (a
-        keyword such as ``lag=``: options go in ``params``).
+        :class:`~dbnslam.errors.GraphOptionError` (an :class:`~dbnslam.errors.OptionsError`)
+        for options that are not the method's (a keyword such as ``lag=``: options go in
+        ``params``; ``joint_every`` with a method other than ``isam2``), refused, not ignored.
     """
     check_dataset(data, "graph.smooth")
     if method not in METHODS:
         raise GraphOptionError(f"unknown method {method!r}; choose from {METHODS}")
     options = params_for(method, params, unknown)
+    if method != "isam2" and (joint_every is not None or joint_steps is not None):
+        raise GraphOptionError(
+            f"smooth(method={method!r}): joint_every and joint_steps apply to 'isam2' (the "
+            f"joints along the run); {method!r} keeps the final joint only"
+        )
     landmarks = measurement_landmarks(data, association)  # once per call
     if isinstance(initial, Estimate):
         initial = _start_of(initial, data)
