@@ -65,7 +65,7 @@ def add_option_argument(p: argparse.ArgumentParser) -> None:
         "--option",
         action="append",
         metavar="NAME.FIELD=VALUE",
-        help="an option of one built-in estimator, e.g. ekf.gate=0.999, "
+        help="an option of one built-in estimator, e.g. ekf-nn.gate=0.999, "
         "isam2.relinearize_threshold=0.01, iekf.iterations=3, fixed-lag.lag=20; repeatable "
         "(the fields of ekf.EKFOptions, graph.ISAM2Params, FixedLagParams, BatchParams)",
     )

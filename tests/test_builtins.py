@@ -28,7 +28,9 @@ def test_a_monte_carlo_run_is_the_comparison_of_the_same_world(known):
     # EKF's estimate, the smoothers replaying the EKF's association when there are no ids
     names = ESTIMATORS if known else ("ekf", "fej-ekf", "isam2", "fixed-lag", "batch")
     world = {"steps": 40, "known_association": known}
-    options = {"isam2": graph.ISAM2Params(relinearize_skip=1), "ekf": ekf.EKFOptions(gate=0.995)}
+    # an EKF option of each kind of data (the gate applies where the association is by distance)
+    ekf_options = ekf.EKFOptions(batch=False) if known else ekf.EKFOptions(gate=0.995)
+    options = {"isam2": graph.ISAM2Params(relinearize_skip=1), "ekf": ekf_options}
     mc = compare.monte_carlo(
         "loop",
         runs=2,
@@ -123,10 +125,10 @@ def test_options_from_the_command_line():
 def test_cli_estimate_runs_as_compare_runs(tmp_path, capsys):
     out = tmp_path / "batch.npz"
     args = ["estimate", "--dataset", "loop", "--estimator", "batch", "--no-progress"]
-    assert cli.main([*args, "--option", "ekf.gate=0.995", "--out", str(out)]) == 0
+    assert cli.main([*args, "--option", "ekf.batch=false", "--out", str(out)]) == 0
     data = datasets.load("loop")
     cmp = compare.compare(
-        data, ("batch",), options={"ekf": ekf.EKFOptions(gate=0.995)}, progress=False
+        data, ("batch",), options={"ekf": ekf.EKFOptions(batch=False)}, progress=False
     )
     assert np.abs(load_estimate(out).pose_cov - cmp.estimates["batch"].pose_cov).max() <= 1e-12
     assert cli.main([*args, "--option", "isam2.lag=3", "--out", str(out)]) == 1

@@ -220,9 +220,9 @@ def test_a_saved_comparison_loads_with_the_same_tables(tmp_path, known):
         data = datasets.load("loop")
     else:
         data = datasets.simulate("loop", known_association=False, measurement_sigma=(0.05, 0.05))
-    cmp = compare.compare(
-        data, ("ekf", "isam2", "batch"), options={"ekf": ekf.EKFOptions(gate=0.999)}
-    )
+    # an EKF option kept with it; the gate only where the association is by distance
+    kept = ekf.EKFOptions(gate=0.999) if known is False else ekf.EKFOptions(batch=False)
+    cmp = compare.compare(data, ("ekf", "isam2", "batch"), options={"ekf": kept})
     out = cmp.save(tmp_path / "kept")
     back = compare.Comparison.load(out)
     pd.testing.assert_frame_equal(back.summary, cmp.summary)

@@ -175,3 +175,20 @@ def test_the_explorer_opens_offline_and_steps_one_stage(explorer, tmp_path):
         assert page.get_attribute("#panel-dbn", "src") == stages[-1]["images"]["dbn-moral"]
         page.screenshot(path=str(tmp_path / "explorer.png"), full_page=True)
         assert problems == []
+
+
+def test_report_data_refuses_what_is_not_a_report_with_the_toolkits_error(tmp_path, report):
+    # a plain page, a missing file, a damaged data block and the explorer's page (a page of
+    # the toolkit, but not a report): each a PageError naming the file, never a bare error
+    from dbnslam.errors import PageError
+
+    plain = tmp_path / "plain.html"
+    plain.write_text("<html><body>hello</body></html>", encoding="utf-8")
+    damaged = tmp_path / "damaged.html"
+    text = (report / "report.html").read_text(encoding="utf-8")
+    start = text.index('id="dbnslam-data">') + len('id="dbnslam-data">')
+    damaged.write_text(text[:start] + "{not json" + text[start + 40 :], encoding="utf-8")
+    explorer = write_explorer_page(out=tmp_path / "explorer.html", steps=2, progress=False)
+    for path in (plain, tmp_path / "missing.html", damaged, explorer):
+        with pytest.raises(PageError, match=str(path.name)):
+            report_data(path)

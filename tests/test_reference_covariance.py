@@ -13,7 +13,7 @@ import dbnslam as ds
 from dbnslam import compare, graph
 from dbnslam.compare.reference_gap import COV_RATIO_TOLERANCE, KL_TOLERANCE
 from dbnslam.errors import ReferenceWarning
-from dbnslam.graph import incremental
+from dbnslam.graph import solvers
 from dbnslam.graph.build import has_constraints
 
 #: The esde preset at 10 deg/step of heading noise (docs/reference_at_10deg.py)
@@ -43,7 +43,7 @@ def test_a_correct_isam2_passes_and_one_rotated_with_the_estimates_heading_is_re
     assert cmp.references["filtering"] == "isam2" and "prefix-batch" not in cmp.estimates
     # the old conversion, planted: the marginal rotated with the estimate's heading
     monkeypatch.setattr(
-        incremental._OnISAM2, "marginals", lambda self: (self.isam2, self.isam2.calculateEstimate())
+        solvers._OnISAM2, "marginals", lambda self: (self.isam2, self.isam2.calculateEstimate())
     )
     with pytest.warns(ReferenceWarning, match="per-step covariance differs from the exact"):
         wrong = compare.compare(data, ("ekf", "isam2"), progress=False)
