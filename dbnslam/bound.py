@@ -104,7 +104,7 @@ def check_bound_exists(data: Dataset, where: str) -> np.ndarray:
             "noise of known covariance, which only the simulator guarantees (a real sensor's "
             "noise is what its covariance claims only approximately)"
         )
-    if data.sensor == "range":
+    if not models.sensor_model(data.sensor).places:
         raise BoundError(
             f"{where}: range-only landmarks are placed from several ranges (delayed "
             "initialization); the bound recursion is provided for relative-position and "

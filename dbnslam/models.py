@@ -22,6 +22,8 @@ graph side only calls them.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from . import checks, spatial
@@ -44,11 +46,14 @@ __all__ = [
     "sample_gaussian",
     "sample_motion",
     "sample_prior",
+    "register",
+    "sensor_kinds",
     "sensor_model",
 ]
 
 SENSOR_KINDS = ("relative-position", "range-bearing", "range")
-#: The sensors one measurement of which places a landmark (they have an inverse, eq. 2.18).
+#: The sensors one measurement of which places a landmark (they have an inverse, eq. 2.18:
+#: ``Sensor.places``).
 PLACING_SENSORS = ("relative-position", "range-bearing")
 
 
@@ -160,8 +165,33 @@ class Sensor:
     """Perception model ``z = h(x, m) + w`` for one landmark (eq. 2.17); ``dim``-dimensional
     measurements (2, or 1 for :class:`RangeSensor`).
 
-    Subclasses set ``kind``, ``dim``, ``components`` (names and units) and
-    ``angle_components``.
+    What the toolkit knows of a sensor is here, read by the EKF, the graph builder, the
+    datasets, the report and the figures (none of them compares sensor kinds; the registry is
+    :func:`sensor_model`).  Subclasses set:
+
+    ``kind``
+        the name in datasets and on the command line;
+    ``dim``, ``components``, ``angle_components``
+        the measurement's dimension, its components' names with units, and which are angles
+        (wrapped in residuals and samples);
+    ``places``
+        whether one measurement places a landmark (:meth:`inverse`, eq. 2.18); where not, a
+        landmark waits for several (range-only: :mod:`dbnslam.trilateration`, the EKF's
+        delayed or cloning initialization, the smoothers' held factors);
+    ``default_sigma``
+        the simulator's measurement standard deviations, per component;
+    ``gtsam_factor``
+        the GTSAM factor a sighting becomes (:func:`dbnslam.graph.factors.sighting_factor`);
+    ``g2o_edge``
+        the g2o edge a sighting is written as, ``None`` where the format has none;
+    ``drawn_as``
+        how a sighting is drawn in the figures and the stage explorer (:mod:`dbnslam.scenes`):
+        ``"point"`` (where its inverse puts the landmark) or ``"circle"`` (a range).
+
+    The dataset files follow ``dim``: a CSV measurement row holds ``v1 .. v{dim}`` and the
+    upper triangle of its covariance (:mod:`dbnslam.datasets.csvdata`).  A new sensor is one
+    subclass and :func:`register`.
+
     Arrays broadcast over leading dimensions like :mod:`dbnslam.spatial`.
     """
 
@@ -169,6 +199,17 @@ class Sensor:
     components: tuple[str, ...] = ("", "")
     angle_components: tuple[int, ...] = ()
     dim = 2
+    places = True
+    default_sigma: tuple[float, ...] = ()
+    gtsam_factor = ""
+    g2o_edge: str | None = None
+    drawn_as = "point"
+
+    def component(self, unit_name: str) -> int | None:
+        """The index of the component named ``unit_name`` (``"range"``, ``"bearing"``), or
+        ``None`` where the sensor measures none."""
+        names = [c.split(" [")[0] for c in self.components]
+        return names.index(unit_name) if unit_name in names else None
 
     def predict(self, x, m) -> np.ndarray:  # pragma: no cover - abstract
         """Predicted measurement ``h(x, m)``."""
@@ -220,6 +261,9 @@ class RelativePositionSensor(Sensor):
     kind = "relative-position"
     components = ("forward [m]", "left [m]")
     angle_components = ()
+    default_sigma = (0.1, 0.1)
+    gtsam_factor = "RelativePositionFactor"  # ours: Pose2.transformTo as a CustomFactor
+    g2o_edge = "EDGE_SE2_XY"
 
     def predict(self, x, m):
         return spatial.relative_point(x, m)
@@ -246,6 +290,9 @@ class RangeBearingSensor(Sensor):
     kind = "range-bearing"
     components = ("bearing [rad]", "range [m]")
     angle_components = (0,)
+    default_sigma = (math.radians(1.0), 0.1)
+    gtsam_factor = "BearingRangeFactor2D"
+    g2o_edge = "BR"  # the toolkit's g2o line (dbnslam.datasets.g2o)
 
     def predict(self, x, m):
         q = spatial.relative_point(x, m)
@@ -298,6 +345,10 @@ class RangeSensor(Sensor):
     dim = 1
     components = ("range [m]",)
     angle_components = ()
+    places = False
+    default_sigma = (0.1,)
+    gtsam_factor = "RangeFactor2D"
+    drawn_as = "circle"
 
     def predict(self, x, m):
         x, m = np.asarray(x, dtype=float), np.asarray(m, dtype=float)
@@ -324,19 +375,43 @@ class RangeSensor(Sensor):
     inverse_jacobians = inverse
 
 
-_SENSORS = {
-    "relative-position": RelativePositionSensor(),
-    "range-bearing": RangeBearingSensor(),
-    "range": RangeSensor(),
-}
+_SENSORS: dict[str, Sensor] = {}
+
+
+def register(sensor: Sensor) -> Sensor:
+    """Make ``sensor`` (an instance of a :class:`Sensor` subclass) known to the toolkit by
+    its ``kind``: datasets, the EKF, the smoothers and the figures find it through
+    :func:`sensor_model`.  Raises :class:`~dbnslam.errors.ModelError` for a kind already
+    taken or a sensor that does not say what the toolkit reads."""
+    if not isinstance(sensor, Sensor):
+        raise ModelError(f"register: a sensor must be a models.Sensor, not {type(sensor).__name__}")
+    if not sensor.kind or sensor.kind in _SENSORS:
+        raise ModelError(f"register: sensor kind {sensor.kind!r} is empty or already taken")
+    if len(sensor.components) != sensor.dim or len(sensor.default_sigma) != sensor.dim:
+        raise ModelError(
+            f"register: sensor {sensor.kind!r} has dim {sensor.dim} but "
+            f"{len(sensor.components)} components and {len(sensor.default_sigma)} default sigmas"
+        )
+    _SENSORS[sensor.kind] = sensor
+    return sensor
+
+
+for _built_in in (RelativePositionSensor(), RangeBearingSensor(), RangeSensor()):
+    register(_built_in)
+
+
+def sensor_kinds() -> tuple[str, ...]:
+    """Every registered sensor kind, in the order registered (the built-ins first:
+    :data:`SENSOR_KINDS`)."""
+    return tuple(_SENSORS)
 
 
 def sensor_model(kind: str) -> Sensor:
-    """The perception model for a sensor kind (``"relative-position"``, ``"range-bearing"``
-    or ``"range"``)."""
+    """The perception model of a registered sensor kind (``"relative-position"``,
+    ``"range-bearing"``, ``"range"``, or one added by :func:`register`)."""
     try:
         return _SENSORS[kind]
-    except KeyError:
+    except (KeyError, TypeError):
         raise ModelError(
-            f"unknown sensor kind {kind!r}; choose from {list(SENSOR_KINDS)}"
+            f"unknown sensor kind {kind!r}; choose from {list(sensor_kinds())}"
         ) from None

@@ -116,13 +116,13 @@ def plot_scene_on_axes(ax, view: StageView, data: Dataset, previous: StageView |
         ax.plot(*m, "s", color="tab:blue", ms=8, zorder=3)
         ax.annotate(f"m{j}", m, xytext=(6, 6), textcoords="offset points", fontsize="small")
     rows = view.measurements
-    if data.sensor == "range" and view.stage is Stage.ASSOCIATION:
+    sensor = sensor_model(data.sensor)
+    if sensor.drawn_as == "circle" and view.stage is Stage.ASSOCIATION:
         for i, r in enumerate(data.measurement_value[rows, 0]):  # a range: a circle, no point
             circle = plt.Circle(pose[:2], r, fill=False, ls=":", color="darkgoldenrod")
             circle.set_label("new ranges" if i == 0 else None)
             ax.add_patch(circle)
-    elif data.sensor != "range" and view.stage in (Stage.ASSOCIATION, Stage.INITIALIZATION):
-        sensor = sensor_model(data.sensor)
+    elif sensor.drawn_as == "point" and view.stage in (Stage.ASSOCIATION, Stage.INITIALIZATION):
         seen = sensor.inverse(pose, data.measurement_value[rows])
         for p in np.atleast_2d(seen):
             ax.plot([pose[0], p[0]], [pose[1], p[1]], ":", color="0.5", lw=0.8)

@@ -250,6 +250,25 @@ def test_the_smoothers_read_in_short_functions():
     assert not re.search(r"\.sensor\s*[!=]=", loop)
 
 
+def test_no_module_compares_sensor_kinds():
+    # what the toolkit knows of a sensor is on its models.Sensor (places, components, angles,
+    # default noise, GTSAM factor, g2o edge), read through the registry models.sensor_model:
+    # no module outside models.py compares a sensor kind, as ==, != or in a tuple
+    kinds = "|".join(re.escape(k) for k in ("relative-position", "range-bearing", "range"))
+    literal = rf"[\"']({kinds})[\"']"
+    compared = re.compile(
+        rf"(==|!=|\bin)\s*\(?\s*{literal}|{literal}\s*(==|!=|,\s*{literal}\s*\))"
+    )
+    hits = []
+    for path in sorted(PACKAGE.rglob("*.py")):
+        if path.name == "models.py":
+            continue
+        for n, line in enumerate(path.read_text(encoding="utf-8").splitlines(), 1):
+            if compared.search(line.split("#")[0]):
+                hits.append(f"{path.relative_to(PACKAGE)}:{n}: {line.strip()}")
+    assert not hits, "\n".join(hits)
+
+
 def test_the_stepper_uses_no_private_name_of_the_run():
     tree = ast.parse((PACKAGE / "ekf" / "stepper.py").read_text(encoding="utf-8"))
     imported = [a.name for n in ast.walk(tree) if isinstance(n, ast.ImportFrom) for a in n.names]

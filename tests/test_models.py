@@ -144,3 +144,28 @@ def test_odometry_conversion_by_monte_carlo_through_gtsam():
     expected = models.odometry_cov_to_tangent(u, Q)
     assert np.allclose(np.cov(xi.T), expected, atol=2e-5)
     assert not np.allclose(expected, Q, atol=2e-5)  # the conversion is not the identity here
+
+
+def test_a_sensor_is_registered_once_and_found_by_its_kind():
+    # the registry the EKF, the smoothers, the datasets and the figures read: a new kind is
+    # found, a taken kind or an inconsistent sensor refused, and the built-ins say what the
+    # toolkit reads of them (their dimension matches their components and default noise)
+    from dbnslam import models
+    from dbnslam.errors import ModelError
+
+    for kind in models.SENSOR_KINDS:
+        s = models.sensor_model(kind)
+        assert s.kind == kind and len(s.components) == s.dim == len(s.default_sigma)
+        assert s.places == (kind != "range") and s.gtsam_factor
+    with pytest.raises(ModelError, match="already taken"):
+        models.register(models.RangeSensor())
+
+    class Halfway(models.RangeSensor):
+        kind = "halfway-range"
+        default_sigma = (0.1, 0.2)  # two sigmas for a one-dimensional measurement
+
+    with pytest.raises(ModelError, match="dim 1 but 1 components and 2 default sigmas"):
+        models.register(Halfway())
+    assert "halfway-range" not in models.sensor_kinds()
+    with pytest.raises(ModelError, match="unknown sensor kind 'sonar'"):
+        models.sensor_model("sonar")

@@ -33,7 +33,7 @@ from functools import partial
 import numpy as np
 
 from .. import ekf as ekf_
-from .. import graph
+from .. import graph, models
 from ..datasets import Dataset, check_dataset
 from ..datasets.textio import parse_float, parse_int
 from ..errors import DbnslamError, OptionsError
@@ -218,7 +218,8 @@ def run_builtins(
     order = plan(names, data, where)
     options = check_options(order, options, where, data)
     every = None
-    exact_possible = data.sensor != "range"  # a beacon waits for its ranges (graph/prefix.py)
+    # where one measurement cannot place a landmark it waits for more (graph/prefix.py)
+    exact_possible = models.sensor_model(data.sensor).places
     if gap_steps and "isam2" in order and "prefix-batch" not in order and exact_possible:
         every = max(1, -(-data.num_steps // int(gap_steps)))  # ceil: about gap_steps steps
         isam2 = options.get("isam2", graph.ISAM2Params())

@@ -20,7 +20,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
 
-from .. import datasets
+from .. import datasets, models
 from ..datasets.textio import parse_float
 from ..ekf import VARIANTS
 from ..errors import DbnslamError
@@ -124,13 +124,13 @@ def _options_at(world: str, options: dict, name: str, value: float) -> dict:
         sigma = list(base["odometry_sigma"])
         sigma[2] = math.radians(value)
         return {**options, "odometry_sigma": tuple(sigma)}
-    sensor = base["sensor"]
-    if sensor == "relative-position":
+    sensor = models.sensor_model(base["sensor"])
+    if (at := sensor.component("range")) is None:
         raise CompareError(
-            f"sweep range-sigma: world {world!r} with the relative-position sensor has no range"
+            f"sweep range-sigma: world {world!r} with the {sensor.kind} sensor has no range"
         )
     sigma = list(base["measurement_sigma"])
-    sigma[-1] = value  # [bearing, range] or [range]
+    sigma[at] = value  # [bearing, range] or [range]
     return {**options, "measurement_sigma": tuple(sigma)}
 
 

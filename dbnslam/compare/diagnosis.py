@@ -377,7 +377,7 @@ def _update(probe: Probe, estimate: Estimate, steps) -> tuple[str, str]:
         "stale pose": updated(truth[K - 1], R),
         "no R": updated(truth[K], np.zeros_like(R)),
     }
-    if data.sensor == "range-bearing":
+    if models.sensor_model(data.sensor).angle_components and len(R) == 2:  # rad and m
         candidates["swapped R"] = updated(truth[K], R[::-1, ::-1])
     name, score = _best(candidates, P_obs)
     words = {

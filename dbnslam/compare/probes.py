@@ -101,8 +101,8 @@ def _world(
     )
     if offset_last is not None and len(z):
         z[-1] = z[-1] + offset_last
-        if sensor == "range-bearing":  # a bearing stays in (-pi, pi]
-            z[-1, 0] = math.atan2(math.sin(z[-1, 0]), math.cos(z[-1, 0]))
+        for a in model.angle_components:  # a bearing stays in (-pi, pi]
+            z[-1, a] = math.atan2(math.sin(z[-1, a]), math.cos(z[-1, a]))
     order = sorted(landmarks)
     truth = GroundTruth(
         poses=poses,
@@ -159,7 +159,8 @@ def probe_worlds(sensor: str, R, Q, P0) -> list[Probe]:
             _world("prediction", sensor, start, turn, [], {}, R, Q, P0),
         )
     ]
-    if sensor == "range":
+    model = models.sensor_model(sensor)
+    if not model.places:  # the stages after prediction need a landmark one sighting places
         return probes
     walk = np.tile([0.5, 0.1, 0.3], (6, 1))
     poses = _poses(start, walk)
@@ -212,8 +213,9 @@ def probe_worlds(sensor: str, R, Q, P0) -> list[Probe]:
         2: _ahead(poses_w[6], (-2.0 * math.cos(0.01), 2.0 * math.sin(0.01))),
     }
     offset = OFFSET * sd
-    if sensor == "range-bearing":  # past pi: bearing +2 sigma_b pushes it over the edge
-        offset = np.array([0.02 + 0.01 * sd[0], 0.0])
+    if (b := model.component("bearing")) is not None:  # past pi: +2 sigma_b crosses the edge
+        offset = np.zeros(model.dim)
+        offset[b] = 0.02 + 0.01 * sd[b]
     probes.append(
         Probe(
             "wrapping",

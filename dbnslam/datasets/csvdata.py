@@ -45,7 +45,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import DatasetError
-from ..models import SENSOR_KINDS
+from ..models import sensor_kinds, sensor_model
 from .csvtable import CsvTable
 from .schema import UNKNOWN, Dataset, GroundTruth
 from .textio import (
@@ -83,9 +83,9 @@ def read_csv_dataset(path: str | os.PathLike, name: str | None = None) -> Datase
     path = Path(path)
     table = CsvTable(path, CSV_COLUMNS, ("true_landmark",), DatasetError)
     sensor = table.comments.get("sensor", "relative-position")
-    if sensor not in SENSOR_KINDS:
-        raise DatasetError(f"{path}: '# sensor: {sensor}' is not one of {SENSOR_KINDS}")
-    d = 1 if sensor == "range" else 2  # the measurement's dimension
+    if sensor not in sensor_kinds():
+        raise DatasetError(f"{path}: '# sensor: {sensor}' is not one of {sensor_kinds()}")
+    d = sensor_model(sensor).dim  # the measurement's dimension
     prior, odometry, sightings, true_poses, true_lms = None, [], [], {}, {}
     for lineno, row in table.rows:
         kind = row["record"]

@@ -263,11 +263,12 @@ def g2o_text(
         raise DatasetError(f"information must be one of {INFORMATION_KINDS}, got {information!r}")
     if landmark_tag not in ("EDGE_SE2_XY", "LANDMARK2"):
         raise DatasetError(f"landmark_tag must be EDGE_SE2_XY or LANDMARK2, got {landmark_tag!r}")
-    if data.sensor not in ("relative-position", "range-bearing"):
+    edge = models.sensor_model(data.sensor).g2o_edge
+    if edge is None:
         raise DatasetError(
             f"{path}: g2o sightings hold relative positions or bearing and range, not {data.sensor}"
         )
-    if data.sensor == "range-bearing":
+    if edge == "BR":
         off = data.measurement_cov[:, 0, 1]
         if np.any(off != 0.0):
             i = int(np.flatnonzero(off != 0.0)[0])

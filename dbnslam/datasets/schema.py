@@ -82,15 +82,19 @@ class Dataset:
     Attributes
     ----------
     name, sensor
-        Dataset name; sensor kind (``"relative-position"`` or ``"range-bearing"``).
+        Dataset name; sensor kind (``"relative-position"``, ``"range-bearing"``, ``"range"``
+        or any registered with :func:`dbnslam.models.register`), whose model
+        (:func:`~dbnslam.models.sensor_model`) gives the measurement's dimension ``d``.
     prior_mean, prior_cov
         ``p(x_0)``: ``(3,)`` ``[x, y, theta]`` and ``(3, 3)``, global frame.
     odometry, odometry_cov
         ``(K, 3)`` odometry ``u_k = [dx, dy, dtheta]`` in the frame of ``x_{k-1}`` and
         ``(K, 3, 3)`` covariances ``Q_k`` of its additive noise.
     measurement_step, measurement_value, measurement_cov, measurement_landmark
-        ``(M,)`` step index (non-decreasing), ``(M, 2)`` values, ``(M, 2, 2)`` covariances and
-        ``(M,)`` landmark ids (:data:`UNKNOWN` = -1 when association is unknown).
+        ``(M,)`` step index (non-decreasing), ``(M, d)`` values in the sensor's components
+        (``Sensor.components``: ``[forward, left]`` m, ``[bearing, range]`` rad and m,
+        ``[range]`` m), ``(M, d, d)`` covariances and ``(M,)`` landmark ids (:data:`UNKNOWN`
+        = -1 when association is unknown).
     pose_ids
         ``(K + 1,)`` the source's pose ids (default ``0 .. K``).
     truth

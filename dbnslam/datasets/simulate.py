@@ -78,7 +78,7 @@ _COMMON = {
     "min_range": 0.0,
     "max_range": 8.0,
     "fov": 2 * math.pi,
-    "measurement_sigma": None,  # sensor-dependent, see _default_sigma
+    "measurement_sigma": None,  # sensor-dependent: models.Sensor.default_sigma
     "odometry_sigma": (0.05, 0.02, 0.01),
     "prior_sigma": (0.01, 0.01, 0.005),
     "track_path": True,
@@ -86,12 +86,6 @@ _COMMON = {
     "clutter_rate": 0.0,
     "twins": 0.0,
 }
-
-
-def _default_sigma(sensor: str) -> tuple[float, ...]:
-    if sensor == "range":
-        return (0.1,)
-    return (0.1, 0.1) if sensor == "relative-position" else (math.radians(1.0), 0.1)
 
 
 def _circle_controls(steps: int, step_length: float, turn: float) -> np.ndarray:
@@ -332,9 +326,9 @@ def simulate(
         known_association = cfg.pop("known_association", True)
     cfg.pop("known_association", None)
     sensor = models.sensor_model(cfg["sensor"])
-    sigma = cfg["measurement_sigma"] or _default_sigma(sensor.kind)
+    sigma = cfg["measurement_sigma"] or sensor.default_sigma
     if "measurement_sigma" not in options and len(sigma) != sensor.dim:
-        sigma = _default_sigma(sensor.kind)  # the world's default is for another sensor
+        sigma = sensor.default_sigma  # the world's default is for another sensor
     for name, value, n in (
         ("measurement_sigma", sigma, sensor.dim),
         ("odometry_sigma", cfg["odometry_sigma"], 3),

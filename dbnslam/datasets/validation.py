@@ -10,7 +10,7 @@ from types import MappingProxyType
 import numpy as np
 
 from ..errors import DatasetError
-from ..models import SENSOR_KINDS, sensor_model
+from ..models import sensor_kinds, sensor_model
 from ..numerics import covariance_problem, first_bad_covariance
 
 #: The largest id a ``gtsam.Symbol`` key holds (56 bits of index beside the 8-bit character);
@@ -45,7 +45,7 @@ def validate(data) -> None:  # noqa: C901 - one validation pass, in reading orde
     ``__post_init__``); the first problem raises :class:`DatasetError` naming the dataset."""
     name = data.name
     put = object.__setattr__  # frozen dataclass: normalise fields once, here
-    if data.sensor not in SENSOR_KINDS:
+    if data.sensor not in sensor_kinds():
         raise DatasetError(f"dataset {name!r}: unknown sensor {data.sensor!r}")
     d = sensor_model(data.sensor).dim  # measurement dimension
     put(data, "prior_mean", _frozen([data.prior_mean], float, (3,), "prior_mean", name)[0])

@@ -22,6 +22,7 @@ import os
 from pathlib import Path
 
 from ..errors import DatasetError
+from ..models import RelativePositionSensor, sensor_model
 from .chain import ChainBuilder
 from .schema import Dataset
 from .textio import (
@@ -98,7 +99,7 @@ def write_victoria_park(data: Dataset, path: str | os.PathLike) -> Path:
     Needs a relative-position dataset with known association whose landmark ids do not
     collide with its pose ids (the format has one number space).
     """
-    if data.sensor != "relative-position":
+    if not isinstance(sensor_model(data.sensor), RelativePositionSensor):
         raise DatasetError(
             f"{path}: the Victoria Park format holds relative-position sightings, not {data.sensor}"
         )

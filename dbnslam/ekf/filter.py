@@ -97,7 +97,7 @@ class Filter:
         self._ids = LandmarkIds.after(known)
 
     def _delayed_ranges(self, where: str) -> DelayedRanges | None:
-        if self.sensor.kind != "range":
+        if self.sensor.places:  # one measurement places a landmark (eq. 2.18)
             return None
         if self.options.association != "known":
             raise EKFOptionError(

@@ -14,6 +14,7 @@ from __future__ import annotations
 import math
 from dataclasses import asdict, dataclass, fields, replace
 
+from .. import models
 from ..errors import EKFOptionError
 from .association import ASSOCIATION_METHODS, AssociationOptions
 from .linearization import LINEARIZATIONS
@@ -175,7 +176,8 @@ class EKFOptions:
         EKFOptionError
             e.g. "range_initialization applies to range-only data; dataset 'esde' is
             relative-position"."""
-        if self.range_initialization != _DEFAULTS["range_initialization"] and sensor != "range":
+        placing = models.sensor_model(sensor).places
+        if self.range_initialization != _DEFAULTS["range_initialization"] and placing:
             raise EKFOptionError(
                 f"EKFOptions: range_initialization applies to range-only data; dataset "
                 f"{dataset!r} is {sensor}"

@@ -131,7 +131,7 @@ class HeldRanges:
 
 def arrivals_for(data: Dataset, landmarks: np.ndarray, start: dict | None, lag: float | None):
     """The strategy of ``data``'s sensor: :class:`PlacedOnSight` where one measurement places
-    a landmark (:data:`~dbnslam.models.PLACING_SENSORS`), else :class:`HeldRanges`."""
-    if data.sensor in models.PLACING_SENSORS:
+    a landmark (``Sensor.places``), else :class:`HeldRanges`."""
+    if models.sensor_model(data.sensor).places:
         return PlacedOnSight(data, landmarks, start)
     return HeldRanges(data, landmarks, start, lag)

@@ -8,13 +8,14 @@ from dataclasses import replace
 import gtsam
 import numpy as np
 
+from .. import models
 from ..datasets import UNKNOWN, Dataset
 from .build import graph_and_values
 from .levenberg import LMResult, levenberg_marquardt
 from .marginal_tables import joint, landmark_order, marginal_tables
 from .params import BatchParams
 from .result import SmootherResult
-from .sightings import RelativePositionSightings
+from .sightings import BATCHED_FACTOR, RelativePositionSightings
 
 __all__ = ["batch_result", "smooth_batch", "solve_batch"]
 
@@ -31,7 +32,8 @@ def solve_batch(data, landmarks, graph, values, params: BatchParams) -> LMResult
     lm_params = params.gtsam()
     used = landmarks != UNKNOWN
     R = data.measurement_cov[used]
-    if data.sensor != "relative-position" or not np.all(np.linalg.eigvalsh(R)[:, 0] > 0):
+    batched = models.sensor_model(data.sensor).gtsam_factor == BATCHED_FACTOR
+    if not batched or not np.all(np.linalg.eigvalsh(R)[:, 0] > 0):
         return levenberg_marquardt(graph, values, lm_params)
     native = gtsam.NonlinearFactorGraph()
     for i in range(graph.size()):

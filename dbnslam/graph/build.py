@@ -109,11 +109,11 @@ def _initial_guess(data: Dataset, landmarks: np.ndarray, initial) -> tuple[np.nd
                 f"initial poses have shape {poses.shape}, expected ({data.num_poses}, 3)"
             )
         guess = {int(j): np.asarray(m, dtype=float) for j, m in dict(lms).items()}
-        if data.sensor == "range":  # the filter may not have placed every beacon
+        if not models.sensor_model(data.sensor).places:  # the filter may not have placed all
             guess.update(_range_guesses(data, landmarks, poses, set(guess)))
         return poses, guess
     poses = data.dead_reckoning()
-    if data.sensor == "range":
+    if not models.sensor_model(data.sensor).places:
         return poses, _range_guesses(data, landmarks, poses, set())
     sensor = models.sensor_model(data.sensor)
     guess = {}

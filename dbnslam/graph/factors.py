@@ -18,7 +18,7 @@ import numpy as np
 from gtsam.symbol_shorthand import L, X
 
 from .. import checks, models
-from ..errors import GraphError
+from ..errors import GraphError, ModelError
 
 __all__ = [
     "L",
@@ -137,14 +137,28 @@ def sighting_factor(
 ) -> gtsam.NonlinearFactor:
     """The perception factor of ``sensor`` for one sighting of ``landmark`` from pose ``k``
     (``validated``: see :func:`noise_model`)."""
-    if sensor == "relative-position":
-        return relative_position_factor(k, landmark, z, R, validated)
-    if sensor == "range-bearing":
-        noise = noise_model(R, f"sighting of L({landmark}) from X({k})", validated)
-        return gtsam.BearingRangeFactor2D(
-            X(k), L(landmark), gtsam.Rot2(float(z[0])), float(z[1]), noise
-        )
-    if sensor == "range":
-        noise = noise_model(R, f"range of L({landmark}) from X({k})", validated)
-        return gtsam.RangeFactor2D(X(k), L(landmark), float(z[0]), noise)
-    raise GraphError(f"unknown sensor {sensor!r}")
+    try:
+        build = _SIGHTING_FACTORS[models.sensor_model(sensor).gtsam_factor]
+    except ModelError:
+        raise GraphError(f"unknown sensor {sensor!r}") from None
+    return build(k, landmark, z, R, validated)
+
+
+def _bearing_range_factor(k: int, landmark: int, z, R, validated: bool):
+    noise = noise_model(R, f"sighting of L({landmark}) from X({k})", validated)
+    return gtsam.BearingRangeFactor2D(
+        X(k), L(landmark), gtsam.Rot2(float(z[0])), float(z[1]), noise
+    )
+
+
+def _range_factor(k: int, landmark: int, z, R, validated: bool):
+    noise = noise_model(R, f"range of L({landmark}) from X({k})", validated)
+    return gtsam.RangeFactor2D(X(k), L(landmark), float(z[0]), noise)
+
+
+#: Each sensor's GTSAM factor (``Sensor.gtsam_factor``), built from one sighting.
+_SIGHTING_FACTORS = {
+    "RelativePositionFactor": relative_position_factor,
+    "BearingRangeFactor2D": _bearing_range_factor,
+    "RangeFactor2D": _range_factor,
+}

@@ -63,7 +63,7 @@ def smooth_prefix_batch(
     """Batch on every covered prefix (module docstring): ``filter_mean`` / ``filter_cov`` of
     ``x_k`` and ``step_error`` (the prefix optimum's error) at the steps ``0, every, 2 every,
     ..., K`` (NaN elsewhere); the rest of the result is the batch solution of all the data."""
-    if data.sensor == "range":
+    if not models.sensor_model(data.sensor).places:
         raise GraphOptionError(
             "smooth(method='prefix-batch'): range-only data leave a beacon undetermined until "
             "enough ranges place it; use 'isam2'"

@@ -16,7 +16,10 @@ import numpy as np
 
 from .factors import L, X, is_pose
 
-__all__ = ["RelativePositionSightings"]
+#: The sensor factor (``Sensor.gtsam_factor``) whose sightings are evaluated here all at once.
+BATCHED_FACTOR = "RelativePositionFactor"
+
+__all__ = ["BATCHED_FACTOR", "RelativePositionSightings"]
 
 
 class RelativePositionSightings:
