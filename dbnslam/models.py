@@ -29,9 +29,12 @@ import numpy as np
 from . import checks, spatial
 from .errors import InvalidArgument, InvalidType, ModelError
 from .numerics import congruence, wrapped_difference
+from .triangulation import MIN_PARALLAX, triangulate
+from .trilateration import trilaterate
 
 __all__ = [
     "PLACING_SENSORS",
+    "BearingSensor",
     "SENSOR_KINDS",
     "RangeBearingSensor",
     "RangeSensor",
@@ -51,7 +54,7 @@ __all__ = [
     "sensor_model",
 ]
 
-SENSOR_KINDS = ("relative-position", "range-bearing", "range")
+SENSOR_KINDS = ("relative-position", "range-bearing", "range", "bearing")
 #: The sensors one measurement of which places a landmark (they have an inverse, eq. 2.18:
 #: ``Sensor.places``).
 PLACING_SENSORS = ("relative-position", "range-bearing")
@@ -176,8 +179,14 @@ class Sensor:
         (wrapped in residuals and samples);
     ``places``
         whether one measurement places a landmark (:meth:`inverse`, eq. 2.18); where not, a
-        landmark waits for several (range-only: :mod:`dbnslam.trilateration`, the EKF's
-        delayed or cloning initialization, the smoothers' held factors);
+        landmark waits for several (:meth:`place`), its sightings held by the EKF (in clones
+        of the poses they were taken at, :mod:`dbnslam.ekf.cloning`) and by the smoothers
+        (:mod:`dbnslam.graph.arrivals`) until they place it;
+    ``initialization``
+        where ``places`` is false, how: ``"trilateration"`` (ranges,
+        :mod:`dbnslam.trilateration`; the EKF's ``range_initialization`` chooses fit or
+        cloning) or ``"triangulation"`` (bearings, :mod:`dbnslam.triangulation`, the parallax
+        test; the EKF clones);
     ``default_sigma``
         the simulator's measurement standard deviations, per component;
     ``gtsam_factor``
@@ -186,7 +195,8 @@ class Sensor:
         the g2o edge a sighting is written as, ``None`` where the format has none;
     ``drawn_as``
         how a sighting is drawn in the figures and the stage explorer (:mod:`dbnslam.scenes`):
-        ``"point"`` (where its inverse puts the landmark) or ``"circle"`` (a range).
+        ``"point"`` (where its inverse puts the landmark), ``"circle"`` (a range) or ``"ray"``
+        (a bearing).
 
     The dataset files follow ``dim``: a CSV measurement row holds ``v1 .. v{dim}`` and the
     upper triangle of its covariance (:mod:`dbnslam.datasets.csvdata`).  A new sensor is one
@@ -200,6 +210,7 @@ class Sensor:
     angle_components: tuple[int, ...] = ()
     dim = 2
     places = True
+    initialization: str | None = None
     default_sigma: tuple[float, ...] = ()
     gtsam_factor = ""
     g2o_edge: str | None = None
@@ -231,6 +242,15 @@ class Sensor:
     def inverse_jacobians(self, x, z) -> tuple[np.ndarray, np.ndarray]:  # pragma: no cover
         """``(G_x, G_z)``: derivatives of the inverse w.r.t. pose and measurement (eq. 2.19)."""
         raise NotImplementedError
+
+    def place(self, poses, z, variances, position_covs=None, strict: bool = True):
+        """Where ``n`` sightings ``z`` ``(n, dim)`` from ``poses`` ``(n, 3)`` (noise
+        ``variances`` ``(n,)`` of a one-dimensional measurement; the robot's position
+        uncertainty ``position_covs`` ``(n, 2, 2)`` where known) place their landmark: an
+        object with ``mean`` ``(2,)`` and ``cov``, or ``None`` while they do not (sensors
+        whose ``places`` is false).  ``strict=False``: any point they determine at all, as a
+        solver's starting value (no uniqueness or parallax test)."""
+        raise ModelError(f"{self.kind}: one measurement places a landmark (inverse)")
 
     def residual(self, z, z_hat) -> np.ndarray:
         """Innovation ``measured - predicted`` (DESIGN.md: not the printed sign of 2.23)."""
@@ -346,6 +366,7 @@ class RangeSensor(Sensor):
     components = ("range [m]",)
     angle_components = ()
     places = False
+    initialization = "trilateration"
     default_sigma = (0.1,)
     gtsam_factor = "RangeFactor2D"
     drawn_as = "circle"
@@ -374,6 +395,61 @@ class RangeSensor(Sensor):
 
     inverse_jacobians = inverse
 
+    def place(self, poses, z, variances, position_covs=None, strict: bool = True):
+        """:func:`~dbnslam.trilateration.trilaterate` of the ranges from the poses'
+        positions."""
+        p, r = np.asarray(poses, dtype=float)[:, :2], np.asarray(z, dtype=float)[:, 0]
+        if not strict:
+            return trilaterate(p, r, variances, ambiguity=None, max_sd=np.inf)
+        return trilaterate(p, r, variances, position_covs)
+
+
+class BearingSensor(Sensor):
+    """Bearing-only sensor, ``z = [bearing]`` (rad) from the robot's forward axis,
+    counter-clockwise positive, as ``gtsam.BearingFactor2D`` (a monocular camera's azimuth, a
+    direction finder).  No inverse: one bearing only puts the landmark on a ray, so landmarks
+    are placed when the rays of several cross at a parallax (:mod:`dbnslam.triangulation`)."""
+
+    kind = "bearing"
+    dim = 1
+    components = ("bearing [rad]",)
+    angle_components = (0,)
+    places = False
+    initialization = "triangulation"
+    default_sigma = (math.radians(1.0),)
+    gtsam_factor = "BearingFactor2D"
+    drawn_as = "ray"
+
+    def predict(self, x, m):
+        q = spatial.relative_point(x, m)
+        return np.arctan2(q[..., 1], q[..., 0])[..., None]
+
+    def jacobians(self, x, m):
+        return self.linearize(x, m)[1:]
+
+    def linearize(self, x, m):
+        """``(predict, *jacobians)`` from one pass of the point in the robot frame."""
+        q, Q_x, Q_m = spatial.relative_point_linearization(x, m)
+        qx, qy = q[..., 0], q[..., 1]
+        r2 = qx**2 + qy**2
+        if not r2.all():
+            raise ModelError("bearing Jacobian is undefined for a landmark at the robot")
+        D = np.stack([-qy / r2, qx / r2], axis=-1)[..., None, :]  # d bearing / d q, (..., 1, 2)
+        return np.arctan2(qy, qx)[..., None], D @ Q_x, D @ Q_m
+
+    def inverse(self, x, z):
+        raise ModelError(
+            "a bearing alone cannot place a landmark (it lies anywhere on a ray); bearing-only "
+            "landmarks are placed from several bearings (dbnslam.triangulation)"
+        )
+
+    inverse_jacobians = inverse
+
+    def place(self, poses, z, variances, position_covs=None, strict: bool = True):
+        """:func:`~dbnslam.triangulation.triangulate` of the bearings (the parallax test)."""
+        b = np.asarray(z, dtype=float)[:, 0]
+        return triangulate(poses, b, variances, min_parallax=MIN_PARALLAX if strict else 0.0)
+
 
 _SENSORS: dict[str, Sensor] = {}
 
@@ -396,7 +472,7 @@ def register(sensor: Sensor) -> Sensor:
     return sensor
 
 
-for _built_in in (RelativePositionSensor(), RangeBearingSensor(), RangeSensor()):
+for _built_in in (RelativePositionSensor(), RangeBearingSensor(), RangeSensor(), BearingSensor()):
     register(_built_in)
 
 

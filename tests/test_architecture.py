@@ -254,11 +254,11 @@ def test_no_module_compares_sensor_kinds():
     # what the toolkit knows of a sensor is on its models.Sensor (places, components, angles,
     # default noise, GTSAM factor, g2o edge), read through the registry models.sensor_model:
     # no module outside models.py compares a sensor kind, as ==, != or in a tuple
-    kinds = "|".join(re.escape(k) for k in ("relative-position", "range-bearing", "range"))
-    literal = rf"[\"']({kinds})[\"']"
-    compared = re.compile(
-        rf"(==|!=|\bin)\s*\(?\s*{literal}|{literal}\s*(==|!=|,\s*{literal}\s*\))"
+    kinds = "|".join(
+        re.escape(k) for k in ("relative-position", "range-bearing", "range", "bearing")
     )
+    literal = rf"[\"']({kinds})[\"']"
+    compared = re.compile(rf"(==|!=|\bin)\s*\(?\s*{literal}|{literal}\s*(==|!=|,\s*{literal}\s*\))")
     hits = []
     for path in sorted(PACKAGE.rglob("*.py")):
         if path.name == "models.py":

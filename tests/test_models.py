@@ -156,7 +156,7 @@ def test_a_sensor_is_registered_once_and_found_by_its_kind():
     for kind in models.SENSOR_KINDS:
         s = models.sensor_model(kind)
         assert s.kind == kind and len(s.components) == s.dim == len(s.default_sigma)
-        assert s.places == (kind != "range") and s.gtsam_factor
+        assert s.places == (kind in models.PLACING_SENSORS) and s.gtsam_factor
     with pytest.raises(ModelError, match="already taken"):
         models.register(models.RangeSensor())
 

@@ -35,7 +35,7 @@ import numpy as np
 from ..trilateration import Trilateration, trilaterate
 from .state import EKFState
 
-__all__ = ["CLONE_IDS", "ClonedRanges"]
+__all__ = ["CLONE_IDS", "ClonedBearings", "ClonedRanges"]
 
 #: The first clone id; clone ids count down from it, far below every landmark id (>= 0).
 CLONE_IDS = -(2**40)
@@ -43,6 +43,8 @@ CLONE_IDS = -(2**40)
 
 class ClonedRanges:
     """The clones and ranges of landmarks not yet in the state, until each can be placed."""
+
+    keeps_clones = True
 
     def __init__(self):
         # landmark -> [(clone id, range, variance, step, position covariance when cloned)]
@@ -92,7 +94,7 @@ class ClonedRanges:
 
 def _place(state: EKFState, landmark: int, m0: np.ndarray, ranges) -> None:
     """Join ``landmark`` from its clones' ``ranges`` at the fit ``m0`` (module docstring)."""
-    x, P = state.mean, state.cov
+    x = state.mean
     n, count = state.size, len(ranges)
     H = np.zeros((count, n))  # whitened Jacobian of the ranges w.r.t. the state
     Hm = np.empty((count, 2))
@@ -106,6 +108,17 @@ def _place(state: EKFState, landmark: int, m0: np.ndarray, ranges) -> None:
         H[i, s : s + 2] = -u * w
         Hm[i] = u * w
         e[i] = (r - h) * w
+    _join(state, landmark, m0, H, Hm, e)
+
+
+def _join(state: EKFState, landmark: int, m0, H: np.ndarray, Hm: np.ndarray, e: np.ndarray):
+    """Join ``landmark`` from ``count`` whitened sightings linearized at the clones and
+    ``m0``: ``H`` ``(count, n)`` their Jacobian w.r.t. the state, ``Hm`` ``(count, 2)`` w.r.t.
+    the landmark, ``e`` ``(count,)`` the residuals there.  The QR split of ``Hm`` places the
+    landmark with its cross-covariances (two rows) and updates the state with the rest, noise
+    ``I`` (module docstring)."""
+    P = state.cov
+    n, count = state.size, len(e)
     Q, Rm = np.linalg.qr(Hm, mode="complete")
     Q1, Q2, R1 = Q[:, :2], Q[:, 2:], Rm[:2, :2]
     A = -np.linalg.solve(R1, Q1.T @ H)  # dm = A dx + R1^-1 Q1^T (e - n)
@@ -119,7 +132,7 @@ def _place(state: EKFState, landmark: int, m0: np.ndarray, ranges) -> None:
     P[start : start + 2, :n] = cross
     P[:n, start : start + 2] = cross.T
     P[start : start + 2, start : start + 2] = 0.5 * (block + block.T)
-    if count > 2:  # the ranges beyond the two that placed it: an update with noise I
+    if count > 2:  # the sightings beyond the two that placed it: an update with noise I
         H2 = np.zeros((count - 2, n + 2))
         H2[:, :n] = Q2.T @ H
         e2 = Q2.T @ e
@@ -129,3 +142,74 @@ def _place(state: EKFState, landmark: int, m0: np.ndarray, ranges) -> None:
         x += gain @ e2
         P -= gain @ PHt.T
         P[:] = 0.5 * (P + P.T)
+
+
+class ClonedBearings:
+    """Bearing-only landmarks by stochastic cloning: the robot's *pose* at each waiting
+    bearing is cloned (a bearing depends on the heading), as two two-row blocks with negative
+    ids: its position, and its heading beside a zero that nothing touches (no Jacobian has a
+    column there, so it stays zero with zero variance and correlation).  When the clones'
+    rays pass the sensor's placement test (``sensor.place``: the parallax of
+    :func:`~dbnslam.triangulation.triangulate`), every buffered bearing is linearized at the
+    clones and the triangulated point and the landmark joins as the ranges' does (module
+    docstring); the clones are then marginalized."""
+
+    keeps_clones = True
+
+    def __init__(self, sensor):
+        self.sensor = sensor
+        # landmark -> [(position clone id, heading clone id, bearing, variance)]
+        self._waiting: dict[int, list[tuple[int, int, float, float]]] = {}
+        self._next = CLONE_IDS
+
+    def clone_ids(self) -> list[int]:
+        """The ids of every clone block in the state now."""
+        return [c for sightings in self._waiting.values() for s in sightings for c in s[:2]]
+
+    def waiting(self) -> dict[int, int]:
+        """``{landmark: buffered bearings}`` of the landmarks not placed yet."""
+        return {j: len(s) for j, s in self._waiting.items()}
+
+    def add(self, state: EKFState, landmark: int, z, R, step: int, previous_cov=None):
+        """Clone the robot's pose for bearing ``z`` ``(1,)`` (variance ``R`` ``(1, 1)``) of
+        ``landmark``; once its bearings place it, join it and return the triangulation, else
+        ``None``."""
+        position, heading = self._next, self._next - 1
+        self._next -= 2
+        n = state.size
+        rows = np.array([0, 1, 2])
+        state.append_landmark(position)
+        state.append_landmark(heading)
+        x, P = state.mean, state.cov
+        new = np.array([n, n + 1, n + 2])  # x, y, theta of the clone (n + 3 stays zero)
+        x[new] = x[rows]
+        x[n + 3] = 0.0
+        P[np.ix_(new, np.arange(n))] = P[np.ix_(rows, np.arange(n))]
+        P[np.ix_(np.arange(n), new)] = P[np.ix_(np.arange(n), rows)]
+        P[np.ix_(new, new)] = P[np.ix_(rows, rows)]
+        sightings = self._waiting.setdefault(int(landmark), [])
+        sightings.append((position, heading, float(z[0]), float(R[0, 0])))
+        poses = np.array([self._pose(state, s) for s in sightings])
+        placed = self.sensor.place(poses, [[s[2]] for s in sightings], [s[3] for s in sightings])
+        if placed is not None:
+            self._join(state, int(landmark), placed.mean, sightings)
+            state.remove_landmarks([c for s in sightings for c in s[:2]])
+            del self._waiting[int(landmark)]
+        return placed
+
+    @staticmethod
+    def _pose(state: EKFState, sighting) -> np.ndarray:
+        s, h = state.landmark_start(sighting[0]), state.landmark_start(sighting[1])
+        return np.array([state.mean[s], state.mean[s + 1], state.mean[h]])
+
+    def _join(self, state: EKFState, landmark: int, m0: np.ndarray, sightings) -> None:
+        n, count = state.size, len(sightings)
+        H, Hm, e = np.zeros((count, n)), np.empty((count, 2)), np.empty(count)
+        for i, sighting in enumerate(sightings):
+            s, h = state.landmark_start(sighting[0]), state.landmark_start(sighting[1])
+            z_hat, H_x, H_m = self.sensor.linearize(self._pose(state, sighting), m0)
+            w = 1.0 / np.sqrt(sighting[3])
+            H[i, [s, s + 1, h]] = H_x[0] * w
+            Hm[i] = H_m[0] * w
+            e[i] = float(self.sensor.residual(np.array([sighting[2]]), z_hat)[0]) * w
+        _join(state, landmark, m0, H, Hm, e)

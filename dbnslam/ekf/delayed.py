@@ -26,6 +26,8 @@ __all__ = ["DelayedRanges", "insert_landmark"]
 class DelayedRanges:
     """Ranges of landmarks not yet in the state, until each can be placed."""
 
+    keeps_clones = False  # the ranges wait outside the state (no clones)
+
     def __init__(self):
         self._buffer: dict[int, list[tuple[np.ndarray, np.ndarray, float, float]]] = {}
 

@@ -22,7 +22,7 @@ from ..errors import EKFError, EKFOptionError
 from ..joint import JointGaussian
 from ..stage import Stage
 from .association import AssociationRecord, Decision, LandmarkIds, associate
-from .cloning import ClonedRanges
+from .cloning import ClonedBearings, ClonedRanges
 from .delayed import DelayedRanges, insert_landmark
 from .linearization import Linearization
 from .options import EKFOptions
@@ -85,6 +85,7 @@ class Filter:
                 "has none; use 'jcbb' or 'nn'"
             )
         self._delayed = self._delayed_ranges(where)
+        self._clones = self._delayed is not None and self._delayed.keeps_clones
         self._linearization = Linearization(self.options.linearization, data, where)
         self._update = choose(self.options)
         K = data.num_steps
@@ -99,13 +100,16 @@ class Filter:
     def _delayed_ranges(self, where: str) -> DelayedRanges | None:
         if self.sensor.places:  # one measurement places a landmark (eq. 2.18)
             return None
+        what = self.sensor.components[0].split(" [")[0]  # "range", "bearing"
         if self.options.association != "known":
             raise EKFOptionError(
-                f"{where}: range-only data need known association (got "
-                f"{self.options.association!r}): a single range cannot tell which beacon it "
+                f"{where}: {what}-only data need known association (got "
+                f"{self.options.association!r}): a single {what} cannot tell which landmark it "
                 "came from"
             )
-        if self.options.range_initialization == "cloning":  # the poses wait in the state
+        if self.sensor.initialization == "triangulation":  # the poses wait in the state
+            return ClonedBearings(self.sensor)
+        if self.options.range_initialization == "cloning":  # the positions wait in the state
             return ClonedRanges()
         return DelayedRanges()  # a landmark waits for its ranges to place it (trilateration)
 
@@ -114,7 +118,7 @@ class Filter:
         range-only landmarks still waiting, :mod:`.cloning`, marginalized out)."""
         s = self.state
         ids = np.array(s.landmark_ids, dtype=int)
-        if isinstance(self._delayed, ClonedRanges) and np.any(ids < 0):
+        if self._clones and np.any(ids < 0):
             kept = ids[ids >= 0]
             rows = np.r_[0:3, [s.landmark_start(j) + a for j in kept for a in (0, 1)]].astype(int)
             return JointGaussian(k, s.mean[rows], s.cov[np.ix_(rows, rows)], kept)
@@ -129,7 +133,7 @@ class Filter:
         ``(Stage.INITIALIZATION, [Initialization])``.  The step is finished, and the state
         checked, when the generator is exhausted."""
         laps = _Laps(self.stage_seconds[k])
-        if isinstance(self._delayed, ClonedRanges):  # what the clones' placement test uses
+        if self._clones:  # what the clones' placement test uses
             self._previous_rr = self.state.cov[0:2, 0:2].copy()
         if k:
             prediction = self._predict(k)
@@ -208,7 +212,7 @@ class Filter:
         for i in (i for i, r in enumerate(records) if r.decision is Decision.NEW):
             lm = records[i].landmark
             if self._delayed is not None:
-                if isinstance(self._delayed, ClonedRanges):
+                if self._clones:
                     placed = self._delayed.add(self.state, lm, z[i], R[i], k, self._previous_rr)
                 else:
                     placed = self._delayed.add(self.state, lm, z[i], R[i])

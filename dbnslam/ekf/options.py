@@ -176,8 +176,8 @@ class EKFOptions:
         EKFOptionError
             e.g. "range_initialization applies to range-only data; dataset 'esde' is
             relative-position"."""
-        placing = models.sensor_model(sensor).places
-        if self.range_initialization != _DEFAULTS["range_initialization"] and placing:
+        ranges = models.sensor_model(sensor).initialization == "trilateration"
+        if self.range_initialization != _DEFAULTS["range_initialization"] and not ranges:
             raise EKFOptionError(
                 f"EKFOptions: range_initialization applies to range-only data; dataset "
                 f"{dataset!r} is {sensor}"

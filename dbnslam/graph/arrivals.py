@@ -9,8 +9,9 @@ sensor (:func:`arrivals_for`), two questions at every step:
 
 :class:`PlacedOnSight` is for a sensor one measurement of which places a landmark (an inverse,
 eq. 2.18): the landmark joins at its first sighting, started from that sighting seen from the
-pose's guess (or from the caller's start).  :class:`HeldRanges` is for range-only data: one
-range leaves a beacon's variable undetermined, so its factors wait until its ranges place it.
+pose's guess (or from the caller's start).  :class:`HeldSightings` is for the others (range-only,
+bearing-only): one range or bearing leaves a landmark's variable undetermined, so its factors
+wait until its sightings place it (``Sensor.place``).
 Both keep ``seen`` (the landmarks in the graph, in order of joining).
 """
 
@@ -20,9 +21,8 @@ import numpy as np
 
 from .. import models
 from ..datasets import UNKNOWN, Dataset
-from ..trilateration import trilaterate
 
-__all__ = ["HeldRanges", "PlacedOnSight", "arrivals_for"]
+__all__ = ["HeldSightings", "PlacedOnSight", "arrivals_for"]
 
 
 class PlacedOnSight:
@@ -60,12 +60,14 @@ class PlacedOnSight:
         return out
 
 
-class HeldRanges:
-    """Range-only data: the range factors of a beacon are held back until its ranges place it
-    (:mod:`dbnslam.trilateration`, from the filtering estimates of the poses they were taken
-    at), then added with the beacon's variable in one update; one range alone would leave the
-    beacon's variable undetermined.  With a fixed lag only the ranges from poses still in the
-    window are held (older poses have been marginalized out of the smoother).  The placement
+class HeldSightings:
+    """Data whose one measurement does not place a landmark (range-only, bearing-only): the
+    factors of a landmark are held back until its sightings place it (``sensor.place``:
+    :mod:`dbnslam.trilateration`, :mod:`dbnslam.triangulation`, from the filtering estimates
+    of the poses they were taken at), then added with the landmark's variable in one update;
+    one range or bearing alone would leave the variable undetermined.  With a fixed lag only
+    the sightings from poses still in the window are held (older poses have been marginalized
+    out of the smoother).  The placement
     reads the filtering estimate of every step (``reads_filter``)."""
 
     reads_filter = True
@@ -74,6 +76,7 @@ class HeldRanges:
         self, data: Dataset, landmarks: np.ndarray, start: dict | None, lag: float | None = None
     ):
         self.data, self.landmarks, self.start, self.lag = data, landmarks, start, lag
+        self.sensor = models.sensor_model(data.sensor)
         self.held: dict[int, list] = {}  # landmark -> [(step, row, factor)]
         self.seen: list[int] = []  # beacons in order of placement
         self._in_map: set[int] = set()
@@ -110,20 +113,21 @@ class HeldRanges:
         return placed
 
     def _fit(self, j: int, k: int, guess, filt_mean, filt_cov):
-        """Trilateration of beacon ``j``'s held ranges (``None`` while they do not place it)."""
+        """Where landmark ``j``'s held sightings place it (``sensor.place``: trilateration
+        of ranges, triangulation of bearings; ``None`` while they do not)."""
         if self.lag is not None:  # the oldest pose of the window is k - lag + 1 or later
             self.held[j] = [h for h in self.held[j] if h[0] > k - self.lag]
         held = self.held[j]
         steps = np.array([s for s, _, _ in held])
         rows = np.array([i for _, i, _ in held])
-        positions = np.where((steps == k)[:, None], np.asarray(guess)[:2], filt_mean[steps, :2])
+        poses = np.where((steps == k)[:, None], np.asarray(guess, dtype=float), filt_mean[steps])
         prev = np.maximum(steps - 1, 0)
         covs = np.where(
             (steps == k)[:, None, None], filt_cov[prev, :2, :2], filt_cov[steps, :2, :2]
         )
-        return trilaterate(
-            positions,
-            self.data.measurement_value[rows, 0],
+        return self.sensor.place(
+            poses,
+            self.data.measurement_value[rows],
             self.data.measurement_cov[rows, 0, 0],
             covs if k else None,
         )
@@ -131,7 +135,7 @@ class HeldRanges:
 
 def arrivals_for(data: Dataset, landmarks: np.ndarray, start: dict | None, lag: float | None):
     """The strategy of ``data``'s sensor: :class:`PlacedOnSight` where one measurement places
-    a landmark (``Sensor.places``), else :class:`HeldRanges`."""
+    a landmark (``Sensor.places``), else :class:`HeldSightings`."""
     if models.sensor_model(data.sensor).places:
         return PlacedOnSight(data, landmarks, start)
-    return HeldRanges(data, landmarks, start, lag)
+    return HeldSightings(data, landmarks, start, lag)

@@ -17,7 +17,6 @@ import numpy as np
 from .. import models
 from ..datasets import UNKNOWN, Dataset
 from ..errors import GraphError
-from ..trilateration import trilaterate
 from .factors import L, X, between_factor, prior_factor, sighting_factor
 
 __all__ = [
@@ -110,11 +109,11 @@ def _initial_guess(data: Dataset, landmarks: np.ndarray, initial) -> tuple[np.nd
             )
         guess = {int(j): np.asarray(m, dtype=float) for j, m in dict(lms).items()}
         if not models.sensor_model(data.sensor).places:  # the filter may not have placed all
-            guess.update(_range_guesses(data, landmarks, poses, set(guess)))
+            guess.update(_waiting_guesses(data, landmarks, poses, set(guess)))
         return poses, guess
     poses = data.dead_reckoning()
     if not models.sensor_model(data.sensor).places:
-        return poses, _range_guesses(data, landmarks, poses, set())
+        return poses, _waiting_guesses(data, landmarks, poses, set())
     sensor = models.sensor_model(data.sensor)
     guess = {}
     for i, j in enumerate(landmarks):
@@ -125,24 +124,26 @@ def _initial_guess(data: Dataset, landmarks: np.ndarray, initial) -> tuple[np.nd
     return poses, guess
 
 
-def _range_guesses(data: Dataset, landmarks: np.ndarray, poses, known: set) -> dict:
-    """Starting values of range-only landmarks not in ``known``: the best trilateration of
-    all their ranges from ``poses`` (:mod:`dbnslam.trilateration`, uniqueness not required:
-    the solver refines it)."""
+def _waiting_guesses(data: Dataset, landmarks: np.ndarray, poses, known: set) -> dict:
+    """Starting values of the landmarks not in ``known`` whose one sighting does not place
+    them (range-only, bearing-only): where all their sightings from ``poses`` place them at
+    all (``Sensor.place(strict=False)``: no uniqueness or parallax test, the solver refines
+    it)."""
+    sensor = models.sensor_model(data.sensor)
     guess = {}
     for j in sorted(set(landmarks.tolist()) - {UNKNOWN} - known):
         rows = np.flatnonzero(landmarks == j)
-        placed = trilaterate(
-            poses[data.measurement_step[rows], :2],
-            data.measurement_value[rows, 0],
+        placed = sensor.place(
+            poses[data.measurement_step[rows]],
+            data.measurement_value[rows],
             data.measurement_cov[rows, 0, 0],
-            ambiguity=None,
-            max_sd=np.inf,
+            strict=False,
         )
         if placed is None:
             raise GraphError(
-                f"L({j}): its {len(rows)} range(s) cannot place it (need at least 3, taken "
-                "from positions at least 1 m apart)"
+                f"L({j}): its {len(rows)} {sensor.components[0].split(' [')[0]}(s) cannot "
+                "place it (ranges: at least 3, taken from positions at least 1 m apart; "
+                "bearings: at least 2 crossing rays)"
             )
         guess[j] = placed.mean
     return guess

@@ -156,9 +156,15 @@ def _range_factor(k: int, landmark: int, z, R, validated: bool):
     return gtsam.RangeFactor2D(X(k), L(landmark), float(z[0]), noise)
 
 
+def _bearing_factor(k: int, landmark: int, z, R, validated: bool):
+    noise = noise_model(R, f"bearing of L({landmark}) from X({k})", validated)
+    return gtsam.BearingFactor2D(X(k), L(landmark), gtsam.Rot2(float(z[0])), noise)
+
+
 #: Each sensor's GTSAM factor (``Sensor.gtsam_factor``), built from one sighting.
 _SIGHTING_FACTORS = {
     "RelativePositionFactor": relative_position_factor,
     "BearingRangeFactor2D": _bearing_range_factor,
     "RangeFactor2D": _range_factor,
+    "BearingFactor2D": _bearing_factor,
 }

@@ -1,0 +1,107 @@
+"""Bearing-only SLAM: the sensor added as one registered model (models.BearingSensor), its
+landmarks placed by the parallax of their rays (dbnslam.triangulation), the EKF by stochastic
+cloning of the poses, the smoothers with GTSAM's BearingFactor2D held until the rays cross."""
+
+from __future__ import annotations
+
+import math
+
+import gtsam
+import numpy as np
+import pytest
+
+from dbnslam import compare, datasets, ekf, graph, models
+from dbnslam.datasets.csvdata import write_csv_dataset
+from dbnslam.errors import EKFOptionError, ModelError
+from dbnslam.triangulation import triangulate
+
+
+def test_the_bearing_model_is_gtsams_bearing_factor_and_its_jacobians_are_derivatives():
+    sensor = models.sensor_model("bearing")
+    rng = np.random.default_rng(3)
+    for _ in range(5):
+        x = np.r_[rng.normal(size=2) * 3, rng.uniform(-math.pi, math.pi)]
+        m = rng.normal(size=2) * 4
+        z, H_x, H_m = sensor.linearize(x, m)
+        # GTSAM's own bearing: Pose2.bearing(Point2), the BearingFactor2D's prediction
+        assert z[0] == pytest.approx(gtsam.Pose2(*x).bearing(m).theta(), abs=1e-12)
+        eps = 1e-6
+        for c in range(3):  # central differences, pose then landmark
+            d = np.zeros(3)
+            d[c] = eps
+            central = sensor.residual(sensor.predict(x + d, m), sensor.predict(x - d, m))
+            assert H_x[0, c] == pytest.approx(central[0] / (2 * eps), abs=1e-7)
+        for c in range(2):
+            d = np.zeros(2)
+            d[c] = eps
+            central = sensor.residual(sensor.predict(x, m + d), sensor.predict(x, m - d))
+            assert H_m[0, c] == pytest.approx(central[0] / (2 * eps), abs=1e-7)
+    with pytest.raises(ModelError, match="cannot place a landmark"):
+        sensor.inverse(np.zeros(3), [0.1])
+
+
+def test_rays_place_a_landmark_only_past_the_parallax():
+    m = np.array([5.0, 2.0])
+
+    def bearing(pose):  # noqa: E306
+        return math.atan2(m[1] - pose[1], m[0] - pose[0]) - pose[2]
+
+    near = [np.array([0.0, 0.0, 0.3]), np.array([0.1, 0.0, 0.3])]  # 0.1 m apart: ~1 degree
+    far = [np.array([0.0, 0.0, 0.3]), np.array([2.0, -1.0, 0.0])]
+    var = [1e-4, 1e-4]
+    assert triangulate(near, [bearing(p) for p in near], var) is None
+    placed = triangulate(far, [bearing(p) for p in far], var)
+    np.testing.assert_allclose(placed.mean, m, atol=1e-12)
+    # the angle between the rays seen from the landmark, by hand
+    a = [math.atan2(p[1] - m[1], p[0] - m[0]) for p in far]
+    assert placed.parallax == pytest.approx(abs(a[0] - a[1]), abs=1e-12)
+    behind = [far[0], np.r_[far[1][:2], math.pi]]  # the second looks away: depth < 0
+    assert triangulate(behind, [bearing(far[0]), bearing(behind[1]) + math.pi], var) is None
+    assert triangulate(far[:1], [bearing(far[0])], var[:1]) is None  # one ray places nothing
+
+
+@pytest.mark.parametrize("world", ["loop", "esde"])
+def test_noise_free_at_truth_the_cloning_ekf_is_the_smoother(world):
+    # started at the truth, noise-free: both linearize at the truth; with every bearing used
+    # once (the clones) and the correlations kept, the EKF is iSAM2 at every step and batch
+    # at the end (the exactness test of DESIGN.md), placing each landmark at the same step
+    data = datasets.simulate(world, sensor="bearing", noise=False)
+    filt = ekf.run(data, progress=False)
+    isam2 = graph.smooth(data, "isam2", progress=False)
+    batch = graph.smooth(data, "batch", initial=filt.estimate(), progress=False)
+    assert sorted(filt.landmark_ids.tolist()) == sorted(isam2.landmark_ids.tolist())
+    assert len(filt.landmark_ids) == data.num_landmarks
+    np.testing.assert_allclose(filt.pose_mean, data.truth.poses, rtol=0, atol=1e-8)
+    np.testing.assert_allclose(filt.pose_cov, isam2.filter_cov, rtol=0, atol=1e-8)
+    joint = batch.final.reordered(filt.landmark_ids)
+    np.testing.assert_allclose(filt.final.mean, joint.mean, rtol=0, atol=1e-8)
+    np.testing.assert_allclose(filt.final.cov, joint.cov, rtol=0, atol=1e-8)
+    assert np.all(filt.landmark_ids >= 0)  # the clones never reported
+
+
+def test_bearing_only_data_round_trip_through_the_csv_format(tmp_path):
+    data = datasets.simulate("loop", sensor="bearing", seed=5, steps=30)
+    path = write_csv_dataset(data, tmp_path / "bearing.csv")
+    back = datasets.load(path)
+    assert back.sensor == "bearing"
+    np.testing.assert_array_equal(back.measurement_value, data.measurement_value)
+    np.testing.assert_array_equal(back.measurement_cov, data.measurement_cov)
+
+
+def test_bearing_only_options_and_the_refusals_name_the_sensor():
+    data = datasets.simulate("loop", sensor="bearing", steps=20)
+    with pytest.raises(EKFOptionError, match="bearing-only data need known association"):
+        ekf.run(data, ekf.EKFOptions(association="nn"), progress=False)
+    with pytest.raises(EKFOptionError, match="range_initialization applies to range-only"):
+        ekf.run(data, ekf.EKFOptions(range_initialization="cloning"), progress=False)
+
+
+def test_a_bearing_only_comparison_runs_end_to_end(tmp_path):
+    data = datasets.simulate("loop", sensor="bearing", seed=1)
+    cmp = compare.compare(
+        data, ("ekf", "fej-ekf", "invariant-ekf", "isam2", "batch"), progress=False
+    )
+    assert list(cmp.summary.index) == ["ekf", "fej-ekf", "invariant-ekf", "isam2", "batch"]
+    assert np.all(np.isfinite(cmp.summary["ate_rmse"]))
+    out = compare.write_report(cmp, tmp_path / "report", progress=False)
+    assert (out / "report.html").exists() and (out / "summary.csv").exists()
