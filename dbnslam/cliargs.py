@@ -207,7 +207,7 @@ def build_parser(commands: dict[str, Callable]) -> argparse.ArgumentParser:
     p.add_argument(
         "--sensor",
         default=None,
-        help="relative-position, range-bearing or range (default: the world's)",
+        help="relative-position, range-bearing, range or bearing (default: the world's)",
     )
     p.add_argument(
         "--measurement-sigma",

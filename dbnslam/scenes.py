@@ -122,6 +122,13 @@ def plot_scene_on_axes(ax, view: StageView, data: Dataset, previous: StageView |
             circle = plt.Circle(pose[:2], r, fill=False, ls=":", color="darkgoldenrod")
             circle.set_label("new ranges" if i == 0 else None)
             ax.add_patch(circle)
+    elif sensor.drawn_as == "ray" and view.stage is Stage.ASSOCIATION:
+        reach = 1.5 * max(float(np.ptp(points, axis=0).max()), 2.0)  # past the scene's edge
+        for i, b in enumerate(data.measurement_value[rows, 0]):  # a bearing: a ray, no depth
+            phi = pose[2] + b
+            end = pose[:2] + reach * np.array([np.cos(phi), np.sin(phi)])
+            label = "new bearings (rays: no depth)" if i == 0 else None
+            ax.plot(*np.c_[pose[:2], end], ls=":", color="darkgoldenrod", label=label)
     elif sensor.drawn_as == "point" and view.stage in (Stage.ASSOCIATION, Stage.INITIALIZATION):
         seen = sensor.inverse(pose, data.measurement_value[rows])
         for p in np.atleast_2d(seen):

@@ -15,7 +15,7 @@ and accepts the point when
 * at least ``min_bearings`` bearings were taken;
 * the point lies in front of every ray (positive depth, ``min_depth`` metres at least);
 * the largest angle between two of the rays, seen from the point, is at least
-  ``min_parallax`` (rad; default 5 degrees).
+  ``min_parallax`` (rad; default 40 degrees: :data:`MIN_PARALLAX`).
 
 The covariance returned is ``(A^T W A)^-1`` of that weighted fit (the robot's pose
 uncertainty not included); the EKF's stochastic cloning (:mod:`dbnslam.ekf.cloning`) and the
@@ -32,8 +32,11 @@ import numpy as np
 
 __all__ = ["MIN_PARALLAX", "Triangulation", "triangulate"]
 
-#: The default parallax test: the rays must cross at 5 degrees at least.
-MIN_PARALLAX = math.radians(5.0)
+#: The default parallax test: the rays must cross at 40 degrees at least (on the loop world
+#: with 1 degree bearings, 16 runs: the EKF and iSAM2 average pose NEES 3.29 and 3.13 at
+#: 40 degrees, 3.35 and 5.04 at 30, 18.1 and 3.45 at 20, 3110 and 293 at 5: rays crossing
+#: at a few degrees place a landmark whose error is far from Gaussian).
+MIN_PARALLAX = math.radians(40.0)
 
 
 @dataclass(frozen=True)

@@ -50,14 +50,18 @@ def test_rays_place_a_landmark_only_past_the_parallax():
     far = [np.array([0.0, 0.0, 0.3]), np.array([2.0, -1.0, 0.0])]
     var = [1e-4, 1e-4]
     assert triangulate(near, [bearing(p) for p in near], var) is None
-    placed = triangulate(far, [bearing(p) for p in far], var)
-    np.testing.assert_allclose(placed.mean, m, atol=1e-12)
-    # the angle between the rays seen from the landmark, by hand
+    # the angle between the rays seen from the landmark, by hand: the test's threshold
     a = [math.atan2(p[1] - m[1], p[0] - m[0]) for p in far]
-    assert placed.parallax == pytest.approx(abs(a[0] - a[1]), abs=1e-12)
+    parallax = abs(a[0] - a[1])
+    z = [bearing(p) for p in far]
+    assert triangulate(far, z, var, min_parallax=parallax + 1e-9) is None
+    placed = triangulate(far, z, var, min_parallax=parallax - 1e-9)
+    np.testing.assert_allclose(placed.mean, m, atol=1e-12)
+    assert placed.parallax == pytest.approx(parallax, abs=1e-12)
     behind = [far[0], np.r_[far[1][:2], math.pi]]  # the second looks away: depth < 0
-    assert triangulate(behind, [bearing(far[0]), bearing(behind[1]) + math.pi], var) is None
-    assert triangulate(far[:1], [bearing(far[0])], var[:1]) is None  # one ray places nothing
+    away = [z[0], bearing(behind[1]) + math.pi]
+    assert triangulate(behind, away, var, min_parallax=0.0) is None
+    assert triangulate(far[:1], z[:1], var[:1], min_parallax=0.0) is None  # one ray: nothing
 
 
 @pytest.mark.parametrize("world", ["loop", "esde"])

@@ -94,10 +94,13 @@ class EKFResult:
         )
 
     def association_array(self) -> np.ndarray:
-        """``(M,)`` the landmark id each measurement was associated with (-1: rejected)."""
+        """``(M,)`` the landmark id each measurement was associated with (-1: rejected, or
+        a landmark its sightings never placed: range-only or bearing-only sightings still
+        waiting at the end, which the estimate holds no landmark for)."""
         out = np.full(len(self.association), -1, dtype=np.int64)
+        mapped = set(self.landmark_ids.tolist())
         for r in self.association:
-            if r.landmark is not None:
+            if r.landmark is not None and r.landmark in mapped:
                 out[r.measurement] = r.landmark
         return out
 
