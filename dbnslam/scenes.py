@@ -31,6 +31,7 @@ __all__ = [
     "SCENE_CAPTIONS",
     "SCENE_FIGURES",
     "SECTION_CAPTIONS",
+    "bearing_only_figure",
     "plot_scene_on_axes",
     "section_figures",
     "spatial_figures",
@@ -296,3 +297,84 @@ def section_figures(data: Dataset, options=None) -> dict:
         )
     figures = {**plotting.dbn_figures(data), **_draw_scenes(data, firsts)}
     return dict(sorted(figures.items(), key=lambda item: _number(item[0])))
+
+
+def _rays(ax, poses, bearings, reach: float, label: str | None) -> None:
+    for i, (p, b) in enumerate(zip(poses, bearings, strict=True)):
+        end = p[:2] + reach * np.array([np.cos(p[2] + b), np.sin(p[2] + b)])
+        ax.plot(*np.c_[p[:2], end], ls=":", color="darkgoldenrod", label=label if i == 0 else None)
+
+
+def bearing_only_figure(data: Dataset, landmark: int | None = None, options=None):
+    """Bearing-only SLAM's lesson, three scenes in the style of figs. 2.6-2.12, from the
+    EKF's own numbers (:class:`~dbnslam.ekf.Stepper`): (a) a landmark's first bearing, a ray
+    and no point (its DBN node has one parent edge too few: one bearing places nothing); (b)
+    the bearings waiting, each in a clone of the pose it was taken at (hollow circles), the
+    rays not yet crossing at the parallax; (c) the step they do: the landmark joins, with its
+    95 % ellipse and its cross-covariances, and the clones are marginalized
+    (:mod:`dbnslam.ekf.cloning`, :mod:`dbnslam.triangulation`).
+
+    ``landmark``: the one to follow (default the first that waits).  Raises
+    :class:`~dbnslam.errors.DbnslamError` for data whose sightings are not bearings, or a
+    landmark that is never placed."""
+    if sensor_model(data.sensor).drawn_as != "ray":
+        raise DbnslamError(
+            f"bearing_only_figure: dataset {data.name!r} is {data.sensor}, not bearing-only"
+        )
+    stepper, frames = Stepper(data, options), {}
+    for k in range(data.num_steps + 1):
+        joint = stepper.run_to(k)
+        waiting = stepper.filter.waiting()
+        if landmark is None and waiting:
+            landmark = min(waiting)
+        if landmark in waiting:  # (b): where the last bearing before the crossing joined
+            frames.setdefault("first", (k, joint, waiting[landmark]))
+            if len(waiting[landmark][1]) > len(frames.get("waiting", frames["first"])[2][1]):
+                frames["waiting"] = (k, joint, waiting[landmark])
+            frames.setdefault("waiting", frames["first"])
+        elif landmark is not None and landmark in joint.landmark_ids:
+            frames["placed"] = (k, joint, frames["waiting"][2])
+            break
+    if "placed" not in frames:
+        raise DbnslamError(f"bearing_only_figure: landmark {landmark} is never placed")
+    _, _, (poses, _) = frames["placed"]
+    _, placed, _ = frames["placed"]
+    at = list(placed.landmark_ids).index(landmark)
+    m = placed.mean[3 + 2 * at : 5 + 2 * at]
+    points = np.vstack([poses[:, :2], m, placed.mean[:2]])
+    span = max(float(np.ptp(points, axis=0).max()), 2.0)
+    fig, axes = plt.subplots(1, 3, figsize=(15, 5), sharex=True, sharey=True)
+    titles = {
+        "first": "(a) step {k}: one bearing, a ray: no depth",
+        "waiting": "(b) step {k}: {n} bearings wait in clones of their poses",
+        "placed": "(c) step {k}: the rays cross at the parallax: m{j} joins",
+    }
+    for ax, (name, (k, joint, (clones, bearings))) in zip(axes, frames.items(), strict=True):
+        _robot(ax, joint.mean[:3], joint.cov, label=f"robot x{k}", arrow=0.06 * span)
+        shown = clones[:1] if name == "first" else clones
+        if name != "first":
+            ax.plot(*shown[:, :2].T, "o", mfc="none", mec="0.3", ms=9, label="clones of poses")
+        _rays(ax, shown, bearings[: len(shown)], 1.5 * span, "bearings")
+        if name == "placed":  # the bearing that made the rays cross, from the robot now
+            rows = data.measurement_slice(k)
+            ids = data.measurement_landmark[rows]
+            crossing = data.measurement_value[rows][ids == landmark, 0]
+            ax.plot([], [], ls="-", color="tab:red", label="the bearing that crosses")
+            for b in crossing:
+                end = joint.mean[:2] + 1.5 * span * np.array(
+                    [np.cos(joint.mean[2] + b), np.sin(joint.mean[2] + b)]
+                )
+                ax.plot(*np.c_[joint.mean[:2], end], ls="-", lw=0.8, color="tab:red")
+            P = joint.cov[3 + 2 * at : 5 + 2 * at, 3 + 2 * at : 5 + 2 * at]
+            plot_ellipse_on_axes(ax, m, P, color="tab:blue")
+            ax.plot(*m, "s", color="tab:blue", ms=8, zorder=3, label=f"m{landmark}")
+        ax.set_title(titles[name].format(k=k, n=len(shown), j=landmark), fontsize="medium")
+        ax.set_aspect("equal")
+        ax.set_xlabel("x [m]")
+        ax.legend(fontsize="small", loc="best")
+    axes[0].set_ylabel("y [m]")
+    lo, hi = points.min(axis=0) - 0.3 * span, points.max(axis=0) + 0.3 * span
+    axes[0].set_xlim(lo[0], hi[0])
+    axes[0].set_ylim(lo[1], hi[1])
+    fig.tight_layout()
+    return fig

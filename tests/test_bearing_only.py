@@ -5,6 +5,7 @@ cloning of the poses, the smoothers with GTSAM's BearingFactor2D held until the 
 from __future__ import annotations
 
 import math
+import re
 
 import gtsam
 import numpy as np
@@ -12,7 +13,7 @@ import pytest
 
 from dbnslam import compare, datasets, ekf, graph, models
 from dbnslam.datasets.csvdata import write_csv_dataset
-from dbnslam.errors import EKFOptionError, ModelError
+from dbnslam.errors import DbnslamError, EKFOptionError, GraphError, ModelError
 from dbnslam.triangulation import triangulate
 
 
@@ -109,3 +110,40 @@ def test_a_bearing_only_comparison_runs_end_to_end(tmp_path):
     assert np.all(np.isfinite(cmp.summary["ate_rmse"]))
     out = compare.write_report(cmp, tmp_path / "report", progress=False)
     assert (out / "report.html").exists() and (out / "summary.csv").exists()
+
+
+def test_one_bearing_leaves_a_landmark_undetermined_and_the_toolkit_says_why():
+    # the factor graph of step 0: each landmark has one bearing factor, so GTSAM's marginals
+    # meet an indeterminant system; the toolkit explains it in the sensor's terms, and batch
+    # refuses before GTSAM is asked
+    data = datasets.simulate("loop", sensor="bearing", seed=0).prefix(0)
+    landmarks = graph.measurement_landmarks(data)
+    start = {int(j): data.truth.landmark(int(j)) for j in set(landmarks.tolist())}
+    g, values = graph.build(data, initial=(data.truth.poses[:1], start))
+    with pytest.raises(RuntimeError) as info:
+        gtsam.Marginals(g, values)
+    said = str(graph.explain_indeterminant(info.value, data, landmarks))
+    assert re.search(r"under-determined near L\((\d+)\).*L\(\1\) has 1 bearing\(s\).*a ray", said)
+    with pytest.raises(GraphError, match=r"its 1 bearing\(s\) cannot place it"):
+        graph.smooth(data, "batch", progress=False)
+
+
+def test_the_lesson_figure_follows_the_landmark_until_its_rays_cross(tmp_path):
+    # (c) is the step the EKF first holds the landmark (read from ekf.run's joints, not the
+    # stepper the figure uses), and (b) shows more bearings than (a)'s one
+    import matplotlib
+
+    matplotlib.use("Agg")
+    from dbnslam.scenes import bearing_only_figure
+
+    data = datasets.simulate("loop", sensor="bearing", seed=0)
+    fig = bearing_only_figure(data, landmark=16)
+    titles = [ax.get_title() for ax in fig.axes]
+    run = ekf.run(data, joint_every=1, progress=False)
+    joined = min(k for k, j in run.joints.items() if 16 in j.landmark_ids.tolist())
+    assert titles[0].startswith("(a) step 0: one bearing")
+    assert int(re.search(r"\(b\) step \d+: (\d+) bearings", titles[1]).group(1)) > 1
+    assert titles[2].startswith(f"(c) step {joined}:") and "m16 joins" in titles[2]
+    fig.savefig(tmp_path / "lesson.png")  # looked at: docs/figures/bearing_only.png
+    with pytest.raises(DbnslamError, match="not bearing-only"):
+        bearing_only_figure(datasets.simulate("loop", steps=5))

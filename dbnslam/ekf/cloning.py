@@ -170,6 +170,17 @@ class ClonedBearings:
         """``{landmark: buffered bearings}`` of the landmarks not placed yet."""
         return {j: len(s) for j, s in self._waiting.items()}
 
+    def sightings(self, state: EKFState) -> dict[int, tuple[np.ndarray, np.ndarray]]:
+        """``{landmark: (poses (n, 3), bearings (n,))}``: each waiting landmark's clones, as
+        the state holds them now, and the bearings taken from them."""
+        return {
+            j: (
+                np.array([self._pose(state, s) for s in sightings]),
+                np.array([s[2] for s in sightings]),
+            )
+            for j, sightings in self._waiting.items()
+        }
+
     def add(self, state: EKFState, landmark: int, z, R, step: int, previous_cov=None):
         """Clone the robot's pose for bearing ``z`` ``(1,)`` (variance ``R`` ``(1, 1)``) of
         ``landmark``; once its bearings place it, join it and return the triangulation, else

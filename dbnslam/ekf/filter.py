@@ -113,6 +113,14 @@ class Filter:
             return ClonedRanges()
         return DelayedRanges()  # a landmark waits for its ranges to place it (trilateration)
 
+    def waiting(self) -> dict[int, tuple[np.ndarray, np.ndarray]]:
+        """``{landmark: (poses (n, 3), values (n,))}`` of the bearing-only landmarks whose
+        bearings wait in clones of the poses they were taken at (the clones as the state holds
+        them now, global frame; :mod:`.cloning`); empty for other data."""
+        if isinstance(self._delayed, ClonedBearings):
+            return self._delayed.sightings(self.state)
+        return {}
+
     def joint(self, k: int) -> JointGaussian:
         """A copy of the state as the joint Gaussian after step ``k`` (the clones of
         range-only landmarks still waiting, :mod:`.cloning`, marginalized out)."""

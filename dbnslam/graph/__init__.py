@@ -8,7 +8,14 @@
 
 from ..errors import GraphError
 from .bayes_tree import BAYES_TREE_ORDERINGS, bayes_tree, bayes_tree_top, factor_graph
-from .build import build, check_determined, key_name, measurement_landmarks, step_factors
+from .build import (
+    build,
+    check_determined,
+    explain_indeterminant,
+    key_name,
+    measurement_landmarks,
+    step_factors,
+)
 from .dbn import StageGraph, dbn, ekf_stage_graphs, eliminate, hidden_moral_graph, moralize
 from .elimination import elimination_table
 from .factors import (
@@ -54,6 +61,7 @@ __all__ = [
     "bayes_tree_top",
     "build",
     "check_determined",
+    "explain_indeterminant",
     "dbn",
     "ekf_stage_graphs",
     "eliminate",

@@ -17,7 +17,7 @@ import numpy as np
 from .. import models
 from ..datasets import UNKNOWN, Dataset
 from ..errors import GraphError
-from .factors import L, X, between_factor, prior_factor, sighting_factor
+from .factors import L, X, between_factor, is_pose, prior_factor, sighting_factor
 
 __all__ = [
     "build",
@@ -214,11 +214,32 @@ def check_determined(graph: gtsam.NonlinearFactorGraph, values: gtsam.Values) ->
 _NEAR = re.compile(r"near variable\s+(\d+)")
 
 
-def explain_indeterminant(exc: Exception) -> GraphError:
-    """GTSAM's indeterminant-system error as a :class:`GraphError` naming the variable."""
+def explain_indeterminant(exc: Exception, data: Dataset | None = None, landmarks=None):
+    """GTSAM's indeterminant-system error as a :class:`GraphError` naming the variable, and,
+    given the ``data`` and the ``landmarks`` of its measurements, why: a landmark whose
+    sightings cannot place it (one bearing puts it on a ray, one range on a circle: the DBN's
+    landmark node has too few parent edges), said rather than left to GTSAM's exception."""
     found = _NEAR.search(str(exc))
-    where = key_name(int(found.group(1))) if found else "an unknown variable"
+    key = int(found.group(1)) if found else None
+    where = key_name(key) if key is not None else "an unknown variable"
+    why = "a landmark or pose lacks enough constraints"
+    if key is not None and data is not None and landmarks is not None and not is_pose(key):
+        why = _why_undetermined(gtsam.Symbol(key).index(), data, np.asarray(landmarks))
     return GraphError(
-        f"the problem is under-determined near {where} (GTSAM: indeterminate "
-        "linear system); a landmark or pose lacks enough constraints"
+        f"the problem is under-determined near {where} (GTSAM: indeterminate linear system); " + why
+    )
+
+
+def _why_undetermined(j: int, data: Dataset, landmarks: np.ndarray) -> str:
+    """Why landmark ``j``'s sightings leave it undetermined, in the sensor's terms."""
+    sensor = models.sensor_model(data.sensor)
+    count = int(np.sum(landmarks == j))
+    if sensor.places:
+        return f"L({j}) has {count} sighting(s), each of which places it: look at the poses"
+    what = sensor.components[0].split(" [")[0]
+    shape = {"ray": "a ray (its depth unknown)", "circle": "a circle"}.get(sensor.drawn_as, "")
+    return (
+        f"L({j}) has {count} {what}(s); one {what} puts a landmark on {shape or 'a curve'}, so "
+        f"it is determined only by several {what}s from places apart (they wait until they "
+        f"place it: dbnslam.graph.arrivals)"
     )

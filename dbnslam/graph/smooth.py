@@ -183,5 +183,5 @@ def _solve(method, data, landmarks, initial, options, keep, pose_marginals, prog
         return smooth_incremental(data, solver, landmarks, initial, keep, pose_marginals, progress)
     except RuntimeError as exc:
         if "ndetermina" in str(exc):  # GTSAM's IndeterminantLinearSystemException
-            raise explain_indeterminant(exc) from None
+            raise explain_indeterminant(exc, data, landmarks) from None
         raise
