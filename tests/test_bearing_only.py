@@ -147,3 +147,16 @@ def test_the_lesson_figure_follows_the_landmark_until_its_rays_cross(tmp_path):
     fig.savefig(tmp_path / "lesson.png")  # looked at: docs/figures/bearing_only.png
     with pytest.raises(DbnslamError, match="not bearing-only"):
         bearing_only_figure(datasets.simulate("loop", steps=5))
+
+
+@pytest.mark.parametrize("method", ["fixed-lag", "batch-fixed-lag"])
+def test_the_fixed_lag_smoothers_hold_bearings_too(method):
+    # with a window longer than the run nothing leaves it: on noise-free data started at the
+    # truth each is the cloning EKF at every step, BearingFactor2D held until the rays cross
+    data = datasets.simulate("loop", sensor="bearing", seed=2, noise=False)
+    filt = ekf.run(data, progress=False)
+    params = {"fixed-lag": graph.FixedLagParams, "batch-fixed-lag": graph.BatchFixedLagParams}
+    window = graph.smooth(data, method, params=params[method](lag=1000.0), progress=False)
+    assert sorted(window.landmark_ids.tolist()) == sorted(filt.landmark_ids.tolist())
+    np.testing.assert_allclose(window.filter_cov, filt.pose_cov, rtol=0, atol=1e-8)
+    np.testing.assert_allclose(window.filter_mean, filt.pose_mean, rtol=0, atol=1e-8)
