@@ -17,7 +17,7 @@ from pathlib import Path
 import matplotlib.pyplot as plt
 import numpy as np
 
-from . import datasets, ekf, graph, plotting, scenes
+from . import datasets, ekf, graph, models, plotting, scenes
 from .datasets import Dataset
 from .errors import DbnslamError, InvalidArgument
 from .outputs import check_target, write_folder
@@ -118,6 +118,13 @@ class StageExplorer:
             raise InvalidArgument(
                 f"StageExplorer: dataset {world.name!r} has no landmark ids; the DBN of each "
                 "stage needs them"
+            )
+        if not models.sensor_model(world.sensor).places:
+            raise InvalidArgument(
+                f"StageExplorer: dataset {world.name!r} is {world.sensor}: its landmarks wait "
+                "for several sightings before the EKF holds them, a walk the DBN's stage graphs "
+                "do not follow (they start a landmark at its first sighting); the lesson of "
+                "bearing-only data is drawn by dbnslam.scenes.bearing_only_figure"
             )
         self.data = world
         self.options = options

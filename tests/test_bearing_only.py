@@ -160,3 +160,15 @@ def test_the_fixed_lag_smoothers_hold_bearings_too(method):
     assert sorted(window.landmark_ids.tolist()) == sorted(filt.landmark_ids.tolist())
     np.testing.assert_allclose(window.filter_cov, filt.pose_cov, rtol=0, atol=1e-8)
     np.testing.assert_allclose(window.filter_mean, filt.pose_mean, rtol=0, atol=1e-8)
+
+
+def test_the_stage_explorer_says_it_does_not_walk_waiting_landmarks():
+    # the DBN's stage graphs start a landmark at its first sighting; the EKF of data whose one
+    # sighting places nothing holds it later: refused up front, naming the figure that teaches it
+    from dbnslam.errors import InvalidArgument
+    from dbnslam.explorer import StageExplorer
+
+    for sensor in ("bearing", "range"):
+        data = datasets.simulate("dissertation", sensor=sensor, seed=0)
+        with pytest.raises(InvalidArgument, match=rf"is {sensor}: its landmarks wait"):
+            StageExplorer(data)
