@@ -7,12 +7,15 @@ Wang (2004) sec. 2.2 writes the SLAM DBN with three kinds of density:
   everywhere: the noise enters the odometry in the previous robot frame,
   ``x_k = x_{k-1} (+) (u_k + v_k)`` with ``v_k ~ N(0, Q_k)`` and ``u_k = [dx, dy, dtheta]``;
 * the perception model (2.17) ``z = h(x_k, m) + w``, ``w ~ N(0, R)``, for one landmark ``m``.
-  Two sensors are provided: :class:`RelativePositionSensor` (the dissertation's: the landmark
-  in the robot frame, the tail-to-tail relationship, ``z = [forward, left]`` in metres) and
-  :class:`RangeBearingSensor` (``z = [bearing, range]`` in radians and metres, the component
-  order of ``gtsam.BearingRange2D``), and the one-dimensional :class:`RangeSensor`
-  (``z = [range]``, ``gtsam.RangeFactor2D``), which has no inverse: one range cannot place a
-  landmark (:mod:`dbnslam.trilateration` places it from several).
+  Four sensors are registered (:func:`register`, :func:`sensor_model`):
+  :class:`RelativePositionSensor` (the dissertation's: the landmark in the robot frame, the
+  tail-to-tail relationship, ``z = [forward, left]`` in metres), :class:`RangeBearingSensor`
+  (``z = [bearing, range]`` in radians and metres, the component order of
+  ``gtsam.BearingRange2D``), and two one-dimensional ones without an inverse:
+  :class:`RangeSensor` (``z = [range]``, ``gtsam.RangeFactor2D``: one range puts a landmark on
+  a circle, :mod:`dbnslam.trilateration` places it from several) and :class:`BearingSensor`
+  (``z = [bearing]``, ``gtsam.BearingFactor2D``: one bearing puts it on a ray,
+  :mod:`dbnslam.triangulation` places it from several crossing at a parallax).
 
 Each model gives its mean function, its Jacobians, the inverse used to initialize a landmark
 (eq. 2.18) and sampling for simulation.  The GTSAM noise conversions of DESIGN.md are plain
