@@ -119,17 +119,14 @@ class StageExplorer:
                 f"StageExplorer: dataset {world.name!r} has no landmark ids; the DBN of each "
                 "stage needs them"
             )
-        if not models.sensor_model(world.sensor).places:
-            raise InvalidArgument(
-                f"StageExplorer: dataset {world.name!r} is {world.sensor}: its landmarks wait "
-                "for several sightings before the EKF holds them, a walk the DBN's stage graphs "
-                "do not follow (they start a landmark at its first sighting); the lesson of "
-                "bearing-only data is drawn by dbnslam.scenes.bearing_only_figure"
-            )
         self.data = world
         self.options = options
         self._stepper = ekf.Stepper(world, options)
-        self._stages = graph.ekf_stage_graphs(world)  # the same stages as graph operations
+        placed_at = None
+        if not models.sensor_model(world.sensor).places:  # landmarks wait for more sightings
+            placed_at = _placed_at(world, options)
+        # the same stages as graph operations
+        self._stages = graph.ekf_stage_graphs(world, placed_at=placed_at)
         self.index = 0
         self._views: list = []
         self._reach(0)
@@ -360,3 +357,14 @@ def stage_selection(count: int, stages: str | None, every: int) -> list[int]:
 
 if __name__ == "__main__":  # pragma: no cover
     raise SystemExit(main())
+
+
+def _placed_at(data, options) -> dict[int, int]:
+    """``{landmark: step}``: where the EKF's state first holds each landmark (data whose one
+    sighting does not place one: its sightings wait until then)."""
+    run = ekf.run(data, options, joint_every=1, progress=False)
+    out: dict[int, int] = {}
+    for k in sorted(run.joints):
+        for j in run.joints[k].landmark_ids.tolist():
+            out.setdefault(int(j), k)
+    return out

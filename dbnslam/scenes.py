@@ -123,13 +123,18 @@ def plot_scene_on_axes(ax, view: StageView, data: Dataset, previous: StageView |
             circle = plt.Circle(pose[:2], r, fill=False, ls=":", color="darkgoldenrod")
             circle.set_label("new ranges" if i == 0 else None)
             ax.add_patch(circle)
-    elif sensor.drawn_as == "ray" and view.stage is Stage.ASSOCIATION:
+    elif sensor.drawn_as == "ray" and view.stage in (Stage.ASSOCIATION, Stage.INITIALIZATION):
         reach = 1.5 * max(float(np.ptp(points, axis=0).max()), 2.0)  # past the scene's edge
-        for i, b in enumerate(data.measurement_value[rows, 0]):  # a bearing: a ray, no depth
-            phi = pose[2] + b
-            end = pose[:2] + reach * np.array([np.cos(phi), np.sin(phi)])
-            label = "new bearings (rays: no depth)" if i == 0 else None
-            ax.plot(*np.c_[pose[:2], end], ls=":", color="darkgoldenrod", label=label)
+        bearings = data.measurement_value[rows, 0]  # a bearing: a ray, no depth
+        _rays(ax, np.tile(pose, (len(bearings), 1)), bearings, reach, "new bearings (rays)")
+    if view.waiting:  # bearings waiting in clones of their poses (ekf/cloning.py)
+        reach = 1.5 * max(float(np.ptp(points, axis=0).max()), 2.0)
+        for i, (clones, bearings) in enumerate(view.waiting.values()):
+            ax.plot(*clones[:, :2].T, "o", mfc="none", mec="0.4", ms=7,
+                    label="clones of poses (waiting bearings)" if i == 0 else None)  # fmt: skip
+            for p, b in zip(clones, bearings, strict=True):
+                end = p[:2] + reach * np.array([np.cos(p[2] + b), np.sin(p[2] + b)])
+                ax.plot(*np.c_[p[:2], end], ls=":", lw=0.6, color="0.6")
     elif sensor.drawn_as == "point" and view.stage in (Stage.ASSOCIATION, Stage.INITIALIZATION):
         seen = sensor.inverse(pose, data.measurement_value[rows])
         for p in np.atleast_2d(seen):

@@ -162,13 +162,35 @@ def test_the_fixed_lag_smoothers_hold_bearings_too(method):
     np.testing.assert_allclose(window.filter_mean, filt.pose_mean, rtol=0, atol=1e-8)
 
 
-def test_the_stage_explorer_says_it_does_not_walk_waiting_landmarks():
-    # the DBN's stage graphs start a landmark at its first sighting; the EKF of data whose one
-    # sighting places nothing holds it later: refused up front, naming the figure that teaches it
-    from dbnslam.errors import InvalidArgument
-    from dbnslam.explorer import StageExplorer
+@pytest.mark.parametrize("sensor", ["bearing", "range"])
+def test_the_stepper_walks_the_dbns_stages_while_landmarks_wait(sensor):
+    # the DBN starts a landmark at its first sighting; the EKF holds it once its sightings
+    # place it, and until then each sighting is an initialization stage (the sightings wait):
+    # with the steps it joined (read from ekf.run's joints), the two walks are one
+    data = datasets.simulate("dissertation", sensor=sensor, seed=0, duration=10, landmarks=6)
+    run = ekf.run(data, joint_every=1, progress=False)
+    placed_at = {}
+    for k in sorted(run.joints):
+        for j in run.joints[k].landmark_ids.tolist():
+            placed_at.setdefault(j, k)
+    walked = [(v.stage, v.step) for v in ekf.Stepper(data)]
+    staged = [(s.stage, s.step) for s in graph.ekf_stage_graphs(data, placed_at=placed_at)]
+    assert walked == staged
+    assert staged != [(s.stage, s.step) for s in graph.ekf_stage_graphs(data)]  # it matters
 
-    for sensor in ("bearing", "range"):
-        data = datasets.simulate("dissertation", sensor=sensor, seed=0)
-        with pytest.raises(InvalidArgument, match=rf"is {sensor}: its landmarks wait"):
-            StageExplorer(data)
+
+def test_the_explorer_steps_through_a_bearing_only_world(tmp_path):
+    # the offline page of a bearing-only world: every stage drawn, the clones of the waiting
+    # bearings in the state's views
+    from dbnslam.explorer import StageExplorer
+    from dbnslam.explorer_page import write_explorer_page
+
+    data = datasets.simulate("dissertation", sensor="bearing", seed=0, duration=10, landmarks=6)
+    explorer = StageExplorer(data)
+    waiting = [set(explorer.go_to(i).waiting) for i in range(explorer.num_stages)]
+    placed = [a - b for a, b in zip(waiting, waiting[1:])]  # left the clones for the map
+    assert any(waiting) and any(placed)
+    view = explorer.go_to(waiting.index(next(w for w in waiting if w)))
+    assert not set(view.waiting) & set(view.landmark_ids.tolist())  # a clone is no landmark
+    page = write_explorer_page(data, out=tmp_path / "explorer.html", progress=False)
+    assert page.exists()

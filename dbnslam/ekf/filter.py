@@ -138,8 +138,10 @@ class Filter:
         """Step ``k``'s stages (module docstring): yields ``(Stage.PREDICTION, Prediction)``
         (``k >= 1``), ``(Stage.ASSOCIATION, [AssociationRecord])`` (when a measurement is
         matched to a landmark of the map), ``(Stage.UPDATE, [Update])`` and
-        ``(Stage.INITIALIZATION, [Initialization])``.  The step is finished, and the state
-        checked, when the generator is exhausted."""
+        ``(Stage.INITIALIZATION, [Initialization])`` (also, with an empty or shorter list,
+        where sightings of landmarks that one sighting does not place wait for more: the
+        DBN's initialization of the landmark, before the state holds it).  The step is
+        finished, and the state checked, when the generator is exhausted."""
         laps = _Laps(self.stage_seconds[k])
         if self._clones:  # what the clones' placement test uses
             self._previous_rr = self.state.cov[0:2, 0:2].copy()
@@ -162,7 +164,8 @@ class Filter:
                 laps.restart()
             initializations = self._initialize(k, records, z, R)
             laps.lap(3)
-            if initializations:
+            waited = self._delayed is not None and any(r.decision is Decision.NEW for r in records)
+            if initializations or waited:  # a landmark joined, or its sightings wait for more
                 yield Stage.INITIALIZATION, initializations
             self.log.extend(records)
             self._check_finite()

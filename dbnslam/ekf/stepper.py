@@ -13,7 +13,7 @@ bit.
 from __future__ import annotations
 
 from collections.abc import Iterator
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -38,7 +38,10 @@ class StageView:
     :class:`~dbnslam.ekf.AssociationRecord`, :class:`~dbnslam.ekf.Update` or
     :class:`~dbnslam.ekf.Initialization`); ``joint`` the state's mean ``(n,)`` and covariance
     ``(n, n)`` after it (global frame; robot, then landmarks in order of first sighting).
-    ``measurements`` are the rows of the dataset's measurements taken at this step.
+    ``measurements`` are the rows of the dataset's measurements taken at this step;
+    ``waiting`` ``{landmark: (poses (n, 3), bearings (n,))}`` the bearing-only landmarks whose
+    sightings wait in clones of their poses (:meth:`Filter.waiting
+    <dbnslam.ekf.Filter.waiting>`; empty for other data).
     """
 
     stage: Stage
@@ -46,6 +49,7 @@ class StageView:
     outcome: object
     joint: JointGaussian
     measurements: slice
+    waiting: dict = field(default_factory=dict)
 
     @property
     def landmark_ids(self) -> np.ndarray:
@@ -77,7 +81,8 @@ class Stepper:
 
     def _view(self, stage: Stage, outcome) -> StageView:
         joint = self.filter.joint(self.step)
-        view = StageView(stage, self.step, outcome, joint, self.data.measurement_slice(self.step))
+        rows, waiting = self.data.measurement_slice(self.step), self.filter.waiting()
+        view = StageView(stage, self.step, outcome, joint, rows, waiting)
         self.history.append(view)
         return view
 

@@ -11,11 +11,12 @@ dense root clique, which is the EKF's full covariance.  COLAMD keeps the cliques
 from __future__ import annotations
 
 import gtsam
+import numpy as np
 
-from ..datasets import Dataset
+from ..datasets import UNKNOWN, Dataset
 from ..errors import GraphError
 from ..lazy import lazy_import
-from .build import build
+from .build import build, measurement_landmarks
 from .elimination import FILTER_ORDER, structure
 from .factors import is_pose, key_dim
 from .stack import deep_stack
@@ -183,7 +184,13 @@ def factor_graph(data: Dataset, steps: int | None = None, association=None) -> n
     ``"landmark"``, ``time`` the step or first sighting) and one node per factor ``f0``, ``f1``,
     ... (``kind`` ``"factor"``, ``factor`` the GTSAM class name, ``time`` its latest pose), an
     edge between a factor and each variable it involves."""
-    g, _ = build(data, steps, association=association)
+    # the structure only: any start will do (data whose landmarks wait need none placed);
+    # the values of landmarks past the prefix are not read
+    ids = set(measurement_landmarks(data, association).tolist()) - {UNKNOWN}
+    poses = data.dead_reckoning()[: (data.num_poses if steps is None else steps + 1)]
+    g, _ = build(
+        data, steps, initial=(poses, {j: np.zeros(2) for j in ids}), association=association
+    )
     out = nx.Graph(dataset=data.name)
     for i in range(g.size()):
         f = g.at(i)

@@ -15,6 +15,7 @@ eliminated (summed out): their neighbours become a clique, and the edges that ad
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from itertools import combinations
 
@@ -167,11 +168,19 @@ def _stage(
     return StageGraph(stage, step, figure, directed, moral, result, fill)
 
 
-def ekf_stage_graphs(data: Dataset, steps: int | None = None, association=None) -> list[StageGraph]:
+def ekf_stage_graphs(
+    data: Dataset, steps: int | None = None, association=None, placed_at=None
+) -> list[StageGraph]:
     """The EKF's stages on the DBN of ``data``, step by step: at ``k = 0`` initialization; at
     every later step prediction (add ``u_k``, ``x_k``; condition on ``u_k``; eliminate
     ``x_{k-1}``), data association (add the sightings and their landmark edges), update
-    (condition on the sightings), and initialization of landmarks first seen there."""
+    (condition on the sightings), and initialization of landmarks first seen there.
+
+    ``placed_at``: ``{landmark id: step}`` where one sighting does not place a landmark
+    (range-only, bearing-only: the step the EKF's state first holds it; missing: never).
+    Until then each of its sightings is an initialization, not an association: the landmark's
+    node is in the DBN from its first sighting, with its sightings' edges, but the filter
+    holds it only once they place it (:mod:`dbnslam.ekf.cloning`)."""
     full = dbn(data, steps, association)
     K = max(d["time"] for _, d in full.nodes(data=True) if d["kind"] == "pose")
     stages: list[StageGraph] = []
@@ -192,7 +201,14 @@ def ekf_stage_graphs(data: Dataset, steps: int | None = None, association=None) 
     for k in range(K + 1):
         zs = sightings.get(k, [])
         fresh = first_seen.get(k, set())
-        old_z = [z for z in zs if _landmark(full.nodes[z]["landmark"]) not in fresh]
+
+        def waits(z, k=k):
+            j = full.nodes[z]["landmark"]
+            return placed_at is not None and k <= placed_at.get(j, math.inf)
+
+        old_z = [
+            z for z in zs if _landmark(full.nodes[z]["landmark"]) not in fresh and not waits(z)
+        ]
         new_z = [z for z in zs if z not in old_z]
         if k == 0:
             current.add_node(_pose(0), **full.nodes[_pose(0)])
