@@ -35,7 +35,7 @@ import numpy as np
 from ..trilateration import Trilateration, trilaterate
 from .state import EKFState
 
-__all__ = ["CLONE_IDS", "ClonedBearings", "ClonedRanges"]
+__all__ = ["CLONE_IDS", "ClonedPoses", "ClonedRanges"]
 
 #: The first clone id; clone ids count down from it, far below every landmark id (>= 0).
 CLONE_IDS = -(2**40)
@@ -144,22 +144,25 @@ def _join(state: EKFState, landmark: int, m0, H: np.ndarray, Hm: np.ndarray, e: 
         P[:] = 0.5 * (P + P.T)
 
 
-class ClonedBearings:
-    """Bearing-only landmarks by stochastic cloning: the robot's *pose* at each waiting
-    bearing is cloned (a bearing depends on the heading), as two two-row blocks with negative
-    ids: its position, and its heading beside a zero that nothing touches (no Jacobian has a
-    column there, so it stays zero with zero variance and correlation).  When the clones'
-    rays pass the sensor's placement test (``sensor.place``: the parallax of
-    :func:`~dbnslam.triangulation.triangulate`), every buffered bearing is linearized at the
-    clones and the triangulated point and the landmark joins as the ranges' does (module
-    docstring); the clones are then marginalized."""
+class ClonedPoses:
+    """Landmarks that one sighting does not place, by stochastic cloning of the *pose* each
+    sighting was taken at (a bearing depends on the heading; any sensor whose ``places`` is
+    false and whose ``initialization`` is not the ranges' own): each clone is two two-row
+    blocks with negative ids, its position, and its heading beside a zero that nothing
+    touches (no Jacobian has a column there, so it stays zero with zero variance and
+    correlation).  When the clones' sightings pass the sensor's placement test
+    (``sensor.place``: for bearings the parallax of
+    :func:`~dbnslam.triangulation.triangulate`), every buffered sighting is linearized at the
+    clones and the placed point (``sensor.linearize``), whitened by its noise, and the
+    landmark joins as the ranges' does (module docstring); the clones are then
+    marginalized."""
 
     keeps_clones = True
 
     def __init__(self, sensor):
         self.sensor = sensor
-        # landmark -> [(position clone id, heading clone id, bearing, variance)]
-        self._waiting: dict[int, list[tuple[int, int, float, float]]] = {}
+        # landmark -> [(position clone id, heading clone id, z (d,), R (d, d))]
+        self._waiting: dict[int, list[tuple[int, int, np.ndarray, np.ndarray]]] = {}
         self._next = CLONE_IDS
 
     def clone_ids(self) -> list[int]:
@@ -167,23 +170,24 @@ class ClonedBearings:
         return [c for sightings in self._waiting.values() for s in sightings for c in s[:2]]
 
     def waiting(self) -> dict[int, int]:
-        """``{landmark: buffered bearings}`` of the landmarks not placed yet."""
+        """``{landmark: buffered sightings}`` of the landmarks not placed yet."""
         return {j: len(s) for j, s in self._waiting.items()}
 
     def sightings(self, state: EKFState) -> dict[int, tuple[np.ndarray, np.ndarray]]:
-        """``{landmark: (poses (n, 3), bearings (n,))}``: each waiting landmark's clones, as
-        the state holds them now, and the bearings taken from them."""
+        """``{landmark: (poses (n, 3), values (n,))}``: each waiting landmark's clones, as the
+        state holds them now, and the first component of the sightings taken from them (the
+        bearing)."""
         return {
             j: (
                 np.array([self._pose(state, s) for s in sightings]),
-                np.array([s[2] for s in sightings]),
+                np.array([s[2][0] for s in sightings]),
             )
             for j, sightings in self._waiting.items()
         }
 
     def add(self, state: EKFState, landmark: int, z, R, step: int, previous_cov=None):
-        """Clone the robot's pose for bearing ``z`` ``(1,)`` (variance ``R`` ``(1, 1)``) of
-        ``landmark``; once its bearings place it, join it and return the triangulation, else
+        """Clone the robot's pose for sighting ``z`` ``(d,)`` (noise ``R`` ``(d, d)``) of
+        ``landmark``; once its sightings place it, join it and return the placement, else
         ``None``."""
         position, heading = self._next, self._next - 1
         self._next -= 2
@@ -199,9 +203,11 @@ class ClonedBearings:
         P[np.ix_(np.arange(n), new)] = P[np.ix_(np.arange(n), rows)]
         P[np.ix_(new, new)] = P[np.ix_(rows, rows)]
         sightings = self._waiting.setdefault(int(landmark), [])
-        sightings.append((position, heading, float(z[0]), float(R[0, 0])))
+        z = np.array(z, dtype=float).reshape(-1)
+        sightings.append((position, heading, z, np.array(R, dtype=float).reshape(len(z), len(z))))
         poses = np.array([self._pose(state, s) for s in sightings])
-        placed = self.sensor.place(poses, [[s[2]] for s in sightings], [s[3] for s in sightings])
+        values = np.array([s[2] for s in sightings])
+        placed = self.sensor.place(poses, values, [s[3][0, 0] for s in sightings])
         if placed is not None:
             self._join(state, int(landmark), placed.mean, sightings)
             state.remove_landmarks([c for s in sightings for c in s[:2]])
@@ -214,13 +220,15 @@ class ClonedBearings:
         return np.array([state.mean[s], state.mean[s + 1], state.mean[h]])
 
     def _join(self, state: EKFState, landmark: int, m0: np.ndarray, sightings) -> None:
-        n, count = state.size, len(sightings)
+        n, d = state.size, self.sensor.dim
+        count = d * len(sightings)
         H, Hm, e = np.zeros((count, n)), np.empty((count, 2)), np.empty(count)
         for i, sighting in enumerate(sightings):
             s, h = state.landmark_start(sighting[0]), state.landmark_start(sighting[1])
             z_hat, H_x, H_m = self.sensor.linearize(self._pose(state, sighting), m0)
-            w = 1.0 / np.sqrt(sighting[3])
-            H[i, [s, s + 1, h]] = H_x[0] * w
-            Hm[i] = H_m[0] * w
-            e[i] = float(self.sensor.residual(np.array([sighting[2]]), z_hat)[0]) * w
+            W = np.linalg.inv(np.linalg.cholesky(sighting[3]))  # whitens: W R W^T = I
+            r = slice(d * i, d * (i + 1))
+            H[r][:, [s, s + 1, h]] = W @ H_x
+            Hm[r] = W @ H_m
+            e[r] = W @ self.sensor.residual(sighting[2], z_hat)
         _join(state, landmark, m0, H, Hm, e)

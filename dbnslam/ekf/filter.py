@@ -22,7 +22,7 @@ from ..errors import EKFError, EKFOptionError
 from ..joint import JointGaussian
 from ..stage import Stage
 from .association import AssociationRecord, Decision, LandmarkIds, associate
-from .cloning import ClonedBearings, ClonedRanges
+from .cloning import ClonedPoses, ClonedRanges
 from .delayed import DelayedRanges, insert_landmark
 from .linearization import Linearization
 from .options import EKFOptions
@@ -107,17 +107,17 @@ class Filter:
                 f"{self.options.association!r}): a single {what} cannot tell which landmark it "
                 "came from"
             )
-        if self.sensor.initialization == "triangulation":  # the poses wait in the state
-            return ClonedBearings(self.sensor)
+        if self.sensor.initialization != "trilateration":  # the poses wait in the state
+            return ClonedPoses(self.sensor)
         if self.options.range_initialization == "cloning":  # the positions wait in the state
             return ClonedRanges()
         return DelayedRanges()  # a landmark waits for its ranges to place it (trilateration)
 
     def waiting(self) -> dict[int, tuple[np.ndarray, np.ndarray]]:
-        """``{landmark: (poses (n, 3), values (n,))}`` of the bearing-only landmarks whose
-        bearings wait in clones of the poses they were taken at (the clones as the state holds
+        """``{landmark: (poses (n, 3), values (n,))}`` of the landmarks (bearing-only) whose
+        sightings wait in clones of the poses they were taken at (the clones as the state holds
         them now, global frame; :mod:`.cloning`); empty for other data."""
-        if isinstance(self._delayed, ClonedBearings):
+        if isinstance(self._delayed, ClonedPoses):
             return self._delayed.sightings(self.state)
         return {}
 
