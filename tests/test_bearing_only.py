@@ -188,7 +188,7 @@ def test_the_explorer_steps_through_a_bearing_only_world(tmp_path):
     data = datasets.simulate("dissertation", sensor="bearing", seed=0, duration=10, landmarks=6)
     explorer = StageExplorer(data)
     waiting = [set(explorer.go_to(i).waiting) for i in range(explorer.num_stages)]
-    placed = [a - b for a, b in zip(waiting, waiting[1:])]  # left the clones for the map
+    placed = [a - b for a, b in zip(waiting[:-1], waiting[1:], strict=True)]  # clones -> map
     assert any(waiting) and any(placed)
     view = explorer.go_to(waiting.index(next(w for w in waiting if w)))
     assert not set(view.waiting) & set(view.landmark_ids.tolist())  # a clone is no landmark

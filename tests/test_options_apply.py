@@ -1,8 +1,9 @@
 """Options are refused, never ignored (DESIGN.md), and every option error is one class.
 
 A table walks every options field of every estimator (the EKF's nine variants, the five
-smoothers) against every sensor (relative-position, range-bearing, range-only), each with
-known landmark ids, and the EKF's association fields against data without ids too.  Each
+smoothers) against every sensor (relative-position, range-bearing, range-only,
+bearing-only), each with known landmark ids, and the EKF's association fields against data
+without ids too.  Each
 field is set to a value other than the estimator's own, and the run must either be refused
 with an :class:`~dbnslam.errors.OptionsError` that names the field, or give a different
 result: a value that changes nothing would be an option silently ignored.  The expected side
@@ -25,13 +26,14 @@ from dbnslam.errors import DbnslamError, OptionsError
 
 @pytest.fixture(scope="module")
 def worlds():
-    """30-step loops, one per sensor, with landmark ids, range-only over 60 steps so that its
-    beacons are placed; and the twins world without ids (association by distance, where
-    nearest neighbour and JCBB differ)."""
+    """30-step loops, one per sensor, with landmark ids, range-only and bearing-only over 60
+    steps so that their landmarks are placed; and the twins world without ids (association
+    by distance, where nearest neighbour and JCBB differ)."""
     return {
         "relative-position": simulate("loop", seed=1, steps=30),
         "range-bearing": simulate("loop", seed=1, steps=30, sensor="range-bearing"),
         "range": simulate("loop", seed=1, steps=60, sensor="range"),
+        "bearing": simulate("loop", seed=1, steps=60, sensor="bearing"),
         "no-ids": simulate("twins", seed=1, steps=40),
     }
 
@@ -109,6 +111,8 @@ _EKF_REFUSED = {
                       "range_initialization"},
     "range": {"gate", "new_landmark", "jcbb_max_nodes", "iterations", "tolerance",
               "association"},
+    "bearing": {"gate", "new_landmark", "jcbb_max_nodes", "iterations", "tolerance",
+                "association", "range_initialization"},
     "no-ids": {"iterations", "tolerance", "range_initialization"},
 }  # fmt: skip
 
@@ -188,7 +192,7 @@ def _smoother_fingerprint(r) -> list:
 @pytest.mark.parametrize("method", list(SMOOTHERS))
 def test_every_smoother_option_is_used_or_refused(worlds, method):
     kind = OPTION_TYPES[method]
-    for world in ("relative-position", "range-bearing", "range"):
+    for world in ("relative-position", "range-bearing", "range", "bearing"):
         data = worlds[world]
         start = ekf.run(data, progress=False).estimate()
 
@@ -200,7 +204,7 @@ def test_every_smoother_option_is_used_or_refused(worlds, method):
 
         outcome, base = _outcome(smooth)
         if outcome == "refused":  # the method itself does not take these data
-            assert (method, world) == ("prefix-batch", "range"), base
+            assert method == "prefix-batch" and world in ("range", "bearing"), base
             continue
         refused = set()
         for f in dataclasses.fields(kind):
