@@ -194,3 +194,31 @@ def test_the_explorer_steps_through_a_bearing_only_world(tmp_path):
     assert not set(view.waiting) & set(view.landmark_ids.tolist())  # a clone is no landmark
     page = write_explorer_page(data, out=tmp_path / "explorer.html", progress=False)
     assert page.exists()
+
+
+def test_the_invariant_update_moves_a_heading_clone_as_an_angle():
+    # a pose clone's heading is an angle, not a point: the right-invariant group step moves it
+    # by its own additive correction (its error has no position coupling) and leaves its zero
+    # partner at zero (the clone's position moves as a point, as a landmark does)
+    from dbnslam.ekf import invariant
+    from dbnslam.ekf.cloning import ClonedPoses
+    from dbnslam.ekf.state import EKFState
+
+    rng = np.random.default_rng(4)
+    sensor = models.sensor_model("bearing")
+    state = EKFState([1.0, 0.5, 0.3], np.diag([0.04, 0.03, 0.02]))
+    state.append_landmark(7)
+    state.mean[3:5] = [4.0, 2.5]
+    A = rng.normal(size=(5, 5)) * 0.1
+    state.cov[:5, :5] = A @ A.T + np.diag([0.04, 0.03, 0.02, 0.3, 0.2])
+    clones = ClonedPoses(sensor)
+    clones.add(state, 9, [0.7], [[1e-4]], 0)  # landmark 9 waits: the robot's pose cloned
+    (heading,) = state.heading_ids
+    h = state.landmark_start(heading)
+    prior = state.mean.copy()
+    z = sensor.predict(prior[:3], prior[3:5]) + 0.05
+    out = invariant.update(state, sensor, z[None], np.array([[[1e-3]]]), [7])
+    step = out.K @ out.innovation
+    assert abs(step[h]) > 1e-6  # the clone's heading is corrected (it is correlated)
+    assert state.mean[h] == pytest.approx(prior[h] + step[h], abs=1e-15)
+    assert state.mean[h + 1] == 0.0 and not state.cov[h + 1].any()

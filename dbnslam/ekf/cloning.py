@@ -195,6 +195,7 @@ class ClonedPoses:
         rows = np.array([0, 1, 2])
         state.append_landmark(position)
         state.append_landmark(heading)
+        state.heading_ids.add(heading)
         x, P = state.mean, state.cov
         new = np.array([n, n + 1, n + 2])  # x, y, theta of the clone (n + 3 stays zero)
         x[new] = x[rows]

@@ -59,11 +59,18 @@ def _left_jacobian(omega: float) -> np.ndarray:
     return np.array([[s, -c], [c, s]])
 
 
-def _group_step(prior_mean: np.ndarray, correction: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def _group_step(
+    prior_mean: np.ndarray, correction: np.ndarray, headings=()
+) -> tuple[np.ndarray, np.ndarray]:
     """The mean ``exp(T(prior) correction) X(prior)`` ``(n,)`` and the heading column ``c``
-    ``(n,)`` of ``A = T(new)^-1 T(prior) = I + c e_theta^T``."""
+    ``(n,)`` of ``A = T(new)^-1 T(prior) = I + c e_theta^T``.  ``headings``: the first rows of
+    the blocks that hold ``[heading, 0]`` (pose clones, :mod:`.cloning`): an angle's error has
+    no position coupling, so it moves by its own correction and its ``c`` entries are zero."""
     n = len(prior_mean)
-    positions = np.concatenate([np.arange(2), np.arange(3, n)]).reshape(-1, 2)  # (1 + L, 2)
+    blocks = np.arange(3, n).reshape(-1, 2)
+    if len(headings):
+        blocks = blocks[~np.isin(blocks[:, 0], headings)]
+    positions = np.vstack([np.arange(2)[None], blocks])  # (1 + L, 2): robot, then points
     omega = float(correction[2])
     before = prior_mean[positions]  # (1 + L, 2): robot position, then every landmark
     v = correction[positions] - omega * before @ _J.T  # xi = T(x_minus) d
@@ -72,9 +79,16 @@ def _group_step(prior_mean: np.ndarray, correction: np.ndarray) -> tuple[np.ndar
     mean = prior_mean.copy()
     mean[positions] = after
     mean[2] = spatial.wrap_angle(prior_mean[2] + omega)
+    for r in headings:  # an angle of a pose clone, beside a zero nothing touches
+        mean[r] = spatial.wrap_angle(prior_mean[r] + correction[r])
     c = np.zeros(n)
     c[positions] = (after - before) @ _J.T
     return mean, c
+
+
+def _headings(state: EKFState) -> list[int]:
+    """The first rows of the state's heading-clone blocks (``state.heading_ids``)."""
+    return sorted(state.landmark_start(j) for j in state.heading_ids)
 
 
 def retract(state: EKFState, prior_mean: np.ndarray, correction: np.ndarray) -> None:
@@ -86,7 +100,7 @@ def retract(state: EKFState, prior_mean: np.ndarray, correction: np.ndarray) -> 
     ``exp(T(prior_mean) correction) X(prior_mean)`` and the covariance ``A P A^T`` with
     ``A = T(new)^-1 T(prior_mean)``.
     """
-    state.mean[:], c = _group_step(prior_mean, correction)
+    state.mean[:], c = _group_step(prior_mean, correction, _headings(state))
     P = state.cov
     s = P[:, 2] + 0.5 * P[2, 2] * c  # A P A^T = P + c s^T + s c^T
     state.add_symmetric(c, s)
@@ -110,7 +124,7 @@ def update(state: EKFState, sensor, z, R, landmarks, form: str = "cholesky") -> 
     y = L_inv @ nu
     V = W @ L_inv.T  # W L^-T: (2.28) is P - V V^T
     K = V @ L_inv  # (2.29)
-    state.mean[:], c = _group_step(state.mean, K @ nu)
+    state.mean[:], c = _group_step(state.mean, K @ nu, _headings(state))
     theta = state.cov[:, 2] - V @ V[2]  # heading column of P - V V^T
     s = theta + 0.5 * theta[2] * c
     state.add_outer(np.column_stack([-V, c, s]), np.column_stack([V, s, c]))

@@ -36,6 +36,10 @@ class EKFState:
         self._P[:3, :3] = pose_cov
         self.landmark_ids: list[int] = []
         self._slot: dict[int, int] = {}
+        #: The blocks (by id) that hold ``[heading, 0]``, not a position: the heading clones
+        #: of :class:`~dbnslam.ekf.cloning.ClonedPoses` (the invariant update's group step
+        #: moves them as angles).
+        self.heading_ids: set[int] = set()
 
     # ------------------------------------------------------------------ views
 
@@ -105,6 +109,7 @@ class EKFState:
         self._size = n
         self.landmark_ids = keep_ids
         self._slot = {j: 3 + 2 * i for i, j in enumerate(keep_ids)}
+        self.heading_ids -= gone
 
     def add_symmetric(self, a: np.ndarray, b: np.ndarray) -> None:
         """``P <- P + a b^T + b a^T`` for ``a``, ``b`` ``(n,)``, in place like
@@ -156,6 +161,7 @@ class EKFState:
             out.append_landmark(lm)
         out.mean[:] = self.mean
         out.cov[:] = self.cov
+        out.heading_ids = set(self.heading_ids)
         return out
 
 
