@@ -169,3 +169,20 @@ def test_a_sensor_is_registered_once_and_found_by_its_kind():
     assert "halfway-range" not in models.sensor_kinds()
     with pytest.raises(ModelError, match="unknown sensor kind 'sonar'"):
         models.sensor_model("sonar")
+
+
+def test_a_registered_sensor_without_a_factor_builder_is_named(monkeypatch):
+    # a new sensor is found by the graph side through its gtsam_factor; one without a builder
+    # is refused naming the factor and the builders there are, not with a KeyError
+    from dbnslam import models
+    from dbnslam.errors import GraphError
+    from dbnslam.graph.factors import sighting_factor
+
+    class Sonar(models.RangeSensor):
+        kind = "sonar"
+        gtsam_factor = "SonarFactor"
+
+    monkeypatch.setitem(models._SENSORS, "sonar", Sonar())  # registered for this test only
+    assert models.sensor_model("sonar").kind == "sonar"
+    with pytest.raises(GraphError, match=r"'SonarFactor' has no builder .*'RangeFactor2D'"):
+        sighting_factor("sonar", 0, 1, [1.0], [[0.1]])

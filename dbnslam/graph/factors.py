@@ -138,9 +138,15 @@ def sighting_factor(
     """The perception factor of ``sensor`` for one sighting of ``landmark`` from pose ``k``
     (``validated``: see :func:`noise_model`)."""
     try:
-        build = _SIGHTING_FACTORS[models.sensor_model(sensor).gtsam_factor]
+        model = models.sensor_model(sensor)
     except ModelError:
         raise GraphError(f"unknown sensor {sensor!r}") from None
+    build = _SIGHTING_FACTORS.get(model.gtsam_factor)
+    if build is None:
+        raise GraphError(
+            f"sensor {sensor!r}: its GTSAM factor {model.gtsam_factor!r} has no builder (one "
+            f"of {sorted(_SIGHTING_FACTORS)}; a new factor is one function in graph/factors.py)"
+        )
     return build(k, landmark, z, R, validated)
 
 
