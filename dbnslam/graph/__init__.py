@@ -24,6 +24,7 @@ from .factors import (
     is_pose,
     key_dim,
     noise_model,
+    register_factor,
     relative_position_factor,
     sighting_factor,
 )
@@ -77,6 +78,7 @@ __all__ = [
     "measurement_landmarks",
     "moralize",
     "noise_model",
+    "register_factor",
     "relative_position_factor",
     "sighting_factor",
     "smooth",

@@ -28,6 +28,7 @@ __all__ = [
     "key_dim",
     "noise_model",
     "prior_factor",
+    "register_factor",
     "relative_position_factor",
     "sighting_factor",
 ]
@@ -145,7 +146,7 @@ def sighting_factor(
     if build is None:
         raise GraphError(
             f"sensor {sensor!r}: its GTSAM factor {model.gtsam_factor!r} has no builder (one "
-            f"of {sorted(_SIGHTING_FACTORS)}; a new factor is one function in graph/factors.py)"
+            f"of {sorted(_SIGHTING_FACTORS)}; add one with graph.register_factor)"
         )
     return build(k, landmark, z, R, validated)
 
@@ -174,3 +175,16 @@ _SIGHTING_FACTORS = {
     "RangeFactor2D": _range_factor,
     "BearingFactor2D": _bearing_factor,
 }
+
+
+def register_factor(name: str, build) -> None:
+    """Make ``build(k, landmark, z, R, validated) -> gtsam.NonlinearFactor`` the GTSAM factor
+    of every sensor whose ``gtsam_factor`` is ``name`` (with :func:`dbnslam.models.register`,
+    the whole of a new sensor outside the package; :func:`noise_model` turns ``R`` into
+    GTSAM's noise model).  Raises :class:`~dbnslam.errors.GraphError` for a name already
+    taken or a builder that is not callable."""
+    if not isinstance(name, str) or not name or name in _SIGHTING_FACTORS:
+        raise GraphError(f"register_factor: factor name {name!r} is empty or already taken")
+    if not callable(build):
+        raise GraphError(f"register_factor: the builder of {name!r} must be callable")
+    _SIGHTING_FACTORS[name] = build
