@@ -192,8 +192,9 @@ def test_the_explorer_steps_through_a_bearing_only_world(tmp_path):
     assert any(waiting) and any(placed)
     view = explorer.go_to(waiting.index(next(w for w in waiting if w)))
     assert not set(view.waiting) & set(view.landmark_ids.tolist())  # a clone is no landmark
-    page = write_explorer_page(data, out=tmp_path / "explorer.html", progress=False)
-    assert page.exists()
+    # the page of its first steps (every stage drawn: the bearings still wait in clones)
+    page = write_explorer_page(data, out=tmp_path / "explorer.html", steps=3, progress=False)
+    assert "dbnslam stage explorer" in page.read_text(encoding="utf-8")
 
 
 def test_the_invariant_update_moves_a_heading_clone_as_an_angle():

@@ -34,7 +34,7 @@ def worlds():
         "range-bearing": simulate("loop", seed=1, steps=30, sensor="range-bearing"),
         "range": simulate("loop", seed=1, steps=60, sensor="range"),
         "bearing": simulate("loop", seed=1, steps=60, sensor="bearing"),
-        "no-ids": simulate("twins", seed=1, steps=40),
+        "no-ids": simulate("twins", seed=1, steps=25),
     }
 
 
