@@ -225,6 +225,24 @@ class Sensor:
         names = [c.split(" [")[0] for c in self.components]
         return names.index(unit_name) if unit_name in names else None
 
+    @property
+    def measured(self) -> str:
+        """The name of the first component, for messages: ``"range"``, ``"bearing"``."""
+        return self.components[0].split(" [")[0]
+
+    def lone_sighting(self) -> str:
+        """Where one sighting leaves a landmark, for a sensor whose ``places`` is false."""
+        shapes = {"ray": "on a ray (its depth unknown)", "circle": "on a circle"}
+        return shapes.get(self.drawn_as, "on a curve")
+
+    def _no_inverse(self, x, z):
+        """The inverse of a sensor one sighting of which places nothing: refused, saying why."""
+        raise ModelError(  # the initialization is named after its module
+            f"a {self.measured} alone cannot place a landmark (it lies "
+            f"{self.lone_sighting()}); {self.measured}-only landmarks are placed from several "
+            f"{self.measured}s (dbnslam.{self.initialization})"
+        )
+
     def predict(self, x, m) -> np.ndarray:  # pragma: no cover - abstract
         """Predicted measurement ``h(x, m)``."""
         raise NotImplementedError
@@ -390,13 +408,7 @@ class RangeSensor(Sensor):
         H_x[..., 0, :2] = -u
         return H_x, u[..., None, :]
 
-    def inverse(self, x, z):
-        raise ModelError(
-            "a range alone cannot place a landmark (it lies anywhere on a circle); range-only "
-            "landmarks are placed from several ranges (dbnslam.trilateration)"
-        )
-
-    inverse_jacobians = inverse
+    inverse = inverse_jacobians = Sensor._no_inverse
 
     def place(self, poses, z, variances, position_covs=None, strict: bool = True):
         """:func:`~dbnslam.trilateration.trilaterate` of the ranges from the poses'
@@ -440,13 +452,7 @@ class BearingSensor(Sensor):
         D = np.stack([-qy / r2, qx / r2], axis=-1)[..., None, :]  # d bearing / d q, (..., 1, 2)
         return np.arctan2(qy, qx)[..., None], D @ Q_x, D @ Q_m
 
-    def inverse(self, x, z):
-        raise ModelError(
-            "a bearing alone cannot place a landmark (it lies anywhere on a ray); bearing-only "
-            "landmarks are placed from several bearings (dbnslam.triangulation)"
-        )
-
-    inverse_jacobians = inverse
+    inverse = inverse_jacobians = Sensor._no_inverse
 
     def place(self, poses, z, variances, position_covs=None, strict: bool = True):
         """:func:`~dbnslam.triangulation.triangulate` of the bearings (the parallax test)."""

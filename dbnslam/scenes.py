@@ -118,23 +118,15 @@ def plot_scene_on_axes(ax, view: StageView, data: Dataset, previous: StageView |
         ax.annotate(f"m{j}", m, xytext=(6, 6), textcoords="offset points", fontsize="small")
     rows = view.measurements
     sensor = sensor_model(data.sensor)
+    reach = 1.5 * max(float(np.ptp(points, axis=0).max()), 2.0)  # a ray: past the scene's edge
     if sensor.drawn_as == "circle" and view.stage is Stage.ASSOCIATION:
         for i, r in enumerate(data.measurement_value[rows, 0]):  # a range: a circle, no point
             circle = plt.Circle(pose[:2], r, fill=False, ls=":", color="darkgoldenrod")
             circle.set_label("new ranges" if i == 0 else None)
             ax.add_patch(circle)
     elif sensor.drawn_as == "ray" and view.stage in (Stage.ASSOCIATION, Stage.INITIALIZATION):
-        reach = 1.5 * max(float(np.ptp(points, axis=0).max()), 2.0)  # past the scene's edge
         bearings = data.measurement_value[rows, 0]  # a bearing: a ray, no depth
         _rays(ax, np.tile(pose, (len(bearings), 1)), bearings, reach, "new bearings (rays)")
-    if view.waiting:  # bearings waiting in clones of their poses (ekf/cloning.py)
-        reach = 1.5 * max(float(np.ptp(points, axis=0).max()), 2.0)
-        for i, (clones, bearings) in enumerate(view.waiting.values()):
-            ax.plot(*clones[:, :2].T, "o", mfc="none", mec="0.4", ms=7,
-                    label="clones of poses (waiting bearings)" if i == 0 else None)  # fmt: skip
-            for p, b in zip(clones, bearings, strict=True):
-                end = p[:2] + reach * np.array([np.cos(p[2] + b), np.sin(p[2] + b)])
-                ax.plot(*np.c_[p[:2], end], ls=":", lw=0.6, color="0.6")
     elif sensor.drawn_as == "point" and view.stage in (Stage.ASSOCIATION, Stage.INITIALIZATION):
         seen = sensor.inverse(pose, data.measurement_value[rows])
         for p in np.atleast_2d(seen):
@@ -150,6 +142,10 @@ def plot_scene_on_axes(ax, view: StageView, data: Dataset, previous: StageView |
                 label="new measurements",
                 zorder=5,
             )
+    for i, (clones, bearings) in enumerate(view.waiting.values()):  # waiting in pose clones
+        label = "clones of poses (waiting bearings)" if i == 0 else None
+        ax.plot(*clones[:, :2].T, "o", mfc="none", mec="0.4", ms=7, label=label)
+        _rays(ax, clones, bearings, reach, None, ls=":", lw=0.6, color="0.6")
     ax.set_aspect("equal", adjustable="datalim")
     ax.margins(0.25)
     ax.set_xlabel("x [m]")
@@ -304,10 +300,12 @@ def section_figures(data: Dataset, options=None) -> dict:
     return dict(sorted(figures.items(), key=lambda item: _number(item[0])))
 
 
-def _rays(ax, poses, bearings, reach: float, label: str | None) -> None:
+def _rays(ax, poses, bearings, reach: float, label: str | None, **style) -> None:
+    """Each bearing ``(n,)`` as a ray of length ``reach`` from its pose ``(n, 3)``."""
+    style = {"ls": ":", "color": "darkgoldenrod", **style}
     for i, (p, b) in enumerate(zip(poses, bearings, strict=True)):
         end = p[:2] + reach * np.array([np.cos(p[2] + b), np.sin(p[2] + b)])
-        ax.plot(*np.c_[p[:2], end], ls=":", color="darkgoldenrod", label=label if i == 0 else None)
+        ax.plot(*np.c_[p[:2], end], label=label if i == 0 else None, **style)
 
 
 def bearing_only_figure(data: Dataset, landmark: int | None = None, options=None):
@@ -364,12 +362,9 @@ def bearing_only_figure(data: Dataset, landmark: int | None = None, options=None
             rows = data.measurement_slice(k)
             ids = data.measurement_landmark[rows]
             crossing = data.measurement_value[rows][ids == landmark, 0]
-            ax.plot([], [], ls="-", color="tab:red", label="the bearing that crosses")
-            for b in crossing:
-                end = joint.mean[:2] + 1.5 * span * np.array(
-                    [np.cos(joint.mean[2] + b), np.sin(joint.mean[2] + b)]
-                )
-                ax.plot(*np.c_[joint.mean[:2], end], ls="-", lw=0.8, color="tab:red")
+            robot = np.tile(joint.mean[:3], (len(crossing), 1))
+            label = "the bearing that crosses"
+            _rays(ax, robot, crossing, 1.5 * span, label, ls="-", lw=0.8, color="tab:red")
             P = joint.cov[3 + 2 * at : 5 + 2 * at, 3 + 2 * at : 5 + 2 * at]
             plot_ellipse_on_axes(ax, m, P, color="tab:blue")
             ax.plot(*m, "s", color="tab:blue", ms=8, zorder=3, label=f"m{landmark}")

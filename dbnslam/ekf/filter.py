@@ -84,7 +84,7 @@ class Filter:
                 f"{where}: association 'known' needs landmark ids, and dataset {data.name!r} "
                 "has none; use 'jcbb' or 'nn'"
             )
-        self._delayed = self._delayed_ranges(where)
+        self._delayed = self._waiting_sightings(where)
         self._clones = self._delayed is not None and self._delayed.keeps_clones
         self._linearization = Linearization(self.options.linearization, data, where)
         self._update = choose(self.options)
@@ -97,10 +97,10 @@ class Filter:
         known = data.measurement_landmark[data.measurement_landmark != UNKNOWN]
         self._ids = LandmarkIds.after(known)
 
-    def _delayed_ranges(self, where: str) -> DelayedRanges | None:
+    def _waiting_sightings(self, where: str) -> DelayedRanges | None:
         if self.sensor.places:  # one measurement places a landmark (eq. 2.18)
             return None
-        what = self.sensor.components[0].split(" [")[0]  # "range", "bearing"
+        what = self.sensor.measured  # "range", "bearing"
         if self.options.association != "known":
             raise EKFOptionError(
                 f"{where}: {what}-only data need known association (got "

@@ -141,7 +141,7 @@ def _waiting_guesses(data: Dataset, landmarks: np.ndarray, poses, known: set) ->
         )
         if placed is None:
             raise GraphError(
-                f"L({j}): its {len(rows)} {sensor.components[0].split(' [')[0]}(s) cannot "
+                f"L({j}): its {len(rows)} {sensor.measured}(s) cannot "
                 "place it (ranges: at least 3, taken from positions at least 1 m apart; "
                 "bearings: at least 2 crossing rays)"
             )
@@ -236,10 +236,9 @@ def _why_undetermined(j: int, data: Dataset, landmarks: np.ndarray) -> str:
     count = int(np.sum(landmarks == j))
     if sensor.places:
         return f"L({j}) has {count} sighting(s), each of which places it: look at the poses"
-    what = sensor.components[0].split(" [")[0]
-    shape = {"ray": "a ray (its depth unknown)", "circle": "a circle"}.get(sensor.drawn_as, "")
+    what = sensor.measured
     return (
-        f"L({j}) has {count} {what}(s); one {what} puts a landmark on {shape or 'a curve'}, so "
+        f"L({j}) has {count} {what}(s); one {what} puts a landmark {sensor.lone_sighting()}, so "
         f"it is determined only by several {what}s from places apart (they wait until they "
         f"place it: dbnslam.graph.arrivals)"
     )
