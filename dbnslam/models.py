@@ -25,6 +25,7 @@ graph side only calls them.
 
 from __future__ import annotations
 
+import functools
 import math
 
 import numpy as np
@@ -69,12 +70,28 @@ def sample_gaussian(cov, rng: np.random.Generator, size: int | None = None) -> n
     Raises :class:`~dbnslam.errors.InvalidArgument` for a ``cov`` that is not a square,
     symmetric positive semi-definite matrix (a negative variance is refused, not clipped)."""
     cov = np.asarray(cov, dtype=float)
-    dim = cov.shape[0] if cov.ndim == 2 else (cov.shape[0] if cov.ndim == 1 else 1)
+    root = _square_root(cov.tobytes(), cov.shape)
+    shape = (root.shape[0],) if size is None else (size, root.shape[0])
+    return rng.standard_normal(shape) @ root.T
+
+
+@functools.lru_cache(maxsize=256)
+def _square_root(data: bytes, shape: tuple) -> np.ndarray:
+    """``V sqrt(w)`` of the checked covariance with these bytes (a simulation draws thousands
+    of times from a few covariances: each is checked and factored once)."""
+    cov = np.frombuffer(data, dtype=float).reshape(shape)
+    dim = cov.shape[0] if cov.ndim in (1, 2) else 1
     cov = checks.covariance(cov, dim, "cov", "sample_gaussian")
     w, V = np.linalg.eigh(0.5 * (cov + cov.T))
     root = V * np.sqrt(np.clip(w, 0.0, None))
-    shape = (cov.shape[0],) if size is None else (size, cov.shape[0])
-    return rng.standard_normal(shape) @ root.T
+    root.flags.writeable = False
+    return root
+
+
+@functools.lru_cache(maxsize=256)
+def _checked_covariance(data: bytes, shape: tuple, name: str, where: str) -> None:
+    """:func:`dbnslam.checks.covariance` of the matrix with these bytes, once per matrix."""
+    checks.covariance(np.frombuffer(data, dtype=float).reshape(shape), 3, name, where)
 
 
 # ------------------------------------------------------------------------------ prior
@@ -111,7 +128,11 @@ def motion_jacobians(x_prev, u) -> tuple[np.ndarray, np.ndarray]:
 def sample_motion(x_prev, u, Q, rng: np.random.Generator) -> np.ndarray:
     """One draw of ``x_k = x_{k-1} (+) (u_k + v_k)``, ``v_k ~ N(0, Q)``: ``x_prev``, ``u``
     ``(3,)``, ``Q`` ``(3, 3)``, ``rng`` a ``numpy.random.Generator``."""
-    Q = checks.covariance(Q, 3, "Q", "models.sample_motion")
+    try:
+        Q = np.asarray(Q, dtype=float)
+    except (TypeError, ValueError):
+        raise InvalidType("models.sample_motion: Q must be a (3, 3) matrix") from None
+    _checked_covariance(Q.tobytes(), Q.shape, "Q", "models.sample_motion")
     u = checks.vector(u, 3, "u", "models.sample_motion")
     if not isinstance(rng, np.random.Generator):
         raise InvalidType(
@@ -199,7 +220,12 @@ class Sensor:
     ``drawn_as``
         how a sighting is drawn in the figures and the stage explorer (:mod:`dbnslam.scenes`):
         ``"point"`` (where its inverse puts the landmark), ``"circle"`` (a range) or ``"ray"``
-        (a bearing).
+        (a bearing);
+    ``_kernel``
+        the number of its measurement model among the compiled EKF kernels
+        (:mod:`dbnslam.ekf.kernels`: 0 relative position, 1 range-bearing, 2 range, 3
+        bearing), read as :attr:`kernel`; not inherited (a subclass may change the model the
+        kernel computes), so a sensor that does not set it runs on the readable stages.
 
     The dataset files follow ``dim``: a CSV measurement row holds ``v1 .. v{dim}`` and the
     upper triangle of its covariance (:mod:`dbnslam.datasets.csvdata`).  A new sensor is one
@@ -218,6 +244,11 @@ class Sensor:
     gtsam_factor = ""
     g2o_edge: str | None = None
     drawn_as = "point"
+
+    @property
+    def kernel(self) -> int | None:
+        """This class's own ``_kernel`` (class docstring), ``None`` where it sets none."""
+        return vars(type(self)).get("_kernel")
 
     def component(self, unit_name: str) -> int | None:
         """The index of the component named ``unit_name`` (``"range"``, ``"bearing"``), or
@@ -306,6 +337,8 @@ class RelativePositionSensor(Sensor):
     gtsam_factor = "RelativePositionFactor"  # ours: Pose2.transformTo as a CustomFactor
     g2o_edge = "EDGE_SE2_XY"
 
+    _kernel = 0
+
     def predict(self, x, m):
         return spatial.relative_point(x, m)
 
@@ -334,6 +367,8 @@ class RangeBearingSensor(Sensor):
     default_sigma = (math.radians(1.0), 0.1)
     gtsam_factor = "BearingRangeFactor2D"
     g2o_edge = "BR"  # the toolkit's g2o line (dbnslam.datasets.g2o)
+
+    _kernel = 1
 
     def predict(self, x, m):
         q = spatial.relative_point(x, m)
@@ -392,6 +427,8 @@ class RangeSensor(Sensor):
     gtsam_factor = "RangeFactor2D"
     drawn_as = "circle"
 
+    _kernel = 2
+
     def predict(self, x, m):
         x, m = np.asarray(x, dtype=float), np.asarray(m, dtype=float)
         d = m - x[..., :2]
@@ -434,6 +471,8 @@ class BearingSensor(Sensor):
     default_sigma = (math.radians(1.0),)
     gtsam_factor = "BearingFactor2D"
     drawn_as = "ray"
+
+    _kernel = 3
 
     def predict(self, x, m):
         q = spatial.relative_point(x, m)

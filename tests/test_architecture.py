@@ -218,7 +218,7 @@ def test_gtsam_is_used_only_in_graph():
 
 def test_the_ekf_step_reads_in_short_functions():
     # the run and its step read top to bottom like sec. 2.2: no function over 60 lines
-    for name in ("run.py", "filter.py", "updates.py", "options.py"):
+    for name in ("run.py", "filter.py", "updates.py", "options.py", "compiled.py"):
         tree = ast.parse((PACKAGE / "ekf" / name).read_text(encoding="utf-8"))
         for node in ast.walk(tree):
             if isinstance(node, ast.FunctionDef):
@@ -281,7 +281,8 @@ def test_the_stepper_uses_no_private_name_of_the_run():
 #: The import name of each runtime dependency in pyproject.toml (by its distribution name).
 _IMPORT_NAMES = {"gtsam": "gtsam", "numpy": "numpy", "scipy": "scipy", "pandas": "pandas",
                  "matplotlib": "matplotlib", "networkx": "networkx", "tqdm": "tqdm",
-                 "plotly": "plotly", "threadpoolctl": "threadpoolctl"}  # fmt: skip
+                 "plotly": "plotly", "threadpoolctl": "threadpoolctl",
+                 "numba": "numba"}  # fmt: skip
 
 
 def test_every_module_level_import_is_a_declared_dependency():

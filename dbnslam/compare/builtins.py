@@ -176,6 +176,7 @@ def run_builtins(
     where: str = "run_builtins",
     failures: dict | None = None,
     jobs: int = 1,
+    engine: str = "readable",
 ) -> BuiltinRuns:
     """Run the built-in estimators ``names`` (any of :data:`ESTIMATORS`) on ``data``, each
     with its options object from ``options`` (``{name: EKFOptions | ISAM2Params |
@@ -205,6 +206,9 @@ def run_builtins(
     numbers are the same, bit for bit, as one after another (each is a deterministic function
     of the data and its options), and so are the errors raised.  The smoothers run beside the
     others show no progress bar of their own (``BuiltinRuns.beside`` names them).
+
+    ``engine``: the EKF variants' (:func:`dbnslam.ekf.run`): ``"readable"`` (default) or
+    ``"auto"`` (the compiled kernels where the options have them; Monte Carlo's).
 
     Raises
     ------
@@ -238,7 +242,7 @@ def run_builtins(
             if name not in beside:
                 filt, association = _one(
                     name, data, options, progress, failures, filt, association, results,
-                    estimates, seconds,
+                    estimates, seconds, engine,
                 )  # fmt: skip
         for name, job in beside.items():
             _collect(name, job.result(), failures, results, estimates, seconds)
@@ -260,13 +264,17 @@ def run_builtins(
     )
 
 
-def _one(name, data, options, progress, failures, filt, association, results, estimates, seconds):
+def _one(
+    name, data, options, progress, failures, filt, association, results, estimates, seconds,
+    engine="readable",
+):  # fmt: skip
     """Run estimator ``name`` here, after those it needs; returns the EKF's estimate and the
     association the smoothers replay (updated when ``name`` is the EKF)."""
     t0 = time.perf_counter()
     try:
         if name in ekf_.VARIANTS:
-            result = ekf_.run(data, options.get(name, ekf_.VARIANTS[name]), progress=progress)
+            chosen = options.get(name, ekf_.VARIANTS[name])
+            result = ekf_.run(data, chosen, progress=progress, engine=engine)
             estimate = result.estimate(name)
             if name == "ekf":
                 filt = estimate

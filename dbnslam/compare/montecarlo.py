@@ -16,7 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .. import datasets
+from .. import datasets, ekf
 from ..errors import ReferenceWarning, RunWarning
 from ..parallel import ExecutorError, TaskFailure, describe_executor, iter_tasks
 from . import metrics
@@ -50,11 +50,12 @@ class _Run:
     external: dict
     options: dict
     bound: bool
+    engine: str = "auto"
 
     def __call__(self, seed: int) -> dict:
         return one_run(
             self.world, seed, self.estimators, self.world_options, self.external, self.options,
-            self.bound,
+            self.bound, self.engine,
         )  # fmt: skip
 
 
@@ -76,6 +77,7 @@ def monte_carlo(
     run_range: range | None = None,
     keep_runs: bool = False,
     workers: int | None = None,
+    engine: str = "auto",
     **world_options,
 ) -> MonteCarloResult:
     """Average pose NEES per step over ``runs`` simulations of ``world``.
@@ -104,6 +106,10 @@ def monte_carlo(
     a failed run (:meth:`MonteCarloResult.failed_runs`, with its seed and the reason); the other
     runs finish.  Interrupted (Ctrl-C, SIGTERM), it stops every worker at once and re-raises.
     ``workers``: how many local processes (default: one per core; local processes only).
+    ``engine``: the EKF variants' (:func:`dbnslam.ekf.run`): ``"auto"`` (default) runs them
+    on the compiled kernels where their options have them (equal to the readable stages to
+    1e-10, several times faster; compiled once per machine, before the first run), else on the
+    readable stages; ``"readable"`` always on the readable stages.
 
     **One experiment in shards.**  ``shard=(i, S)`` runs only the ``i``-th of ``S`` shares of
     the ``runs`` (0-based), ``run_range=range(a, b)`` only those runs (a failed run rerun alone:
@@ -135,10 +141,14 @@ def monte_carlo(
             )
     sample = datasets.simulate(world, noise=False, **world_options)  # fail fast on bad options
     options = check_options(plan(estimators, sample, "monte_carlo"), options, "monte_carlo", sample)
-    work = _Run(world, estimators, world_options, external, options, bound)
+    if engine not in ("auto", "readable"):
+        raise CompareError(f"monte_carlo: engine must be 'auto' or 'readable', got {engine!r}")
+    if engine == "auto" and any(n in ekf.VARIANTS for n in estimators):
+        ekf.warm_up(progress)  # compiled here once, read from the cache by every worker
+    work = _Run(world, estimators, world_options, external, options, bound, engine)
     print_ = fingerprint(
         world, world_options, estimators, external, options, seed, runs, confidence, bound,
-        keep_runs,
+        keep_runs, engine,
     )  # fmt: skip
     tasks = seeds_of(seed, run_ids)
     try:

@@ -39,6 +39,7 @@ def one_run(
     external: dict | None = None,
     options: dict | None = None,
     bound: bool = True,
+    engine: str = "auto",
 ) -> dict[str, np.ndarray]:
     """Per-step pose NEES ``(K + 1,)``, error ``(K + 1, 3)`` (truth - estimate) and claimed
     covariance ``(K + 1, 3, 3)`` of each estimate in one simulated run (NaN at the steps an
@@ -53,7 +54,7 @@ def one_run(
     error is under :data:`FAILURES`."""
     data = datasets.simulate(world, seed=seed, **world_options)
     failures: dict = {}
-    runs = run_builtins(estimators, data, options, progress=False, failures=failures)
+    runs = run_builtins(estimators, data, options, progress=False, failures=failures, engine=engine)
     estimates = dict(runs.estimates)
     for name, factory in (external or {}).items():
         try:

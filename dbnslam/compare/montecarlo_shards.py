@@ -92,6 +92,7 @@ def fingerprint(
     confidence: float,
     bound: bool,
     keep_runs: bool,
+    engine: str = "auto",
 ) -> dict:
     """What makes two shards runs of one experiment: every input that changes a run's numbers,
     and the toolkit's version; ``digest`` its SHA-256."""
@@ -109,6 +110,7 @@ def fingerprint(
         "confidence": float(confidence),
         "bound": bool(bound),
         "keep_runs": bool(keep_runs),
+        "engine": engine,
         "dbnslam": _version(),
     }
     text = json.dumps(parts, sort_keys=True)

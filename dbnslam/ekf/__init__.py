@@ -11,7 +11,9 @@ Stages (each changes the state in place and returns what it computed): :func:`in
 :data:`VARIANTS` names the ideal, FEJ, OC, iterated, unscented and invariant EKFs as options);
 :func:`run` applies the stages over a dataset through a :class:`Filter`, whose
 :meth:`Filter.step` is one step as a generator of its stages; :class:`Stepper` steps through
-the same run one stage at a time.
+the same run one stage at a time.  ``run(..., engine="compiled")`` runs the same steps on
+compiled kernels (:mod:`dbnslam.ekf.compiled`, tested equal to the stages to 1e-10;
+:func:`warm_up` loads or compiles them).
 """
 
 from ..errors import EKFError
@@ -25,6 +27,7 @@ from .association import (
     individual_compatibility,
     records_frame,
 )
+from .compiled import ENGINES, warm_up
 from .filter import Filter
 from .options import UPDATES, VARIANTS, EKFOptions, variant_options
 from .result import EKFResult
@@ -46,6 +49,7 @@ __all__ = [
     "ASSOCIATION_METHODS",
     "AssociationOptions",
     "COVARIANCE_FORMS",
+    "ENGINES",
     "PROPAGATIONS",
     "ROBOT",
     "AssociationRecord",
@@ -71,4 +75,5 @@ __all__ = [
     "run",
     "update",
     "variant_options",
+    "warm_up",
 ]

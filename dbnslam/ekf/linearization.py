@@ -74,6 +74,9 @@ class Linearization:
                     f"{where}: linearization 'truth' needs known association (true landmarks by id)"
                 )
         self.mode, self.truth = mode, data.truth
+        self._true_rows = (
+            {} if data.truth is None else {int(j): i for i, j in enumerate(data.truth.landmark_ids)}
+        )
         self.first: dict[int, np.ndarray] = {}  # first estimate of every landmark
         self.predicted: np.ndarray = np.asarray(data.prior_mean, dtype=float).copy()
 
@@ -97,8 +100,7 @@ class Linearization:
         """``(pose, landmark positions (p, 2))`` at which ``grad h`` is evaluated at step ``k``,
         or ``None`` for the estimate's."""
         if self.mode == "truth":
-            m = np.array([self.truth.landmark(j) for j in landmarks]).reshape(-1, 2)
-            return self.truth.poses[k], m
+            return self.truth.poses[k], self._true_landmarks(landmarks)
         if self.mode == "first-estimates":
             pose = self.predicted if k else pose
             return pose, np.array([self.first[j] for j in landmarks]).reshape(-1, 2)
@@ -115,15 +117,22 @@ class Linearization:
         N[:, 0:2, 2] = _J @ p_r
         N[:, 2, 2] = 1.0
         N[:, 3:5, 0:2] = np.eye(2)
-        for i, j in enumerate(landmarks):
-            N[i, 3:5, 2] = _J @ self.first[j]
+        first = np.array([self.first[j] for j in landmarks]).reshape(-1, 2)
+        N[:, 3, 2], N[:, 4, 2] = -first[:, 1], first[:, 0]  # J p_L
         return N
+
+    def _true_landmarks(self, landmarks) -> np.ndarray:
+        """``(p, 2)`` true positions of ``landmarks`` (ids)."""
+        rows = self._true_rows
+        if all(j in rows for j in landmarks):
+            return self.truth.landmarks[[rows[j] for j in landmarks]].reshape(-1, 2)
+        return np.array([self.truth.landmark(j) for j in landmarks])  # raises, naming it
 
     def initialization(self, k: int, sensor, landmark: int) -> tuple | None:
         """``(pose, z)`` at which the initialization Jacobians (2.19) are evaluated."""
         if self.mode == "truth":
             pose = self.truth.poses[k]
-            return pose, sensor.predict(pose, self.truth.landmark(landmark))
+            return pose, sensor.predict(pose, self._true_landmarks([landmark])[0])
         return None
 
     def added(self, landmark: int, mean) -> None:

@@ -12,6 +12,7 @@ from ..datasets import Dataset
 from ..errors import EKFError, EKFOptionError, InvalidArgument
 from ..joint import JointGaussian, select_steps
 from ..progress import progress_bar
+from .compiled import CompiledSteps, compiled_engine
 from .filter import Filter
 from .options import EKFOptions
 from .result import EKFResult
@@ -27,6 +28,7 @@ def run(
     joint_every: int | None = None,
     joint_steps: Iterable[int] | None = None,
     progress: bool | None = None,
+    engine: str = "readable",
     **unknown,
 ) -> EKFResult:
     """Run the dissertation's EKF-SLAM over ``data``.
@@ -48,6 +50,12 @@ def run(
         (the final step is always kept).
     progress
         Progress bar on stderr; default: only when stderr is a terminal.
+    engine
+        ``"readable"`` (default): the stages of :mod:`dbnslam.ekf.stages`, the definition;
+        ``"compiled"``: the same steps on compiled kernels (:mod:`dbnslam.ekf.compiled`, equal
+        to the readable run to 1e-10, several times faster; compiled once per machine), for
+        the options they cover (refused, naming what, for the others); ``"auto"``: compiled
+        where the options are covered, else readable (what Monte Carlo uses).
 
     Raises
     ------
@@ -64,22 +72,24 @@ def run(
         keep = select_steps(data.num_steps, joint_every, joint_steps)
     except InvalidArgument as exc:
         raise EKFOptionError(f"ekf.run: {exc}") from None
-    return _run(filt, keep, progress)
+    return _run(filt, keep, progress, compiled_engine(filt, engine, progress, "ekf.run"))
 
 
-def _run(filt: Filter, keep: set[int], progress: bool | None) -> EKFResult:
+def _run(filt: Filter, keep: set[int], progress: bool | None, fast: bool = False) -> EKFResult:
     """Every step of ``filt``, keeping the pose after each and the joints at ``keep``."""
     data, K = filt.data, filt.data.num_steps
     pose_mean, pose_cov = np.empty((K + 1, 3)), np.empty((K + 1, 3, 3))
     joints: dict[int, JointGaussian] = {}
     bar = progress_bar(K + 1, f"EKF {data.name}", progress)
+    compiled = CompiledSteps(filt) if fast else None
     started = time.perf_counter()
     # overflow in a diverging run is caught by the finiteness checks, which name the step
     with np.errstate(over="ignore", invalid="ignore"), bar:
         for k in range(K + 1):
             try:
-                for _ in filt.step(k):
-                    pass
+                if compiled is None or not compiled.step(k):
+                    for _ in filt.step(k):
+                        pass
             except EKFError as exc:
                 raise EKFError(f"step {k} (pose id {data.pose_ids[k]}): {exc}") from None
             pose_mean[k], pose_cov[k] = filt.state.mean[ROBOT], filt.state.cov[ROBOT, ROBOT]

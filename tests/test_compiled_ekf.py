@@ -1,0 +1,227 @@
+"""The compiled engine (dbnslam.ekf.compiled, .kernels) against the readable stages, the
+definition: every variant that claims exactness, every sensor, published and simulated data,
+to 1e-10 (poses, covariances, the final joint, NIS, association and its distances)."""
+
+from __future__ import annotations
+
+import math
+import os
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+from dbnslam import compare, datasets, ekf, models
+from dbnslam.ekf import compiled, kernels
+from dbnslam.errors import EKFError, EKFOptionError
+
+EXACT = ("ekf", "ideal-ekf", "fej-ekf", "oc-ekf", "iekf", "invariant-ekf")
+TOL = 1e-10
+
+
+def _assert_equal_runs(a: ekf.EKFResult, b: ekf.EKFResult, tol: float = TOL) -> None:
+    np.testing.assert_allclose(b.pose_mean, a.pose_mean, rtol=0, atol=tol)
+    np.testing.assert_allclose(b.pose_cov, a.pose_cov, rtol=0, atol=tol)
+    assert b.final.landmark_ids.tolist() == a.final.landmark_ids.tolist()
+    np.testing.assert_allclose(b.final.mean, a.final.mean, rtol=0, atol=tol)
+    np.testing.assert_allclose(b.final.cov, a.final.cov, rtol=0, atol=tol)
+    assert np.array_equal(np.isnan(a.nis), np.isnan(b.nis))
+    np.testing.assert_allclose(b.nis, a.nis, rtol=tol, atol=tol)
+    assert b.nis_dof.tolist() == a.nis_dof.tolist()
+    assert [(r.step, r.measurement, r.landmark, r.decision) for r in b.association] == [
+        (r.step, r.measurement, r.landmark, r.decision) for r in a.association
+    ]
+    d2a = np.array([r.d2 for r in a.association])
+    d2b = np.array([r.d2 for r in b.association])
+    np.testing.assert_allclose(d2b, d2a, rtol=tol, atol=tol)
+
+
+def _worlds():
+    plaza = datasets.load("plaza1")
+    return {
+        "esde": datasets.load("esde"),
+        "esde-range-bearing": datasets.simulate(
+            "esde", seed=1, sensor="range-bearing", measurement_sigma=(math.radians(5.0), 0.05)
+        ),
+        "victoria-park-1k": datasets.load("victoria-park-1k"),
+        "city-trees-1k": datasets.load("city-trees-1k"),
+        "plaza1-1500": plaza.prefix(1500),  # range-only (published)
+        "loop-bearing": datasets.simulate("loop", seed=4, sensor="bearing"),
+    }
+
+
+WORLDS = _worlds()
+# Not here: the simulated range-only loop with the fit initialization, on which these filters
+# diverge (mean NIS per degree of freedom 27 to 2400), so that rounding alone grows to 1e-8
+# (the iterated update's stopping test flips); its cloning initialization is tested below.
+CASES = [
+    (world, variant)
+    for world, data in WORLDS.items()
+    for variant in EXACT
+    if not (variant == "ideal-ekf" and data.truth is None)
+    # the ideal EKF and FEJ on range-only data: ill-conditioned (S with eigenvalues 1e14
+    # apart; FEJ's readable run itself fails), where rounding alone moves the numbers
+    and not (variant in ("ideal-ekf", "fej-ekf") and data.sensor == "range")
+]
+
+
+@pytest.mark.parametrize(("world", "variant"), CASES, ids=[f"{w}-{v}" for w, v in CASES])
+def test_the_compiled_engine_is_the_readable_run(world, variant):
+    data, options = WORLDS[world], ekf.VARIANTS[variant]
+    readable = ekf.run(data, options, joint_every=max(1, data.num_steps // 3))
+    fast = ekf.run(data, options, joint_every=max(1, data.num_steps // 3), engine="compiled")
+    _assert_equal_runs(readable, fast)
+    for k, joint in readable.joints.items():
+        np.testing.assert_allclose(fast.joints[k].cov, joint.cov, rtol=0, atol=TOL)
+
+
+@pytest.mark.parametrize(
+    "options",
+    [
+        ekf.EKFOptions(batch=False),
+        ekf.EKFOptions(update="iterated", iterations=3, tolerance=1e-6),
+        ekf.EKFOptions(range_initialization="cloning"),
+    ],
+    ids=["one-at-a-time", "iterated-3", "range-cloning"],
+)
+def test_options_beside_the_variants(options):
+    cloning = options.range_initialization == "cloning"
+    data = datasets.simulate("loop", seed=3, sensor="range") if cloning else WORLDS["esde"]
+    _assert_equal_runs(ekf.run(data, options), ekf.run(data, options, engine="compiled"))
+
+
+def test_the_sensor_numbers_are_the_kernels():
+    assert models.sensor_model("relative-position").kernel == kernels.RELATIVE_POSITION
+    assert models.sensor_model("range-bearing").kernel == kernels.RANGE_BEARING
+    assert models.sensor_model("range").kernel == kernels.RANGE
+    assert models.sensor_model("bearing").kernel == kernels.BEARING
+
+
+def test_a_subclass_of_a_sensor_does_not_inherit_its_kernel():
+    # it may change what the kernel computes: the readable stages run it
+    class Swapped(models.RangeBearingSensor):
+        kind = "swapped-for-the-test"
+
+    assert models.RangeBearingSensor().kernel == kernels.RANGE_BEARING
+    assert Swapped().kernel is None
+
+
+def test_the_kernels_compute_the_sensor_models():
+    # h and [H_x, H_m] of every sensor at a few points, against the readable models
+    rng = np.random.default_rng(7)
+    for kind in ("relative-position", "range-bearing", "range", "bearing"):
+        sensor = models.sensor_model(kind)
+        for _ in range(5):
+            x, m = rng.normal(size=3) * [3, 3, 2], rng.normal(size=2) * 4
+            z = np.empty(sensor.dim)
+            kernels._measure(sensor.kernel, *x, *m, z)
+            np.testing.assert_allclose(z, sensor.predict(x, m), rtol=0, atol=1e-14)
+            H = np.empty((sensor.dim, 5))
+            assert kernels._jacobian(sensor.kernel, *x, *m, H)
+            H_x, H_m = sensor.jacobians(x, m)
+            np.testing.assert_allclose(H, np.hstack([H_x, H_m]), rtol=0, atol=1e-13)
+
+
+def test_a_failing_update_is_the_readable_error():
+    # the same state made wrong before step 30 (a landmark's covariance negative): the
+    # compiled step names the problem as the readable one does (the readable stage raises it)
+    data, k = WORLDS["esde"], 30
+    messages = []
+    for engine in ("readable", "compiled"):
+        filt = ekf.Filter(data)
+        for step in range(k):
+            for _ in filt.step(step):
+                pass
+        j = data.measurement_landmark[data.measurement_slice(k)][0]
+        rows = filt.state.landmark_slice(int(j))
+        filt.state.cov[rows, rows] = -1e3 * np.eye(2)
+        with pytest.raises(EKFError) as caught:
+            if engine == "compiled":
+                compiled.CompiledSteps(filt).step(k)
+            else:
+                for _ in filt.step(k):
+                    pass
+        messages.append(str(caught.value))
+    assert "is not positive definite" in messages[0]
+    assert messages[1].split("(eigenvalues")[0] == messages[0].split("(eigenvalues")[0]
+
+
+@pytest.mark.parametrize(
+    ("options", "what"),
+    [
+        (ekf.VARIANTS["ukf"], "propagation 'unscented'"),
+        (ekf.EKFOptions(covariance_form="joseph"), "covariance_form 'joseph'"),
+    ],
+)
+def test_what_has_no_kernel_is_refused_or_read(options, what):
+    data = WORLDS["esde"]
+    with pytest.raises(EKFOptionError, match=f"no kernel for {what}"):
+        ekf.run(data, options, engine="compiled")
+    auto = ekf.run(data, options, engine="auto")  # the readable stages, bit for bit
+    readable = ekf.run(data, options)
+    assert np.array_equal(auto.pose_cov, readable.pose_cov)
+    assert np.array_equal(auto.final.cov, readable.final.cov)
+
+
+def test_an_unknown_engine_is_refused():
+    with pytest.raises(EKFOptionError, match="unknown engine 'fast'"):
+        ekf.run(WORLDS["esde"], engine="fast")
+
+
+def test_monte_carlo_runs_the_kernels_and_says_so_in_its_fingerprint():
+    kw = dict(world="esde", runs=2, seed=3, estimators=("ekf", "fej-ekf"), executor="serial")
+    fast = compare.monte_carlo(**kw, bound=False, progress=False)
+    readable = compare.monte_carlo(**kw, bound=False, progress=False, engine="readable")
+    for name in ("ekf", "fej-ekf"):
+        np.testing.assert_allclose(fast.nees[name], readable.nees[name], rtol=1e-9, atol=1e-10)
+    assert fast.fingerprint["digest"] != readable.fingerprint["digest"]
+    with pytest.raises(compare.CompareError, match="engine must be 'auto' or 'readable'"):
+        compare.monte_carlo(**kw, engine="compiled")
+
+
+def test_the_cache_directory_follows_the_environment(monkeypatch, tmp_path):
+    monkeypatch.setenv("DBNSLAM_KERNEL_CACHE", str(tmp_path / "k"))
+    assert kernels.cache_directory() == tmp_path / "k"
+    monkeypatch.setenv("DBNSLAM_KERNEL_CACHE", "off")
+    assert kernels.cache_directory() is None
+    monkeypatch.delenv("DBNSLAM_KERNEL_CACHE")
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "xdg"))
+    assert kernels.cache_directory() == tmp_path / "xdg" / "dbnslam" / "kernels"
+
+
+_CACHE_STATS = """
+from dbnslam import ekf
+from dbnslam.ekf import kernels
+ekf.warm_up(False)
+kernels_ = [kernels.predict, kernels.update, kernels.initialize, kernels.finite]
+print(sum(sum(k.stats.cache_hits.values()) for k in kernels_),
+      sum(sum(k.stats.cache_misses.values()) for k in kernels_))
+"""
+
+
+@pytest.mark.slow
+def test_the_kernels_are_cached_where_the_environment_says(tmp_path):
+    # a fresh process with its own cache compiles and writes the kernels there (numba's misses);
+    # the next process reads them back (hits, no miss)
+    env = {**os.environ, "DBNSLAM_KERNEL_CACHE": str(tmp_path)}
+    stats = []
+    for _ in range(2):
+        out = subprocess.run(
+            [sys.executable, "-c", _CACHE_STATS], env=env, capture_output=True, text=True
+        )
+        assert out.returncode == 0, out.stderr
+        stats.append(tuple(map(int, out.stdout.split())))
+    assert list(tmp_path.rglob("*.nbi")), "no numba index written to the cache directory"
+    (hits_1, misses_1), (hits_2, misses_2) = stats
+    assert hits_1 == 0 and misses_1 == 4
+    assert hits_2 == 4 and misses_2 == 0
+
+
+def test_a_slow_warm_up_says_it_compiles(monkeypatch, capsys):
+    monkeypatch.setattr(compiled, "_exercise", lambda: time.sleep(1.3))
+    compiled.warm_up(progress=True)
+    assert "compiling the EKF kernels (once)" in capsys.readouterr().err
+    compiled.warm_up(progress=False)
+    assert capsys.readouterr().err == ""
