@@ -19,6 +19,7 @@ HERE = Path(__file__).resolve().parent
 #: (script, arguments, arguments with --quick)
 BENCHMARKS = (
     ("ekf_floor.py", [], ["loop-2000", "esde"]),
+    ("compiled_ekf.py", [], None),
     ("report_split.py", ["victoria-park"], ["city-trees-1k"]),
     ("report_split.py", ["city-trees-10k"], None),
     ("isam2_native.py", ["victoria-park", "city-trees-10k"], ["city-trees-1k"]),

@@ -25,7 +25,9 @@ def _assert_same_run(mc, i, data, estimates):
 @pytest.mark.parametrize("known", [True, False], ids=["known-ids", "unknown-association"])
 def test_a_monte_carlo_run_is_the_comparison_of_the_same_world(known):
     # every built-in estimator runs the same way in monte_carlo and in compare: batch from the
-    # EKF's estimate, the smoothers replaying the EKF's association when there are no ids
+    # EKF's estimate, the smoothers replaying the EKF's association when there are no ids (on
+    # the readable engine, compare's: Monte Carlo's compiled one is held to it in
+    # test_compiled_ekf.py)
     names = ESTIMATORS if known else ("ekf", "fej-ekf", "isam2", "fixed-lag", "batch")
     world = {"steps": 40, "known_association": known}
     # an EKF option of each kind of data (the gate applies where the association is by distance)
@@ -39,6 +41,7 @@ def test_a_monte_carlo_run_is_the_comparison_of_the_same_world(known):
         executor="serial",
         options=options,
         keep_runs=True,
+        engine="readable",
         **world,
     )
     for i, seed in enumerate(run_seeds(7, 2)):

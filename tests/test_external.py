@@ -171,10 +171,11 @@ def test_monte_carlo_detects_the_over_confident_filter():
 
 
 def test_monte_carlo_factories_must_reach_the_worker_processes():
-    # the local workers inherit the factories: a lambda runs there
+    # the local workers inherit the factories: a lambda runs there (the EKF on the engine Monte
+    # Carlo runs its own on, so that the two are equal bit for bit)
     mine = compare.monte_carlo(
         "loop", runs=2, steps=10, estimators=("ekf",),
-        external={"x": lambda data: ekf.run(data).estimate("x")},
+        external={"x": lambda data: ekf.run(data, engine="auto").estimate("x")},
     )  # fmt: skip
     np.testing.assert_array_equal(mine.nees["x"], mine.nees["ekf"])
     # another executor is sent them pickled: a lambda cannot go, and the error says so
