@@ -192,12 +192,12 @@ def _update(P, sensor, x, data, labels, where, order, rows) -> np.ndarray:
     n, d = len(P), sensor.dim
     H = np.zeros((d * len(rows), n))
     R = np.zeros((d * len(rows), d * len(rows)))
-    for r, i in enumerate(rows):
-        j = int(labels[i])
-        Hx, Hm = sensor.jacobians(x, data.truth.landmarks[where[j]])
+    landmarks = [int(labels[i]) for i in rows]
+    Hx, Hm = sensor.jacobians(x, data.truth.landmarks[[where[j] for j in landmarks]])  # at once
+    for r, (i, j) in enumerate(zip(rows, landmarks, strict=True)):
         col = 3 + 2 * order.index(j)
-        H[d * r : d * r + d, :3] = Hx
-        H[d * r : d * r + d, col : col + 2] = Hm
+        H[d * r : d * r + d, :3] = Hx[r]
+        H[d * r : d * r + d, col : col + 2] = Hm[r]
         R[d * r : d * r + d, d * r : d * r + d] = data.measurement_cov[i]
     PHt = P @ H.T
     S = H @ PHt + R

@@ -222,6 +222,24 @@ def predict(xb, Pb, n, u, Q, F, G, given):
 
 
 @_compiled
+def _inverse_3x3(A):
+    """``A^-1`` of a ``(3, 3)`` matrix by its adjugate (``N^T N`` of the OC-EKF: positive
+    definite, well scaled)."""
+    out = np.empty((3, 3))
+    out[0, 0] = A[1, 1] * A[2, 2] - A[1, 2] * A[2, 1]
+    out[0, 1] = A[0, 2] * A[2, 1] - A[0, 1] * A[2, 2]
+    out[0, 2] = A[0, 1] * A[1, 2] - A[0, 2] * A[1, 1]
+    out[1, 0] = A[1, 2] * A[2, 0] - A[1, 0] * A[2, 2]
+    out[1, 1] = A[0, 0] * A[2, 2] - A[0, 2] * A[2, 0]
+    out[1, 2] = A[0, 2] * A[1, 0] - A[0, 0] * A[1, 2]
+    out[2, 0] = A[1, 0] * A[2, 1] - A[1, 1] * A[2, 0]
+    out[2, 1] = A[0, 1] * A[2, 0] - A[0, 0] * A[2, 1]
+    out[2, 2] = A[0, 0] * A[1, 1] - A[0, 1] * A[1, 0]
+    det = A[0, 0] * out[0, 0] + A[0, 1] * out[1, 0] + A[0, 2] * out[2, 0]
+    return out / det
+
+
+@_compiled
 def _columns(starts):
     """The non-zero columns of ``grad h``: the robot, then each landmark's two rows once (in
     order of appearance), and each sighting's landmark column within them."""
@@ -269,7 +287,7 @@ def _gain(x, P, kind, z, R, starts, cols, where, at_pose, at_m, use_at, N, use_N
             return UNDEFINED, z_hat, H, nu, H, H, H
         if use_N:  # H <- H - H N (N^T N)^-1 N^T (the OC-EKF)
             Ni = N[i]
-            Hi = Hi - Hi @ Ni @ np.linalg.solve(Ni.T @ Ni, Ni.T)
+            Hi = Hi - Hi @ Ni @ _inverse_3x3(Ni.T @ Ni) @ Ni.T
         for a in range(d):
             row = d * i + a
             for j in range(3):

@@ -113,10 +113,8 @@ class Linearization:
             return None
         p_r = (self.predicted if k else pose)[:2]
         N = np.zeros((len(landmarks), 5, 3))
-        N[:, 0:2, 0:2] = np.eye(2)
+        N[:, 0, 0] = N[:, 1, 1] = N[:, 2, 2] = N[:, 3, 0] = N[:, 4, 1] = 1.0  # the identities
         N[:, 0:2, 2] = _J @ p_r
-        N[:, 2, 2] = 1.0
-        N[:, 3:5, 0:2] = np.eye(2)
         first = np.array([self.first[j] for j in landmarks]).reshape(-1, 2)
         N[:, 3, 2], N[:, 4, 2] = -first[:, 1], first[:, 0]  # J p_L
         return N
