@@ -2,7 +2,7 @@
 iSAM2 on the esde range-bearing preset of the docs, 50 runs on local processes
 (``compare.consistency``, what the command runs, without writing its report).
 
-Prints, from one run: the wall time of the whole table (goal 40 s on an idle 2-core machine),
+Prints, from one run: the wall time of the whole table (goal 35 s on an idle 2-core machine),
 the load average, and per estimator its mean time per run and runs per second (one process), so
 that the cost of each variant beside the standard EKF is a ratio measured in the same run.
 ``python benchmarks/consistency.py [runs]`` (default 50).
@@ -36,7 +36,7 @@ def main() -> None:
     mc = lab.results[None]
     print(
         f"{runs} runs x {len(ESTIMATORS)} estimators on esde (range-bearing): {wall:.1f} s wall "
-        f"(goal 40 s; load average {load:.2f} before)"
+        f"(goal 35 s; load average {load:.2f} before)"
     )
     base = mc.seconds["ekf"].mean()
     for name in ESTIMATORS:

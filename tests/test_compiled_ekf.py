@@ -77,6 +77,13 @@ def test_the_compiled_engine_is_the_readable_run(world, variant):
         np.testing.assert_allclose(fast.joints[k].cov, joint.cov, rtol=0, atol=TOL)
 
 
+@pytest.mark.slow
+@pytest.mark.parametrize("variant", ["ekf", "invariant-ekf"])
+def test_the_whole_of_victoria_park(variant):
+    data, options = datasets.load("victoria-park"), ekf.VARIANTS[variant]
+    _assert_equal_runs(ekf.run(data, options), ekf.run(data, options, engine="compiled"))
+
+
 @pytest.mark.parametrize(
     "options",
     [
@@ -225,3 +232,15 @@ def test_a_slow_warm_up_says_it_compiles(monkeypatch, capsys):
     assert "compiling the EKF kernels (once)" in capsys.readouterr().err
     compiled.warm_up(progress=False)
     assert capsys.readouterr().err == ""
+
+
+def test_compare_runs_the_readable_stages_and_never_loads_numba():
+    # the README's first command (compare) never compiles: numba is not even imported
+    code = (
+        "import sys, dbnslam as ds\n"
+        "ds.compare.compare(ds.datasets.simulate('loop', seed=1, steps=20), progress=False)\n"
+        "print('numba' in sys.modules)"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == "False"
