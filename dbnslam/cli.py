@@ -188,6 +188,7 @@ def cmd_consistency(args: argparse.Namespace) -> int:
         "external": external,
         "progress": False if args.no_progress else None,
         "timeout": args.timeout,
+        "engine": args.engine,
     }
     try:
         if args.save is not None:  # one result to merge later; bound=False as the lab's

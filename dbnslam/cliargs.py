@@ -296,6 +296,13 @@ def build_parser(commands: dict[str, Callable]) -> argparse.ArgumentParser:
         "(on a scheduler: seconds without any run finishing; default 600)",
     )
     p.add_argument(
+        "--engine",
+        choices=("auto", "readable"),
+        default="auto",
+        help="the EKF variants' engine: auto (default: the compiled kernels, equal to the "
+        "readable stages to 1e-10, where the options have them) or readable (the stages)",
+    )
+    p.add_argument(
         "--shard",
         default=None,
         metavar="I/S",

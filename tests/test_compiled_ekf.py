@@ -13,7 +13,8 @@ import time
 import numpy as np
 import pytest
 
-from dbnslam import compare, datasets, ekf, models
+from dbnslam import cli, compare, datasets, ekf, models
+from dbnslam.compare import MonteCarloResult
 from dbnslam.ekf import compiled, kernels
 from dbnslam.errors import EKFError, EKFOptionError
 
@@ -244,3 +245,16 @@ def test_compare_runs_the_readable_stages_and_never_loads_numba():
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert out.returncode == 0, out.stderr
     assert out.stdout.strip() == "False"
+
+
+def test_the_consistency_command_takes_the_engine(tmp_path):
+    base = ["consistency", "--world", "loop", "--runs", "4", "--seed", "5"]
+    base += ["--estimators", "ekf", "--executor", "serial", "--no-progress"]
+    saved = {}
+    for engine in ("auto", "readable"):
+        path = tmp_path / f"{engine}.mc"
+        assert cli.main([*base, "--engine", engine, "--save", str(path)]) == 0
+        saved[engine] = MonteCarloResult.load(path)
+    fast, readable = saved["auto"], saved["readable"]
+    np.testing.assert_allclose(fast.nees["ekf"], readable.nees["ekf"], rtol=1e-9, atol=1e-10)
+    assert fast.fingerprint["digest"] != readable.fingerprint["digest"]

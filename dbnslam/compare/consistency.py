@@ -267,6 +267,7 @@ def consistency(
     external: Mapping | None = None,
     progress: bool | None = None,
     timeout: float | None = None,
+    engine: str = "auto",
     **world_options,
 ) -> ConsistencyResult:
     """Monte Carlo credibility of ``estimators`` on ``world``, at each value of ``sweep`` when
@@ -285,7 +286,8 @@ def consistency(
     :meth:`MonteCarloResult.failed_runs`), or without any run finishing on another executor;
     ``None`` (the default here; the command line's ``--timeout`` is 600 s) waits as long as
     it takes.  A run whose worker exits or is killed fails with its reason, whatever the
-    timeout."""
+    timeout.  ``engine``: the EKF variants' (:func:`~dbnslam.compare.monte_carlo`'s: ``"auto"``,
+    the compiled kernels where the options have them, or ``"readable"``)."""
     if isinstance(sweep, str):
         sweep = parse_sweep(sweep)
     if sweep is not None:
@@ -326,6 +328,7 @@ def consistency(
                 description=f"consistency {world}{point}",
                 bound=False,  # the lab's tables do not use it; a third of an EKF run each
                 timeout=timeout,
+                engine=engine,
                 **opts,
             )
         except DbnslamError as exc:  # this grid point fails; the others still run
