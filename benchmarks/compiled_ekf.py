@@ -45,9 +45,7 @@ def main() -> None:
         "victoria-park-1k": datasets.load("victoria-park-1k"),
         "loop bearing-only": datasets.simulate("loop", seed=4, sensor="bearing"),
     }
-    print(
-        f"kernels loaded in {compile_s:.2f} s; load average {os.getloadavg()[0]:.2f} before"
-    )
+    print(f"kernels loaded in {compile_s:.2f} s; load average {os.getloadavg()[0]:.2f} before")
     for name, data in worlds.items():
         for variant in VARIANTS:
             if variant == "ideal-ekf" and data.truth is None:

@@ -9,7 +9,11 @@ same run:
   memory-bound floor any O(n^2) update has to pay;
 * for reference, the same rank-2 update done in place by BLAS ``dgemm`` (no temporary), the
   true memory-bound floor;
-* the median time of one :func:`dbnslam.ekf.predict`, which should grow linearly in ``n``.
+* the median time of one :func:`dbnslam.ekf.predict`, which should grow linearly in ``n``;
+* the median time of one EKF *step* (a prediction and one update with four sightings, a
+  rank-8 covariance change) against its floor, one in-place BLAS ``dsyrk`` of rank 8 on an
+  ``n x n`` matrix (one triangle: the least any symmetric rank-8 update can do).  Goal: within
+  2x of that floor at 2000 landmarks (n = 4003).
 
 Prints the ratio update / floor (goal: at most 3 at 1000 landmarks and above).  With
 ``--variants`` it also times the update of each EKF variant at each size against the same
@@ -26,7 +30,7 @@ import statistics
 import time
 
 import numpy as np
-from scipy.linalg.blas import dgemm
+from scipy.linalg.blas import dgemm, dsyrk
 
 from dbnslam import datasets, ekf, models
 
@@ -77,8 +81,23 @@ def measure(landmarks: int, form: str, rng: np.random.Generator) -> dict[str, fl
     def one_predict():
         ekf.predict(state, [0.0, 0.0, 0.0], np.zeros((3, 3)))
 
-    one_update(), rank2(), rank2_in_place()  # warm up
+    four = [landmarks // 5, 2 * landmarks // 5, 3 * landmarks // 5, 4 * landmarks // 5]
+    z4 = sensor.predict(state.mean[:3], positions[four])
+
+    def one_step():
+        ekf.predict(state, [0.0, 0.0, 0.0], np.zeros((3, 3)))
+        ekf.update(state, sensor, z4, R * 4, four, form=form)
+
+    C = np.asfortranarray(np.array(state.cov))
+    V8 = np.asfortranarray(rng.normal(size=(n, 8)) * 1e-12)
+
+    def syrk_in_place():
+        dsyrk(-1.0, V8, beta=1.0, c=C, lower=1, overwrite_c=1)
+
+    one_update(), rank2(), rank2_in_place(), one_step(), syrk_in_place()  # warm up
     return {
+        "step": median_seconds(one_step, repeats),
+        "syrk": median_seconds(syrk_in_place, repeats),
         "n": n,
         "update": median_seconds(one_update, repeats),
         "floor": median_seconds(rank2, repeats),
@@ -124,7 +143,7 @@ def measure_variants(landmarks: int, rng: np.random.Generator) -> dict[str, floa
 
 def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--sizes", type=int, nargs="+", default=[50, 200, 1000, 3000])
+    parser.add_argument("--sizes", type=int, nargs="+", default=[50, 200, 800, 2000])
     parser.add_argument("--form", choices=ekf.COVARIANCE_FORMS, default="cholesky")
     parser.add_argument("--variants", action="store_true", help="also time each EKF variant")
     args = parser.parse_args(argv)
@@ -134,8 +153,10 @@ def main(argv=None) -> None:
         f"{'landmarks':>9} {'n':>6} {'update ms':>10} {'numpy rank-2 ms':>16} {'ratio':>6} "
         f"{'blas rank-2 ms':>15} {'ratio':>6} {'predict us':>11} {'predict ns/n':>13}"
     )
+    steps = []
     for L in args.sizes:
         t = measure(L, args.form, rng)
+        steps.append((L, t))
         print(
             f"{L:9d} {t['n']:6d} {1e3 * t['update']:10.3f} {1e3 * t['floor']:16.3f} "
             f"{t['update'] / t['floor']:6.2f} {1e3 * t['blas']:15.3f} "
@@ -143,6 +164,12 @@ def main(argv=None) -> None:
             f"{1e9 * t['predict'] / t['n']:13.1f}"
         )
     print("goal: update / numpy rank-2 <= 3 at 1000 landmarks and above")
+    print("one step (predict + 4 sightings) against one in-place rank-8 dsyrk (same run):")
+    print(f"{'landmarks':>9} {'n':>6} {'step ms':>9} {'dsyrk ms':>9} {'ratio':>6}")
+    for L, t in steps:
+        print(f"{L:9d} {t['n']:6d} {1e3 * t['step']:9.3f} {1e3 * t['syrk']:9.3f} "
+              f"{t['step'] / t['syrk']:6.2f}")  # fmt: skip
+    print("goal: step / dsyrk <= 2 at 2000 landmarks")
     if args.variants:
         names = ("standard", "at points", "projected", "iterated x3", "unscented", "invariant")
         print("variants, one update / numpy rank-2 floor (same run):")

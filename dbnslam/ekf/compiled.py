@@ -107,6 +107,7 @@ class CompiledSteps:
             return False
         laps = filt.stage_seconds[k]
         t0 = time.perf_counter()
+        state.make_symmetric()  # the kernels read the whole matrix (a readable step's stale half)
         if filt._clones:  # what the clones' placement test reads (as Filter.step)
             filt._previous_rr = state.cov[0:2, 0:2].copy()
         if k:

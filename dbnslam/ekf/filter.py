@@ -246,7 +246,7 @@ class Filter:
     def _check_finite(self, robot_only: bool = False) -> None:
         """:class:`EKFError` naming the first part of the state that is not finite (the mean,
         and the robot's covariance rows; ``robot_only``: only the robot's mean changed)."""
-        x, P = self.state.mean, self.state.cov
+        x, P = self.state.mean, self.state.storage  # the robot's rows: current as stored
         head = x[0] + x[1] + x[2] if robot_only else x.sum()  # inf - inf is nan: caught too
         if math.isfinite(head + P[ROBOT].sum()):  # finite entries, unless the sum overflowed
             return

@@ -125,7 +125,7 @@ def update(state: EKFState, sensor, z, R, landmarks, form: str = "cholesky") -> 
     V = W @ L_inv.T  # W L^-T: (2.28) is P - V V^T
     K = V @ L_inv  # (2.29)
     state.mean[:], c = _group_step(state.mean, K @ nu, _headings(state))
-    theta = state.cov[:, 2] - V @ V[2]  # heading column of P - V V^T
+    theta = state.storage[2] - V @ V[2]  # heading column of P - V V^T (its row: P symmetric)
     s = theta + 0.5 * theta[2] * c
     state.add_outer(np.column_stack([-V, c, s]), np.column_stack([V, s, c]))
     return Update(nu, S, K, float(y @ y), len(nu), z_hat, cols, H)

@@ -92,7 +92,7 @@ def _run(filt: Filter, keep: set[int], progress: bool | None, fast: bool = False
                         pass
             except EKFError as exc:
                 raise EKFError(f"step {k} (pose id {data.pose_ids[k]}): {exc}") from None
-            pose_mean[k], pose_cov[k] = filt.state.mean[ROBOT], filt.state.cov[ROBOT, ROBOT]
+            pose_mean[k], pose_cov[k] = filt.state.mean[ROBOT], filt.state.storage[ROBOT, ROBOT]
             if k in keep:
                 joints[k] = filt.joint(k)
             bar.update()

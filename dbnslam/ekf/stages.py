@@ -100,8 +100,9 @@ def _predict(state: EKFState, u, Q, propagation: str, jacobians=None) -> Predict
     """:func:`predict` without the argument checks (the run checked the dataset once).
 
     ``jacobians``: ``(F, G)`` evaluated elsewhere than at the estimate (the variants of
-    :mod:`dbnslam.ekf.linearization`); the mean is always ``x_r (+) u``."""
-    x, P = state.mean, state.cov
+    :mod:`dbnslam.ekf.linearization`); the mean is always ``x_r (+) u``.  Only the robot's rows
+    are read: ``P`` as stored (:attr:`EKFState.storage`)."""
+    x, P = state.mean, state.storage
     x_r = x[ROBOT].copy()
     if propagation == "first-order":
         # (2.21) and grad1(+), grad2(+) at (x_{k-1}, u_k)
@@ -177,7 +178,7 @@ def _initialize(
     the Jacobians of (2.19) are evaluated instead of the estimate (the ideal EKF)."""
     if landmark in state:
         raise EKFError(f"landmark {landmark} is in the state already")
-    x, P = state.mean, state.cov
+    x, P = state.mean, state.storage  # the robot's rows are read, new rows written
     x_r, P_rr = x[ROBOT].copy(), P[ROBOT, ROBOT]
     try:
         if propagation == "first-order":
@@ -195,7 +196,7 @@ def _initialize(
         raise EKFError(f"landmark {landmark}: {exc}") from None
     cross = G_x @ P[ROBOT, :]  # (2.19), off-diagonal: against the robot and every landmark
     start = state.append_landmark(landmark)
-    x, P = state.mean, state.cov  # the buffer may have grown
+    x, P = state.mean, state.storage  # the buffer may have grown
     n = start
     x[start : start + 2] = m
     P[start : start + 2, :n] = cross
@@ -287,9 +288,8 @@ def _gain(state, sensor, z, R, landmarks, mean=None, at=None, nullspace=None, la
         z_hat, cols, H = measurement_jacobian(state, sensor, landmarks, mean, at, nullspace, lay)
     except ModelError as exc:
         raise EKFError(f"landmarks {list(landmarks)}: {exc}") from None
-    P = state.cov
     nu = sensor.residual(z, z_hat).ravel()  # (2.23), measured - predicted
-    W = P[:, cols] @ H.T  # P grad h^T, (n, 2p), from the non-zero columns only
+    W = state.columns(cols) @ H.T  # P grad h^T, (n, 2p), from the non-zero columns only
     S = H @ W[cols]  # (2.24): grad h P grad h^T + R
     d, p = sensor.dim, len(R)
     S.reshape(p, d, p, d)[lay.each, :, lay.each, :] += R  # measurement i's block, + R_i
@@ -332,7 +332,7 @@ def _update(
     z_hat, cols, H, nu, S, W, L_inv = _gain(
         state, sensor, z, R, landmarks, at=at, nullspace=nullspace, layout=layout
     )
-    x, P = state.mean, state.cov
+    x = state.mean
     y = L_inv @ nu  # the NIS is that of the prior innovation, whatever the iterations
     nis, record = float(y @ y), (nu, S, z_hat, cols, H)
     if iterations > 1:
@@ -359,7 +359,7 @@ def _update(
         state.subtract_outer(V)  # (2.28) as P - W S^-1 W^T = P - V V^T
     else:
         A = K @ (0.5 * (S @ K.T) - W.T)  # A + A^T = K S K^T - K W^T - W K^T
-        P += A + A.T
+        state.cov[:] += A + A.T
     nu, S, z_hat, cols, H = record
     return Update(nu, S, K, nis, len(nu), z_hat, cols, H)
 

@@ -3,12 +3,18 @@
 ``x = [x_r (3), m_1 (2), m_2 (2), ...]`` and its full covariance ``P``.  Storage is a buffer that
 doubles when full, so adding a landmark copies the matrix only ``O(log n)`` times over a run;
 ``mean`` and ``cov`` are views of its leading ``n x n`` block.
+
+A large state's rank-k updates change only the upper triangle (BLAS ``dsyrk``/``dsyr2k`` in
+place, :mod:`.triangle_blas`); the lower one is then *stale* and is mirrored only when the full
+matrix is read (:attr:`EKFState.cov`).  The step itself reads rows and the upper-aware
+:meth:`EKFState.columns`, so a large map pays no mirror per step.
 """
 
 from __future__ import annotations
 
 import numpy as np
-from scipy.linalg.blas import dgemm
+
+from .triangle_blas import upper_rank_2k, upper_rank_k
 
 __all__ = ["ROBOT", "EKFState"]
 
@@ -34,6 +40,7 @@ class EKFState:
         self._P = np.zeros((dim, dim))
         self._x[:3] = pose_mean
         self._P[:3, :3] = pose_cov
+        self._stale_lower = False  # the lower triangle lags the upper (module docstring)
         self.landmark_ids: list[int] = []
         self._slot: dict[int, int] = {}
         #: The blocks (by id) that hold ``[heading, 0]``, not a position: the heading clones
@@ -55,8 +62,43 @@ class EKFState:
 
     @property
     def cov(self) -> np.ndarray:
-        """``(n, n)`` view of the state covariance."""
+        """``(n, n)`` view of the state covariance (exactly symmetric: a lower triangle left
+        stale by a large update is mirrored first)."""
+        self.make_symmetric()
         return self._P[: self._size, : self._size]
+
+    def make_symmetric(self) -> None:
+        """Mirror the upper triangle onto a lower one left stale by a large update (nothing
+        to do otherwise)."""
+        if self._stale_lower:
+            _mirror_upper(self._P, self._size)
+            self._stale_lower = False
+
+    @property
+    def storage(self) -> np.ndarray:
+        """``(n, n)`` view of the covariance as stored, without the mirror of :attr:`cov`:
+        its upper triangle, its robot rows (and the ``3 x 3`` robot block) are always current;
+        its lower triangle may be stale.  For the step's reads of those parts and its writes."""
+        return self._P[: self._size, : self._size]
+
+    def columns(self, cols) -> np.ndarray:
+        """``P[:, cols]`` ``(n, c)``, a copy, read from the upper triangle where the lower is
+        stale (the step's ``P grad h^T``, eq. 2.29, with no mirror)."""
+        n = self._size
+        if not self._stale_lower:
+            return self._P[:n, cols]
+        cols = np.asarray(cols).tolist()
+        out = np.empty((n, len(cols)))
+        t = 0
+        while t < len(cols):  # a landmark's two columns are read together (one cache line)
+            c = cols[t]
+            w = 2 if t + 1 < len(cols) and cols[t + 1] == c + 1 else 1
+            out[:c, t : t + w] = self._P[:c, c : c + w]  # above the diagonal: the columns
+            out[c:, t : t + w] = self._P[c : c + w, c:n].T  # from it on: the rows (P symmetric)
+            if w == 2:  # the entry below the diagonal of the pair's own block
+                out[c, t + 1] = self._P[c, c + 1]
+            t += w
+        return out
 
     @property
     def num_landmarks(self) -> int:
@@ -101,6 +143,7 @@ class EKFState:
         gone = set(landmark_ids)
         if not gone:
             return
+        self.make_symmetric()  # the rows kept are read whole
         keep_ids = [j for j in self.landmark_ids if j not in gone]
         rows = np.r_[0:3, [self._slot[j] + a for j in keep_ids for a in (0, 1)]].astype(int)
         n = len(rows)
@@ -121,12 +164,9 @@ class EKFState:
 
         Small states (``n <`` :data:`_IN_PLACE_FROM`): numpy's ``V @ V.T``, which BLAS computes
         as a symmetric rank-k product (one triangle, then copied), subtracted elementwise.
-        Large states: no ``n x n`` temporary; the first ``n`` rows of the row-major buffer are,
-        read column-major, a contiguous ``(capacity, n)`` matrix whose leading ``n x n`` block
-        is ``P^T = P``, and ``dgemm`` updates it in place with ``V_padded V^T`` (padding rows
-        zero).  BLAS does not promise that entries ``(i, j)`` and ``(j, i)`` round alike
-        (OpenBLAS's Zen kernels differ by an ulp once ``k >= 8``), so the upper triangle is then
-        copied onto the lower one (:func:`_mirror_upper`).
+        Large states: no ``n x n`` temporary and half the work: BLAS ``dsyrk`` updates the upper
+        triangle in place (:mod:`.triangle_blas`); the lower one is mirrored only when the full
+        matrix is read (:attr:`cov`; module docstring).
         """
         V = np.asarray(V, dtype=float)
         self.add_outer(V, V, -1.0)
@@ -135,24 +175,25 @@ class EKFState:
         """``P <- P + alpha V W^T`` for ``V``, ``W`` ``(n, k)`` whose product is symmetric, in
         one pass and keeping ``P`` exactly symmetric (the paths of :meth:`subtract_outer`)."""
         n = self._size
-        if n < _IN_PLACE_FROM and W is V and alpha == -1.0:  # P - V V^T: one pass fewer
-            self._P[:n, :n] -= V @ V.T
-            return
         if n < _IN_PLACE_FROM:
+            P = self.cov  # the whole matrix is updated: mirrored first if it was stale
+            if W is V and alpha == -1.0:  # P - V V^T: one pass fewer
+                P -= V @ V.T
+                return
             M = V @ W.T
             if W is not V:  # numpy's V @ V.T is exactly symmetric already
                 M += M.T.copy()
                 alpha *= 0.5
             M *= alpha
-            self._P[:n, :n] += M
+            P += M
             return
-        padded = np.zeros((self._P.shape[0], V.shape[1]))
-        padded[:n] = V
-        target = self._P[:n, :].T
-        out = dgemm(alpha, padded, W, beta=1.0, c=target, trans_b=True, overwrite_c=True)
-        if not np.shares_memory(out, self._P):  # pragma: no cover - BLAS wrapper copied
-            self._P[:n, :] = out.T
-        _mirror_upper(self._P, n)
+        if W is V:
+            upper_rank_k(self._P, n, V, alpha)
+        else:  # alpha V W^T, symmetric, is alpha / 2 (V W^T + W V^T)
+            upper_rank_2k(self._P, n, V, W, 0.5 * alpha)
+        self._stale_lower = True
+        B = self._P[:3, :3]  # the robot block stays whole: the step reads it as stored
+        B[1, 0], B[2, 0], B[2, 1] = B[0, 1], B[0, 2], B[1, 2]
 
     def copy(self) -> EKFState:
         """An independent state with the same landmarks, mean and covariance."""
@@ -165,9 +206,8 @@ class EKFState:
         return out
 
 
-#: State dimension from which the in-place ``dgemm`` (plus the mirror) beats numpy's symmetric
-#: product and temporary: measured between 1000 and 2000 on the 2-core development machine
-#: (benchmarks/ekf_scaling.py times both sides of it).
+#: State dimension from which the in-place ``dsyrk`` on one triangle is used instead of numpy's
+#: symmetric product and temporary (benchmarks/ekf_scaling.py times both sides of it).
 _IN_PLACE_FROM = 1500
 _BLOCK = 64  # rows per strip: the diagonal tile and its strip stay in cache
 _STRICT_LOWER: dict[int, np.ndarray] = {}
