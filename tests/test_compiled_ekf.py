@@ -9,6 +9,7 @@ import os
 import subprocess
 import sys
 import time
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -258,3 +259,35 @@ def test_the_consistency_command_takes_the_engine(tmp_path):
     fast, readable = saved["auto"], saved["readable"]
     np.testing.assert_allclose(fast.nees["ekf"], readable.nees["ekf"], rtol=1e-9, atol=1e-10)
     assert fast.fingerprint["digest"] != readable.fingerprint["digest"]
+
+
+@pytest.mark.parametrize("update", ["standard", "iterated", "invariant"])
+def test_one_landmark_sighted_twice_in_one_update(update):
+    # two sightings of landmark 0 and one of landmark 1 in one batch: grad h has the
+    # landmark's columns once, as the readable layout has them
+    sensor = models.sensor_model("range-bearing")
+    state = ekf.EKFState([0.0, 0.0, 0.1], np.diag([0.01, 0.02, 0.003]))
+    R = np.diag([1e-3, 1e-2])
+    for j, z in enumerate(([0.3, 4.0], [-0.5, 6.0])):
+        ekf.initialize(state, sensor, z, R, j)
+    twin = state.copy()
+    z = np.array([[0.31, 4.02], [0.29, 3.97], [-0.52, 6.05]])
+    Rs = np.array([R, 2 * R, R])
+    options = ekf.EKFOptions(update=update)
+    at_the_estimate = SimpleNamespace(standard=True)  # a Linearization("estimate")'s answer
+    readable = ekf.updates.choose(options.resolved(True))(
+        state, sensor, z, Rs, [0, 0, 1], at_the_estimate, 1
+    )
+    o = options.resolved(True)
+    d2 = np.empty(3)
+    status, nis = kernels.update(
+        twin._x, twin._P, twin.size, sensor.kernel, z, Rs, np.array([3, 3, 5], dtype=np.int64),
+        np.zeros(3), np.zeros((0, 2)), False, np.zeros((0, 5, 3)), False,
+        int(o.iterations or 1), float(o.tolerance or 0.0), update == "invariant",
+        np.zeros(twin.size, dtype=bool), d2,
+    )  # fmt: skip
+    assert status == kernels.OK
+    np.testing.assert_allclose(twin.mean, state.mean, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(twin.cov, state.cov, rtol=0, atol=1e-12)
+    assert nis == pytest.approx(readable.nis, rel=1e-12)
+    np.testing.assert_allclose(d2, ekf.stages.individual_d2(readable), rtol=1e-12)
