@@ -44,7 +44,6 @@ ENGINES = ("readable", "compiled", "auto")
 
 _kernels = lazy_import("dbnslam.ekf.kernels")  # numba, loaded by the first compiled run
 _NO_POINTS, _NO_NULLSPACE = np.zeros((0, 2)), np.zeros((0, 5, 3))
-_EYE = np.eye(3)
 
 
 def compiled_engine(filt: Filter, engine: str, progress: bool | None, where: str) -> bool:
