@@ -230,6 +230,7 @@ def test_the_kernels_are_cached_where_the_environment_says(tmp_path):
 
 def test_a_slow_warm_up_says_it_compiles(monkeypatch, capsys):
     monkeypatch.setattr(compiled, "_exercise", lambda: time.sleep(1.3))
+    monkeypatch.setattr(compiled, "_LOADED", [])  # as in a process that has not loaded them
     compiled.warm_up(progress=True)
     assert "compiling the EKF kernels (once)" in capsys.readouterr().err
     compiled.warm_up(progress=False)

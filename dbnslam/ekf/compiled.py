@@ -214,7 +214,10 @@ def warm_up(progress: bool | None = None) -> float:
     """Load the kernels (compiled once per machine into :func:`.kernels.cache_directory`,
     then read from it); returns the seconds it took.  When it takes longer than a second
     (the first time), ``compiling the EKF kernels (once)`` is said on stderr (``progress``:
-    default when stderr is a terminal; ``True`` always; ``False`` never)."""
+    default when stderr is a terminal; ``True`` always; ``False`` never).  Once they are
+    loaded in this process it returns at once (every run of a Monte Carlo calls it)."""
+    if _LOADED:
+        return 0.0
     say = sys.stderr.isatty() if progress is None else progress
     started = time.perf_counter()
     timer = threading.Timer(
@@ -226,7 +229,11 @@ def warm_up(progress: bool | None = None) -> float:
         _exercise()
     finally:
         timer.cancel()
+    _LOADED.append(True)
     return time.perf_counter() - started
+
+
+_LOADED: list[bool] = []  # non-empty once warm_up has loaded the kernels in this process
 
 
 def _exercise() -> None:

@@ -23,6 +23,10 @@ Sensors are numbered by :attr:`dbnslam.models.Sensor.kernel` (:data:`RELATIVE_PO
 :data:`RANGE_BEARING`, :data:`RANGE`, :data:`BEARING`); a sensor without a number (one
 registered from outside) runs on the readable stages.
 
+One module on purpose: numba's cache checks the stamp of the file a kernel is defined in, not
+of the files its callees are in, so a kernel split from its helpers could be read stale from
+the cache after an edit of the helpers.
+
 Compiled once per machine into numba's on-disk cache (:func:`cache_directory`: the
 environment variable ``DBNSLAM_KERNEL_CACHE`` moves it, ``off`` disables it).
 """

@@ -43,6 +43,16 @@ _SYR2K = ("dsyr2k", (ctypes.c_char_p, ctypes.c_char_p, _INT, _INT, _DOUBLE, ctyp
                      _INT, ctypes.c_void_p, _INT, _DOUBLE, ctypes.c_void_p, _INT))  # fmt: skip
 
 
+def _int(value: int):
+    """A Fortran ``INTEGER`` argument (by reference)."""
+    return ctypes.byref(ctypes.c_int(value))
+
+
+def _double(value: float):
+    """A Fortran ``DOUBLE PRECISION`` argument (by reference)."""
+    return ctypes.byref(ctypes.c_double(value))
+
+
 def _check(buffer: np.ndarray, n: int, *factors: np.ndarray) -> list[np.ndarray]:
     if buffer.dtype != np.float64 or not buffer.flags.c_contiguous or buffer.ndim != 2:
         raise ValueError("the covariance buffer must be a C-ordered float64 matrix")
@@ -62,10 +72,8 @@ def upper_rank_k(buffer: np.ndarray, n: int, V: np.ndarray, alpha: float) -> Non
     if n == 0 or k == 0:
         return
     _routine(*_SYRK)(
-        b"L", b"N", ctypes.byref(ctypes.c_int(n)), ctypes.byref(ctypes.c_int(k)),
-        ctypes.byref(ctypes.c_double(alpha)), A.ctypes.data, ctypes.byref(ctypes.c_int(n)),
-        ctypes.byref(ctypes.c_double(1.0)), buffer.ctypes.data,
-        ctypes.byref(ctypes.c_int(buffer.shape[1])),
+        b"L", b"N", _int(n), _int(k), _double(alpha), A.ctypes.data, _int(n), _double(1.0),
+        buffer.ctypes.data, _int(buffer.shape[1]),
     )  # fmt: skip
 
 
@@ -78,8 +86,6 @@ def upper_rank_2k(buffer: np.ndarray, n: int, V: np.ndarray, W: np.ndarray, alph
     if n == 0 or k == 0:
         return
     _routine(*_SYR2K)(
-        b"L", b"N", ctypes.byref(ctypes.c_int(n)), ctypes.byref(ctypes.c_int(k)),
-        ctypes.byref(ctypes.c_double(alpha)), A.ctypes.data, ctypes.byref(ctypes.c_int(n)),
-        B.ctypes.data, ctypes.byref(ctypes.c_int(n)), ctypes.byref(ctypes.c_double(1.0)),
-        buffer.ctypes.data, ctypes.byref(ctypes.c_int(buffer.shape[1])),
+        b"L", b"N", _int(n), _int(k), _double(alpha), A.ctypes.data, _int(n), B.ctypes.data,
+        _int(n), _double(1.0), buffer.ctypes.data, _int(buffer.shape[1]),
     )  # fmt: skip
