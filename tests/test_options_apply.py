@@ -171,6 +171,7 @@ _SMOOTHER_VALUES = {
     "absolute_error_tol": 1e3,
     "every": 2,
     "steps": (3,),
+    "factorization": "qr",
 }
 
 _SMOOTHER_REFUSED = {

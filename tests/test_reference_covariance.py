@@ -12,7 +12,7 @@ import pytest
 import dbnslam as ds
 from dbnslam import compare, graph
 from dbnslam.compare.reference_gap import COV_RATIO_TOLERANCE, KL_TOLERANCE
-from dbnslam.errors import ReferenceWarning
+from dbnslam.errors import GraphError, GraphOptionError, ReferenceWarning
 from dbnslam.graph import solvers
 from dbnslam.graph.build import has_constraints
 
@@ -72,3 +72,31 @@ def test_converge_runs_on_an_exact_anchor():
     )
     assert result.gtsam["isam2"].params().getFactorization() == "QR"
     assert np.all(np.isfinite(result.filter_cov[1:]))
+
+
+def test_converge_on_that_anchor_fails_under_cholesky_alone():
+    # why "auto" falls back: the same run with Cholesky only is declared indeterminate
+    data = _preset(33).prefix(60)
+    params = graph.ISAM2Params(converge=True, factorization="cholesky")
+    with pytest.raises(GraphError, match=r"X\(0\)"):
+        graph.smooth(data, "isam2", params=params, progress=False)
+
+
+def test_an_exact_anchor_that_cholesky_handles_keeps_cholesky():
+    # QR on every clique costs 1.4-2x an update; Cholesky is GTSAM's default and handles the
+    # anchor's clique by QR itself (EliminatePreferCholesky)
+    data = ds.datasets.load("victoria-park").prefix(300)
+    assert has_constraints(data)
+    result = graph.smooth(data, "isam2", pose_marginals=False, progress=False)
+    assert result.gtsam["isam2"].params().getFactorization() == "CHOLESKY"
+    qr = graph.smooth(data, "isam2", params=graph.ISAM2Params(factorization="qr"), progress=False)
+    assert qr.gtsam["isam2"].params().getFactorization() == "QR"
+    # the two factorizations reach the same estimates to iSAM2's path sensitivity (rounding
+    # flips which deltas pass the wildfire threshold, 1e-3 in the tangent space)
+    np.testing.assert_allclose(result.filter_mean, qr.filter_mean, rtol=0, atol=1e-5)
+    np.testing.assert_allclose(result.filter_cov, qr.filter_cov, rtol=1e-5, atol=1e-9)
+
+
+def test_factorization_is_checked():
+    with pytest.raises(GraphOptionError, match="factorization must be one of auto, cholesky"):
+        graph.ISAM2Params(factorization="lu")

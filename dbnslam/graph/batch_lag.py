@@ -25,7 +25,7 @@ class BatchFixedLagSolver(WindowSolver):
 
     method = "batch-fixed-lag"
 
-    def __init__(self, params: BatchFixedLagParams, constrained: bool = False):
+    def __init__(self, params: BatchFixedLagParams, qr: bool = False):  # LM: no iSAM2 to set
         self.lag = float(params.lag)
         self.solver = gtsam.BatchFixedLagSmoother(self.lag, params.gtsam())
         self._marginals: tuple | None = None

@@ -18,6 +18,9 @@ __all__ = [
     "params_for",
 ]
 
+#: ``ISAM2Params.factorization``: how iSAM2 eliminates its cliques
+FACTORIZATIONS = ("auto", "cholesky", "qr")
+
 
 def _positive(value, name: str, where: str, integer: bool = False) -> None:
     ok = isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value)
@@ -87,6 +90,16 @@ class ISAM2Params:
     bit, because the estimate is still read after every update: the next pose starts from it,
     and the read brings iSAM2's solution up to date (its ``delta``), which a later
     relinearization check uses.  The default, 1, covers every step.
+
+    ``factorization``: how iSAM2 eliminates its cliques.  ``"cholesky"`` is GTSAM's default
+    (a clique holding a constrained factor, such as an exact anchor's prior, is still
+    eliminated by QR: GTSAM's ``EliminatePreferCholesky``); ``"qr"`` factorizes every clique by
+    QR, 1.4-2x the cost of an update on Victoria Park; ``"auto"`` (the default) runs Cholesky
+    and, where GTSAM declares a graph with a constrained factor indeterminate under it, runs
+    the same data again by QR (measured: ``converge=True`` on the esde preset's exact anchor at
+    10 deg/step, 1 of 50 runs, reported "under-determined near X(0)" at step 28; the same data
+    with a prior of 1e-6 passes).  Which one ran:
+    ``result.gtsam["isam2"].params().getFactorization()``.
     """
 
     relinearize_threshold: float = 0.1
@@ -96,9 +109,15 @@ class ISAM2Params:
     max_updates: int | None = None
     error_every: int | None = None
     filter_every: int = 1
+    factorization: str = "auto"
 
     def __post_init__(self) -> None:
         where = type(self).__name__
+        if self.factorization not in FACTORIZATIONS:
+            raise GraphOptionError(
+                f"{where}: factorization must be one of {', '.join(FACTORIZATIONS)}, "
+                f"got {self.factorization!r}"
+            )
         _positive(self.relinearize_threshold, "relinearize_threshold", where)
         _positive(self.relinearize_skip, "relinearize_skip", where, integer=True)
         if not isinstance(self.converge, bool):
@@ -126,18 +145,13 @@ class ISAM2Params:
         """The error change that ends the extra updates (``converge``)."""
         return float(self.converge_tolerance or 1e-3)
 
-    def gtsam(self, constrained: bool = False) -> gtsam.ISAM2Params:
-        """GTSAM's parameters; ``constrained``: the graph holds a constrained noise model (a
-        zero variance, such as an exact anchor), so iSAM2 factorizes by QR, which GTSAM needs
-        for constrained factors.  With its default Cholesky the marginal of a variable in a
-        clique eliminated over the anchor's constrained conditional can be reported
-        indeterminate (``converge=True`` on the esde preset's exact anchor at 10 deg/step: 1
-        of 50 runs, at step 28; the same data with a prior of 1e-6 passes).  On esde QR costs
-        what Cholesky does."""
+    def gtsam(self, qr: bool | None = None) -> gtsam.ISAM2Params:
+        """GTSAM's parameters; ``qr``: factorize by QR (default: ``factorization == "qr"``;
+        ``"auto"``'s second run passes True)."""
         params = gtsam.ISAM2Params()
         params.setRelinearizeThreshold(float(self.relinearize_threshold))
         params.relinearizeSkip = int(self.relinearize_skip)
-        if constrained:
+        if self.factorization == "qr" if qr is None else qr:
             params.setFactorization("QR")
         return params
 

@@ -179,9 +179,20 @@ def _solve(method, data, landmarks, initial, options, keep, pose_marginals, prog
             return smooth_batch(data, landmarks, initial, options, pose_marginals)
         if method == "prefix-batch":
             return smooth_prefix_batch(data, landmarks, options, pose_marginals, progress, initial)
-        solver = _SOLVERS[method](options, has_constraints(data))
-        return smooth_incremental(data, solver, landmarks, initial, keep, pose_marginals, progress)
+        factorization = getattr(options, "factorization", None)  # iSAM2's (ISAM2Params)
+        args = (landmarks, initial, keep, pose_marginals, progress)
+        try:
+            qr = factorization == "qr"
+            return smooth_incremental(data, _SOLVERS[method](options, qr), *args)
+        except RuntimeError as exc:  # "auto": QR where Cholesky fails on a constrained factor
+            if not (factorization == "auto" and _indeterminate(exc) and has_constraints(data)):
+                raise
+        return smooth_incremental(data, _SOLVERS[method](options, True), *args)
     except RuntimeError as exc:
-        if "ndetermina" in str(exc):  # GTSAM's IndeterminantLinearSystemException
+        if _indeterminate(exc):  # GTSAM's IndeterminantLinearSystemException
             raise explain_indeterminant(exc, data, landmarks) from None
         raise
+
+
+def _indeterminate(exc: RuntimeError) -> bool:
+    return "ndetermina" in str(exc)

@@ -75,8 +75,8 @@ class ISAM2Solver(_OnISAM2):
     keeps_joints = True
     lag = None
 
-    def __init__(self, params: ISAM2Params, constrained: bool = False):
-        self.solver = gtsam.ISAM2(params.gtsam(constrained))
+    def __init__(self, params: ISAM2Params, qr: bool = False):
+        self.solver = gtsam.ISAM2(params.gtsam(qr))
         self.isam2 = self.solver
         self.params = params
         self.filter_every = int(params.filter_every)
@@ -199,9 +199,9 @@ class FixedLagSolver(_OnISAM2, WindowSolver):
 
     method = "fixed-lag"
 
-    def __init__(self, params: FixedLagParams, constrained: bool = False):
+    def __init__(self, params: FixedLagParams, qr: bool = False):
         self.lag = float(params.lag)
-        self.solver = gtsam.IncrementalFixedLagSmoother(self.lag, params.gtsam(constrained))
+        self.solver = gtsam.IncrementalFixedLagSmoother(self.lag, params.gtsam(qr))
         self.isam2 = self.solver.getISAM2()
 
     def finish(self, data: Dataset, full_graph, seen, pose_marginals: bool, left) -> Smoothed:
