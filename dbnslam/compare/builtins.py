@@ -39,7 +39,7 @@ from ..datasets.textio import parse_float, parse_int
 from ..errors import DbnslamError, OptionsError
 from ..estimates import Estimate
 from ..parallel import Background, TaskFailure
-from .reference_gap import start_from, with_reference_gap
+from .reference_gap import evenly_spaced_steps, exact_at, start_from, with_reference_gap
 
 __all__ = [
     "ESTIMATORS",
@@ -244,6 +244,10 @@ def run_builtins(
                     name, data, options, progress, failures, filt, association, results,
                     estimates, seconds, engine,
                 )  # fmt: skip
+        evenly = None  # the check's evenly spaced exact solves, here while iSAM2 runs beside
+        if every is not None and "isam2" in beside:
+            steps = evenly_spaced_steps(data.num_steps, every)
+            evenly = exact_at(data, steps, association, estimates.get("batch", filt))
         for name, job in beside.items():
             _collect(name, job.result(), failures, results, estimates, seconds)
     ran = [n for n in order if n in results]
@@ -252,7 +256,7 @@ def run_builtins(
     if every is not None and "isam2" in estimates:
         start = estimates.get("batch", filt)
         estimates["isam2"] = with_reference_gap(
-            data, estimates["isam2"], results["isam2"], every, association, start
+            data, estimates["isam2"], results["isam2"], every, association, start, evenly
         )
     return BuiltinRuns(
         {n: estimates[n] for n in names if n in estimates},

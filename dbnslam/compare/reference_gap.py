@@ -42,6 +42,8 @@ __all__ = [
     "KL_TOLERANCE",
     "LARGEST_UPDATES",
     "covariance_problem",
+    "evenly_spaced_steps",
+    "exact_at",
     "exact_reference",
     "sampled_steps",
     "start_from",
@@ -68,29 +70,61 @@ def sampled_steps(num_steps: int, every: int, step_update: np.ndarray | None) ->
     return sorted(steps)
 
 
-def with_reference_gap(
-    data, isam2: Estimate, result, every: int, association, start: Estimate | None
-) -> Estimate:
-    """``isam2`` (the estimate of the iSAM2 run ``result``) with metadata ``reference_gap``:
-    ``{step: {error_gap, mahalanobis, cov_ratio_min, cov_ratio_max, kl}}`` against
-    ``prefix-batch`` at the :func:`sampled_steps` (module docstring); ``start``: where the
-    prefix solves start (batch's estimate, else the EKF's)."""
-    rows = {int(s): i for i, s in enumerate(align(isam2, data))}  # step -> row
-    steps = [k for k in sampled_steps(data.num_steps, every, result.step_update) if k in rows]
-    initial = None if start is None else start_from(start)
-    exact = graph.smooth(
-        data,
+def evenly_spaced_steps(num_steps: int, every: int) -> list[int]:
+    """The evenly spaced steps of the check, ``0, every, 2 every, ..., K``: known before iSAM2
+    has run, so their exact solves can run beside it (:func:`exact_at`)."""
+    return sampled_steps(num_steps, every, None)
+
+
+def exact_at(data, steps, association, start: Estimate | None):
+    """``prefix-batch`` solved at ``steps`` only, on the data up to the last of them (so no
+    solve of the whole run is added), each prefix started from the previous one's optimum and
+    the new variables from ``start``'s estimate (batch's, else the EKF's).  Returns the
+    :class:`~dbnslam.graph.SmootherResult` of that shorter run (its per-step arrays index
+    steps ``0 .. max(steps)``)."""
+    last = max(steps)
+    part = data if last == data.num_steps else data.prefix(last)
+    if association is not None:
+        association = np.asarray(association)[: part.num_measurements]
+    initial = None
+    if start is not None:
+        poses, guess = start_from(start)
+        initial = (poses[: last + 1], guess)
+    return graph.smooth(
+        part,
         "prefix-batch",
-        params=graph.PrefixBatchParams(steps=tuple(steps)),
+        params=graph.PrefixBatchParams(steps=tuple(int(k) for k in steps)),
         association=association,
         initial=initial,
         pose_marginals=False,
         progress=False,
         check=False,
     )
+
+
+def with_reference_gap(
+    data, isam2: Estimate, result, every: int, association, start: Estimate | None,
+    evenly=None,
+) -> Estimate:  # fmt: skip
+    """``isam2`` (the estimate of the iSAM2 run ``result``) with metadata ``reference_gap``:
+    ``{step: {error_gap, mahalanobis, cov_ratio_min, cov_ratio_max, kl}}`` against
+    ``prefix-batch`` at the :func:`sampled_steps` (module docstring); ``start``: where the
+    prefix solves start (batch's estimate, else the EKF's).  Two solves: :func:`exact_at` the
+    :func:`evenly_spaced_steps` (``evenly``, when it was solved already, beside iSAM2) and at
+    the steps of iSAM2's largest updates not among them, each from ``start``: the same numbers
+    whichever ran first."""
+    rows = {int(s): i for i, s in enumerate(align(isam2, data))}  # step -> row
+    steps = [k for k in sampled_steps(data.num_steps, every, result.step_update) if k in rows]
+    even = evenly_spaced_steps(data.num_steps, every)
+    if evenly is None:
+        evenly = exact_at(data, even, association, start)
+    solved = {k: evenly for k in even}
+    if top := [k for k in steps if k not in solved]:
+        solved |= dict.fromkeys(top, exact_at(data, top, association, start))
     mine = {int(k): v for k, v in isam2.metadata.get("step_error", {}).items()}
     gap = {}
     for k in steps:
+        exact = solved[k]
         x, P = isam2.pose_mean[rows[k]], isam2.pose_cov[rows[k]]
         x_ex, P_ex = exact.filter_mean[k], exact.filter_cov[k]
         e = wrapped_difference(x, x_ex)
