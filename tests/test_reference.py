@@ -332,3 +332,20 @@ def test_levenberg_marquardt_reaches_the_optimums_nees_from_a_perturbed_start(se
         lms = {int(j): m + rng.normal(0, 0.3, 2) for j, m in pairs}
         r = graph.smooth(data, "batch", initial=(poses, lms))
         assert abs(nees(r) / nees(optimum) - 1) < 5e-6
+
+
+def test_the_checks_exact_solves_at_chosen_steps_are_batch_on_those_prefixes():
+    # reference_gap.exact_at solves only the steps asked for, on the data up to the last of
+    # them; each is the batch optimum and marginal of its own prefix (an independent solve)
+    from dbnslam.compare.reference_gap import exact_at
+
+    data = datasets.simulate("loop", seed=4, steps=60)
+    start = ekf.run(data, progress=False).estimate()
+    steps = [17, 42]
+    exact = exact_at(data, steps, None, start)
+    assert len(exact.filter_mean) == 43  # steps 0..42: no solve of the whole run added
+    assert np.isnan(exact.filter_mean[[0, 16, 18, 41]]).all()
+    for k in steps:
+        alone = graph.smooth(data.prefix(k), "batch", initial=None, progress=False)
+        np.testing.assert_allclose(exact.filter_mean[k], alone.pose_mean[k], atol=1e-6)
+        np.testing.assert_allclose(exact.filter_cov[k], alone.pose_cov[k], rtol=1e-5, atol=1e-10)
