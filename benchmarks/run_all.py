@@ -27,6 +27,7 @@ BENCHMARKS = (
     ("trajectory_nees.py", [], None),
     ("association_scoring.py", [], None),
     ("consistency.py", [], None),
+    ("lab.py", ["200"], None),
     ("end_to_end.py", [], None),
 )
 
