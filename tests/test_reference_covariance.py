@@ -100,3 +100,27 @@ def test_an_exact_anchor_that_cholesky_handles_keeps_cholesky():
 def test_factorization_is_checked():
     with pytest.raises(GraphOptionError, match="factorization must be one of auto, cholesky"):
         graph.ISAM2Params(factorization="lu")
+
+
+def test_the_exact_reference_is_the_same_solved_half_beside():
+    # the fallback's prefix solves in two runs of about equal cost, the earlier one in a
+    # worker with jobs=2: the same numbers bit for bit as both here, and each step the batch
+    # optimum of its prefix (an independent solve)
+    from dbnslam.compare.reference_gap import _halves, exact_reference
+
+    data = ds.datasets.simulate("loop", seed=4, steps=60)
+    start = ds.ekf.run(data, progress=False).estimate()
+    isam2 = graph.smooth(data, "isam2", progress=False).estimate()
+    one = exact_reference(data, isam2, None, start, "its test", jobs=1)
+    two = exact_reference(data, isam2, None, start, "its test", jobs=2)
+    for a, b in ((one.pose_mean, two.pose_mean), (one.pose_cov, two.pose_cov)):
+        assert np.array_equal(a, b)
+    assert one.metadata == two.metadata and one.num_poses == 61
+    earlier, later = _halves(list(range(61)))
+    # the cut: the first step whose prefixes' lengths 1 + 2 + ... + (k + 1) reach half of
+    # 1 + ... + 61 = 1891, (k + 1)(k + 2) >= 1891: k = 42
+    assert earlier == list(range(42)) and later == list(range(42, 61))
+    for k in (earlier[-1], later[0]):
+        alone = graph.smooth(data.prefix(k), "batch", progress=False)
+        np.testing.assert_allclose(one.pose_mean[k], alone.pose_mean[k], atol=1e-6)
+        np.testing.assert_allclose(one.pose_cov[k], alone.pose_cov[k], rtol=1e-5, atol=1e-10)

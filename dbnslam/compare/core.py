@@ -248,7 +248,9 @@ def compare(
         Processes for the built-in estimators: up to ``jobs - 1`` slow smoothers that need
         nothing from the EKF (iSAM2, fixed-lag, ... with known association) run each in a
         process of its own beside the rest (:func:`~dbnslam.compare.builtins.run_builtins`),
-        with the same numbers bit for bit; ``Comparison.beside`` names them.  Default: 2 on a
+        with the same numbers bit for bit; ``Comparison.beside`` names them.  With ``jobs > 1``
+        the exact prefix solves that replace iSAM2 as the per-step reference when it fails its
+        check also run half in a process beside this one (the same numbers).  Default: 2 on a
         machine with 2 cores or more where processes fork (Linux), else 1 (everything here, one
         after another: a spawned process would import the caller's script again, which a script
         without an ``if __name__ == "__main__":`` guard cannot stand).
@@ -282,10 +284,10 @@ def compare(
     )  # fmt: skip
     seconds = dict(runs.seconds)
     with one_thread():  # mid-size LAPACK from here on (dbnslam.blas)
-        return _after_the_runs(data, runs, estimates, options, progress, seconds)
+        return _after_the_runs(data, runs, estimates, options, progress, seconds, jobs)
 
 
-def _after_the_runs(data, runs, estimates, options, progress, seconds) -> Comparison:
+def _after_the_runs(data, runs, estimates, options, progress, seconds, jobs=1) -> Comparison:
     """The references, the tables and the checks of a comparison once its estimators ran."""
     builtin = {
         name: _with_trajectory_nees(data, est, runs.results.get(name), runs.association)
@@ -295,7 +297,7 @@ def _after_the_runs(data, runs, estimates, options, progress, seconds) -> Compar
         if (why := covariance_problem(builtin["isam2"])) is not None:
             t0 = time.perf_counter()
             builtin["prefix-batch"] = exact_reference(
-                data, builtin["isam2"], runs.association, builtin.get("batch"), why
+                data, builtin["isam2"], runs.association, builtin.get("batch"), why, jobs
             )
             seconds["prefix-batch"] = time.perf_counter() - t0
     needs_joint = any(e.final_cov is not None for e in [*builtin.values(), *estimates.values()])

@@ -28,6 +28,7 @@ When it fails, :func:`~dbnslam.compare.compare` makes ``prefix-batch`` the per-s
 
 from __future__ import annotations
 
+from contextlib import ExitStack
 from dataclasses import replace
 
 import numpy as np
@@ -35,6 +36,7 @@ import numpy as np
 from .. import graph
 from ..estimates import Estimate, align
 from ..numerics import mahalanobis2, wrapped_difference
+from ..parallel import Background, TaskFailure
 from . import metrics
 
 __all__ = [
@@ -181,23 +183,35 @@ def covariance_problem(estimate: Estimate) -> str | None:
 FALLBACK_STEPS = 100
 
 
-def exact_reference(data, isam2: Estimate, association, start: Estimate | None, why: str):
+def exact_reference(
+    data, isam2: Estimate, association, start: Estimate | None, why: str, jobs: int = 1
+):
     """``prefix-batch``'s estimate at about :data:`FALLBACK_STEPS` evenly spaced steps and those
     of ``isam2``'s check, to be the per-step reference instead of iSAM2 (whose covariance
-    failed its check: ``why``); its metadata ``comparison_note`` says so."""
+    failed its check: ``why``); its metadata ``comparison_note`` says so.
+
+    The steps are solved in two runs of :func:`exact_at` of about equal cost (a solve costs
+    about its prefix's length), each started from ``start``: the earlier steps, and the later
+    ones with the whole run.  With ``jobs > 1`` the earlier run is made in a worker process
+    beside this one (:class:`dbnslam.parallel.Background`); the numbers are the same, bit for
+    bit, for every ``jobs``."""
     every = max(1, -(-data.num_steps // FALLBACK_STEPS))
     checked = {int(k) for k in isam2.metadata.get("reference_gap", {})}
-    steps = sorted(set(range(0, data.num_steps + 1, every)) | checked)
-    result = graph.smooth(
-        data,
-        "prefix-batch",
-        params=graph.PrefixBatchParams(steps=tuple(steps)),
-        association=association,
-        initial=None if start is None else start_from(start),
-        pose_marginals=False,
-        progress=False,
-        check=False,
+    steps = sorted(set(range(0, data.num_steps + 1, every)) | checked | {data.num_steps})
+    earlier, later = _halves(steps)
+    task = (data, earlier, association, start)
+    with ExitStack() as stack:
+        beside = stack.enter_context(Background(_solved_steps, task)) if jobs > 1 else None
+        result = exact_at(data, later, association, start)
+        first = _solved_steps(task) if beside is None else beside.result()
+        if isinstance(first, TaskFailure):  # its own error, raised here
+            first = _solved_steps(task)
+    means, covs, errors = (
+        np.array(a) for a in (result.filter_mean, result.filter_cov, result.step_error)
     )
+    rows = np.asarray(earlier, dtype=int)
+    means[rows], covs[rows], errors[rows] = first
+    result = replace(result, filter_mean=means, filter_cov=covs, step_error=errors)
     estimate = result.estimate("prefix-batch")
     if association is not None:
         estimate = replace(estimate, association=np.asarray(association))
@@ -206,3 +220,22 @@ def exact_reference(data, isam2: Estimate, association, start: Estimate | None, 
         f"steps, instead of iSAM2, whose {why.removeprefix('its ')}"
     )
     return replace(estimate, metadata={**estimate.metadata, "comparison_note": note})
+
+
+def _halves(steps: list[int]) -> tuple[list[int], list[int]]:
+    """``steps`` (sorted, the last the run's) cut where the prefixes' lengths (each solve's
+    cost) sum to half on either side; the later half keeps the last step."""
+    cost = np.cumsum(np.asarray(steps, dtype=float) + 1.0)
+    cut = int(np.searchsorted(cost, cost[-1] / 2.0))
+    cut = min(max(cut, 1), len(steps) - 1) if len(steps) > 1 else 0
+    return steps[:cut], steps[cut:]
+
+
+def _solved_steps(task) -> tuple:
+    """``(filter_mean, filter_cov, step_error)`` of :func:`exact_at` at the task's steps, in
+    their order (what a worker sends back: arrays, no GTSAM object)."""
+    data, steps, association, start = task
+    if not steps:
+        return np.empty((0, 3)), np.empty((0, 3, 3)), np.empty(0)
+    result = exact_at(data, steps, association, start)
+    return result.filter_mean[steps], result.filter_cov[steps], result.step_error[steps]
