@@ -124,14 +124,18 @@ def _time_split(cmp, external: dict, seconds: dict) -> str:
     ran = {n: e.runtime_s for n, e in cmp.estimates.items() if n not in external}
     parts = [f"{printable(n)} {t:.1f} s" for n, t in ran.items()]
     here = sum(t for n, t in ran.items() if n not in cmp.beside)  # the others overlapped them
-    parts.append(f"references and metrics {max(seconds['compare'] - here, 0):.1f} s")
+    rest = seconds["compare"] - here - cmp.beside_wait_s  # not the wait for those beside
+    parts.append(f"references and metrics {max(rest, 0):.1f} s")
     if "Monte Carlo" in seconds:
         parts.append(f"Monte Carlo {seconds['Monte Carlo']:.1f} s")
     parts.append(f"figures {seconds['report figures']:.1f} s")
     parts.append(f"tables and pages {seconds['report tables and pages']:.1f} s")
     line = "time: " + ", ".join(parts)
     if cmp.beside:  # its time overlapped the others': the wall time is less than the sum
-        line += f"\n{', '.join(cmp.beside)} ran in a process of its own, beside the others (--jobs)"
+        line += (
+            f"\n{', '.join(cmp.beside)} ran in a process of its own, beside the others (--jobs); "
+            f"this process then waited {cmp.beside_wait_s:.1f} s for it"
+        )
     return line
 
 

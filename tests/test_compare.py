@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import copy
 import pickle
+import re
 from concurrent.futures import ThreadPoolExecutor
 
 import matplotlib
@@ -197,6 +198,9 @@ def test_cli_compare_prints_the_summary_and_writes_the_report(tmp_path, capsys):
     assert list(parts)[3:] == ["references and metrics", "figures", "tables and pages"], split
     assert all(float(v) >= 0 for v in parts.values())
     assert "isam2 ran in a process of its own, beside the others (--jobs)" in out
+    # the wait for it is said apart, not counted as references and metrics
+    (waited,) = re.findall(r"this process then waited ([0-9.]+) s for it", out)
+    assert float(waited) >= 0
 
 
 def test_cli_compare_errors_are_one_line(tmp_path, capsys):

@@ -164,6 +164,7 @@ class BuiltinRuns:
     ran: tuple[str, ...] = ()
     association: np.ndarray | None = None
     beside: tuple[str, ...] = ()  # the estimators that ran in a process of their own
+    waited: float = 0.0  # seconds this process waited for them once its own work was done
 
 
 def run_builtins(
@@ -248,8 +249,10 @@ def run_builtins(
         if every is not None and "isam2" in beside:
             steps = evenly_spaced_steps(data.num_steps, every)
             evenly = exact_at(data, steps, association, estimates.get("batch", filt))
+        t_wait = time.perf_counter()
         for name, job in beside.items():
             _collect(name, job.result(), failures, results, estimates, seconds)
+        waited = time.perf_counter() - t_wait if beside else 0.0
     ran = [n for n in order if n in results]
     results, estimates = {n: results[n] for n in ran}, {n: estimates[n] for n in ran}
     seconds = {n: seconds[n] for n in ran}
@@ -265,6 +268,7 @@ def run_builtins(
         tuple(order),
         association,
         tuple(beside),
+        waited,
     )
 
 

@@ -86,8 +86,10 @@ class Comparison:
     results: dict = field(default_factory=dict)
     seconds: dict = field(default_factory=dict)
     correspondences: dict = field(default_factory=dict)
-    # the built-in estimators that ran in a process of their own, beside the others (jobs)
+    # the built-in estimators that ran in a process of their own, beside the others (jobs),
+    # and the seconds this process waited for them once its own work was done
     beside: tuple = ()
+    beside_wait_s: float = 0.0
 
     @property
     def notes(self) -> dict[str, str]:
@@ -312,7 +314,7 @@ def _after_the_runs(data, runs, estimates, options, progress, seconds, jobs=1) -
         seconds.setdefault(name, est.runtime_s)
     refs = reference_names(estimates, set(builtin))
     cmp = _tabulate(data, estimates, refs, runs.association, runs.results, seconds)
-    cmp = replace(cmp, beside=runs.beside)
+    cmp = replace(cmp, beside=runs.beside, beside_wait_s=runs.waited)
     for name, reason in cmp.reference_problems.items():
         warnings.warn(f"compare: {name}: {reason}", ReferenceWarning, stacklevel=3)
     for name, match in cmp.correspondences.items():
