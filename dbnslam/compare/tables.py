@@ -84,22 +84,25 @@ def per_step_table(data: Dataset, estimates, steps, ref_poses, scores, refs) -> 
     frames = []
     for name, est in estimates.items():
         frame = est.to_frame()
-        frame["step"] = steps[name]
+        n = est.num_poses
+        more = {"step": steps[name]}  # the columns added, in their order, then joined at once
         if "nis" not in frame:
-            frame["nis"], frame["nis_dof"] = np.nan, 0
-        e = np.full((est.num_poses, 3), np.nan)
+            more["nis"], more["nis_dof"] = np.full(n, np.nan), np.zeros(n, dtype=np.int64)
+        e = np.full((n, 3), np.nan)
         if ref_poses is not None:
             e = metrics.pose_error(ref_poses[steps[name]], est.pose_mean)
-        frame["err_x"], frame["err_y"], frame["err_theta"] = e[:, 0], e[:, 1], e[:, 2]
-        frame["pos_err"] = np.hypot(e[:, 0], e[:, 1])
-        frame["nees"] = metrics.mahalanobis2(e, est.pose_cov) if data.truth is not None else np.nan
-        for column, values in step_reference_columns(est, steps, estimates, refs).items():
-            frame[column] = values
+        more["err_x"], more["err_y"], more["err_theta"] = e[:, 0], e[:, 1], e[:, 2]
+        more["pos_err"] = np.hypot(e[:, 0], e[:, 1])
+        truth = data.truth is not None
+        more["nees"] = metrics.mahalanobis2(e, est.pose_cov) if truth else np.full(n, np.nan)
+        more.update(step_reference_columns(est, steps, estimates, refs))
         if (outcomes := scores[name]) is not None:  # association outcomes at each step
             counts = outcome_counts(outcomes, data.measurement_step, data.num_poses)
             for column in counts:
-                frame[column] = counts[column].to_numpy()[steps[name]]
-        frames.append(frame)
+                more[column] = counts[column].to_numpy()[steps[name]]
+        for column in [c for c in more if c in frame]:  # "step": the estimate's own index
+            frame[column] = more.pop(column)
+        frames.append(pd.concat([frame, pd.DataFrame(more, index=frame.index)], axis=1))
     return pd.concat(frames, ignore_index=True)
 
 
@@ -122,13 +125,16 @@ def landmark_table(data: Dataset, estimates, matches) -> pd.DataFrame:
     for name, est in estimates.items():
         frame = est.landmarks_frame()
         match = matches[name]
-        frame["matched"] = match.frame()["matched"].to_numpy()
         true = _true_landmarks(data, match)
-        frame["true_x"], frame["true_y"] = true[:, 0], true[:, 1]
         e = true - est.landmark_mean
-        frame["err"] = np.hypot(e[:, 0], e[:, 1])
-        frame["nees"] = metrics.mahalanobis2(e, est.landmark_cov)
-        frames.append(frame)
+        more = {
+            "matched": match.frame()["matched"].to_numpy(),
+            "true_x": true[:, 0],
+            "true_y": true[:, 1],
+            "err": np.hypot(e[:, 0], e[:, 1]),
+            "nees": metrics.mahalanobis2(e, est.landmark_cov),
+        }
+        frames.append(pd.concat([frame, pd.DataFrame(more, index=frame.index)], axis=1))
     return pd.concat(frames, ignore_index=True)
 
 

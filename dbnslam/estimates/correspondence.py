@@ -151,8 +151,7 @@ def correspondence(estimate, data, reference=None) -> Correspondence:
     log = estimate.association
     if log is None:
         if data.known_association:  # the dataset's own ids: the same landmarks by definition
-            counts = pd.Series(data.measurement_landmark).value_counts()
-            absorbed = counts.reindex(ids, fill_value=0).to_numpy()
+            absorbed = _counts_of(ids, data.measurement_landmark)
             n = len(ids)
             return Correspondence(
                 ids, ids.copy(), absorbed, absorbed, np.ones(n, bool), (), (), (), "dataset ids"
@@ -165,14 +164,13 @@ def correspondence(estimate, data, reference=None) -> Correspondence:
         )
     check_association(estimate, data)
     used = log != UNKNOWN
-    absorbed = pd.Series(log[used]).value_counts().reindex(ids, fill_value=0).to_numpy()
+    absorbed = _counts_of(ids, log[used])
     if labels is None:
         return _unmatched(
             ids, basis, "the dataset says nothing of where its measurements come from", absorbed
         )
-    table = pd.crosstab(log[used & (labels >= 0)], labels[used & (labels >= 0)])
-    table = table.reindex(index=ids, fill_value=0)
-    counts = table.to_numpy()
+    labelled = used & (labels >= 0)
+    columns, counts = _cross_counts(ids, log[labelled], labels[labelled])
     n = len(ids)
     matched, votes = np.full(n, UNKNOWN), np.zeros(n, int)
     ties, spurious, merged = [], [], []
@@ -188,7 +186,7 @@ def correspondence(estimate, data, reference=None) -> Correspondence:
         if len(winners) > 1:
             ties.append(int(ids[a]))
             continue
-        matched[a], votes[a] = int(table.columns[winners[0]]), int(top)
+        matched[a], votes[a] = int(columns[winners[0]]), int(top)
     primary = np.zeros(n, bool)
     for label in np.unique(matched[matched >= 0]):
         rows = np.flatnonzero(matched == label)
@@ -196,3 +194,31 @@ def correspondence(estimate, data, reference=None) -> Correspondence:
     return Correspondence(
         ids, matched, votes, absorbed, primary, tuple(ties), tuple(spurious), tuple(merged), basis
     )
+
+
+def _rows_of(ids: np.ndarray, values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``(row, found)``: for each of ``values``, its position in ``ids`` (unique ids) and
+    whether it is there at all."""
+    ids, values = np.asarray(ids), np.asarray(values)
+    if not len(ids):
+        return np.zeros(len(values), int), np.zeros(len(values), bool)
+    order = np.argsort(ids, kind="stable")
+    at = np.minimum(np.searchsorted(ids[order], values), len(ids) - 1)
+    return order[at], ids[order][at] == values
+
+
+def _counts_of(ids: np.ndarray, values: np.ndarray) -> np.ndarray:
+    """``(len(ids),)``: how often each id occurs in ``values`` (0 where it does not)."""
+    row, found = _rows_of(ids, values)
+    return np.bincount(row[found], minlength=len(ids)).astype(np.int64)
+
+
+def _cross_counts(ids: np.ndarray, log: np.ndarray, labels: np.ndarray) -> tuple:
+    """``(columns, counts)``: the dataset's labels met (sorted) and ``counts[a, c]``, how many
+    measurements landmark ``ids[a]`` of the log absorbed with label ``columns[c]`` (a
+    contingency table of log and labels, its rows the estimate's landmarks)."""
+    columns = np.unique(labels)
+    counts = np.zeros((len(ids), len(columns)), dtype=np.int64)
+    row, found = _rows_of(ids, log)
+    np.add.at(counts, (row[found], np.searchsorted(columns, labels[found])), 1)
+    return columns, counts

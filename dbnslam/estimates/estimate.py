@@ -346,11 +346,11 @@ class Estimate:
         entries (the CSV estimate format's columns) and, when present, NIS."""
         frame = pose_table(self.name, self.pose_ids, self.pose_mean, self.pose_cov)
         frame.insert(1, "distribution", self.distribution)
-        for name, (i, j) in zip(POSE_COV_NAMES, zip(*np.triu_indices(3), strict=True), strict=True):
-            frame[name] = self.pose_cov[:, i, j]
+        upper = zip(POSE_COV_NAMES, *np.triu_indices(3), strict=True)
+        more = {name: self.pose_cov[:, i, j] for name, i, j in upper}
         if self.nis is not None:
-            frame["nis"], frame["nis_dof"] = self.nis, self.nis_dof
-        return frame
+            more["nis"], more["nis_dof"] = self.nis, self.nis_dof
+        return pd.concat([frame, pd.DataFrame(more, index=frame.index)], axis=1)  # at once
 
     def landmarks_frame(self) -> pd.DataFrame:
         """One row per landmark: mean and covariance entries."""
