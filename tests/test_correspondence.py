@@ -162,3 +162,22 @@ def test_a_landmark_that_absorbed_nothing_is_refused(unknown_loop):
         EstimateError, match=rf"landmark_ids\[2\] = {est.landmark_ids[2]} absorbed no"
     ):
         compare.compare(unknown_loop, estimators=(), external={"x": replace(est, association=log)})
+
+
+def test_the_contingency_counts_are_a_plain_count():
+    # the table behind every match, against counting pairs one by one (ids unsorted, some
+    # never in the log, log entries of landmarks the estimate does not hold)
+    from dbnslam.estimates.correspondence import _counts_of, _cross_counts
+
+    rng = np.random.default_rng(7)
+    for _ in range(200):
+        ids = rng.choice(20, size=rng.integers(0, 8), replace=False)
+        m = int(rng.integers(0, 30))
+        log, labels = rng.integers(0, 22, size=m), rng.integers(0, 6, size=m)
+        columns, counts = _cross_counts(ids, log, labels)
+        assert columns.tolist() == sorted(set(labels.tolist()))
+        for a, j in enumerate(ids):
+            for c, label in enumerate(columns):
+                pairs = zip(log, labels, strict=True)
+                assert counts[a, c] == sum(1 for x, y in pairs if x == j and y == label)
+            assert _counts_of(ids, log)[a] == int(np.sum(log == j))
