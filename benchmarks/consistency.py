@@ -25,15 +25,19 @@ PRESET = {
 ESTIMATORS = ("ekf", "ideal-ekf", "fej-ekf", "oc-ekf", "iekf", "ukf", "invariant-ekf", "isam2")
 
 
-def main() -> None:
-    runs = int(sys.argv[1]) if len(sys.argv) > 1 else 50
+def timed_lab(runs: int, estimators: tuple) -> tuple:
+    """``(wall seconds, MonteCarloResult, load average before)`` of the lab on the preset."""
     load = os.getloadavg()[0]
     t0 = time.perf_counter()
     lab = compare.consistency(
-        "esde", runs=runs, seed=2026, estimators=ESTIMATORS, progress=False, **PRESET
+        "esde", runs=runs, seed=2026, estimators=estimators, progress=False, **PRESET
     )
-    wall = time.perf_counter() - t0
-    mc = lab.results[None]
+    return time.perf_counter() - t0, lab.results[None], load
+
+
+def main() -> None:
+    runs = int(sys.argv[1]) if len(sys.argv) > 1 else 50
+    wall, mc, load = timed_lab(runs, ESTIMATORS)
     print(
         f"{runs} runs x {len(ESTIMATORS)} estimators on esde (range-bearing): {wall:.1f} s wall "
         f"(goal 35 s; load average {load:.2f} before)"

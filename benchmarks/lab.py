@@ -9,26 +9,16 @@ time per run.  ``python benchmarks/lab.py [runs]`` (default 1000; 200 is a fifth
 
 from __future__ import annotations
 
-import os
 import sys
-import time
 
-from consistency import PRESET
-
-from dbnslam import compare
+from consistency import timed_lab
 
 ESTIMATORS = ("ekf", "fej-ekf", "isam2")
 
 
 def main() -> None:
     runs = int(sys.argv[1]) if len(sys.argv) > 1 else 1000
-    load = os.getloadavg()[0]
-    t0 = time.perf_counter()
-    lab = compare.consistency(
-        "esde", runs=runs, seed=2026, estimators=ESTIMATORS, progress=False, **PRESET
-    )
-    wall = time.perf_counter() - t0
-    mc = lab.results[None]
+    wall, mc, load = timed_lab(runs, ESTIMATORS)
     print(
         f"{runs} runs x {len(ESTIMATORS)} estimators on esde (range-bearing): {wall:.1f} s wall, "
         f"{wall * 1000 / runs:.0f} s per 1,000 runs (goal 300 s; load average {load:.2f} before)"
