@@ -5,7 +5,19 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 
-__all__ = ["landmark_table", "pose_table"]
+__all__ = ["landmark_table", "pose_table", "with_columns"]
+
+
+def with_columns(frame: pd.DataFrame, columns: dict) -> pd.DataFrame:
+    """``frame`` with ``columns`` (``{name: values or scalar}``, in order): those it has
+    already replaced in place, the others joined at the end at once (one concatenation
+    instead of a pandas assignment per column)."""
+    columns = dict(columns)
+    for name in [c for c in columns if c in frame]:
+        frame[name] = columns.pop(name)
+    if not columns:
+        return frame
+    return pd.concat([frame, pd.DataFrame(columns, index=frame.index)], axis=1)
 
 
 def pose_table(estimator: str, pose_ids, mean, cov) -> pd.DataFrame:

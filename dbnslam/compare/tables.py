@@ -10,6 +10,7 @@ from scipy import stats
 
 from ..datasets import Dataset
 from ..estimates import Estimate
+from ..tables import with_columns
 from . import metrics
 from .association import outcome_counts
 from .joint_nees import joint_nees_columns
@@ -100,9 +101,7 @@ def per_step_table(data: Dataset, estimates, steps, ref_poses, scores, refs) -> 
             counts = outcome_counts(outcomes, data.measurement_step, data.num_poses)
             for column in counts:
                 more[column] = counts[column].to_numpy()[steps[name]]
-        for column in [c for c in more if c in frame]:  # "step": the estimate's own index
-            frame[column] = more.pop(column)
-        frames.append(pd.concat([frame, pd.DataFrame(more, index=frame.index)], axis=1))
+        frames.append(with_columns(frame, more))  # "step" replaces the estimate's own index
     return pd.concat(frames, ignore_index=True)
 
 
@@ -134,7 +133,7 @@ def landmark_table(data: Dataset, estimates, matches) -> pd.DataFrame:
             "err": np.hypot(e[:, 0], e[:, 1]),
             "nees": metrics.mahalanobis2(e, est.landmark_cov),
         }
-        frames.append(pd.concat([frame, pd.DataFrame(more, index=frame.index)], axis=1))
+        frames.append(with_columns(frame, more))
     return pd.concat(frames, ignore_index=True)
 
 

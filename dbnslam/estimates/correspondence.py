@@ -203,8 +203,9 @@ def _rows_of(ids: np.ndarray, values: np.ndarray) -> tuple[np.ndarray, np.ndarra
     if not len(ids):
         return np.zeros(len(values), int), np.zeros(len(values), bool)
     order = np.argsort(ids, kind="stable")
-    at = np.minimum(np.searchsorted(ids[order], values), len(ids) - 1)
-    return order[at], ids[order][at] == values
+    ordered = ids[order]
+    at = np.minimum(np.searchsorted(ordered, values), len(ids) - 1)
+    return order[at], ordered[at] == values
 
 
 def _counts_of(ids: np.ndarray, values: np.ndarray) -> np.ndarray:

@@ -31,7 +31,7 @@ from ..errors import EstimateError
 from ..exports import export_estimate
 from ..joint import JointGaussian
 from ..numerics import covariance_problem, first_bad_covariance
-from ..tables import landmark_table, pose_table
+from ..tables import landmark_table, pose_table, with_columns
 from .correspondence import check_association
 from .formats import DISTRIBUTIONS, POSE_COV_NAMES
 from .writers import save_estimate
@@ -350,7 +350,7 @@ class Estimate:
         more = {name: self.pose_cov[:, i, j] for name, i, j in upper}
         if self.nis is not None:
             more["nis"], more["nis_dof"] = self.nis, self.nis_dof
-        return pd.concat([frame, pd.DataFrame(more, index=frame.index)], axis=1)  # at once
+        return with_columns(frame, more)
 
     def landmarks_frame(self) -> pd.DataFrame:
         """One row per landmark: mean and covariance entries."""
